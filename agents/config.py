@@ -1,0 +1,164 @@
+"""Mission configuration: one validated, JSON-serialisable record shared by every process.
+
+`hotspot run` builds a `MissionConfig` from its flags, writes it to the output directory and
+serves it over Zenoh; every robot process rebuilds the identical object from that JSON, so all of
+them agree on the field, the planner, the budget, the epochs and the seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import secrets
+from dataclasses import dataclass
+from typing import Any
+
+PLANNERS = ("mcts", "bst")
+GP_MODES = ("true", "adapt", "opt")
+PARTITIONS = ("voronoi", "none")
+GENERATOR_RULES = ("positions", "centroids", "lloyd")
+
+#: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
+#: chlorophyll; the chlorophyll fleet at the four given points.
+SINGLE_STARTS = {"synthetic": (-149.0, 16.0), "chlorophyll": (-142.0, 18.0)}
+CHLOROPHYLL_FLEET_STARTS = [(-135.0, 12.0), (-132.0, 12.0), (-137.0, 12.0), (-138.0, 11.0)]
+
+
+class ConfigError(ValueError):
+    """A configuration value is wrong; the message is one line that says what to fix."""
+
+
+def fresh_mission_name() -> str:
+    """A unique mission name, so parallel runs and trials never share a key space."""
+    return "m-" + secrets.token_hex(4)
+
+
+@dataclass
+class MissionConfig:
+    mission: str = ""
+    robots: int = 4
+    field: str = "synthetic"
+    planner: str = "mcts"
+    gp: str = "true"
+    partition: str = "voronoi"
+    generators: str = "lloyd"
+    budget: int | None = None  # None: 350 for one robot (Table I), 130 for a fleet (Tables IV-VI)
+    epoch_steps: int = 10
+    seed: int = 0
+    noise_pct: float = 5.0  # sensor noise std, percent of the field's range (paper section V)
+    step: float = 1.0
+    eta: float = 0.0  # measurement time; a step costs step + eta of the budget
+    iterations: int = 50
+    delta: float = 0.1
+    grid_n: int = 130
+    starts: list[list[float]] | None = None
+    bst_angle: float | None = None
+    detect_radius: float | None = None
+    barrier_timeout: float = 10.0
+    faults: dict[str, Any] = dataclasses.field(default_factory=dict)
+    record: bool = True
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def n_steps(self) -> int:
+        """Steps the budget allows: each step moves `step` at unit speed and measures for `eta`."""
+        return int(math.floor(self.budget / (self.step + self.eta) + 1e-9))
+
+    @property
+    def field_kind(self) -> str:
+        return self.field.split(":", 1)[0]
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MissionConfig":
+        if not isinstance(d, dict):
+            raise ConfigError("configuration must be a JSON object")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ConfigError(f"unknown configuration key(s): {', '.join(unknown)}")
+        return cls(**d).validated()
+
+    @classmethod
+    def from_json(cls, text: str) -> "MissionConfig":
+        try:
+            d = json.loads(text)
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ConfigError(f"configuration is not valid JSON: {e}") from None
+        return cls.from_dict(d)
+
+    # ------------------------------------------------------------------ validation
+    def validated(self) -> "MissionConfig":
+        """Check every value, fill defaults; raise ConfigError with a one-line message."""
+        from comms.keys import validate_mission_name
+
+        if not self.mission:
+            self.mission = fresh_mission_name()
+        try:
+            validate_mission_name(self.mission)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        _int(self, "robots", lo=1, hi=64)
+        _choice(self, "planner", PLANNERS)
+        _choice(self, "gp", GP_MODES)
+        _choice(self, "partition", PARTITIONS)
+        _choice(self, "generators", GENERATOR_RULES)
+        if self.budget is None:
+            self.budget = 350 if self.robots == 1 else 130
+        _int(self, "budget", lo=1, hi=100_000)
+        _int(self, "epoch_steps", lo=1, hi=100_000)
+        _int(self, "seed", lo=0, hi=2**63 - 1)
+        _int(self, "iterations", lo=1, hi=100_000)
+        _int(self, "grid_n", lo=4, hi=1000)
+        _num(self, "noise_pct", lo=0.0, hi=100.0, lo_open=True)
+        _num(self, "step", lo=0.0, hi=1e6, lo_open=True)
+        _num(self, "eta", lo=0.0, hi=1e6)
+        _num(self, "delta", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+        _num(self, "barrier_timeout", lo=0.0, hi=86400.0, lo_open=True)
+        if self.detect_radius is not None:
+            _num(self, "detect_radius", lo=0.0, hi=1e6, lo_open=True)
+        if self.bst_angle is not None:
+            _num(self, "bst_angle", lo=-1e3, hi=1e3)
+        if self.n_steps < 1:
+            raise ConfigError(f"budget {self.budget} allows no step of length {self.step} + eta {self.eta}")
+        if self.starts is not None:
+            if not isinstance(self.starts, list) or not all(
+                isinstance(p, (list, tuple)) and len(p) == 2 and all(_finite(v) for v in p) for p in self.starts
+            ):
+                raise ConfigError("starts must be a list of [lon, lat] pairs of finite numbers")
+            if len(self.starts) < self.robots:
+                raise ConfigError(f"--starts gives {len(self.starts)} positions for {self.robots} robots")
+            self.starts = [[float(a), float(b)] for a, b in self.starts[: self.robots]]
+        if not isinstance(self.faults, dict):
+            raise ConfigError("faults must be an object")
+        if not isinstance(self.field, str) or not self.field:
+            raise ConfigError("field must be a spec string: synthetic, chlorophyll:PATH or grid:PATH.npz")
+        return self
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _int(cfg, name, lo, hi):
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ConfigError(f"{name.replace('_', '-')} must be an integer in [{lo}, {hi}], got {v!r}")
+
+
+def _num(cfg, name, lo, hi, lo_open=False, hi_open=False):
+    v = getattr(cfg, name)
+    ok = _finite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+        raise ConfigError(f"{name.replace('_', '-')} must be a number in {lb}{lo}, {hi}{rb}, got {v!r}")
+    setattr(cfg, name, float(v))
+
+
+def _choice(cfg, name, choices):
+    v = getattr(cfg, name)
+    if v not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {v!r}")

@@ -1,0 +1,82 @@
+"""A mission's science result from its samples alone: estimate, metrics, curves, detect times.
+
+`hotspot run` calls this on the survivors' final dataset; `hotspot replay report` calls it on the
+samples read back from MCAP. Same samples, same code, same numbers.
+
+Metric curves (paper's figure after Table I). The estimate at mission time t is the argmax of a
+posterior mean on the grid:
+- one robot: its own GP at t (its own hyperparameters at t: TrueGP, AdaptGP or OptGP);
+  the robot logs these per step (`step_metrics`), so the curve is read back, not recomputed;
+- a fleet: the pooled GP of every sample taken by time t under the TrueGP kernel, i.e. what the
+  fleet would report had it pooled its data at t (`pooled_curve`).
+The value "at the full budget" is always the final estimate, after the final hyperparameter
+optimisation (Algorithm 1, last lines).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.gp import GridGP, Hyper
+from agents.robot import SAMPLE_COLS, final_estimate
+from field.metrics import DEFAULT_DETECT_RADIUS, detect_times, metrics
+
+METRIC_KEYS = ("terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct")
+
+
+def truth_at(field, xy) -> np.ndarray:
+    """True field values at sample positions, one point at a time, exactly as the simulated
+    sensor evaluates them (a batched evaluation can differ in the last bit), so the live run, the
+    in-process simulator and replay (which reads the sensor's recorded truths) agree exactly."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.array([field.values(p[None, :])[0] for p in xy])
+
+
+def step_metrics(field, x_hat, mu_grid, path_true_values, grid_n: int) -> dict:
+    """The four metrics at one mission time from one posterior (mu on the grid)."""
+    return metrics(field, np.asarray(x_hat), mu_grid, np.asarray(path_true_values), grid=field.grid(grid_n))
+
+
+def pooled_curve(field, rows: np.ndarray, true_values: np.ndarray, hyper: Hyper, n_steps: int, grid_n: int) -> dict:
+    """Metrics at t = 1..n_steps of the pooled GP (all samples with time <= t), TrueGP kernel.
+
+    Incremental: the samples of each mission time are appended as one block (O(n G) each)."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, SAMPLE_COLS)
+    order = np.lexsort((rows[:, 1], rows[:, 0], rows[:, 2]))
+    rows, tv = rows[order], np.asarray(true_values, dtype=float)[order]
+    grid = field.grid(grid_n)
+    gp = GridGP(hyper, grid.points, capacity=max(len(rows), 1))
+    curves = {k: [] for k in METRIC_KEYS}
+    t_col = rows[:, 2].astype(int)
+    bounds = np.searchsorted(t_col, np.arange(0, n_steps + 1), side="right")
+    for t in range(1, n_steps + 1):
+        a, b = bounds[t - 1], bounds[t]
+        if b > a:
+            gp.add(rows[a:b, 3:5], rows[a:b, 5])
+        mu = gp.mean
+        x_hat = grid.points[int(np.argmax(mu))]
+        m = metrics(field, x_hat, mu, tv[:b], grid=grid)
+        for k in METRIC_KEYS:
+            curves[k].append(float(m[k]))
+    return curves
+
+
+def mission_outcome(field, rows, true_values, init_hyper: Hyper, noise_std: float, grid_n: int,
+                    detect_radius: float | None = None, k_hotspots: int = 4) -> dict:
+    """Final estimate and metrics of a mission from its dataset (rows: origin, seq, t, lon, lat, y).
+
+    Returns {hotspot, true_hotspot, metrics, detect_times, final_hyper}."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, SAMPLE_COLS)
+    tv = np.asarray(true_values, dtype=float)
+    grid = field.grid(grid_n)
+    x_hat, mu, hyper = final_estimate(rows, grid, init_hyper, noise_std)
+    m = metrics(field, x_hat, mu, tv, grid=grid)
+    r = DEFAULT_DETECT_RADIUS if detect_radius is None else detect_radius
+    dt = detect_times(field, rows[:, 3:5], rows[:, 2].astype(int), radius=r, k=k_hotspots)
+    return {
+        "hotspot": [float(x_hat[0]), float(x_hat[1])],
+        "true_hotspot": [float(v) for v in field.argmax],
+        "metrics": {k: float(m[k]) for k in METRIC_KEYS},
+        "detect_times": [None if v is None else int(v) for v in dt],
+        "final_hyper": hyper.to_dict(),
+    }

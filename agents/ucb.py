@@ -1,0 +1,120 @@
+"""GP-UCB exploration weights and the UCB map the planners read.
+
+Paper section V: the reward of a position x at mission step t is
+    u_t(x) = mu_t(x) + beta_t^(1/2) sigma_t(x),   beta_t = 2 sqrt(t) log(|D| pi^2 / (6 delta)),
+|D| the number of grid points (130 x 130 = 16900) and delta = 0.1 (the square-root growth the
+paper takes from Tolpin & Shimony 2012). Srinivas et al. (2010, Thm. 1) give the alternative
+beta_t = 2 log(|D| t^2 pi^2 / (6 delta)). t counts mission steps (1-based) and is clipped to >= 1.
+
+``UCBMap`` holds u on the grid and evaluates it anywhere by bilinear interpolation.
+Pure numpy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["beta_t", "srinivas_beta_t", "UCBMap"]
+
+
+def _check(n_grid, delta) -> None:
+    if not (int(n_grid) >= 1):
+        raise ValueError(f"n_grid must be >= 1, got {n_grid}")
+    if not (0.0 < float(delta) < 1.0):
+        raise ValueError(f"delta must be in (0, 1), got {delta}")
+
+
+def beta_t(t: float, n_grid: int = 16900, delta: float = 0.1) -> float:
+    """beta_t = 2 sqrt(t) log(|D| pi^2 / (6 delta)) (paper section V); t clipped to >= 1."""
+    _check(n_grid, delta)
+    t = max(float(t), 1.0)
+    return 2.0 * math.sqrt(t) * math.log(int(n_grid) * math.pi ** 2 / (6.0 * float(delta)))
+
+
+def srinivas_beta_t(t: float, n_grid: int = 16900, delta: float = 0.1) -> float:
+    """beta_t = 2 log(|D| t^2 pi^2 / (6 delta)) (Srinivas et al. 2010, Theorem 1); t clipped to >= 1."""
+    _check(n_grid, delta)
+    t = max(float(t), 1.0)
+    return 2.0 * math.log(int(n_grid) * t * t * math.pi ** 2 / (6.0 * float(delta)))
+
+
+def _axis(v, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    if v.ndim != 1 or v.size < 2 or not np.all(np.isfinite(v)) or not np.all(np.diff(v) > 0):
+        raise ValueError(f"grid.{name} must be a strictly increasing finite 1-D array of >= 2 values")
+    return v
+
+
+class UCBMap:
+    """u = mu + sqrt(beta) std on a (H, W) grid, looked up anywhere by bilinear interpolation.
+
+    grid: any object with ``lon`` (W,) and ``lat`` (H,) increasing axes whose points are row-major
+    (``points[i*W + j] = (lon[j], lat[i])``, as field.grid.Grid). mu, std: (G,) = (H*W,).
+    Points outside the grid are clamped to its edge (the value at the nearest edge point)."""
+
+    def __init__(self, grid, mu, std, beta: float):
+        self.lon = _axis(grid.lon, "lon")
+        self.lat = _axis(grid.lat, "lat")
+        H, W = self.lat.size, self.lon.size
+        mu = np.asarray(mu, dtype=np.float64).reshape(-1)
+        std = np.asarray(std, dtype=np.float64).reshape(-1)
+        if mu.size != H * W or std.size != H * W:
+            raise ValueError(f"UCBMap: mu and std must have {H * W} values (H={H}, W={W}), "
+                             f"got {mu.size} and {std.size}")
+        beta = float(beta)
+        if not (math.isfinite(beta) and beta >= 0.0):
+            raise ValueError(f"UCBMap: beta must be finite and >= 0, got {beta}")
+        if np.any(std < 0) or not (np.all(np.isfinite(mu)) and np.all(np.isfinite(std))):
+            raise ValueError("UCBMap: mu and std must be finite and std >= 0")
+        self.beta = beta
+        self._u = (mu + math.sqrt(beta) * std).reshape(H, W)
+        self._u.flags.writeable = False
+        # uniform axes (the usual linspace grid) take an O(1) index; others use searchsorted
+        self._uniform = [self._is_uniform(a) for a in (self.lon, self.lat)]
+
+    @staticmethod
+    def _is_uniform(a: np.ndarray) -> bool:
+        d = np.diff(a)
+        return bool(np.allclose(d, d[0], rtol=1e-9, atol=0.0))
+
+    @property
+    def values(self) -> np.ndarray:
+        """u on the grid points, (G,) row-major (read-only)."""
+        return self._u.reshape(-1)
+
+    @property
+    def grid_values(self) -> np.ndarray:
+        """u as (H, W) (read-only)."""
+        return self._u
+
+    def argmax_point(self) -> np.ndarray:
+        """The grid point (lon, lat) where u is largest (first one on ties)."""
+        k = int(np.argmax(self._u))
+        i, j = divmod(k, self.lon.size)
+        return np.array([self.lon[j], self.lat[i]])
+
+    def _cell(self, x: np.ndarray, axis: np.ndarray, uniform: bool):
+        """Cell index k in [0, N-2] and fraction t in [0, 1] of x (clamped) along one axis."""
+        x = np.clip(x, axis[0], axis[-1])
+        n = axis.size
+        if uniform:
+            f = (x - axis[0]) * ((n - 1) / (axis[-1] - axis[0]))
+            k = np.minimum(f.astype(np.intp), n - 2)
+            return k, f - k
+        k = np.clip(np.searchsorted(axis, x, side="right") - 1, 0, n - 2)
+        return k, (x - axis[k]) / (axis[k + 1] - axis[k])
+
+    def __call__(self, pts) -> np.ndarray:
+        """u at points (..., 2) -> (...), bilinear in each grid cell, exact at grid nodes."""
+        P = np.asarray(pts, dtype=np.float64)
+        if P.shape[-1:] != (2,):
+            raise ValueError(f"UCBMap: points must have shape (..., 2), got {P.shape}")
+        if not np.all(np.isfinite(P)):
+            raise ValueError("UCBMap: points must be finite")
+        j, tx = self._cell(P[..., 0], self.lon, self._uniform[0])
+        i, ty = self._cell(P[..., 1], self.lat, self._uniform[1])
+        u = self._u
+        top = u[i, j] + tx * (u[i, j + 1] - u[i, j])
+        bot = u[i + 1, j] + tx * (u[i + 1, j + 1] - u[i + 1, j])
+        return top + ty * (bot - top)

@@ -1,0 +1,263 @@
+"""Fields given as values on a regular lon/lat grid (NaN = no data), queried anywhere by a local RBF.
+
+The paper RBF-interpolates the chlorophyll grid and takes the interpolant as the true field
+(section V). A dense RBF on the paper's box at 0.1 deg (~68,000 cells) needs a 68,000^2 matrix
+(37 GB), so the interpolant here is local:
+
+    Tiled thin-plate spline. The data's bounding box is cut into square tiles of side
+    L = `tile` x the data spacing. Tile t owns the `neighbors` valid cells nearest its centre
+    z_t (a disc reaching ~2 cells past the tile's corners with the defaults 3 and 64) and the
+    interpolant through them,
+
+        s_t(x) = sum_i c_i phi(|u - u_i|) + a_0 + a_1 u_lon + a_2 u_lat,   u = (x - z_t) / L,
+        phi(r) = r^2 log r,   [Phi P; P^T 0] [c; a] = [v; 0]
+
+    (the thin-plate spline with a degree-1 polynomial, exactly what
+    scipy.interpolate.RBFInterpolator(kernel="thin_plate_spline", degree=1) solves on the same
+    points; tests/test_field.py checks the two agree). A query x is answered by the tile it lies
+    in (points outside the data's extent by the nearest tile). All tile systems are solved at
+    build time as one batched np.linalg.solve and queries are vectorised, so there is no Python
+    loop per cell or per query point.
+
+Why not RBFInterpolator(neighbors=k) itself: it re-solves a k-point system per distinct
+neighbourhood of the query points in a Python loop, about 1 s per 16,900 points (the 130 x 130
+grid) and 6.7 s for the 520 x 520 fine grid the field's maximum and hotspots come from (0.5-deg
+data); the tiled form queries 16,900 points in ~20 ms (docs/fields.md has the measurements) and is
+continuous except for small jumps at tile borders, where the two neighbouring interpolants both
+pass through the same nearby data.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from field.base import Field
+from field.box import PAPER_BOX, Box
+from field.spec import FieldSpecError
+
+#: NASA NEO's CSV no-data value
+NEO_NODATA = 99999.0
+#: NEO CSV shapes (rows, columns) -> resolution in degrees
+NEO_SHAPES = {(360, 720): 0.5, (1800, 3600): 0.1}
+
+_CHUNK = 4096  # query points per vectorised block (bounds the (chunk, neighbors) temporaries)
+_TILE_CHUNK = 512  # tile systems per batched solve
+
+
+def _sqdist(ax, ay, bx, by) -> np.ndarray:
+    """Broadcast squared distances, per axis (3x faster than summing a trailing axis of 2)."""
+    dx = ax - bx
+    d2 = dx * dx
+    dy = ay - by
+    d2 += dy * dy
+    return d2
+
+
+def _tps(d2: np.ndarray) -> np.ndarray:
+    """phi(r) = r^2 log r as a function of d2 = r^2, with phi(0) = 0."""
+    return 0.5 * d2 * np.log(np.maximum(d2, 1e-300))
+
+
+class LocalTPS:
+    """Tiled local thin-plate-spline interpolant of scattered values (see the module docstring).
+
+    pts (n, 2) distinct points, vals (n,), spacing: the data's cell size (sets the tile side).
+    """
+
+    def __init__(self, pts: np.ndarray, vals: np.ndarray, spacing: float, tile: float = 3.0,
+                 neighbors: int = 64):
+        pts = np.asarray(pts, dtype=np.float64)
+        vals = np.asarray(vals, dtype=np.float64)
+        n = pts.shape[0]
+        if n < 3:
+            raise ValueError(f"a thin-plate spline needs at least 3 valid data points, got {n}")
+        centred = pts - pts.mean(axis=0)
+        if np.linalg.matrix_rank(centred, tol=1e-9 * max(1.0, np.abs(centred).max())) < 2:
+            raise ValueError("the valid data points are collinear; a 2-D interpolant needs more")
+        if not (tile > 0 and spacing > 0 and int(neighbors) >= 3):
+            raise ValueError("tile and spacing must be > 0 and neighbors >= 3")
+        self.L = float(tile) * float(spacing)
+        self.origin = pts.min(axis=0)
+        extent = pts.max(axis=0) - self.origin
+        self.nt = np.maximum(1, np.ceil(extent / self.L - 1e-9).astype(int))  # tiles per axis
+        ia, ib = np.meshgrid(np.arange(self.nt[0]), np.arange(self.nt[1]))
+        self.centres = self.origin + (np.column_stack((ia.ravel(), ib.ravel())) + 0.5) * self.L
+        m = int(min(neighbors, n))
+        _, idx = cKDTree(pts).query(self.centres, k=m)
+        idx = idx.reshape(len(self.centres), m)
+        # (T, m) local coordinates of each tile's data, one contiguous array per axis
+        self.ux = (pts[idx, 0] - self.centres[:, :1]) / self.L
+        self.uy = (pts[idx, 1] - self.centres[:, 1:]) / self.L
+        self.c = np.empty((len(self.centres), m))
+        self.a = np.empty((len(self.centres), 3))
+        for s in range(0, len(self.centres), _TILE_CHUNK):
+            ux, uy = self.ux[s:s + _TILE_CHUNK], self.uy[s:s + _TILE_CHUNK]
+            b = ux.shape[0]
+            A = np.zeros((b, m + 3, m + 3))
+            A[:, :m, :m] = _tps(_sqdist(ux[:, :, None], uy[:, :, None], ux[:, None, :],
+                                        uy[:, None, :]))
+            A[:, :m, m] = A[:, m, :m] = 1.0
+            A[:, :m, m + 1], A[:, :m, m + 2] = ux, uy
+            A[:, m + 1, :m], A[:, m + 2, :m] = ux, uy
+            rhs = np.zeros((b, m + 3))
+            rhs[:, :m] = vals[idx[s:s + b]]
+            try:
+                sol = np.linalg.solve(A, rhs[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                raise ValueError("the local interpolation system is singular: the valid data are "
+                                 "too sparse or locally collinear") from None
+            self.c[s:s + b] = sol[:, :m]
+            self.a[s:s + b] = sol[:, m:]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        out = np.empty(x.shape[0])
+        for s in range(0, x.shape[0], _CHUNK):  # blocks of points, not single points
+            xs = x[s:s + _CHUNK]
+            ij = np.clip(np.floor((xs - self.origin) / self.L).astype(np.int64), 0, self.nt - 1)
+            t = ij[:, 1] * self.nt[0] + ij[:, 0]
+            u = (xs - self.centres[t]) / self.L
+            phi = _tps(_sqdist(u[:, :1], u[:, 1:], self.ux[t], self.uy[t]))  # (b, m)
+            a = self.a[t]
+            out[s:s + _CHUNK] = ((phi * self.c[t]).sum(axis=1) + a[:, 0] + a[:, 1] * u[:, 0]
+                                 + a[:, 2] * u[:, 1])
+        return out
+
+
+def _check_axis(name: str, a: np.ndarray) -> np.ndarray:
+    if a.ndim != 1 or a.size < 2:
+        raise ValueError(f"{name} must be a 1-D array of at least 2 values, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    d = np.diff(a)
+    if not (np.all(d > 0) or np.all(d < 0)):
+        raise ValueError(f"{name} must be strictly monotonic")
+    return a
+
+
+class InterpolatedField(Field):
+    """A field from grid values: lon (W,), lat (H,) strictly monotonic, values (H, W) with NaN for
+    no data, interpolated by `LocalTPS` through the valid cells.
+
+    box: the field's domain; default the grid's extent. `tile` (cells) and `neighbors` tune the
+    local interpolant (see the module docstring).
+    """
+
+    def __init__(self, lon, lat, values, name: str, box: Box | None = None, tile: float = 3.0,
+                 neighbors: int = 64):
+        lon = _check_axis("lon", np.asarray(lon, dtype=np.float64))
+        lat = _check_axis("lat", np.asarray(lat, dtype=np.float64))
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != (lat.size, lon.size):
+            raise ValueError(f"values must have shape (H, W) = ({lat.size}, {lon.size}) to match "
+                             f"lat and lon, got {values.shape}")
+        if np.any(np.isinf(values)):
+            raise ValueError("values must be finite or NaN (no data); found infinities")
+        valid = ~np.isnan(values)
+        if not valid.any():
+            raise ValueError("values hold no valid (non-NaN) data")
+        if box is None:
+            box = Box(lon.min(), lon.max(), lat.min(), lat.max())
+        super().__init__(name, box)
+        lon2, lat2 = np.meshgrid(lon, lat)
+        pts = np.column_stack((lon2[valid], lat2[valid]))
+        spacing = max(np.median(np.abs(np.diff(lon))), np.median(np.abs(np.diff(lat))))
+        self.n_data = int(valid.sum())
+        self._interp = LocalTPS(pts, values[valid], spacing, tile=tile, neighbors=neighbors)
+
+    def _values(self, pts: np.ndarray) -> np.ndarray:
+        return self._interp(pts)
+
+
+def _fail(path, what: str) -> NoReturn:
+    raise FieldSpecError(f"{path}: {what}")
+
+
+def load_neo_csv(path, box: Box = PAPER_BOX) -> InterpolatedField:
+    """A NASA NEO CSV (e.g. MY1DMW_CHLORA) cut to `box` and interpolated.
+
+    Format: headerless comma-separated floats, rows north to south, columns west to east, values
+    at cell centres, the first cell centred half a cell from (-180, 90); 99999.0 = no data;
+    720 x 360 values at 0.5 deg or 3600 x 1800 at 0.1 deg (resolution inferred from the shape).
+    Kept: cells whose centres lie in the box plus a one-cell margin (so the interpolant is
+    supported at the box's edges). No-data (99999.0, NaN) cells are dropped before interpolation.
+    Raises FieldSpecError naming the file on any problem.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        _fail(path, f"cannot read NEO CSV ({e.strerror or e})")
+    lines = [ln.strip().rstrip(b",") for ln in raw.splitlines()]
+    while lines and not lines[-1]:
+        lines.pop()
+    if not lines:
+        _fail(path, "empty file, expected a NEO CSV")
+    ncols = {ln.count(b",") + 1 for ln in lines}
+    shape = (len(lines), ncols.pop() if len(ncols) == 1 else -1)
+    if shape not in NEO_SHAPES:
+        got = (f"{shape[1]} x {shape[0]}" if shape[1] > 0
+               else f"{len(lines)} rows of unequal length")
+        _fail(path, f"a NEO CSV must hold 720 x 360 values (0.5 deg) or 3600 x 1800 (0.1 deg), "
+                    f"columns x rows; got {got}")
+    res = NEO_SHAPES[shape]
+    lat_c = 90.0 - res * (np.arange(shape[0]) + 0.5)
+    lon_c = -180.0 + res * (np.arange(shape[1]) + 0.5)
+    eps = 1e-9
+    rows = np.flatnonzero((lat_c >= box.lat_min - res - eps) & (lat_c <= box.lat_max + res + eps))
+    cols = np.flatnonzero((lon_c >= box.lon_min - res - eps) & (lon_c <= box.lon_max + res + eps))
+    if rows.size == 0 or cols.size == 0:
+        _fail(path, f"the box {_box_str(box)} lies outside the globe's grid")
+    try:
+        block = np.loadtxt(io.BytesIO(b"\n".join(lines[r] for r in rows)), delimiter=",",
+                           dtype=np.float64, ndmin=2)
+    except ValueError as e:
+        _fail(path, f"malformed NEO CSV, not all values are numbers ({str(e).splitlines()[0]})")
+    vals = block[:, cols]
+    vals[(vals == NEO_NODATA) | ~np.isfinite(vals)] = np.nan
+    lat, lon = lat_c[rows], lon_c[cols]
+    inside = ((lat[:, None] >= box.lat_min) & (lat[:, None] <= box.lat_max)
+              & (lon[None, :] >= box.lon_min) & (lon[None, :] <= box.lon_max))
+    if not np.any(inside & ~np.isnan(vals)):
+        _fail(path, f"no valid data inside the box {_box_str(box)} (all cells are "
+                    f"{NEO_NODATA:g} = no data)")
+    try:
+        return InterpolatedField(lon, lat[::-1], vals[::-1], name=f"chlorophyll:{path.name}",
+                                 box=box)
+    except ValueError as e:
+        _fail(path, str(e))
+
+
+def load_npz(path) -> InterpolatedField:
+    """A user's grid field from an .npz with arrays lon (W), lat (H), values (H x W), NaN = no data.
+
+    lon and lat must be strictly monotonic (either direction); values finite or NaN. The field's
+    box is the grid's extent. Raises FieldSpecError naming the file on any problem.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("lon", "lat", "values") if k not in z.files]
+            if missing:
+                _fail(path, f"missing array(s) {', '.join(missing)}; an npz field needs lon (W), "
+                            f"lat (H) and values (H x W)")
+            arrs = {k: z[k] for k in ("lon", "lat", "values")}
+    except FieldSpecError:
+        raise
+    except (OSError, ValueError, EOFError) as e:
+        _fail(path, f"cannot read as .npz ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+    for k, a in arrs.items():
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            _fail(path, f"array {k} must be numeric, got dtype {a.dtype}")
+    try:
+        return InterpolatedField(arrs["lon"], arrs["lat"], arrs["values"], name=f"grid:{path.name}")
+    except ValueError as e:
+        _fail(path, str(e))
+
+
+def _box_str(box: Box) -> str:
+    return f"lon {box.lon_min:g}..{box.lon_max:g}, lat {box.lat_min:g}..{box.lat_max:g}"

@@ -1,0 +1,68 @@
+"""The paper's synthetic 4-maxima field (section V, Fig. "four maxima"), reconstructed.
+
+The paper gives no formula, only its properties: the box lon -155.5..-129.5, lat 9..35; four
+maxima, three of them local; the global maximum 1 at (-135.6, 29); minimum 0; a local maximum near
+the single-robot start (-149, 16) that can trap a robot; and the SE-kernel hyperparameters fitted
+on a noise-free 30 x 30 grid: signal std 0.251, lengthscales 5.04, 5.04. This module's field has
+all of them (tests/test_field.py checks each).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from field.base import Field
+from field.box import PAPER_BOX, Box
+
+#: (lon, lat) centres, heights and widths (deg) of the four isotropic Gaussian bumps
+BUMP_CENTRES = np.array([
+    (-135.6, 29.0),   # global maximum (top right), as in the paper
+    (-147.5, 17.0),   # trap: 2.1 deg from the single-robot start (-149, 16)
+    (-150.0, 30.0),   # top left
+    (-135.0, 13.5),   # bottom right
+])
+BUMP_HEIGHTS = np.array([1.0, 0.8, 0.7, 0.6])
+BUMP_WIDTH = 3.65
+
+
+class SyntheticField(Field):
+    r"""Four isotropic Gaussian bumps, normalised to [0, 1] over the box.
+
+        g(x) = sum_{b=1..4} a_b exp(-|x - c_b|^2 / (2 s^2)),   s = 3.65 deg,
+        f(x) = (g(x) - g_min) / (g_max - g_min),
+
+    with g_min, g_max the minimum and maximum of g over the box (fine grid plus local refinement,
+    see `Field`), so f_max = 1 and f_min = 0 exactly. Centres c_b and heights a_b:
+
+        (-135.6, 29.0)  1.0   global maximum
+        (-147.5, 17.0)  0.8   local, near the single-robot start (-149, 16)
+        (-150.0, 30.0)  0.7   local, top left
+        (-135.0, 13.5)  0.6   local, bottom right
+
+    The bumps are 13 to 17 deg apart (3.6 to 4.6 widths): their tails move the global maximum
+    by 0.004 deg, to (-135.604, 28.999), and each bump is one hotspot, with prominences 1 (global),
+    0.57, 0.41 and 0.32 (the cols between bumps lie at 0.2 to 0.3).
+
+    The width was chosen for the paper's fitted hyperparameters: scikit-learn's
+    GaussianProcessRegressor with ConstantKernel * RBF([l1, l2]) + WhiteKernel (noise bounds
+    (1e-5, 1)), normalize_y=False, on the noise-free 30 x 30 grid, gives signal std 0.252 and
+    lengthscales 5.04, 5.05 with noise at its bound 1e-5 (paper: 0.251, 5.04, 5.04, 1e-5). The
+    fitted lengthscale scales with s (about 1.38 s), the signal std with the heights.
+    """
+
+    def __init__(self, box: Box = PAPER_BOX):
+        super().__init__("synthetic", box)
+        self._scale = (0.0, 1.0)
+        g_max = self.f_max  # extrema of the raw sum g, found while _scale is the identity
+        g_min = self.f_min
+        self._scale = (g_min, g_max - g_min)
+        # the cached extrema and fine image were of g: rescale them to f rather than recompute
+        grid, img = self._fine_cache
+        self._fine_cache = (grid, (img - g_min) / (g_max - g_min))
+        self._max_cache = (self._max_cache[0], 1.0)
+        self._min_cache = (self._min_cache[0], 0.0)
+
+    def _values(self, pts: np.ndarray) -> np.ndarray:
+        d2 = ((pts[:, None, :] - BUMP_CENTRES[None, :, :]) ** 2).sum(axis=-1)  # (N, 4)
+        g = np.exp(d2 * (-0.5 / BUMP_WIDTH ** 2)) @ BUMP_HEIGHTS
+        lo, span = self._scale
+        return (g - lo) / span

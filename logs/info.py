@@ -1,0 +1,170 @@
+"""`info(path)`: what a recording holds, like ``ros2 bag info``, computed from the file alone.
+
+Per-link counts, link ``i->j`` (robot i sends, robot j receives), counted at the receiver as the
+live exchange counts them (comms/exchange.py LinkStats), from robot j's records:
+
+* ``sent``: data envelopes from i that reached j: ``/robot/j/rx/data`` records with ``sender`` i;
+* ``late``: ``/robot/j/event`` records of kind ``late`` with ``peer`` i;
+* ``dropped``: the same for the losing kinds ``drop``, ``partition``, ``blackout``, ``range``;
+* ``delivered``: sent - dropped - late (each arrived data envelope gets exactly one outcome);
+* ``repaired``: samples relayed by i that were new to j: ``repair`` events with ``peer`` i,
+  counting their ``count`` (else ``detail.samples``, else 1).
+
+A file without any robot rx/event channel (the recorder's alone) falls back to the wire: each data
+envelope on ``<root>/<mission>/data/i`` counts as sent to every peer j != i (robots 0..N-1, N from
+``/mission/config``, else the robots seen), and event envelopes on ``<root>/<mission>/event/j``
+(``body`` {kind, link: [i, j]}) give the outcomes. One robot's file gives the links into it; the
+merge of all files (logs.reader.merge) the whole table.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+from logs.reader import open_recording
+
+LINK_FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
+LOSS_KINDS = ("drop", "partition", "blackout", "range")
+_ROBOT = re.compile(r"/robot/(0|[1-9][0-9]*)/.+")
+_KEY = re.compile(r"[^/].*/[A-Za-z0-9_-]+/[A-Za-z0-9_-]+/(0|[1-9][0-9]*)")  # <root>/<m>/<kind>/<id>
+
+
+def robot_of(topic: str) -> int | None:
+    """The robot id a topic belongs to (``/robot/<id>/...`` or ``<root>/<m>/<kind>/<id>``), else None."""
+    m = _ROBOT.fullmatch(topic) or _KEY.fullmatch(topic)
+    return int(m.group(1)) if m else None
+
+
+def _json(data: bytes):
+    try:
+        return json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        return None
+
+
+def _int(v) -> int | None:
+    return v if type(v) is int else None
+
+
+def _sender(ev: dict) -> int | None:
+    """The sending end i of an event's link: ``peer``, else ``link[0]`` or ``detail.link[0]``."""
+    if _int(ev.get("peer")) is not None:
+        return ev["peer"]
+    for link in (ev.get("link"), (ev.get("detail") or {}).get("link") if isinstance(ev.get("detail"), dict) else None):
+        if isinstance(link, list) and len(link) == 2 and _int(link[0]) is not None:
+            return link[0]
+    return None
+
+
+def _links(rec, robots: list[int]) -> dict:
+    topics = list(rec.channels)
+    rx = [t for t in topics if re.fullmatch(r"/robot/\d+/rx/data", t)]
+    ev = [t for t in topics if re.fullmatch(r"/robot/\d+/event", t)]
+    wire = not (rx or ev)
+    if wire:
+        rx = [t for t in topics if _KEY.fullmatch(t) and t.split("/")[-2] == "data"]
+        ev = [t for t in topics if _KEY.fullmatch(t) and t.split("/")[-2] == "event"]
+    if not (rx or ev):
+        return {}
+    counts: dict[tuple[int, int], dict[str, int]] = {}
+
+    def bump(i, j, name, k=1):
+        counts.setdefault((i, j), dict.fromkeys(LINK_FIELDS, 0))[name] += k
+
+    n = None
+    if wire:
+        for m in rec.messages("/mission/config"):
+            cfg = _json(m.data)
+            n = _int(cfg.get("robots")) if isinstance(cfg, dict) else None
+            break
+    peers = list(range(n)) if n else robots
+    for m in rec.messages(rx + ev):
+        j = robot_of(m.topic)
+        obj = _json(m.data)
+        if not isinstance(obj, dict):
+            continue
+        if m.topic in rx:
+            if wire:  # published by j: reaches every peer
+                for k in peers:
+                    if k != j:
+                        bump(j, k, "sent")
+            elif (i := _int(obj.get("sender"))) is not None and i != j:
+                bump(i, j, "sent")
+            continue
+        if wire:
+            obj = obj.get("body")
+            if not isinstance(obj, dict):
+                continue
+            link = obj.get("link")
+            if not (isinstance(link, list) and len(link) == 2 and all(_int(x) is not None for x in link)):
+                continue
+            i, j = link
+        else:
+            i = _sender(obj)
+        kind = obj.get("kind")
+        if i is None or i == j:
+            continue
+        if kind == "late":
+            bump(i, j, "late")
+        elif kind in LOSS_KINDS:
+            bump(i, j, "dropped")
+        elif kind == "repair":
+            detail = obj.get("detail") if isinstance(obj.get("detail"), dict) else {}
+            k = _int(obj.get("count"))
+            k = k if k is not None else _int(detail.get("samples"))
+            bump(i, j, "repaired", 1 if k is None else max(k, 0))
+    for c in counts.values():
+        c["delivered"] = c["sent"] - c["dropped"] - c["late"]
+    return {f"{i}->{j}": counts[(i, j)] for i, j in sorted(counts)}
+
+
+def info(path) -> dict:
+    """Summary of one recording: ``file``, ``duration_s``, ``message_count``, ``channels``
+    {topic: {``count``, ``schema``}}, ``robots``, ``links`` {"i->j": {sent, delivered, dropped,
+    late, repaired}}, ``complete`` and ``lost`` {``bytes``, ``error``} (from the tolerant reader),
+    ``start_ns``/``end_ns`` and ``metadata``. RecordingError for a file that is not MCAP."""
+    rec = open_recording(path)
+    robots = sorted({r for t in rec.channels if (r := robot_of(t)) is not None})
+    return {
+        "file": str(path),
+        "duration_s": rec.duration_s,
+        "message_count": rec.report.messages,
+        "channels": {t: {"count": n, "schema": s} for t, (s, n) in sorted(rec.channels.items())},
+        "robots": robots,
+        "links": _links(rec, robots),
+        "complete": rec.report.complete,
+        "lost": {"bytes": rec.report.lost_bytes, "error": rec.report.error},
+        "start_ns": rec.start_ns,
+        "end_ns": rec.end_ns,
+        "metadata": rec.metadata,
+    }
+
+
+def _table(header: list[str], rows: list[list], left=(0,), indent: str = "  ") -> list[str]:
+    """Text columns (``left``) left-aligned, the rest (numbers) right-aligned."""
+    cells = [header] + [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[k]) for r in cells) for k in range(len(header))]
+    return [indent + "  ".join(c.ljust(w) if k in left else c.rjust(w)
+                               for k, (c, w) in enumerate(zip(r, widths))).rstrip() for r in cells]
+
+
+def format_info(d: dict) -> str:
+    """`info`'s dict as a human-readable block (``ros2 bag info`` style)."""
+    lost = d["lost"]
+    state = "yes" if d["complete"] else f"no, {lost['bytes']} bytes lost ({lost['error']})"
+    lines = [
+        f"File:       {d['file']}",
+        f"Complete:   {state}",
+        f"Duration:   {d['duration_s']:.3f} s",
+        f"Messages:   {d['message_count']}",
+        f"Robots:     {', '.join(map(str, d['robots'])) or '-'}",
+        f"Channels:   {len(d['channels'])}",
+    ]
+    if d["channels"]:
+        lines += _table(["topic", "schema", "count"],
+                        [[t, c["schema"], c["count"]] for t, c in d["channels"].items()], left=(0, 1))
+    if d["links"]:
+        lines.append("Links:")
+        lines += _table(["link", *LINK_FIELDS], [[k, *(v[f] for f in LINK_FIELDS)] for k, v in d["links"].items()])
+    return "\n".join(lines)

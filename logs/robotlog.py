@@ -1,0 +1,131 @@
+"""A robot's own MCAP log, `robot-<id>.mcap`: what it did, sent, received and decided.
+
+Channels (schemas in logs/schemas.py):
+  /mission/config, /mission/field     what replay needs to stand alone (written once at start)
+  /robot/<id>/step                    state after every step (position, measurement, truth, planner, x_hat)
+  /robot/<id>/sample                  each own sample with its true value
+  /robot/<id>/location                the same position as foxglove.LocationFix
+  /robot/<id>/surface                 every surfacing: generators, own centroid, positions known, GP summary
+  /robot/<id>/mean                    posterior mean at every surfacing as foxglove.Grid
+  /robot/<id>/tx/<kind>, rx/<kind>    the exact envelope bytes sent and received
+  /robot/<id>/event                   every fault-layer decision, rejection, timeout, crash
+  /robot/<id>/final                   the final report
+log_time is wall-clock time of the event; every record also carries mission time `t`.
+The log is flushed after every step (`flush`), so a SIGKILL loses nothing the robot measured.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import threading
+import time
+
+import numpy as np
+
+from logs import schemas
+from logs.writer import McapLog
+
+
+def now_ns() -> int:
+    return time.time_ns()
+
+
+class RobotLog:
+    def __init__(self, path, rid: int, cfg, field, true_hyper, durable: str = "flush"):
+        self.rid = rid
+        self.t = 0
+        self.lock = threading.Lock()  # rx callbacks arrive on Zenoh's thread
+        self.log = McapLog(path, durable=durable)
+        self.grid = field.grid(cfg.grid_n)
+        ts = now_ns()
+        self.log.write("/mission/config", dataclasses.asdict(cfg), ts)
+        self.log.write("/mission/field", field_record(field, cfg.grid_n, true_hyper), ts)
+        self.log.flush()
+        self.p = f"/robot/{rid}"
+
+    def _w(self, topic, obj) -> None:
+        with self.lock:
+            if not self.log.closed:
+                self.log.write(topic, obj, now_ns())
+
+    # ------------------------------------------------------------------ per step
+    def step(self, rec: dict, true_value: float, robot) -> None:
+        self.t = rec["t"]
+        ts = now_ns()
+        with self.lock:
+            self.log.write(f"{self.p}/step", dict(rec, true_value=true_value), ts)
+            self.log.write(f"{self.p}/sample", {"origin": self.rid, "seq": rec["seq"], "t": rec["t"],
+                                                "lon": rec["pos"][0], "lat": rec["pos"][1],
+                                                "value": rec["measurement"], "true_value": true_value}, ts)
+            self.log.write(f"{self.p}/location", schemas.location_fix(rec["pos"][0], rec["pos"][1], ts,
+                                                                      f"robot{self.rid}"), ts)
+
+    def surface(self, robot, info: dict) -> None:
+        gens = robot.generators
+        owner = None
+        centroid = None
+        if gens is not None:
+            owner = sorted(robot.known_positions).index(robot.rid)
+            centroid = [float(v) for v in gens[owner]]
+        rec = {"epoch": info["epoch"], "t": info["t"], "generators": [] if gens is None else gens.tolist(),
+               "owner": owner, "centroid": centroid,
+               "positions": {str(k): [float(v[0]), float(v[1])] for k, v in robot.known_positions.items()},
+               "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),
+                      "std_mean": float(np.mean(robot.gp.std))},
+               "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t")}}
+        ts = now_ns()
+        H, W = self.grid.shape
+        with self.lock:
+            self.log.write(f"{self.p}/surface", rec, ts)
+            self.log.write(f"{self.p}/mean", schemas.grid(self.grid.lon, self.grid.lat,
+                                                          robot.gp.mean.reshape(H, W), ts), ts)
+            self.log.flush()
+
+    # ------------------------------------------------------------------ comms
+    def tx(self, key_expr: str, raw: bytes) -> None:
+        self._w(f"{self.p}/tx/{key_expr.split('/')[2]}", raw)
+
+    def rx(self, key_expr: str, raw: bytes, env) -> None:
+        self._w(f"{self.p}/rx/{env.type}", raw)
+
+    def rejected(self, key_expr: str, raw: bytes, rej) -> None:
+        self._w(f"{self.p}/event", {"t": self.t, "kind": "reject", "reason": rej.reason, "key": key_expr,
+                                    "detail": {"detail": rej.detail[:500]},
+                                    "payload_b64": base64.b64encode(raw[:4096]).decode()})
+
+    def event(self, kind: str, link=None, epoch=None, detail=None) -> None:
+        rec = {"t": self.t, "kind": kind, "epoch": epoch, "detail": detail or {}}
+        if link is not None:
+            rec["peer"] = int(link[0])
+            rec["detail"] = dict(rec["detail"], link=list(link))
+        for k in ("count", "reason"):
+            if k in rec["detail"]:
+                rec[k] = rec["detail"][k]
+        self._w(f"{self.p}/event", rec)
+
+    def final(self, body: dict) -> None:
+        self._w(f"{self.p}/final", {"id": self.rid, "t": body["final_t"], "hotspot": body["hotspot"],
+                                    "alive": True, "samples_taken": body["samples_taken"],
+                                    "dataset_size": body["dataset_size"],
+                                    "dataset_digest": body["dataset_digest"], "samples": body["samples"]})
+
+    def flush(self) -> None:
+        with self.lock:
+            if not self.log.closed:
+                self.log.flush()
+
+    def close(self) -> None:
+        with self.lock:
+            self.log.close()
+
+
+def field_record(field, grid_n: int, true_hyper) -> dict:
+    g = field.grid(grid_n)
+    b = field.box
+    return {"t": 0, "name": field.name,
+            "box": {"lon_min": b.lon_min, "lon_max": b.lon_max, "lat_min": b.lat_min, "lat_max": b.lat_max},
+            "lon": g.lon.tolist(), "lat": g.lat.tolist(), "truth": field.truth(grid_n).tolist(),
+            "f_max": float(field.f_max), "f_min": float(field.f_min), "argmax": [float(v) for v in field.argmax],
+            "hotspots": np.asarray(field.hotspots(4)).tolist(), "digest": field.digest(),
+            "true_hyper": true_hyper.to_dict()}

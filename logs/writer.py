@@ -1,0 +1,231 @@
+"""`McapLog`: an MCAP file that a SIGKILL cannot corrupt past the last `flush()`.
+
+Durability design (measured in docs/recording.md): the file is chunked, and every `flush()`
+closes the chunk in progress and writes it, with its message indexes, to the operating system.
+So a flushed file is always a sequence of whole records, each chunk protected by its own CRC:
+
+* a process killed after `flush()` returns loses nothing flushed (the bytes are in the OS page
+  cache, which outlives the process; ``durable='fsync'`` also survives a power cut);
+* a process killed during a write leaves at most one partial record at the end, which the
+  tolerant reader (logs/reader.py) cuts off and reports;
+* a finished file (`close()`) is indexed and has a summary, so indexed readers (the npm
+  @mcap/core ``McapIndexedReader``, mcap's SeekingReader) read it. An unchunked file would be
+  just as crash-safe but indexed readers find no messages in it, and its messages carry no CRC.
+
+Chunks are uncompressed by default: a step's chunk is a few hundred bytes, too small to compress.
+The data-section CRC (DataEnd record) is written, so a whole finished file is CRC-covered.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from logs import schemas
+
+LIBRARY = "hotspot-swarm logs/writer.py"
+_COMPRESSION = {None: CompressionType.NONE, "": CompressionType.NONE,
+                "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+
+
+def _jsonable(o: Any):
+    """json.dumps ``default``: numpy scalars and arrays become Python numbers and lists."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (set, frozenset, tuple)):
+        return list(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def _finite(o: Any):
+    """A copy of ``o`` with NaN and infinities replaced by None (JSON has no such numbers)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite(o.tolist())
+    if isinstance(o, np.generic):
+        return _finite(o.item())
+    return o
+
+
+def encode_json(obj: Any) -> bytes:
+    """Compact UTF-8 JSON; numpy values converted, non-finite numbers written as null."""
+    try:
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_jsonable)
+    except ValueError:  # NaN or infinity somewhere: rare, so only then walk the object
+        text = json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False, default=_jsonable)
+    return text.encode()
+
+
+class McapLog:
+    """Append-only MCAP log: register channels, write messages, flush once per step, close.
+
+    ``McapLog(path, profile='hotspot', compression=None, durable='flush')``; ``compression`` None,
+    'zstd' or 'lz4' (per chunk); ``durable`` 'flush' (flush() hands the bytes to the OS: survives
+    SIGKILL) or 'fsync' (flush() also fsyncs: survives a power cut, costs a disk sync per step).
+    Not thread-safe: a process writing from several threads holds one lock around its calls.
+    """
+
+    def __init__(self, path, profile: str = "hotspot", *, compression: str | None = None,
+                 durable: str = "flush"):
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be None, 'zstd' or 'lz4', got {compression!r}")
+        if durable not in ("flush", "fsync"):
+            raise ValueError(f"durable must be 'flush' or 'fsync', got {durable!r}")
+        self.path = Path(path)
+        self.durable = durable
+        self._file = open(self.path, "wb")
+        # No summary offsets: the Python writer emits them for empty groups too, which
+        # `pymcap-cli doctor` reports as errors; indexed readers do not need them.
+        self._writer = Writer(self._file, compression=_COMPRESSION[compression],
+                              enable_data_crcs=True, use_summary_offsets=False)
+        self._writer.start(profile=profile, library=LIBRARY)
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
+        self._channels: dict[tuple, int] = {}  # (topic, encoding, schema id, metadata) -> channel id
+        self._by_topic: dict[str, int] = {}
+        self._topic_schema: dict[str, str] = {}
+        self._seq: dict[int, int] = {}
+        self.closed = False
+        self.messages = 0
+        self._flush()  # the header is on disk before the first message
+
+    # ------------------------------------------------------------------ channels
+    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+        key = (name, encoding, data)
+        if key not in self._schemas:
+            self._schemas[key] = self._writer.register_schema(name=name, encoding=encoding, data=data)
+        return self._schemas[key]
+
+    def _channel_id(self, topic: str, message_encoding: str, schema_id: int,
+                    metadata: dict[str, str] | None = None) -> int:
+        key = (topic, message_encoding, schema_id, tuple(sorted((metadata or {}).items())))
+        if key not in self._channels:
+            self._channels[key] = self._writer.register_channel(
+                topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                metadata=dict(metadata or {}))
+        return self._channels[key]
+
+    def channel(self, topic: str, schema_name: str | None = None, schema: dict | None = None) -> int:
+        """Register ``topic`` (once; later calls return the cached id) and return its channel id.
+
+        Without ``schema_name``/``schema`` the schema comes from `logs.schemas.for_topic`.
+        Re-registering a topic under a different schema name raises ValueError.
+        """
+        self._check_open()
+        if schema_name is None and schema is None:
+            schema_name, schema = schemas.for_topic(topic)
+        elif schema_name is None or schema is None:
+            raise ValueError("channel() needs both schema_name and schema, or neither")
+        if topic in self._by_topic:
+            if self._topic_schema[topic] != schema_name:
+                raise ValueError(f"topic {topic!r} is registered with schema "
+                                 f"{self._topic_schema[topic]!r}, not {schema_name!r}")
+            return self._by_topic[topic]
+        data = json.dumps(schema, sort_keys=True, separators=(",", ":")).encode()
+        cid = self._channel_id(topic, schemas.JSON, self._schema_id(schema_name, schemas.JSONSCHEMA, data))
+        self._by_topic[topic] = cid
+        self._topic_schema[topic] = schema_name
+        return cid
+
+    # ------------------------------------------------------------------ writing
+    def write(self, topic: str, obj, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Write one message; ``obj`` is a JSON-able object (encoded compactly) or the exact bytes.
+
+        An unregistered topic is registered with `logs.schemas.for_topic`. Nothing is durable
+        before the next `flush()`.
+        """
+        cid = self._by_topic.get(topic)
+        if cid is None:
+            cid = self.channel(topic)
+        data = bytes(obj) if isinstance(obj, (bytes, bytearray, memoryview)) else encode_json(obj)
+        seq = self._seq[cid] = (self._seq.get(cid, 0) + 1) % 2**32  # per-channel counter, from 1
+        self._add(cid, int(log_time_ns), data, int(log_time_ns if publish_time_ns is None else publish_time_ns), seq)
+
+    def _add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        self._check_open()
+        if not 0 <= log_time < 2**64 or not 0 <= publish_time < 2**64:
+            raise ValueError(f"log and publish times must be in [0, 2^64) ns, got {log_time}, {publish_time}")
+        self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                 publish_time=publish_time, sequence=sequence)
+        self.messages += 1
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        """A Metadata record: ``name`` and a str -> str map (other values are str()-ed)."""
+        self._check_open()
+        self._writer.add_metadata(name=str(name), data={str(k): str(v) for k, v in data.items()})
+
+    def copy_from(self, src):
+        """Append every readable record of recording ``src`` (finished or not) to this log.
+
+        Channels keep their topic, encodings, schema and metadata; messages keep their times and
+        bytes and stay in ``src``'s file order. Returns ``src``'s `logs.reader.ReadReport`. For a
+        restarted robot: move the old log aside, open a new McapLog and copy the old one in.
+        """
+        from logs.reader import scan_records
+
+        self._check_open()
+        ids: dict[int, int] = {}
+        scan = scan_records(src)
+        for kind, rec, schema in scan:
+            if kind == "channel":
+                sid = 0 if schema is None else self._schema_id(schema.name, schema.encoding, schema.data)
+                ids[rec.id] = self._channel_id(rec.topic, rec.message_encoding, sid, rec.metadata)
+            elif kind == "message":
+                cid = ids[rec.channel_id]
+                self._add(cid, rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                self._seq[cid] = max(self._seq.get(cid, 0), rec.sequence)  # write() continues the count
+            elif kind == "metadata":
+                self._writer.add_metadata(name=rec.name, data=rec.metadata)
+        return scan.report
+
+    # ------------------------------------------------------------------ lifecycle
+    def _flush(self) -> None:
+        self._writer.flush()  # closes the chunk in progress, flushes the file object
+        if self.durable == "fsync":
+            os.fsync(self._file.fileno())
+
+    def flush(self) -> None:
+        """Make everything written so far durable (see the module docstring)."""
+        self._check_open()
+        self._flush()
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file; a second call does nothing."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.finish()
+            self._file.flush()
+            if self.durable == "fsync":
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise ValueError(f"McapLog {self.path} is closed")
+
+    def __enter__(self) -> "McapLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"McapLog({str(self.path)!r}, messages={self.messages}, closed={self.closed})"
+
+
+__all__ = ["McapLog", "encode_json"]

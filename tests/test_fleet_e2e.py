@@ -1,0 +1,104 @@
+"""End-to-end: real robot processes over Zenoh on loopback, a real recorder, real MCAP files.
+
+The in-process simulator (agents/sim.py) runs the same Robot code with ideal surfacings; a
+fault-free fleet of processes must reproduce it exactly (same hotspot, metrics and digests).
+"""
+
+import json
+import subprocess
+
+import pytest
+
+from agents.config import MissionConfig
+from agents.sim import simulate
+from field.spec import load_field
+from logs.reader import open_recording
+from tests.conftest import hotspot_cmd
+
+FLEET = ["--robots", "3", "--budget", "20", "--epoch-steps", "5", "--iterations", "15"]
+
+
+def run_cli(tmp_path, *args, name="m"):
+    out = tmp_path / name
+    p = subprocess.run(hotspot_cmd("run", *args, "--out", str(out), "--json"), capture_output=True, timeout=300)
+    assert p.returncode == 0, p.stderr.decode()[-3000:]
+    summary = json.loads(p.stdout)  # stdout is exactly one JSON document
+    return summary, out
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fleet")
+    return run_cli(tmp, *FLEET, "--seed", "7", name="a")
+
+
+def test_processes_exchange_at_every_surfacing_and_end_identical(fleet):
+    s, out = fleet
+    robots = s["robots"]
+    assert [r["alive"] for r in robots] == [True] * 3
+    assert len({r["pid"] for r in robots}) == 3  # one OS process per robot
+    assert len({r["dataset_digest"] for r in robots}) == 1
+    assert all(r["dataset_size"] == 3 * 20 for r in robots)
+    # every directed link delivered one exchange per surfacing (4 epochs of 5 steps)
+    assert set(s["comms"]["links"]) == {f"{i}->{j}" for i in range(3) for j in range(3) if i != j}
+    for link, v in s["comms"]["links"].items():
+        assert v["sent"] == 4 and v["delivered"] == 4 and v["dropped"] == 0, (link, v)
+    assert s["comms"]["barrier_timeouts"] == 0
+    # each robot's log shows a received data message from each peer at each surfacing
+    for rid in range(3):
+        rec = open_recording(out / f"robot-{rid}.mcap")
+        assert rec.channels[f"/robot/{rid}/rx/data"][1] == 2 * 4
+        assert rec.channels[f"/robot/{rid}/step"][1] == 20
+
+
+def test_recorder_heard_every_surfacing_message(fleet):
+    s, out = fleet
+    rec = open_recording(out / "mission.mcap")
+    data = sum(c for topic, (_, c) in rec.channels.items() if "/data/" in topic)
+    assert data == 3 * 4
+    assert s["comms"]["recorder"]["recorded"] >= 3 * 4 * 3  # data + ack + repair per robot per surfacing
+
+
+def test_processes_match_the_in_process_reference(fleet):
+    s, _ = fleet
+    cfg = MissionConfig(robots=3, budget=20, epoch_steps=5, iterations=15, seed=7, mission="ref").validated()
+    ref = simulate(cfg, load_field("synthetic"))
+    assert s["hotspot"] == ref["hotspot"]
+    assert s["detect_times"] == ref["detect_times"]
+    assert [r["dataset_digest"] for r in s["robots"]] == [r["dataset_digest"] for r in ref["robots"]]
+    for k, v in ref["metrics"].items():
+        assert s["metrics"][k] == pytest.approx(v, abs=1e-9)
+
+
+def test_same_seed_twice_same_science(fleet, tmp_path):
+    s1, _ = fleet
+    s2, _ = run_cli(tmp_path, *FLEET, "--seed", "7", name="b")
+    assert s1["mission"] != s2["mission"]  # fresh key space per run
+    assert s1["hotspot"] == s2["hotspot"] and s1["metrics"] == s2["metrics"]
+    assert [r["dataset_digest"] for r in s1["robots"]] == [r["dataset_digest"] for r in s2["robots"]]
+
+
+def test_replay_report_reproduces_the_live_metrics_from_mcap_alone(fleet, tmp_path):
+    s, out = fleet
+    p = subprocess.run(hotspot_cmd("replay", "report", str(out), "--json", "--out", str(tmp_path / "rep")),
+                       capture_output=True, timeout=300)
+    assert p.returncode == 0, p.stderr.decode()[-2000:]
+    rep = json.loads(p.stdout)
+    assert rep["metrics"] == s["metrics"]  # exactly, not approximately
+    assert rep["hotspot"] == s["hotspot"] and rep["detect_times"] == s["detect_times"]
+    assert rep["curves"] == s["curves"]
+    assert rep["comms"]["links"] == {k: v for k, v in s["comms"]["links"].items()}
+    assert (tmp_path / "rep" / "paths.png").stat().st_size > 0
+
+
+def test_replay_info_counts(fleet):
+    s, out = fleet
+    p = subprocess.run(hotspot_cmd("replay", "info", str(out / "mission.mcap"), "--json"), capture_output=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr.decode()
+    d = json.loads(p.stdout)
+    assert d["robots"] == [0, 1, 2]
+    wire = sum(c["count"] for topic, c in d["channels"].items() if not topic.startswith("/"))
+    assert wire == s["comms"]["recorder"]["recorded"]
+    # everything the robots say they sent (their reports come after the counters were read)
+    assert s["comms"]["recorder"]["recorded"] == s["comms"]["messages_sent"] + len(s["robots"])

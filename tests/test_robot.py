@@ -1,0 +1,89 @@
+"""The Robot state machine and in-process missions (agents/robot.py, agents/sim.py)."""
+
+import numpy as np
+import pytest
+
+from agents.config import MissionConfig
+from agents.robot import digest_of
+from agents.sim import make_robots, simulate, surface_all
+from field.spec import load_field
+
+
+@pytest.fixture(scope="module")
+def field():
+    return load_field("synthetic")
+
+
+def small(**kw):
+    base = dict(robots=2, budget=12, epoch_steps=4, iterations=10, grid_n=40, mission="unit")
+    base.update(kw)
+    return MissionConfig(**base).validated()
+
+
+def test_merge_is_idempotent_and_tracks_contiguous_have(field):
+    robots, sensors = make_robots(small(), field)
+    a, b = robots
+    for _ in range(3):
+        a.step(sensors[0])
+    rows = a.sample_rows()
+    assert b.merge(rows) == 3
+    assert b.merge(rows) == 0  # duplicates merge silently
+    assert b.have[a.rid] == 2
+    assert b.digest() == a.digest()  # b now holds exactly a's three samples
+    # a gap: seq 0 and 2 only -> contiguous have stays at 0
+    c = make_robots(small(), field)[0][1]
+    c.merge([rows[0], rows[2]])
+    assert c.have[a.rid] == 0
+    assert c.lacking({a.rid: -1}) == [(a.rid, 0), (a.rid, 2)]
+
+
+def test_block_merge_equals_sequential_posterior(field):
+    robots, sensors = make_robots(small(), field)
+    a, b = robots
+    for _ in range(5):
+        a.step(sensors[0])
+    rows = a.sample_rows()
+    b.merge(rows)
+    robots2, _ = make_robots(small(), field)
+    b2 = robots2[1]
+    for r in rows:
+        b2.merge([r])
+    np.testing.assert_allclose(b.gp.mean, b2.gp.mean, atol=1e-10)
+    np.testing.assert_allclose(b.gp.std, b2.gp.std, atol=1e-10)
+
+
+def test_digest_depends_on_the_set_only():
+    assert digest_of([(0, 1), (1, 0)]) == digest_of([(1, 0), (0, 1)])
+    assert digest_of([(0, 1)]) != digest_of([(0, 2)])
+
+
+def test_fleet_stays_in_its_cells_and_ends_identical(field):
+    cfg = small(robots=3, budget=20, epoch_steps=5)
+    robots, sensors = make_robots(cfg, field)
+    for t in range(1, cfg.n_steps + 1):
+        for r, s in zip(robots, sensors):
+            region = r.region
+            rec = r.step(s)
+            if rec["action"] != "return":  # 'return' = outside its new cell, heading back in
+                assert region.contains(r.pos[None, :])[0]
+        if t % cfg.epoch_steps == 0 or t == cfg.n_steps:
+            surface_all(robots, t)
+    digests = {r.digest() for r in robots}
+    assert len(digests) == 1
+    assert all(len(r.samples) == 3 * cfg.n_steps for r in robots)
+
+
+def test_same_seed_same_result_and_other_seed_differs(field):
+    a = simulate(small(robots=2, seed=3), field)
+    b = simulate(small(robots=2, seed=3), field)
+    c = simulate(small(robots=2, seed=4), field)
+    assert a["hotspot"] == b["hotspot"] and a["metrics"] == b["metrics"]
+    assert [r["dataset_digest"] for r in a["robots"]] == [r["dataset_digest"] for r in b["robots"]]
+    assert a["paths"] != c["paths"]
+
+
+def test_single_robot_curves_cover_every_step(field):
+    res = simulate(small(robots=1, budget=15), field)
+    for k, v in res["curves"].items():
+        assert len(v) == 15 and all(np.isfinite(v))
+    assert set(res["metrics"]) == {"terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct"}

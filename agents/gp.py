@@ -21,6 +21,7 @@ Pure numpy/scipy: no I/O, no clocks, deterministic.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -31,7 +32,7 @@ from scipy.optimize import minimize
 
 __all__ = [
     "Hyper", "HyperBounds", "se_kernel", "GridGP", "log_marginal_likelihood", "fit_hyper",
-    "adapt_hyper", "hyper_for_step", "HyperMode", "minimize_scaled", "JITTER",
+    "adapt_hyper", "hyper_for_step", "HyperMode", "minimize_scaled", "one_blas_thread", "JITTER",
 ]
 
 #: Relative jitter (times sigma^2). When a new pivot d^2 = k** + omega^2 - l.l of the Cholesky
@@ -41,6 +42,24 @@ __all__ = [
 #: factorisation succeeds. The stored factor is then exactly that of the jittered model.
 JITTER = 1e-10
 _LOG_2PI = math.log(2.0 * math.pi)
+#: fit_hyper's default L-BFGS-B tolerances (see fit_hyper).
+FIT_FTOL, FIT_GTOL = 1e-6, 1e-3
+
+_BLAS = []
+
+
+def one_blas_thread():
+    """Context limiting BLAS to one thread. The LML fit works on n x n matrices (n <= ~1500),
+    where threads gain little; on a busy 2-core machine OpenBLAS's spinning threads made a
+    warm-started fit at n = 350 8x slower (345 ms vs 43 ms). No-op without threadpoolctl."""
+    if not _BLAS:
+        try:
+            from threadpoolctl import ThreadpoolController  # installed with scikit-learn
+            _BLAS.append(ThreadpoolController())
+        except Exception:  # pragma: no cover
+            _BLAS.append(None)
+    ctl = _BLAS[0]
+    return contextlib.nullcontext() if ctl is None else ctl.limit(limits=1, user_api="blas")
 
 
 # ---------------------------------------------------------------------------------------- Hyper
@@ -497,13 +516,14 @@ class _LML:
         return -lml, -np.asarray(g)
 
 
-def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray) -> tuple[np.ndarray, float]:
+def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray, ftol: float = 2.220446049250313e-09,
+                    gtol: float = 1e-5) -> tuple[np.ndarray, float]:
     """L-BFGS-B on f (returning value, gradient) within the box logb, with f scaled by
     c = max(1, |grad f(th0)|). Why: when every variable has two bounds, L-BFGS-B's first step is
     the full gradient step (no 1/|g| normalisation), and the LML's gradient in log parameters is
     O(n): unscaled, one step from a too-smooth start lands in the flat white-noise corner
     (lengthscale at its floor) and stays there. Scaled, the first step is at most 1 in log space.
-    Returns (theta, unscaled value)."""
+    ftol, gtol: L-BFGS-B's options (scipy's defaults). Returns (theta, unscaled value)."""
     v0, g0 = f(th0)
     c = max(1.0, float(np.linalg.norm(g0)))
     memo = {th0.tobytes(): (v0, g0)}
@@ -512,7 +532,8 @@ def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray) -> tuple[np.ndarray, f
         v, g = memo.pop(th.tobytes(), None) or f(th)
         return v / c, g / c
 
-    res = minimize(scaled, th0, jac=True, method="L-BFGS-B", bounds=logb)
+    res = minimize(scaled, th0, jac=True, method="L-BFGS-B", bounds=logb,
+                   options={"ftol": ftol, "gtol": gtol})
     return res.x, float(res.fun) * c
 
 
@@ -539,7 +560,8 @@ def log_marginal_likelihood(X, y, hyper: Hyper, eval_gradient: bool = False):
 
 def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBounds | None = None,
               restarts: int = 0, rng: np.random.Generator | None = None,
-              diagonal: float | None = None, return_lml: bool = False):
+              diagonal: float | None = None, return_lml: bool = False,
+              ftol: float = FIT_FTOL, gtol: float = FIT_GTOL):
     """Maximise the log marginal likelihood over (log sigma, log l0, log l1[, log omega]) with
     L-BFGS-B and the analytic gradient, warm-started from ``init`` (clipped into the bounds).
 
@@ -549,6 +571,11 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
     else the data's bounding-box diagonal (or, for a single point, the larger init lengthscale).
     restarts: extra starts drawn log-uniformly inside the bounds from ``rng``
     (default np.random.default_rng(0), so the result is deterministic). Best LML wins.
+    ftol, gtol: L-BFGS-B's stopping rules on the scaled objective (``minimize_scaled``). The
+    defaults stop once a step gains < 1e-6 of |LML| (~5e-4 nats at n = 350), which moves the
+    hyperparameters by ~1e-4 relative and halves the evaluations of a warm-started OptGP step;
+    scipy's own (2.2e-9, 1e-5) give a tighter fit.
+    BLAS runs single-threaded inside (``one_blas_thread``).
     Returns the fitted Hyper (and its LML if return_lml). With no data, returns ``init``.
     """
     if not isinstance(init, Hyper):
@@ -581,10 +608,11 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
         starts += [rng.uniform(logb[:, 0], logb[:, 1]) for _ in range(int(restarts))]
     f = _LML(X, y, noise_std)
     best = None
-    for th0 in starts:
-        th, val = minimize_scaled(f, th0, logb)
-        if np.isfinite(val) and (best is None or val < best[0]):
-            best = (val, th)
+    with one_blas_thread():
+        for th0 in starts:
+            th, val = minimize_scaled(f, th0, logb, ftol=ftol, gtol=gtol)
+            if np.isfinite(val) and (best is None or val < best[0]):
+                best = (val, th)
     if best is None:
         raise np.linalg.LinAlgError("fit_hyper: the marginal likelihood was not finite at any start")
     s, l0, l1, w = f.unpack(best[1])

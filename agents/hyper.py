@@ -20,7 +20,6 @@ cannot be written is not an error (the fit is just not kept).
 """
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
@@ -31,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.gp import Hyper, HyperBounds, minimize_scaled
+from agents.gp import Hyper, HyperBounds, minimize_scaled, one_blas_thread
 
 __all__ = ["true_hyper", "fit_field_hyper", "cache_path", "FIT_VERSION", "INIT_FRACTIONS"]
 
@@ -92,16 +91,6 @@ class _KronLML:
         return -lml, -0.5 * np.array([g_s, g_lon, g_lat, g_w])
 
 
-def _one_blas_thread():
-    """The fit multiplies n x n matrices (n = 30): BLAS threads cannot help there, and on a busy
-    machine OpenBLAS's spinning threads made one 30 x 30 eigh ~100x slower. Limit them to one."""
-    try:
-        from threadpoolctl import threadpool_limits  # installed with scikit-learn
-    except ImportError:  # pragma: no cover
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def _grid_data(field, n: int):
     lon_min, lon_max, lat_min, lat_max, diag = _box(field)
     lon, lat = np.linspace(lon_min, lon_max, n), np.linspace(lat_min, lat_max, n)
@@ -127,7 +116,7 @@ def fit_field_hyper(field, n: int = 30) -> tuple[float, tuple[float, float], flo
     logb = np.log(np.array([b.signal_std, b.lengthscale, b.lengthscale, b.noise_std]))
     f = _KronLML(lon, lat, y.reshape(n, n))
     best = None
-    with _one_blas_thread():
+    with one_blas_thread():
         for frac in INIT_FRACTIONS:
             th0 = np.clip(np.log([rms, frac * diag, frac * diag, max(1e-2 * rms, math.sqrt(NOISE_VAR_FLOOR))]),
                           logb[:, 0], logb[:, 1])

@@ -1,4 +1,4 @@
-"""The `Field` base class: a scalar field f over a lon/lat box, and what the paper measures about it.
+"""The `Field` base class: a scalar field f over a lon/lat box and what the paper measures about it.
 
 A subclass implements `_values(pts)` (vectorised over an (N, 2) array); everything else is derived
 here and cached on the instance:

@@ -33,7 +33,8 @@ class Grid:
         n = int(n)
         if n < 2:
             raise ValueError(f"a regular grid needs n >= 2, got {n}")
-        return cls(np.linspace(box.lon_min, box.lon_max, n), np.linspace(box.lat_min, box.lat_max, n))
+        return cls(np.linspace(box.lon_min, box.lon_max, n),
+                   np.linspace(box.lat_min, box.lat_max, n))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -67,5 +68,6 @@ class Grid:
         return v.reshape(self.shape)
 
     def __repr__(self) -> str:
-        return (f"Grid(W={self.lon.size}, H={self.lat.size}, lon {self.lon[0]:g}..{self.lon[-1]:g}, "
+        return (f"Grid(W={self.lon.size}, H={self.lat.size}, "
+                f"lon {self.lon[0]:g}..{self.lon[-1]:g}, "
                 f"lat {self.lat[0]:g}..{self.lat[-1]:g})")

@@ -1,4 +1,4 @@
-"""Fields given as values on a regular lon/lat grid (NaN = no data), queried anywhere by a local RBF.
+"""Fields given as values on a lon/lat grid (NaN = no data), queried anywhere by a local RBF.
 
 The paper RBF-interpolates the chlorophyll grid and takes the interpolant as the true field
 (section V). A dense RBF on the paper's box at 0.1 deg (~68,000 cells) needs a 68,000^2 matrix
@@ -249,7 +249,8 @@ def load_npz(path) -> InterpolatedField:
     except FieldSpecError:
         raise
     except (OSError, ValueError, EOFError) as e:
-        _fail(path, f"cannot read as .npz ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        _fail(path, f"cannot read as .npz ({why})")
     for k, a in arrs.items():
         if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
             _fail(path, f"array {k} must be numeric, got dtype {a.dtype}")

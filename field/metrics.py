@@ -54,11 +54,12 @@ def metrics(field: Field, x_hat, mu_grid, path_values, grid: Grid | None = None)
         raise ValueError(f"mu_grid has {mu.size} values, the grid {grid.shape} has {truth.size}")
     rng = field.range
     if not rng > 0:
-        raise ValueError(f"field {field.name!r} is constant (range {rng}); the metrics are undefined")
+        raise ValueError(f"field {field.name!r} is constant (range {rng}): metrics undefined")
     f_max = field.f_max
     # x_hat is normally a grid point (argmax of mu on the grid): read its truth off the grid, so
     # a recording that holds only the grid's truth reproduces this number exactly.
-    on_grid = np.flatnonzero((grid.points[:, 0] == x_hat[0, 0]) & (grid.points[:, 1] == x_hat[0, 1]))
+    on_grid = np.flatnonzero((grid.points[:, 0] == x_hat[0, 0])
+                             & (grid.points[:, 1] == x_hat[0, 1]))
     f_hat = truth[on_grid[0]] if on_grid.size else field.values(x_hat)[0]
     return {
         "terminal_regret_pct": float(100.0 * (f_max - f_hat) / rng),

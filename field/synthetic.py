@@ -62,7 +62,12 @@ class SyntheticField(Field):
         self._min_cache = (self._min_cache[0], 0.0)
 
     def _values(self, pts: np.ndarray) -> np.ndarray:
-        d2 = ((pts[:, None, :] - BUMP_CENTRES[None, :, :]) ** 2).sum(axis=-1)  # (N, 4)
-        g = np.exp(d2 * (-0.5 / BUMP_WIDTH ** 2)) @ BUMP_HEIGHTS
+        # elementwise only (no BLAS, no reductions), so a point's value is bitwise the same
+        # whether it is evaluated alone or in a batch: live runs and replays agree exactly
+        g = np.zeros(pts.shape[0])
+        for (cx, cy), a in zip(BUMP_CENTRES, BUMP_HEIGHTS):  # 4 bumps, vectorised over points
+            dx = pts[:, 0] - cx
+            dy = pts[:, 1] - cy
+            g += a * np.exp((dx * dx + dy * dy) * (-0.5 / BUMP_WIDTH ** 2))
         lo, span = self._scale
         return (g - lo) / span

@@ -1,4 +1,4 @@
-"""Tests of field/: boxes, grids, the synthetic field, interpolated fields, loaders, specs, plots."""
+"""Tests of field/: boxes, grids, the synthetic and interpolated fields, loaders, specs, plots."""
 from __future__ import annotations
 
 import subprocess
@@ -204,6 +204,19 @@ def test_truth_grid_and_digest(synthetic):
     assert other.digest() != d
     with pytest.raises(ValueError):
         synthetic.values(np.array([[np.nan, 0.0]]))
+
+
+def test_values_are_bitwise_the_same_alone_or_in_a_batch(synthetic):
+    """Live runs evaluate the sensor one point at a time, metrics and replays in batches."""
+    lon, lat = np.linspace(-150, -140, 41), np.linspace(20, 28, 33)
+    interp = InterpolatedField(lon, lat, smooth(lon[None, :], lat[:, None]), name="g")
+    rng = np.random.default_rng(5)
+    for f in (synthetic, interp):
+        b = f.box
+        pts = rng.uniform([b.lon_min, b.lat_min], [b.lon_max, b.lat_max], size=(5000, 2))
+        batch = f.values(pts)
+        alone = np.array([f.values(p)[0] for p in pts])
+        assert np.array_equal(batch, alone)
 
 
 # ----- interpolated fields -------------------------------------------------------------------

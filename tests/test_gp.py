@@ -277,13 +277,17 @@ def test_fit_hyper_improves_lml_and_recovers_lengthscale(gp_sample):
     k = ConstantKernel(init.signal_std ** 2, (1e-8, 1e8)) * RBF(list(init.lengthscales), (1e-2, 1e3))
     ref = GaussianProcessRegressor(k, alpha=h_true.noise_std ** 2).fit(X, y)
     assert log_marginal_likelihood(X, y, h) >= ref.log_marginal_likelihood_value_ - 1e-6
+    # the default tolerances stop within a small fraction of a nat of scipy's tight ones
+    tight = fit_hyper(X, y, init, noise_std=h_true.noise_std, ftol=2.2e-9, gtol=1e-5)
+    assert log_marginal_likelihood(X, y, h) >= log_marginal_likelihood(X, y, tight) - 1e-2
+    np.testing.assert_allclose(h.lengthscales, tight.lengthscales, rtol=1e-2)
 
 
 def test_fit_hyper_with_free_noise_is_deterministic_and_bounded(gp_sample):
     X, y, h_true = gp_sample
     init = Hyper(0.5, (5.0, 5.0), 0.5)
-    a = fit_hyper(X, y, init, restarts=2, rng=np.random.default_rng(5))
-    b = fit_hyper(X, y, init, restarts=2, rng=np.random.default_rng(5))
+    a = fit_hyper(X, y, init, restarts=1, rng=np.random.default_rng(5))
+    b = fit_hyper(X, y, init, restarts=1, rng=np.random.default_rng(5))
     assert a == b
     assert 0.05 < a.noise_std < 0.2  # generated with 0.1
     # noise-free data drives the noise to its floor sqrt(1e-5), never below

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import ConfigError, MissionConfig
-from agents.robot import Robot, final_estimate
+from agents.robot import Robot
 from agents.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
 from agents.sim import is_surfacing
 from comms.exchange import Surfacer
@@ -72,6 +72,7 @@ def robot_main(a) -> int:
 
 class RobotProcess:
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, out: Path, connect, listen, zenoh_config, key):
+        self.t_created = time.perf_counter()
         self.cfg, self.rid, self.inc = cfg, rid, inc
         self.field = load_field(cfg.field)
         setup = build_setups(cfg, self.field)[rid]
@@ -86,7 +87,7 @@ class RobotProcess:
                                 on_sent=self.log.tx)
         self.surfacer = Surfacer(self.robot, self.link, self.faults, cfg.robots, cfg.barrier_timeout,
                                  on_event=self.log.event)
-        self.timing = {"startup_s": 0.0, "plan_s": 0.0, "surface_s": 0.0, "surface_wait_s": 0.0}
+        self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0}
 
     def wait_for_fleet(self) -> None:
         want = set(range(self.cfg.robots)) - {self.rid}
@@ -97,7 +98,7 @@ class RobotProcess:
                                f"(alive: {sorted(self.link.alive)}, recorder: {self.link.recorder_alive})")
 
     def run(self) -> int:
-        t0 = time.perf_counter()
+        t0 = self.t_created
         try:
             self.wait_for_fleet()
             self.timing["startup_s"] = time.perf_counter() - t0
@@ -108,8 +109,11 @@ class RobotProcess:
             epoch = 0
             while not self.robot.done:
                 ts = time.perf_counter()
-                rec = self.robot.step(self.sensor)
-                self.timing["plan_s"] += time.perf_counter() - ts
+                planned = self.robot.plan()
+                tg = time.perf_counter()
+                rec = self.robot.apply(planned, self.sensor)
+                self.timing["plan_s"] += tg - ts
+                self.timing["gp_s"] += time.perf_counter() - tg
                 self.log.step(rec, self.sensor.last_true, self.robot)
                 if self.crash_at is not None and rec["t"] >= self.crash_at and self.inc == 0:
                     self.log.event("crash", detail={"t": rec["t"]})
@@ -119,7 +123,9 @@ class RobotProcess:
                     epoch += 1
                     ts = time.perf_counter()
                     final = self.robot.done
+                    arrive_ns = time.time_ns()
                     info = self.surfacer.surface(epoch, self.robot.t, final)
+                    info["arrive_ns"], info["done_ns"] = arrive_ns, time.time_ns()
                     self.timing["surface_s"] += time.perf_counter() - ts
                     self.log.surface(self.robot, info)
                 self.log.flush()
@@ -131,9 +137,10 @@ class RobotProcess:
 
     def report(self) -> None:
         r = self.robot
-        rows = r.dataset_array()
-        init = r.s.true_hyper if self.cfg.gp == "true" else r.hyper
-        x_hat, _, _ = final_estimate(rows, r.s.grid, init, r.s.noise_std)
+        # The robot's own estimate: argmax of its posterior after the final surfacing. The
+        # mission's estimate (after the final hyperparameter fit) is the runner's, from the
+        # survivors' identical datasets, so the fleet does not repeat that fit N times.
+        x_hat = r.x_hat()
         comms = self.link.comms_counters()
         body = {
             "samples_taken": r.own_seq, "dataset_size": len(r.samples), "dataset_digest": r.digest(),

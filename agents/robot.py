@@ -138,7 +138,11 @@ class Robot:
 
     def step(self, sensor) -> dict:
         """Take one step: plan, move, measure with `sensor(pos) -> value`, learn. Returns the record."""
-        nxt, heading, stats = self.plan()
+        return self.apply(self.plan(), sensor)
+
+    def apply(self, planned, sensor) -> dict:
+        """Move to the planned position, measure, and update the GP (the second half of step)."""
+        nxt, heading, stats = planned
         self.t += 1
         self.pos = np.asarray(nxt, dtype=float)
         self.heading = float(heading)

@@ -23,6 +23,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 from scipy import ndimage, optimize
 
+from field import cache
 from field.box import Box, as_points
 from field.grid import Grid
 
@@ -51,6 +52,7 @@ class Field(ABC):
         self._fine_cache = None
         self._max_cache = None
         self._min_cache = None
+        self._stats_done = False
 
     # ----- what a subclass provides ---------------------------------------------------------
     @abstractmethod
@@ -120,31 +122,53 @@ class Field(ABC):
         i = int(np.argmax(sign * img.ravel()))
         return self._refine(g.points[i].copy(), sign)
 
+    def _stats(self) -> None:
+        """Fill the extrema and the 4 hotspots, from the on-disk cache when it has them (keyed
+        by digest, so any change to the field misses it; see field/cache.py)."""
+        if self._stats_done:
+            return
+        self._stats_done = True
+        name = f"field-{self.digest()}-{self.FINE_N}.json"
+        d = cache.read(name)
+        try:
+            mx = (np.array(d["argmax"], dtype=float), float(d["f_max"]))
+            mn = (np.array(d["argmin"], dtype=float), float(d["f_min"]))
+            hs = np.array(d["hotspots4"], dtype=float).reshape(-1, 2)
+        except (TypeError, KeyError, ValueError):
+            mx = self._max_cache or self._extremum(+1.0)
+            mn = self._min_cache or self._extremum(-1.0)
+            hs = None
+        self._max_cache = self._max_cache or mx
+        self._min_cache = self._min_cache or mn
+        if hs is None:
+            hs = self.hotspots(4)
+            cache.write(name, {"argmax": self._max_cache[0].tolist(), "f_max": self._max_cache[1],
+                               "argmin": self._min_cache[0].tolist(), "f_min": self._min_cache[1],
+                               "hotspots4": hs.tolist()})
+        hs.flags.writeable = False
+        self._hotspots[4] = hs
+
     @property
     def argmax(self) -> np.ndarray:
         """x*, the location of the global maximum (float[2], (lon, lat))."""
-        if self._max_cache is None:
-            self._max_cache = self._extremum(+1.0)
+        self._stats()
         return self._max_cache[0].copy()
 
     @property
     def f_max(self) -> float:
         """f(x*), the global maximum over the box."""
-        if self._max_cache is None:
-            self._max_cache = self._extremum(+1.0)
+        self._stats()
         return self._max_cache[1]
 
     @property
     def argmin(self) -> np.ndarray:
-        if self._min_cache is None:
-            self._min_cache = self._extremum(-1.0)
+        self._stats()
         return self._min_cache[0].copy()
 
     @property
     def f_min(self) -> float:
         """The global minimum over the box."""
-        if self._min_cache is None:
-            self._min_cache = self._extremum(-1.0)
+        self._stats()
         return self._min_cache[1]
 
     @property
@@ -168,6 +192,8 @@ class Field(ABC):
         k = int(k)
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
+        if k == 4:
+            self._stats()  # the cached set, when there is one
         if k not in self._hotspots:
             g, img = self._fine()
             cand, prom = self._prominences(img, k)

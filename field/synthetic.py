@@ -52,14 +52,16 @@ class SyntheticField(Field):
     def __init__(self, box: Box = PAPER_BOX):
         super().__init__("synthetic", box)
         self._scale = (0.0, 1.0)
-        g_max = self.f_max  # extrema of the raw sum g, found while _scale is the identity
-        g_min = self.f_min
+        # extrema of the raw sum g, found while _scale is the identity
+        x_max, g_max = self._extremum(+1.0)
+        x_min, g_min = self._extremum(-1.0)
         self._scale = (g_min, g_max - g_min)
-        # the cached extrema and fine image were of g: rescale them to f rather than recompute
+        # the fine image was of g: rescale it to f rather than recompute; nothing else of g stays
         grid, img = self._fine_cache
         self._fine_cache = (grid, (img - g_min) / (g_max - g_min))
-        self._max_cache = (self._max_cache[0], 1.0)
-        self._min_cache = (self._min_cache[0], 0.0)
+        self._max_cache = (x_max, 1.0)
+        self._min_cache = (x_min, 0.0)
+        self._truths.clear()
 
     def _values(self, pts: np.ndarray) -> np.ndarray:
         # elementwise only (no BLAS, no reductions), so a point's value is bitwise the same

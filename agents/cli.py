@@ -212,7 +212,12 @@ def _dispatch(a) -> int:
     if a.cmd == "run":
         from agents.mission import run_mission
 
-        return run_mission(config_from_args(a), a)
+        cfg = config_from_args(a)
+        if a.key_file:  # refuse a missing, exposed or short key before any process starts
+            from comms.keyfile import read_key_file
+
+            read_key_file(a.key_file)
+        return run_mission(cfg, a)
     if a.cmd == "robot":
         from agents.process import robot_main
 

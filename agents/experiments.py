@@ -68,7 +68,20 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
                 "Voronoi (positions)": dict(base, generators="positions"),
                 "Voronoi (centroids)": dict(base, generators="centroids"),
                 "Voronoi (lloyd)": dict(base, generators="lloyd")}, 15, True
-    raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, partitions")
+    if name == "faults":
+        base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130, "partition": "voronoi"}
+        if a.epoch_steps:
+            base["epoch_steps"] = a.epoch_steps
+        n_epochs = -(-base["budget"] // base.get("epoch_steps", MissionConfig.epoch_steps))
+        mid = (n_epochs // 4, n_epochs // 4 + n_epochs // 2 - 1)  # the middle half of the surfacings
+        conds = {f"dropout {p:g}": {"dropout": p} for p in (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)}
+        conds["burst"] = {"burst": {"p_gb": 0.2, "p_bg": 0.4, "loss_good": 0.0, "loss_bad": 0.9}}
+        conds["partition 2+2"] = {"partitions": [{"groups": [[0, 1], [2, 3]], "epochs": list(mid)}]}
+        conds["blackout"] = {"blackout": {"1": list(range(mid[0], mid[1] + 1))}}
+        conds["crash at half time"] = {"crash": {"1": base["budget"] // 2}}
+        return {k: dict(base, faults=v) for k, v in conds.items()}, 10, True
+    raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, partitions, "
+                      f"faults")
 
 
 def run_trial(job: tuple) -> dict:
@@ -78,6 +91,10 @@ def run_trial(job: tuple) -> dict:
     from field.spec import load_field
 
     cfg = MissionConfig(**dict(overrides, seed=seed, mission=fresh_mission_name())).validated()
+    if cfg.faults:
+        from comms.faults import faults_from_dict
+
+        cfg.faults = faults_from_dict(cfg.faults).to_dict()
     fld = load_field(cfg.field)
     t0 = time.perf_counter()
     if in_process:
@@ -93,6 +110,7 @@ def run_trial(job: tuple) -> dict:
         d.mkdir(parents=True, exist_ok=True)
         (d / "config.json").write_text(cfg.to_json())
         res = FleetRun(cfg, _A(), d, fld).run()
+        (d / "summary.json").write_text(json.dumps(res, indent=2) + "\n")
     wall = time.perf_counter() - t0
     return {"method": method, "seed": seed, "metrics": res["metrics"], "curves": res.get("curves"),
             "detect_times": res["detect_times"], "n_steps": cfg.n_steps, "wall_s": wall,
@@ -175,6 +193,47 @@ def plot_curves(trials: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def format_faults(agg: dict) -> str:
+    """One row per fault condition: detect times and terminal regret, mean ± std (censored)."""
+    cols = [f"detect_time_{k}" for k in range(1, 5)] + ["terminal_regret_pct"]
+    lines = [f"{'condition':<20s}" + "".join(f"{c:>24s}" for c in cols)]
+    for cond, res in agg.items():
+        cells = []
+        for c in cols:
+            st = res[c]
+            cens = f" ({st['n_censored']}c)" if st.get("n_censored") else ""
+            cells.append(f"{st['mean']:.2f} ± {st['std']:.2f}{cens}".rjust(24))
+        lines.append(f"{cond:<20s}" + "".join(cells))
+    return "\n".join(lines)
+
+
+def plot_faults(agg: dict, path: Path, trials: int) -> None:
+    """Time to detect k hotspots and terminal regret per fault condition (mean ± std)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conds = list(agg)
+    x = np.arange(len(conds))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(15, 4.5))
+    for k in range(1, 5):
+        m = [agg[c][f"detect_time_{k}"]["mean"] for c in conds]
+        sd = [agg[c][f"detect_time_{k}"]["std"] for c in conds]
+        ax1.errorbar(x + 0.08 * (k - 2.5), m, yerr=sd, fmt="o-", capsize=3, label=f"{k} hotspot(s)")
+    ax1.set_ylabel("time to detect (censored at the budget)")
+    ax2.bar(x, [agg[c]["terminal_regret_pct"]["mean"] for c in conds],
+            yerr=[agg[c]["terminal_regret_pct"]["std"] for c in conds], capsize=3)
+    ax2.set_ylabel("terminal regret (%)")
+    for ax in (ax1, ax2):
+        ax.set_xticks(x, conds, rotation=30, ha="right")
+    ax1.legend()
+    fig.suptitle(f"4-robot Voronoi fleet under communication faults, {trials} trials each")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def experiment_main(a) -> int:
     name = a.name
     methods, default_trials, needs_processes = _methods(name, a)
@@ -210,19 +269,24 @@ def experiment_main(a) -> int:
            "wall_s": time.perf_counter() - t0}
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
-    if any(r["curves"] for r in results):
+    if name == "faults":
+        plot_faults(agg, out / "faults.png", trials)
+    elif any(r["curves"] for r in results):
         plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     else:
-        print(format_table(name, agg, PAPER.get(name, {}), rows=_rows(name, agg)))
+        if name == "faults":
+            print(format_faults(agg))
+        else:
+            print(format_table(name, agg, PAPER.get(name, {}), rows=_rows(name, agg)))
         print(f"wrote {out}/results.json" + (f" and {out}/curves.png" if any(r["curves"] for r in results) else ""))
     return 0
 
 
 def _rows(name, agg):
     first = next(iter(agg.values()))
-    if name in ("table4", "table5"):
+    if name in ("table4", "table5", "faults"):
         return [k for k in first if k.startswith("detect_time")] + ["terminal_regret_pct"]
     if name == "partitions":
         return [k for k in first if k.startswith("detect_time")] + list(METRIC_KEYS)

@@ -8,6 +8,14 @@ The runner opens its own peer session listening on the mission endpoint (a free 
 default); robots and the recorder connect to it and mesh among themselves. It serves the
 configuration as a queryable (for robots started by hand on other machines with
 `hotspot robot --mission NAME --connect ENDPOINT`) and collects the robots' reports.
+
+Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/process.py);
+for a robot with `restart = T2` (T2 inside the budget) the runner watches the mission time `t` of
+the data envelopes on `hotspot/<m>/data/*` and, once the crashed process has exited and the fleet
+has reached T2 (its last surfacing at or before T2: the fleet only speaks at surfacings, and at the
+first surfacing after T2 it waits for the newcomer), starts `hotspot robot --id ID --inc 1
+--recover` for it. The summary says, per robot, whether it crashed or restarted, how many of its
+samples its own logs hold, and how many of them are in the survivors' (identical) final dataset.
 """
 
 from __future__ import annotations
@@ -116,6 +124,14 @@ def print_summary(s: dict, out: Path) -> None:
         print("  link      sent  delivered  dropped  late  repaired")
         for k, v in links.items():
             print(f"  {k:8s} {v['sent']:5d} {v['delivered']:10d} {v['dropped']:8d} {v['late']:5d} {v['repaired']:9d}")
+    for r in s["robots"]:
+        if "crashed_at" in r:
+            back = f", restarted at t = {r['restarted_at']}" if "restarted_at" in r else ", not restarted"
+            print(f"  robot {r['id']}: crashed at t = {r['crashed_at']}{back}; {r.get('samples_logged')} samples "
+                  f"in its logs, {r['samples_in_dataset']} in the survivors' dataset")
+    if "dataset" in s:
+        d = s["dataset"]
+        print(f"  survivors' datasets {'agree' if d['agree'] else 'DIFFER'}: {d['size']} samples")
     c = s["comms"]
     print(f"  comms: {c['messages_sent']} messages / {c['bytes_sent']} bytes sent, rejected {c['rejected']}, "
           f"barrier timeouts {c['barrier_timeouts']}")
@@ -130,6 +146,24 @@ class FleetRun:
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
         self.procs: dict[int, subprocess.Popen] = {}
+        from agents.process import read_key
+
+        self.key = read_key(getattr(args, "key_file", None))
+        self.old_pids: dict[int, list[int]] = {}
+        from comms.faults import faults_from_dict
+
+        fc = faults_from_dict(cfg.faults)
+        self.crash = dict(fc.crash)
+        # restarts that can happen: the robot crashes first and comes back inside the budget
+        self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
+        from agents.sim import is_surfacing
+
+        # the fleet's last surfacing at or before T2 (0: none): from there, its next one is the rejoin
+        self.restart_when = {r: max([s for s in range(1, t2 + 1) if is_surfacing(s, cfg)], default=0)
+                             for r, t2 in self.pending_restart.items()}
+        self.restarted: dict[int, int] = {}
+        self.fleet_t = 0  # highest mission time seen on a data envelope
+        self._spawn_args = None
 
     def _cmd(self, *extra) -> list[str]:
         return [sys.executable, "-m", "agents.cli", *extra]
@@ -150,11 +184,16 @@ class FleetRun:
                                                    lambda q: q.reply(q.key_expr, cfg_bytes)))
             decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report))
             decls.append(session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack))
+            if self.pending_restart:
+                decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data))
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
             log(f"mission {cfg.mission}: listening on {endpoint}; output {self.out}")
             if cfg.record:
                 recorder = self._start_recorder(session, endpoint, zcfg)
             external = set(getattr(self.args, "external", []) or [])
+            for rid in external:
+                self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
+            self._spawn_args = (endpoint, zcfg)
             for rid in range(cfg.robots):
                 if rid in external:
                     log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
@@ -176,9 +215,11 @@ class FleetRun:
         return self._build_summary(rec_info)
 
     # ---------------------------------------------------------------- processes
-    def _spawn_robot(self, rid: int, endpoint: str, zcfg) -> subprocess.Popen:
+    def _spawn_robot(self, rid: int, endpoint: str, zcfg, inc: int = 0) -> subprocess.Popen:
         cmd = self._cmd("robot", "--id", str(rid), "--mission", self.cfg.mission, "--connect", endpoint,
                         "--config", str(self.out / "config.json"), "--out", str(self.out))
+        if inc:
+            cmd += ["--inc", str(inc), "--recover"]
         if zcfg:
             cmd += ["--zenoh-config", zcfg]
         if getattr(self.args, "key_file", None):
@@ -229,17 +270,48 @@ class FleetRun:
                 p.wait()
 
     # ---------------------------------------------------------------- reports
-    def _on_report(self, sample) -> None:
-        from comms.messages import Rejected, decode
+    def _decode(self, sample):
+        """Check an envelope as a robot would (schema, bounds, mission, signature with a key)."""
+        from comms.messages import decode
 
-        env = decode(sample.payload.to_bytes(), mission=self.cfg.mission, key_expr=str(sample.key_expr),
-                     robots=self.cfg.robots, bounds=self.field.box, t_max=self.cfg.n_steps)
+        return decode(sample.payload.to_bytes(), mission=self.cfg.mission, key_expr=str(sample.key_expr),
+                      robots=self.cfg.robots, bounds=self.field.box, t_max=self.cfg.n_steps, key=self.key)
+
+    def _on_report(self, sample) -> None:
+        from comms.messages import Rejected
+
+        env = self._decode(sample)
         if isinstance(env, Rejected):
             log(f"rejected a report on {sample.key_expr}: {env.reason}")
             return
         with self.cond:
             self.reports[env.sender] = env.body
             self.cond.notify_all()
+
+    def _on_data(self, sample) -> None:
+        """Follow the fleet's mission time (for restarts), from checked envelopes only."""
+        from comms.messages import Rejected
+
+        env = self._decode(sample)
+        if isinstance(env, Rejected):
+            return
+        with self.cond:
+            if env.t > self.fleet_t:
+                self.fleet_t = env.t
+                self.cond.notify_all()
+
+    def _maybe_restart(self) -> None:
+        """Called under self.cond: start the new incarnation of every robot whose time has come."""
+        for rid, t2 in sorted(self.pending_restart.items()):
+            p = self.procs.get(rid)
+            if self.fleet_t < self.restart_when[rid] or p is None or p.poll() is None:
+                continue  # not yet, or the crashed process has not exited yet
+            del self.pending_restart[rid]
+            log(f"  restarting robot {rid} (crashed at t = {self.crash.get(rid)}, exit {p.returncode}) "
+                f"at fleet time {self.fleet_t}; it resumes at t = {t2}")
+            self.old_pids.setdefault(rid, []).append(p.pid)
+            self.procs[rid] = self._spawn_robot(rid, *self._spawn_args, inc=1)
+            self.restarted[rid] = t2
 
     def _on_ack(self, query) -> None:
         from comms import keys
@@ -254,6 +326,8 @@ class FleetRun:
         for rid in range(self.cfg.robots):
             if rid in self.reports:
                 continue
+            if rid in self.pending_restart:
+                return False  # crashed, and coming back
             p = self.procs.get(rid)
             if p is None or p.poll() is None:
                 return False
@@ -263,6 +337,7 @@ class FleetRun:
         deadline = time.monotonic() + REPORT_TIMEOUT_S
         with self.cond:
             while not self._all_done():
+                self._maybe_restart()
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"mission did not finish within {REPORT_TIMEOUT_S:.0f} s")
                 self.cond.wait(0.2)  # also re-checks child processes that exited without reporting
@@ -281,25 +356,50 @@ class FleetRun:
         res = mission_outcome(self.field, rows, tv, init, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
         res["curves"] = pooled_curve(self.field, rows, tv, setup0.true_hyper, cfg.n_steps, cfg.grid_n)
         robots = []
+        by_origin = {rid: int(np.sum(rows[:, 0] == rid)) for rid in range(cfg.robots)}
+        dead_incs = {}  # rid -> log states of incarnations that never reported
         for rid in range(cfg.robots):
             rep = self.reports.get(rid)
             p = self.procs.get(rid)
             if rep:
-                robots.append({"id": rid, "pid": rep["pid"], "alive": True, "samples_taken": rep["samples_taken"],
-                               "dataset_size": rep["dataset_size"], "dataset_digest": rep["dataset_digest"],
-                               "hotspot": rep["hotspot"], "timing": rep.get("timing")})
+                entry = {"id": rid, "pid": rep["pid"], "alive": True, "samples_taken": rep["samples_taken"],
+                         "dataset_size": rep["dataset_size"], "dataset_digest": rep["dataset_digest"],
+                         "hotspot": rep["hotspot"], "timing": rep.get("timing"), "inc": rep.get("inc", 0)}
             else:
-                robots.append({"id": rid, "pid": p.pid if p else None, "alive": False, "samples_taken": None,
-                               "dataset_size": None, "dataset_digest": None, "hotspot": None})
+                entry = {"id": rid, "pid": p.pid if p else None, "alive": False, "samples_taken": None,
+                         "dataset_size": None, "dataset_digest": None, "hotspot": None}
+            entry["samples_in_dataset"] = by_origin[rid]
+            if rid in self.crash:
+                entry["crashed_at"] = self.crash[rid]
+                states = self._log_states(rid)
+                entry["samples_logged"] = len(set().union(*(st["seqs"] for st in states))) if states else None
+                dead_incs[rid] = [st for st in states if not (rep and st["inc"] == rep.get("inc", 0))]
+            if rid in self.restarted:
+                entry["restarted_at"] = self.restarted[rid]
+                entry["previous_pids"] = self.old_pids.get(rid, [])
+            robots.append(entry)
         comms = _empty_comms()
         for rep in self.reports.values():
             c = rep["comms"]
             for k in ("messages_sent", "messages_received", "bytes_sent", "bytes_received", "barrier_timeouts"):
                 comms[k] += c.get(k, 0)
+            for k in ("event_messages", "event_bytes"):
+                comms[k] = comms.get(k, 0) + c.get(k, 0)
             for reason, n in c.get("rejected", {}).items():
                 comms["rejected"][reason] = comms["rejected"].get(reason, 0) + n
             for link, v in c.get("links", {}).items():
-                comms["links"][link] = v
+                comms["links"][link] = dict(v)
+        # Incarnations that died count up to their last surfacing, from their own logs.
+        for rid, states in dead_incs.items():
+            for st in states:
+                c = st["exchange"]
+                for k in ("messages_sent", "messages_received", "bytes_sent", "bytes_received"):
+                    comms[k] += (c.get("comms") or {}).get(k, 0)
+                comms["barrier_timeouts"] += c.get("barrier_timeouts", 0)
+                for link, v in (c.get("links") or {}).items():
+                    cur = comms["links"].setdefault(link, dict.fromkeys(v, 0))
+                    for f, n in v.items():
+                        cur[f] = cur.get(f, 0) + n
         comms["links"] = dict(sorted(comms["links"].items()))
         comms["recorder"] = rec_info
         paths = []
@@ -308,5 +408,32 @@ class FleetRun:
             sel = sel[np.argsort(sel[:, 1])]
             paths.append([list(setups[rid].start)] + sel[:, 3:5].tolist())
         res["paths"] = paths
-        return _summary(cfg, res, robots, comms)
+        summary = _summary(cfg, res, robots, comms)
+        digests = {r["dataset_digest"] for r in robots if r["alive"]}
+        summary["dataset"] = {"size": int(len(rows)), "agree": len(digests) == 1,
+                              "by_origin": {str(k): v for k, v in by_origin.items()}}
+        return summary
+
+    def _log_states(self, rid: int) -> list[dict]:
+        """Per log file of robot `rid` (every incarnation): its incarnation, the seqs of its own
+        /sample records, and the `exchange` of its last /robot/<id>/surface record."""
+        from logs.reader import RecordingError, read_messages
+
+        out = []
+        files = sorted(self.out.glob(f"robot-{rid}.inc*.mcap")) + [self.out / f"robot-{rid}.mcap"]
+        for n, f in enumerate(files):
+            if not f.exists():
+                continue
+            st = {"file": f.name, "inc": n, "seqs": set(), "exchange": {}}
+            try:
+                for m in read_messages(f, [f"/robot/{rid}/sample", f"/robot/{rid}/surface"]):
+                    obj = json.loads(m.data)
+                    if m.topic.endswith("/sample"):
+                        st["seqs"].add(int(obj["seq"]))
+                    else:
+                        st["exchange"] = obj.get("exchange") or {}
+            except (RecordingError, ValueError) as e:
+                log(f"  cannot read {f}: {e}")
+            out.append(st)
+        return out
 

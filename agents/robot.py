@@ -35,6 +35,8 @@ from agents.ucb import UCBMap, beta_t
 
 #: AdaptGP's initial signal std (Algorithm 1 input sigma_0 = 1).
 ADAPT_SIGMA0 = 1.0
+#: OptGP refits the grid posterior only when the per-step optimum moves by more than this.
+OPT_REFIT_RTOL = 1e-2
 
 # A sample row: origin, seq, t, lon, lat, value.
 SAMPLE_COLS = 6
@@ -88,7 +90,9 @@ class Robot:
         self.heading = initial_heading(setup.start, setup.box)
         self.region = Region.whole(setup.box)
         self.hyper = self._initial_hyper()
-        self.gp = GridGP(self.hyper, setup.grid.points)
+        self.refits = 0  # OptGP: steps whose new optimum forced a refit of the grid posterior
+        # the whole mission's samples fit without a regrow (n x G cross-terms, 8 bytes each)
+        self.gp = GridGP(self.hyper, setup.grid.points, capacity=setup.n_robots * setup.n_steps + 1)
         self.samples: dict[tuple[int, int], tuple[int, float, float, float]] = {}
         self.have: dict[int, int] = {r: -1 for r in range(setup.n_robots)}
         self.own_seq = 0
@@ -113,8 +117,15 @@ class Robot:
             self.hyper = adapt_hyper(self.t, self.s.box.diagonal, self.s.noise_std, sigma0=ADAPT_SIGMA0)
             self.gp.set_hyper(self.hyper)
         elif self.s.gp_mode == "opt" and self.gp.n >= 2:
-            self.hyper = fit_hyper(self.gp.X, self.gp.y, init=self.hyper, noise_std=self.s.noise_std)
-            self.gp.set_hyper(self.hyper)
+            new = fit_hyper(self.gp.X, self.gp.y, init=self.hyper, noise_std=self.s.noise_std)
+            # A refit of the grid posterior costs O(n^2 G); skip it while the optimum moves by
+            # less than OPT_REFIT_RTOL (the posterior stays exact for the kept hyperparameters).
+            old = np.array([self.hyper.signal_std, *self.hyper.lengthscales])
+            cur = np.array([new.signal_std, *new.lengthscales])
+            if np.max(np.abs(cur - old) / old) > OPT_REFIT_RTOL:
+                self.hyper = new
+                self.gp.set_hyper(new)
+                self.refits += 1
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -161,7 +172,7 @@ class Robot:
             "measurement": value,
             "seq": key[1],
             "action": stats.get("mode", "mcts"),
-            "planner": {k: v for k, v in stats.items() if isinstance(v, (int, float, str))},
+            "planner": {k: v for k, v in stats.items() if isinstance(v, (int, float, str))} | {"refits": self.refits},
             "hyper": self.hyper.to_dict(),
             "x_hat": self.x_hat().tolist(),
         }

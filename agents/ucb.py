@@ -110,11 +110,15 @@ class UCBMap:
         P = np.asarray(pts, dtype=np.float64)
         if P.shape[-1:] != (2,):
             raise ValueError(f"UCBMap: points must have shape (..., 2), got {P.shape}")
-        if not np.all(np.isfinite(P)):
+        if not np.isfinite(P).all():
             raise ValueError("UCBMap: points must be finite")
         j, tx = self._cell(P[..., 0], self.lon, self._uniform[0])
         i, ty = self._cell(P[..., 1], self.lat, self._uniform[1])
-        u = self._u
-        top = u[i, j] + tx * (u[i, j + 1] - u[i, j])
-        bot = u[i + 1, j] + tx * (u[i + 1, j + 1] - u[i + 1, j])
+        # flat indices of the cell's four corners: fewer gathers than 2-D fancy indexing
+        W = self.lon.size
+        u = self._u.reshape(-1)
+        k = i * W + j
+        u00, u01, u10, u11 = u[k], u[k + 1], u[k + W], u[k + W + 1]
+        top = u00 + tx * (u01 - u00)
+        bot = u10 + tx * (u11 - u10)
         return top + ty * (bot - top)

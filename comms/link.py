@@ -5,12 +5,23 @@ decoded and checked (schema, bounds, mission, replay) in Zenoh's callback thread
 robot's own thread takes them out at the barrier rounds of a surfacing (comms/exchange.py). The
 link never decides what a message *means*: faults and merging happen in the exchange.
 
-Membership comes from liveliness tokens `hotspot/<m>/alive/<id>`, restricted to the mission's
-configured ids (a token for any other id is ignored).
+Membership (`alive`, the peers a barrier waits for) comes from liveliness tokens
+`hotspot/<m>/alive/<id>`, restricted to the mission's configured ids (a token for any other id is
+ignored). Anyone on the network can declare a token, so with a mission key a token alone is not
+enough: a peer is a member only while its token is present AND a verified (signed, fresh) `hello`
+from it has been received for its current incarnation, newer than anything it sent before its
+token last went away. The link publishes a signed `hello` {robot, listen} whenever a new peer
+token appears; a newcomer's subscribers exist before its token, so every newcomer hears one from
+every member, and the members hear the newcomer's own hello, sent when it sees their tokens.
+A replayed hello fails the replay guard, or is no newer than the peer's last departure, so a
+forged token plus a captured hello cannot bring back a robot that has gone. Without a key, a
+token is membership (a well-formed forgery cannot be told from a real peer; docs/security.md).
 """
 
 from __future__ import annotations
 
+import queue
+import sys
 import threading
 import time
 from collections import Counter, defaultdict
@@ -19,9 +30,11 @@ import zenoh
 
 from comms import keys
 from comms.messages import Envelope, Rejected, ReplayGuard, decode, encode
-from comms.session import open_session, put_reliable
+from comms.session import DEFAULT_LISTEN, open_session, put_reliable
 
 RECEIVED_KINDS = ("data", "ack", "repair")
+#: (incarnation, counter) below every real one
+_NEVER = (-1, -1)
 
 
 class MissionLink:
@@ -32,19 +45,36 @@ class MissionLink:
         self.box, self.t_max, self.key = box, t_max, key
         self.on_envelope, self.on_reject, self.on_sent = on_envelope, on_reject, on_sent
         self.ctr = 0
+        self.t = 0  # mission time of our last publication (a hello carries it)
         self.cond = threading.Condition()
         self.inbox: list[Envelope] = []
-        self.alive: set[int] = set()
+        self.alive: set[int] = set()  # members: what barriers wait for (see module docstring)
         self.recorder_alive = False
         self.rejected: Counter = Counter()
         self.guard = ReplayGuard()
         self.bytes_sent = self.bytes_received = 0
         self.messages_sent = self.messages_received = 0
-        self.session = open_session(listen or ["tcp/127.0.0.1:0"], connect, zenoh_config)
+        # membership state, all under self.cond
+        self._tokens: set[int] = set()                 # peers whose liveliness token is present
+        self._hello: dict[int, tuple[int, int]] = {}   # newest verified hello (inc, ctr) per peer
+        self._member_inc: dict[int, int] = {}          # incarnation a member was admitted in
+        self._floor: dict[int, tuple[int, int]] = {}   # (inc, ctr) a peer's next hello must exceed
+        self._top: dict[tuple[int, int], int] = {}     # (peer, inc) -> highest verified ctr
+        self._send_lock = threading.Lock()
+        self._hellos: queue.SimpleQueue = queue.SimpleQueue()
+        self._closed = False
+        self.listen = [e for e in (listen or []) if e] or ([] if zenoh_config else [DEFAULT_LISTEN])
+        self.session = open_session(self.listen, connect, zenoh_config)
         self._decl = []
+        self._hello_thread = None
         try:
-            for kind in RECEIVED_KINDS:
+            kinds = RECEIVED_KINDS + (("hello",) if key is not None else ())
+            for kind in kinds:
                 self._decl.append(self.session.declare_subscriber(keys.kind_wildcard(mission, kind), self._on_sample))
+            if key is not None:
+                # Hellos are published from their own thread, never from Zenoh's callback thread.
+                self._hello_thread = threading.Thread(target=self._hello_loop, name=f"hello-{rid}", daemon=True)
+                self._hello_thread.start()
             self._decl.append(self.session.liveliness().declare_subscriber(
                 keys.kind_wildcard(mission, "alive"), self._on_token, history=True))
             self._decl.append(self.session.liveliness().declare_subscriber(
@@ -52,22 +82,52 @@ class MissionLink:
             # Declared last: a peer that sees our token can already reach our subscribers.
             self.token = self.session.liveliness().declare_token(keys.key(mission, "alive", rid))
         except BaseException:
+            self._stop_hellos()
             self.session.close()
             raise
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
+        self._stop_hellos()
         try:
             self.token.undeclare()
         except Exception:
             pass
         self.session.close()
 
+    def _stop_hellos(self) -> None:
+        with self.cond:
+            self._closed = True
+        if self._hello_thread is not None:
+            self._hellos.put(None)
+            self._hello_thread.join(timeout=5)
+            self._hello_thread = None
+
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+    # ------------------------------------------------------------------ membership
+    def _member(self, j: int) -> bool:
+        """Called under the lock: is peer j one the barriers wait for?"""
+        if j not in self._tokens:
+            return False
+        if self.key is None:
+            return True
+        h = self._hello.get(j)
+        return (h is not None and h > self._floor.get(j, _NEVER)
+                and h[0] == self.guard.incarnation(j))
+
+    def _refresh(self, j: int) -> None:
+        """Called under the lock after anything that may change j's membership."""
+        if self._member(j):
+            self.alive.add(j)
+            self._member_inc[j] = self._hello[j][0] if self.key is not None else 0
+        else:
+            self.alive.discard(j)
+        self.cond.notify_all()
 
     # ------------------------------------------------------------------ callbacks (Zenoh's thread)
     def _on_token(self, sample: zenoh.Sample) -> None:
@@ -77,12 +137,37 @@ class MissionLink:
         rid = parsed[2]
         if not 0 <= rid < self.n_robots or rid == self.rid:
             return  # ids outside the mission never count for the barrier
+        appeared = False
         with self.cond:
             if sample.kind == zenoh.SampleKind.PUT:
-                self.alive.add(rid)
+                appeared = rid not in self._tokens
+                self._tokens.add(rid)
             else:
-                self.alive.discard(rid)
-            self.cond.notify_all()
+                self._tokens.discard(rid)
+                inc = self._member_inc.pop(rid, None)
+                if inc is not None and self.key is not None:
+                    # Whatever it said before going counts for nothing when it comes back.
+                    floor = (inc, self._top.get((rid, inc), -1))
+                    self._floor[rid] = max(self._floor.get(rid, _NEVER), floor)
+            self._refresh(rid)
+        if appeared and self.key is not None:
+            self._hellos.put(rid)  # tell the newcomer (and everyone) who we are, signed
+
+    def _hello_loop(self) -> None:
+        while True:
+            item = self._hellos.get()
+            if item is None:
+                return
+            with self.cond:
+                if self._closed:
+                    return
+            try:
+                self.publish("hello", {"robot": self.rid, "listen": [e[:256] for e in self.listen[:16]]}, self.t)
+            except Exception as e:
+                with self.cond:
+                    if not self._closed:  # else the session closed under us: nothing left to announce
+                        sys.stderr.write(f"robot {self.rid}: cannot publish its hello: {e}\n")
+                return
 
     def _on_recorder(self, sample: zenoh.Sample) -> None:
         with self.cond:
@@ -96,17 +181,25 @@ class MissionLink:
                      bounds=self.box, t_max=self.t_max, key=self.key)
         if not isinstance(env, Rejected) and env.sender == self.rid:
             return  # our own publication looped back: not a receipt
-        if not isinstance(env, Rejected):
-            why = self.guard.check(env)
-            if why:
-                env = Rejected(why, f"sender {env.sender} inc {env.inc} ctr {env.ctr}")
         with self.cond:
+            # Zenoh may run callbacks of different subscribers concurrently: the guard's state
+            # and the membership tables change under the lock only.
+            if not isinstance(env, Rejected):
+                why = self.guard.check(env)
+                if why:
+                    env = Rejected(why, f"sender {env.sender} inc {env.inc} ctr {env.ctr}")
             self.messages_received += 1
             self.bytes_received += len(raw)
             if isinstance(env, Rejected):
                 self.rejected[env.reason] += 1
             else:
-                self.inbox.append(env)
+                j = env.sender
+                self._top[(j, env.inc)] = max(self._top.get((j, env.inc), -1), env.ctr)
+                if env.type == "hello":
+                    self._hello[j] = max(self._hello.get(j, _NEVER), (env.inc, env.ctr))
+                else:
+                    self.inbox.append(env)
+                self._refresh(j)  # a newer incarnation voids an older hello
             self.cond.notify_all()
         if isinstance(env, Rejected):
             if self.on_reject:
@@ -117,12 +210,14 @@ class MissionLink:
     # ------------------------------------------------------------------ sending
     def publish(self, kind: str, body: dict, t: int) -> tuple[str, bytes]:
         key_expr = keys.key(self.mission, kind, self.rid)
-        self.ctr += 1
-        raw = encode(kind, body, mission=self.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t,
-                     key=self.key, key_expr=key_expr)
-        put_reliable(self.session, key_expr, raw)
-        self.messages_sent += 1
-        self.bytes_sent += len(raw)
+        with self._send_lock:  # the hello thread publishes too: one counter, one order
+            self.ctr += 1
+            self.t = max(self.t, t)
+            raw = encode(kind, body, mission=self.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t,
+                         key=self.key, key_expr=key_expr)
+            put_reliable(self.session, key_expr, raw)
+            self.messages_sent += 1
+            self.bytes_sent += len(raw)
         if self.on_sent:
             self.on_sent(key_expr, raw)
         return key_expr, raw

@@ -45,7 +45,7 @@ TYPES = ("data", "ack", "repair", "report", "event", "hello")
 VERSIONS = {t: VERSION for t in TYPES}
 #: types the mission runner (sender -1) may send; every other type comes from a robot
 RUNNER_TYPES = frozenset({"event"})
-EVENT_KINDS = ("drop", "late", "partition", "blackout", "range", "repair", "barrier_timeout",
+EVENT_KINDS = ("drop", "late", "late_delivered", "partition", "blackout", "range", "repair", "barrier_timeout",
                "reject", "crash", "restart")
 
 MAX_BYTES = 4 * 1024 * 1024

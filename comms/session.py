@@ -3,9 +3,18 @@
 Every process (run, robots, recorder) opens one peer session that *listens* (robots on
 `tcp/127.0.0.1:0`, the mission on a fixed or free loopback port) and connects to the mission's
 endpoint; Zenoh's gossip then tells the peers each other's locators and they mesh directly
-(peers that do not listen cannot be reached through another peer). `--zenoh-config FILE`
-replaces all of this with the user's own configuration, passed through unchanged, for routers,
-TLS or authentication across machines.
+(peers that do not listen cannot be reached through another peer).
+
+`--zenoh-config FILE` (for routers, TLS or authentication across machines) is the base of every
+process's configuration, passed through as written, with only the process's own endpoints laid
+on top (docs/security.md):
+- `connect` endpoints (a robot's `--connect`, the mission endpoint) are *added* to the file's;
+- an explicit `listen` endpoint (the runner's `--listen`, a robot's `--listen`) *replaces* the
+  file's listen endpoints;
+- the loopback default :data:`DEFAULT_LISTEN` *yields* to the file's listen endpoints, and
+  applies only when the file has none (Zenoh's own default would listen on every interface).
+So one shared file with `listen: ["tls/127.0.0.1:0"]` serves the whole fleet, and the runner,
+given `--listen tls/127.0.0.1:PORT`, listens where the robots are told to connect.
 
 Channels and their quality of service (why):
 - data, ack, repair, report: RELIABLE and CongestionControl.BLOCK. Surfacing data must never be
@@ -17,10 +26,14 @@ Channels and their quality of service (why):
 from __future__ import annotations
 
 import json
+import re
 import socket
 from contextlib import closing
 
 import zenoh
+
+#: what a process listens on when nothing else is said: loopback only, any free port
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
 _logging_ready = False
 
@@ -29,7 +42,7 @@ def _init_logging():
     global _logging_ready
     if not _logging_ready:
         try:
-            zenoh.init_log_from_env_or("error")
+            zenoh.init_log_from_env_or("off")  # RUST_LOG=zenoh=info to see Zenoh's own logs
         except Exception:  # already initialised in this process
             pass
         _logging_ready = True
@@ -44,23 +57,76 @@ def free_tcp_port() -> int:
 
 def make_config(listen: list[str] | None = None, connect: list[str] | None = None,
                 config_file: str | None = None) -> zenoh.Config:
-    """A peer configuration with explicit endpoints, or the user's file unchanged."""
+    """A peer configuration with explicit endpoints, or the user's file with our endpoints on top.
+
+    Raises ValueError (one line) for a file Zenoh cannot read or parse, or a bad endpoint.
+    """
     _init_logging()
+    listen = [e for e in (listen or []) if e]
+    connect = [e for e in (connect or []) if e]
     if config_file:
-        return zenoh.Config.from_file(config_file)
+        return _file_config(config_file, listen, connect)
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("listen/endpoints", json.dumps(list(listen or ["tcp/127.0.0.1:0"])))
+    _insert(c, "listen/endpoints", listen or [DEFAULT_LISTEN])
     if connect:
-        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        _insert(c, "connect/endpoints", connect)
         # Keep retrying the mission endpoint rather than failing at once if it is not up yet.
         c.insert_json5("connect/timeout_ms", "-1")
     return c
 
 
+def _zenoh_message(e: Exception) -> str:
+    """Zenoh's error text on one line, without the Rust source location it appends."""
+    msg = " ".join(str(e).split())
+    return re.sub(r" at /\S+:\d+\.?$", "", msg)
+
+
+def _insert(c: zenoh.Config, path: str, endpoints: list[str]) -> None:
+    try:
+        c.insert_json5(path, json.dumps(list(endpoints)))
+    except Exception as e:  # zenoh.ZError: a malformed endpoint string
+        raise ValueError(f"bad Zenoh endpoint in {endpoints}: {_zenoh_message(e)}") from None
+
+
+def _endpoints(c: zenoh.Config, path: str, mode: str) -> list[str]:
+    """The file's endpoints at `path` for this mode (Zenoh allows a list or a per-mode object)."""
+    v = json.loads(c.get_json(path))
+    if isinstance(v, dict):
+        v = v.get(mode) or []
+    return list(v or [])
+
+
+def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Config:
+    try:
+        c = zenoh.Config.from_file(str(path))
+    except Exception as e:  # zenoh.ZError: unreadable file, bad JSON5, unknown key
+        raise ValueError(f"cannot load Zenoh config {path}: {_zenoh_message(e)}") from None
+    mode = json.loads(c.get_json("mode")) or "peer"
+    default_listen = json.loads(zenoh.Config().get_json("listen/endpoints"))
+    file_listen = [] if json.loads(c.get_json("listen/endpoints")) == default_listen \
+        else _endpoints(c, "listen/endpoints", mode)
+    own = [e for e in listen if e != DEFAULT_LISTEN]
+    if own:
+        _insert(c, "listen/endpoints", own)
+    elif not file_listen and mode != "client":
+        _insert(c, "listen/endpoints", [DEFAULT_LISTEN])
+    if connect:
+        have = _endpoints(c, "connect/endpoints", mode)
+        _insert(c, "connect/endpoints", have + [e for e in connect if e not in have])
+    return c
+
+
 def open_session(listen=None, connect=None, config_file=None) -> zenoh.Session:
-    return zenoh.open(make_config(listen, connect, config_file))
+    """Open a Zenoh session (see make_config); ValueError (one line) if Zenoh refuses it."""
+    cfg = make_config(listen, connect, config_file)
+    try:
+        return zenoh.open(cfg)
+    except Exception as e:  # zenoh.ZError: e.g. a TLS listener whose certificate cannot be loaded
+        where = f" with {config_file}" if config_file else ""
+        raise ValueError(f"cannot open a Zenoh session{where} (listen {listen or 'default'}, "
+                         f"connect {connect or []}): {_zenoh_message(e)}") from None
 
 
 def reliable_publisher(session: zenoh.Session, key: str):

@@ -102,3 +102,25 @@ def test_replay_info_counts(fleet):
     assert wire == s["comms"]["recorder"]["recorded"]
     # everything the robots say they sent (their reports come after the counters were read)
     assert s["comms"]["recorder"]["recorded"] == s["comms"]["messages_sent"] + len(s["robots"])
+
+
+def test_a_robot_started_by_hand_joins_and_takes_the_config_over_zenoh(tmp_path):
+    """`run --external 2` waits for robot 2; `hotspot robot` (no --config) asks the mission."""
+    from comms.session import free_tcp_port
+
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "ext"
+    run = subprocess.Popen(hotspot_cmd("run", *FLEET, "--seed", "7", "--mission", "ext-join", "--external", "2",
+                                       "--listen", ep, "--out", str(out), "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    robot = subprocess.run(hotspot_cmd("robot", "--id", "2", "--mission", "ext-join", "--connect", ep,
+                                       "--out", str(out)), capture_output=True, timeout=300)
+    stdout, stderr = run.communicate(timeout=300)
+    assert robot.returncode == 0, robot.stderr.decode()[-2000:]
+    assert run.returncode == 0, stderr.decode()[-2000:]
+    s = json.loads(stdout)
+    assert [r["alive"] for r in s["robots"]] == [True] * 3
+    cfg = MissionConfig(robots=3, budget=20, epoch_steps=5, iterations=15, seed=7, mission="ref").validated()
+    ref = simulate(cfg, load_field("synthetic"))
+    assert [r["dataset_digest"] for r in s["robots"]] == [r["dataset_digest"] for r in ref["robots"]]

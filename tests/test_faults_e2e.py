@@ -1,0 +1,325 @@
+"""No measurement lost (issue 4), end to end: real robot processes over Zenoh, real faults.
+
+Each mission runs `hotspot run` (robots as OS processes, the recorder, MCAP logs). The property
+checked everywhere: after the fault-free final surfacing every surviving robot holds the same
+dataset, equal, value for value, to the union of what the survivors measured and what the dead
+had shared, both computed from the robots' own logs (`/robot/<id>/sample`, `/robot/<id>/tx/data`),
+not from the summary. Missions are small (4 robots, 25 steps, 5 surfacings); each is shared by
+the asserts that need it (module-scoped fixtures).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import threading
+from pathlib import Path
+
+import pytest
+
+from agents.config import MissionConfig
+from agents.sim import is_surfacing, make_robots, surface_all
+from field.spec import load_field
+from logs.info import info
+from logs.reader import open_recording, read_messages
+from tests.conftest import hotspot_cmd
+
+N, BUDGET, EPOCH = 4, 25, 5
+FLEET = ["--robots", str(N), "--budget", str(BUDGET), "--epoch-steps", str(EPOCH), "--iterations", "10"]
+SURFACINGS = BUDGET // EPOCH  # epochs 1..5, the 5th is the final one
+
+FAULTS = {
+    "dropout": "dropout = 0.5\n",
+    "burst": "[burst]\np_gb = 0.4\np_bg = 0.3\nloss_good = 0.0\nloss_bad = 1.0\n",
+    "blackout": '[blackout]\n"1" = [1, 2]\n"3" = 0.5\n',
+    "partition": "[[partitions]]\ngroups = [[0, 1], [2, 3]]\nepochs = [1, 3]\n",
+    "delay": "[delay]\nk = 2\np = 0.6\n",
+    "range": "range = 2.5\n",
+}
+
+
+def run_mission(tmp: Path, name: str, *args, faults: str | None = None, seed: int = 3):
+    out = tmp / name
+    extra = []
+    if faults is not None:
+        f = tmp / f"{name}.toml"
+        f.write_text(faults)
+        extra = ["--faults", str(f)]
+    p = subprocess.run(hotspot_cmd("run", *FLEET, "--seed", str(seed), *extra, *args, "--out", str(out), "--json"),
+                       capture_output=True, timeout=300)
+    assert p.returncode == 0, p.stderr.decode()[-3000:]
+    return json.loads(p.stdout), out
+
+
+# ------------------------------------------------------------------ what the logs say
+def _files(out: Path, rid: int) -> list[Path]:
+    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
+    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]
+
+
+def logged(out: Path, rid: int) -> dict:
+    """Robot rid's own samples, from its own logs: {(origin, seq): (t, lon, lat, value)}."""
+    got = {}
+    for f in _files(out, rid):
+        if f.exists():
+            for m in read_messages(f, f"/robot/{rid}/sample"):
+                o = json.loads(m.data)
+                got[(o["origin"], o["seq"])] = (o["t"], o["lon"], o["lat"], o["value"])
+    return got
+
+
+def shared(out: Path, rid: int) -> set:
+    """Identities robot rid put on the wire in its data messages (its own log's tx records)."""
+    ids = set()
+    for f in _files(out, rid):
+        if f.exists():
+            for m in read_messages(f, f"/robot/{rid}/tx/data"):
+                ids.update((r[0], r[1]) for r in json.loads(m.data)["body"]["samples"])
+    return ids
+
+
+def final_dataset(out: Path, rid: int) -> dict:
+    (m,) = list(read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/final"))
+    return {(r[0], r[1]): tuple(r[2:]) for r in json.loads(m.data)["samples"]}
+
+
+def assert_no_loss(s: dict, out: Path, dead=()) -> dict:
+    """Survivors agree, and hold exactly the survivors' samples plus what the dead had shared."""
+    alive = [r["id"] for r in s["robots"] if r["alive"]]
+    assert sorted(alive) == sorted(set(range(N)) - set(dead))
+    assert len({r["dataset_digest"] for r in s["robots"] if r["alive"]}) == 1
+    expected = {}
+    for rid in range(N):
+        mine = logged(out, rid)
+        if rid in dead:
+            mine = {k: v for k, v in mine.items() if k in shared(out, rid)}
+        expected.update(mine)
+    for rid in alive:
+        assert final_dataset(out, rid) == expected, f"robot {rid}"
+    assert s["dataset"]["agree"] and s["dataset"]["size"] == len(expected)
+    return expected
+
+
+def total(s: dict, what: str) -> int:
+    return sum(v[what] for v in s["comms"]["links"].values())
+
+
+# ------------------------------------------------------------------ injected faults
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory):
+    return tmp_path_factory.mktemp("faults")
+
+
+@pytest.fixture(scope="module")
+def missions(tmp):
+    """One mission per fault model, run on demand and kept for the module."""
+    cache = {}
+
+    def get(kind):
+        if kind not in cache:
+            cache[kind] = run_mission(tmp, kind, faults=FAULTS[kind])
+        return cache[kind]
+    return get
+
+
+@pytest.mark.parametrize("kind", list(FAULTS))
+def test_no_sample_lost_under_each_fault_model(missions, kind):
+    s, out = missions(kind)
+    expected = assert_no_loss(s, out)
+    assert len(expected) == N * BUDGET  # nobody died: every sample of every robot
+    assert s["comms"]["barrier_timeouts"] == 0  # injected faults never make anyone wait
+    links = s["comms"]["links"]
+    assert len(links) == N * (N - 1) and all(v["sent"] == SURFACINGS for v in links.values())
+    if kind in ("dropout", "burst", "range"):
+        assert total(s, "dropped") > 0 and total(s, "repaired") > 0
+    if kind == "delay":
+        assert total(s, "late") > 0 and total(s, "dropped") == 0
+    if kind == "blackout":  # robot 1 misses surfacings 1 and 2 entirely
+        for j in (0, 2, 3):
+            assert links[f"1->{j}"]["dropped"] >= 2 and links[f"{j}->1"]["dropped"] >= 2
+    if kind == "partition":  # 2+2 for surfacings 1..3, whole again for 4 and 5
+        for i in range(N):
+            for j in range(N):
+                if i != j:
+                    cut = (i < 2) != (j < 2)
+                    assert links[f"{i}->{j}"]["dropped"] == (3 if cut else 0), (i, j)
+
+
+def test_every_fault_decision_crossed_the_network_and_was_recorded(missions):
+    """The recorder's file alone (the robots' event envelopes) gives the same link table."""
+    s, out = missions("dropout")
+    assert s["comms"]["event_messages"] > 0
+    assert info(out / "mission.mcap")["links"] == s["comms"]["links"]
+
+
+def test_same_seed_same_faults_same_science(missions, tmp):
+    s1, _ = missions("dropout")
+    s2, _ = run_mission(tmp, "dropout-again", faults=FAULTS["dropout"])
+    assert s1["mission"] != s2["mission"]
+    assert s1["hotspot"] == s2["hotspot"] and s1["metrics"] == s2["metrics"]
+    assert s1["comms"]["links"] == s2["comms"]["links"]
+    assert [r["dataset_digest"] for r in s1["robots"]] == [r["dataset_digest"] for r in s2["robots"]]
+
+
+# ------------------------------------------------------------------ crash and restart
+CRASH_T = 12  # mid-epoch: the samples of t = 11, 12 were never shared
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """Robot 2's first CRASH_T samples in the fault-free in-process fleet (agents/sim.py), which
+    the processes reproduce exactly (tests/test_fleet_e2e.py): {(origin, seq): (t, lon, lat, value)}."""
+    cfg = MissionConfig(robots=N, budget=BUDGET, epoch_steps=EPOCH, iterations=10, seed=3, mission="ref").validated()
+    robots, sensors = make_robots(cfg, load_field("synthetic"))
+    for t in range(1, CRASH_T + 1):
+        for r, sen in zip(robots, sensors):
+            r.step(sen)
+        if is_surfacing(t, cfg):
+            surface_all(robots, t)
+    return {(o, q): (t, x, y, v) for o, q, t, x, y, v in robots[2].sample_rows([(2, q) for q in range(CRASH_T)])}
+
+
+@pytest.fixture(scope="module")
+def crashed(tmp):
+    return run_mission(tmp, "crash", "--crash", f"2@{CRASH_T}")
+
+
+def test_a_killed_robot_loses_nothing_it_measured(crashed, reference):
+    """Issue 5: SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
+    s, out = crashed
+    rec = open_recording(out / "robot-2.mcap")
+    assert not rec.report.complete and rec.report.lost_bytes == 0  # unfinished, nothing cut off
+    mine = logged(out, 2)
+    assert sorted(mine) == [(2, q) for q in range(CRASH_T)]
+    assert [mine[(2, q)][0] for q in range(CRASH_T)] == list(range(1, CRASH_T + 1))
+    # the same samples, value for value, as the fault-free in-process reference (same seed)
+    assert mine == reference
+    events = [json.loads(m.data) for m in read_messages(out / "robot-2.mcap", "/robot/2/event")]
+    assert [e["detail"]["t"] for e in events if e["kind"] == "crash"] == [CRASH_T]
+
+
+def test_the_dead_robots_shared_samples_reach_every_survivor(crashed):
+    s, out = crashed
+    expected = assert_no_loss(s, out, dead=(2,))
+    last_surfacing = CRASH_T - CRASH_T % EPOCH
+    assert {k for k in expected if k[0] == 2} == {(2, q) for q in range(last_surfacing)}
+    r2 = s["robots"][2]
+    assert not r2["alive"] and r2["crashed_at"] == CRASH_T
+    assert r2["samples_logged"] == CRASH_T and r2["samples_in_dataset"] == last_surfacing
+    assert s["comms"]["barrier_timeouts"] == 0  # a scheduled crash is not waited for
+
+
+RESTART_T = 17
+
+
+@pytest.fixture(scope="module")
+def restarted(tmp):
+    return run_mission(tmp, "restart", "--crash", f"2@{CRASH_T}", "--restart", f"2@{RESTART_T}")
+
+
+def test_a_restarted_robot_recovers_its_samples_and_rejoins(restarted):
+    s, out = restarted
+    expected = assert_no_loss(s, out)
+    r2 = s["robots"][2]
+    assert r2["alive"] and r2["inc"] == 1 and r2["restarted_at"] == RESTART_T
+    assert r2["previous_pids"] and r2["pid"] not in r2["previous_pids"]
+    assert (out / "robot-2.inc0.mcap").exists()  # the first incarnation's log, as it was
+    # all of its samples reach everyone: the unshared ones of t = 11, 12 too
+    lost_budget = RESTART_T - CRASH_T
+    assert r2["samples_taken"] == r2["samples_in_dataset"] == BUDGET - lost_budget
+    own = sorted((k, v) for k, v in expected.items() if k[0] == 2)
+    assert [k[1] for k, _ in own] == list(range(BUDGET - lost_budget))  # sequence numbers continue
+    times = [v[0] for _, v in own]
+    assert times == list(range(1, CRASH_T + 1)) + list(range(RESTART_T + 1, BUDGET + 1))
+    # it resumes from its last position: one step (length 1) from where it died
+    (x0, y0), (x1, y1) = own[CRASH_T - 1][1][1:3], own[CRASH_T][1][1:3]
+    assert ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5 <= 1.0 + 1e-9
+    events = [json.loads(m.data) for m in read_messages(out / "robot-2.mcap", "/robot/2/event")]
+    (ev,) = [e for e in events if e["kind"] == "restart"]
+    assert ev["detail"]["samples"] == CRASH_T and ev["detail"]["inc"] == 1
+    assert s["comms"]["barrier_timeouts"] == 0  # the fleet waited for it at its first surfacing
+
+
+# ------------------------------------------------------------------ a real fault: SIGSTOP
+def robot_pid(mission: str, rid: int) -> int | None:
+    want = ["robot", "--id", str(rid), "--mission", mission]
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            args = (d / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        if any(args[i:i + len(want)] == want for i in range(len(args))):
+            return int(d.name)
+    return None
+
+
+def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
+    import zenoh
+
+    from comms.session import free_tcp_port, open_session
+
+    mission = f"stop-{os.getpid()}"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    out = tmp / "stop"
+    run = subprocess.Popen(hotspot_cmd("run", "--robots", "3", "--budget", "30", "--epoch-steps", "5",
+                                       "--iterations", "10", "--seed", "5", "--barrier-timeout", "2",
+                                       "--mission", mission, "--listen", endpoint, "--out", str(out), "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    surfaced, timed_out = threading.Event(), threading.Event()
+
+    def on_data(sample: zenoh.Sample):
+        if json.loads(sample.payload.to_bytes())["body"]["epoch"] >= 1:
+            surfaced.set()
+
+    def on_event(sample: zenoh.Sample):
+        env = json.loads(sample.payload.to_bytes())
+        b = env["body"]
+        if env["sender"] != 2 and b["kind"] == "barrier_timeout" and 2 in b["detail"]["missing"]:
+            timed_out.set()
+
+    pid = None
+    try:
+        with open_session(["tcp/127.0.0.1:0"], [endpoint]) as z:
+            subs = [z.declare_subscriber(f"hotspot/{mission}/data/2", on_data),
+                    z.declare_subscriber(f"hotspot/{mission}/event/*", on_event)]
+            assert surfaced.wait(120), "robot 2 never surfaced"
+            pid = robot_pid(mission, 2)
+            assert pid is not None
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                assert timed_out.wait(60), "no peer's barrier timed out on the stopped robot"
+            finally:
+                os.kill(pid, signal.SIGCONT)
+            for sub in subs:
+                sub.undeclare()
+        stdout, stderr = run.communicate(timeout=300)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    assert run.returncode == 0, stderr.decode()[-3000:]
+    s = json.loads(stdout)
+    assert s["comms"]["barrier_timeouts"] >= 1
+    alive = [r["id"] for r in s["robots"] if r["alive"]]
+    assert alive == [0, 1, 2] and s["robots"][2]["pid"] == pid
+    assert len({r["dataset_digest"] for r in s["robots"]}) == 1
+    expected = {}
+    for rid in range(3):
+        expected.update(logged(out, rid))
+    assert len(expected) == 3 * 30
+    for rid in range(3):
+        assert final_dataset(out, rid) == expected
+    # the peers left it behind (their own logs say so too) and heard it again later, and at the end
+    left = []
+    for rid in (0, 1):
+        for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/event"):
+            ev = json.loads(m.data)
+            if ev["kind"] == "barrier_timeout" and 2 in ev["detail"]["missing"]:
+                left.append((rid, ev["epoch"]))
+    assert left
+    for rid, epoch in left:
+        surf = [json.loads(m.data) for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/surface")]
+        later = [x["exchange"]["heard"] for x in surf if x["epoch"] > epoch]
+        assert later and all(2 in h for h in later[-1:]) and any(2 in h for h in later)

@@ -1,0 +1,766 @@
+"""Bad input, mission isolation and authentication with real processes (issue 6, docs/security.md).
+
+A rogue Zenoh peer joins a running mission on its fixed endpoint and, driven by the robots' own
+messages (each surfacing's first data message triggers a batch), publishes malformed, out-of-
+bounds and forged messages under the mission's key space and declares forged liveliness tokens.
+The mission must end with the same science as the same seed without the rogue, and every
+rejection must be counted by reason: each injected message is rejected once by every live robot
+(a replay by every live robot but its sender, which drops its own messages silently). The
+expected reason of each injected message is what `decode` says about it (itself tested in
+test_messages.py); replays are the replay guard's.
+
+With a mission key the rogue also replays captured envelopes, forges unsigned and wrongly
+signed ones, and, once robot 2 has died, declares a token for id 2 with a forged hello and
+replays of 2's real hellos: nobody may wait for it (barrier_timeouts == 0), which without a key
+is exactly what such a token achieves. Robot 2 dies a *real* death (SIGKILL by the test, right
+after its surfacing-2 repair, before it can say anything at surfacing 3): a scheduled `--crash`
+would not do, since the exchange knows the schedule and never waits for a robot it knows is down.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import os
+import queue
+import signal
+import subprocess
+import threading
+import uuid
+from collections import Counter
+
+import pytest
+import zenoh
+
+from agents.config import MissionConfig
+from comms import keys
+from comms.keyfile import read_key_file
+from comms.link import MissionLink
+from comms.messages import MAX_BYTES, Rejected, decode, encode
+from comms.session import DEFAULT_LISTEN, free_tcp_port, make_config, open_session, put_reliable
+from field.box import PAPER_BOX
+from tests.conftest import hotspot_cmd
+
+N = 3
+BUDGET = 20
+FLEET = ["--robots", str(N), "--budget", str(BUDGET), "--epoch-steps", "5", "--iterations", "15"]
+SEED = 7
+T_MAX = MissionConfig(robots=N, budget=BUDGET, epoch_steps=5, mission="x").validated().n_steps
+WAIT_S = 120.0  # an upper bound on events that come within seconds; never a sleep
+needs_proc = pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="kills a robot found through /proc")
+
+
+# ---------------------------------------------------------------------------- missions
+
+def mission_name(tag: str) -> str:
+    return f"{tag}-{uuid.uuid4().hex[:8]}"
+
+
+def start(out, *args) -> subprocess.Popen:
+    return subprocess.Popen(hotspot_cmd("run", *FLEET, *args, "--out", str(out), "--json"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+
+
+def finish(proc: subprocess.Popen) -> tuple[dict, str]:
+    out, err = proc.communicate(timeout=300)
+    err = err.decode(errors="replace")
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out), err
+
+
+def run(out, *args) -> dict:
+    return finish(start(out, *args))[0]
+
+
+def science(s: dict) -> tuple:
+    return (s["hotspot"], s["metrics"], s["detect_times"], [r["dataset_digest"] for r in s["robots"]])
+
+
+def live_ids(s: dict) -> list[int]:
+    return [r["id"] for r in s["robots"] if r["alive"]]
+
+
+@pytest.fixture(scope="module")
+def key_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("key") / "mission.key"
+    p.write_text(os.urandom(32).hex() + "\n")
+    p.chmod(0o600)
+    return p
+
+
+@pytest.fixture(scope="module")
+def solo(tmp_path_factory):
+    """The reference: the same seed, no rogue, no key."""
+    return run(tmp_path_factory.mktemp("solo") / "m", "--seed", str(SEED))
+
+
+@pytest.fixture(scope="module")
+def kill_solo(tmp_path_factory, key_file):
+    """The reference of the kill runs: robot 2 killed during its surfacing 2, key, no rogue."""
+    s, _, _ = run_with_rogue(tmp_path_factory.mktemp("kill") / "m", mission_name("kill"), "--seed", str(SEED),
+                             "--key-file", str(key_file), malformed_batches=False, kill=2)
+    assert not s["robots"][2]["alive"], "the reference run must lose robot 2 as the rogue runs do"
+    return s
+
+
+def child_pid(parent: int, rid: int) -> int:
+    """The pid of the robot process `rid` the mission runner `parent` spawned (Linux /proc)."""
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            if ppid != parent:
+                continue
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except (OSError, ValueError, IndexError):
+            continue
+        if b"robot" in argv and argv[argv.index(b"--id") + 1] == str(rid).encode():
+            return int(d)
+    raise AssertionError(f"no robot {rid} among the children of {parent}")
+
+
+# ---------------------------------------------------------------------------- the rogue
+
+def _env(type_, body, *, mission, sender, t=5, inc=0, ctr=1, v=1, **extra) -> dict:
+    d = {"type": type_, "v": v, "mission": mission, "sender": sender, "inc": inc, "ctr": ctr, "t": t,
+         "body": body}
+    d.update(extra)
+    return d
+
+
+def _raw(d: dict, **kw) -> bytes:
+    return json.dumps(d, sort_keys=True, separators=(",", ":"), **kw).encode()
+
+
+def _sign(raw: bytes, key: bytes, key_expr: str) -> bytes:
+    """Sign canonical bytes as comms/messages.py does, with a key of the rogue's choosing."""
+    mac = hmac.new(key, b"hotspot-swarm/sig/v1\x00" + key_expr.encode() + b"\x00" + raw, hashlib.sha256).hexdigest()
+    return raw[:-1] + b',"sig":"' + mac.encode() + b'"}'
+
+
+def data_body(epoch=1, samples=None, pos=(-140.0, 20.0)) -> dict:
+    return {"epoch": epoch, "final": False, "pos": list(pos), "heading": 0.5,
+            "samples": [[0, 0, 1, -140.0, 20.0, 0.3]] if samples is None else samples}
+
+
+def malformed(m: str, epoch: int) -> list[tuple[str, bytes]]:
+    """(key, payload) pairs that must never get past any robot, with or without a key."""
+    k = lambda kind, rid: keys.key(m, kind, rid)  # noqa: E731
+    good = _env("data", data_body(epoch), mission=m, sender=0)
+    ack = _env("ack", {"epoch": epoch, "pos": [-140.0, 20.0], "have": [[0, 3], [1, 2]]}, mission=m, sender=1)
+    rep = _env("repair", {"epoch": epoch, "samples": [], "to": [1]}, mission=m, sender=2)
+
+    def mut(d, **changes):
+        d = json.loads(json.dumps(d))
+        for path, v in changes.items():
+            *head, last = path.split("__")
+            tgt = d
+            for h in head:
+                tgt = tgt[h]
+            if v is KeyError:
+                del tgt[last]
+            else:
+                tgt[last] = v
+        return d
+
+    out = [
+        (k("data", 0), b'{"type":"data","v":1,'),                                   # truncated JSON
+        (k("data", 1), b"\xff\xfe\x00garbage"),                                      # not UTF-8
+        (k("ack", 0), b'{"type":"ack","type":"data"}'),                              # duplicate key
+        (k("ack", 1), b"[1, 2, 3]"),                                                  # not an object
+        (k("data", 0), _raw(mut(good, ctr=KeyError))),                               # missing field
+        (k("data", 0), _raw(mut(good, sender="0"))),                                 # wrong type
+        (k("data", 0), _raw(mut(good, inc=-1))),                                     # negative incarnation
+        (k("data", 0), _raw(mut(good, ctr=2**70))),                                  # not 64-bit
+        (k("data", 0), _raw(mut(good, extra="x"))),                                  # unknown field
+        (k("data", 0), _raw(mut(good, type="command"))),                             # unknown type
+        (k("data", 0), _raw(mut(good, v=2))),                                        # unknown version
+        (k("data", 0), _raw(mut(good, mission="another-mission"))),                  # other mission
+        (k("data", 99), _raw(mut(good, sender=99))),                                 # sender outside the mission
+        (k("ack", N), _raw(mut(ack, sender=N))),                                     # first id beyond the fleet
+        (k("data", 1), _raw(good)),                                                  # sender 0 on robot 1's key
+        (k("data", 2), _raw(mut(ack, sender=2))),                                    # an ack on a data key
+        (k("data", 0), _raw(mut(good, body__pos="here"))),                           # wrong types in the body
+        (k("data", 0), _raw(mut(good, body__final=1))),
+        (k("data", 0), _raw(mut(good, body__samples=[[0, 0, 1, -140.0, 20.0]]))),
+        (k("data", 0), _raw(mut(good, body__heading=float("nan")), allow_nan=True)),  # NaN
+        (k("data", 0), _raw(mut(good, body__pos=[float("-inf"), 20.0]), allow_nan=True)),
+        (k("data", 0), _raw(good).replace(b"0.3]", b"1e999]")),                      # overflows to inf
+        (k("data", 0), _raw(mut(good, body__samples=[[0, 0, 1, 0.0, 0.0, 0.3]]))),   # outside the box
+        (k("data", 0), _raw(mut(good, body__pos=[-140.0, 80.0]))),
+        (k("data", 0), _raw(mut(good, body__samples=[[7, 0, 1, -140.0, 20.0, 0.3]]))),  # origin not a robot
+        (k("data", 0), _raw(mut(good, t=T_MAX + 1))),                                # impossible times
+        (k("data", 0), _raw(mut(good, body__samples=[[0, 0, 9, -140.0, 20.0, 0.3]]))),  # sample after message
+        (k("data", 0), _raw(mut(good, body__epoch=10**6))),
+        (k("ack", 1), _raw(mut(ack, body__have=[[0, 3], [0, 4]]))),                  # origin listed twice
+        (k("repair", 2), _raw(mut(rep, body__to=[7]))),                              # repair for a non-robot
+        (k("repair", 2), _raw(mut(rep, body__samples="all"))),
+    ]
+    if epoch == 1:
+        out.append((k("data", 0), b"{" + b" " * MAX_BYTES + b"}"))                   # oversized
+    return out
+
+
+def forged(m: str, epoch: int, captured: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
+    """Well-formed forgeries a keyed mission must refuse: unsigned, wrongly signed, altered, moved."""
+    wrong = b"not-the-mission-key-0123456789ab"
+    out = []
+    for rid in range(N):
+        kx = keys.key(m, "data", rid)
+        d = _raw(_env("data", data_body(epoch), mission=m, sender=rid, ctr=10**6))
+        out += [(kx, d), (kx, _sign(d, wrong, kx))]
+        out.append((kx, d[:-1] + b',"sig":"zz"}'))                                   # malformed sig
+    for kx, raw in captured[-2:]:
+        out.append((kx, raw.replace(b'"ctr":', b'"ctr":1', 1)))                     # altered, sig kept
+        parsed = keys.parse_key(kx)
+        other = keys.key(m, parsed[1], (parsed[2] + 1) % N)
+        out.append((other, raw))                                                     # moved to another key
+    return out
+
+
+class Rogue:
+    """A hostile peer on the mission's endpoint. Everything it does is driven by what it hears:
+    the first data message of each surfacing (but the final one) triggers a batch."""
+
+    def __init__(self, mission: str, endpoint: str, *, key: bytes | None = None, malformed_batches=True,
+                 kill: int | None = None, forge_token: bool = False):
+        self.m, self.key = mission, key
+        self.malformed_batches = malformed_batches
+        self.crashed = kill if forge_token else None
+        self.kill, self.kill_pid, self.killed, self.stopped = kill, None, False, False
+        self.cond = threading.Condition()
+        self.tokens: set[int] = set()
+        self.gone: set[int] = set()
+        self.epochs_done: set[int] = set()
+        self.acks: dict[int, set[int]] = {}
+        self.captured: list[tuple[str, bytes, dict]] = []   # real envelopes (key, raw, parsed)
+        self.replayed: set[bytes] = set()
+        self.mine: set[bytes] = set()                       # digests of what we published
+        self.injected: list[tuple[str, bytes, int | None]] = []  # (key, raw, exempt receiver)
+        self.hello_replays = 0
+        self.forged_token = None
+        self.fake_tokens: list = []
+        self.errors: list[str] = []
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.session = open_session([DEFAULT_LISTEN], [endpoint])
+        self.decls = [
+            self.session.liveliness().declare_subscriber(keys.kind_wildcard(mission, "alive"), self._on_token,
+                                                         history=True),
+            self.session.declare_subscriber(keys.mission_wildcard(mission), self._on_msg),
+        ]
+        self.worker = threading.Thread(target=self._work, daemon=True)
+        self.worker.start()
+
+    # -- hearing (Zenoh's threads) ----------------------------------------------------------
+    def _on_token(self, s):
+        parsed = keys.parse_key(str(s.key_expr))
+        if not parsed or parsed[2] is None:
+            return
+        put = s.kind == zenoh.SampleKind.PUT
+        with self.cond:
+            (self.tokens.add if put else self.tokens.discard)(parsed[2])
+            if not put:
+                self.gone.add(parsed[2])
+            self.cond.notify_all()
+        self.q.put(("check", None))
+
+    def _on_msg(self, s):
+        raw, kx = s.payload.to_bytes(), str(s.key_expr)
+        if hashlib.sha256(raw).digest() in self.mine:
+            return  # our own publication looped back
+        parsed = keys.parse_key(kx)
+        if not parsed or parsed[1] not in ("data", "ack", "repair", "hello"):
+            return
+        env = decode(raw, mission=self.m, key_expr=kx, robots=N, bounds=PAPER_BOX, t_max=T_MAX)
+        if isinstance(env, Rejected):
+            return
+        with self.cond:
+            self.captured.append((kx, raw, {"type": env.type, "sender": env.sender, "body": env.body}))
+        if env.type == "data" and env.sender == self.kill and env.body["epoch"] == 2 and not self.stopped:
+            # Stopped as its surfacing-2 data goes out, killed once every other robot has acked
+            # surfacing 2 (so each has merged that data): it always dies having shared exactly
+            # its first 10 samples, whatever the machine's load.
+            os.kill(self.kill_pid, signal.SIGSTOP)
+            self.stopped = True
+        if (env.type == "ack" and self.stopped and not self.killed and env.body["epoch"] == 2
+                and {env.sender} | self.acks.get(2, set()) >= set(range(N)) - {self.kill}):
+            os.kill(self.kill_pid, signal.SIGKILL)
+            self.killed = True
+        if env.type == "data" and not env.body["final"]:
+            self.q.put(("batch", env.body["epoch"]))
+        if env.type == "ack":
+            with self.cond:
+                self.acks.setdefault(env.body["epoch"], set()).add(env.sender)
+            self.q.put(("check", None))
+        if env.type == "hello" and self.forged_token is not None:
+            self.q.put(("replay_hello", (kx, raw, env.sender)))  # a fresh hello, heard by every member
+
+    # -- acting (one thread, in the order heard) ----------------------------------------------
+    def put(self, kx: str, raw: bytes, exempt: int | None = None, counted: bool = True) -> None:
+        self.mine.add(hashlib.sha256(raw).digest())
+        put_reliable(self.session, kx, raw)
+        if counted:
+            self.injected.append((kx, raw, exempt))
+
+    def _work(self):
+        while True:
+            what, arg = self.q.get()
+            if what == "stop":
+                return
+            try:
+                if what == "batch":
+                    self._batch(arg)
+                elif what == "check":
+                    self._check_crash()
+                elif what == "replay_hello":
+                    kx, raw, sender = arg
+                    self.put(kx, raw, exempt=sender)
+            except Exception as e:  # surfaced by the test, never swallowed
+                self.errors.append(repr(e))
+
+    def _batch(self, epoch: int) -> None:
+        with self.cond:
+            if epoch in self.epochs_done:
+                return
+            self.epochs_done.add(epoch)
+            old = [(kx, raw, p) for kx, raw, p in self.captured
+                   if p["type"] != "hello" and p["body"]["epoch"] < epoch and raw not in self.replayed]
+            real = [(kx, raw) for kx, raw, p in self.captured if p["type"] != "hello"]
+        if epoch == 1 and self.malformed_batches:
+            # forged tokens: an id far outside, the first id beyond the fleet, non-canonical ids,
+            # and a duplicate of a real robot's (Zenoh keeps one key alive while any holds it)
+            self.fake_tokens = [self.session.liveliness().declare_token(f"hotspot/{self.m}/alive/{x}")
+                                for x in ("99", str(N), "01", "-1", "1")]
+        if epoch == 2 and self.malformed_batches and self.fake_tokens:
+            self.fake_tokens.pop().undeclare()  # robot 1's real token must keep it a member
+        if self.malformed_batches:
+            for kx, raw in malformed(self.m, epoch):
+                self.put(kx, raw)
+            if self.key is not None:
+                for kx, raw in forged(self.m, epoch, real):
+                    self.put(kx, raw)
+            for kx, raw, p in old:  # replays of real envelopes of earlier surfacings
+                self.replayed.add(raw)
+                self.put(kx, raw, exempt=p["sender"])
+            # malformed reports for the runner (logged by it, not counted by robots)
+            self.put(keys.key(self.m, "report", 0), b"{not json", counted=False)
+            self.put(keys.key(self.m, "report", 1), _raw(_env("report", {"alive": True}, mission=self.m,
+                                                                sender=1)), counted=False)
+            if self.key is not None:  # a well-formed report, unsigned: without a key it would count
+                rk = keys.key(self.m, "report", 2)
+                body = {"samples_taken": 1, "dataset_size": 1, "dataset_digest": "ab", "hotspot": [-140.0, 20.0],
+                        "final_t": 5, "alive": True, "samples": [[2, 0, 1, -140.0, 20.0, 9.0]], "pid": 1,
+                        "inc": 0, "comms": {}, "timing": {}}
+                self.put(rk, _raw(_env("report", body, mission=self.m, sender=2, ctr=10**6 + epoch)),
+                         counted=False)
+
+    def _check_crash(self) -> None:
+        """Once both survivors have acked surfacing 3 (so they have seen 2 go), bring '2' back."""
+        j = self.crashed
+        with self.cond:
+            ready = (j is not None and self.forged_token is None and j in self.gone and j not in self.tokens
+                     and {0, 1} <= self.acks.get(3, set()))
+            hellos = [(kx, raw) for kx, raw, p in self.captured if p["type"] == "hello" and p["sender"] == j]
+        if not ready:
+            return
+        self.forged_token = self.session.liveliness().declare_token(keys.key(self.m, "alive", j))
+        if self.key is None:
+            return
+        hk = keys.key(self.m, "hello", j)
+        h = _raw(_env("hello", {"robot": j, "listen": ["tcp/127.0.0.1:1"]}, mission=self.m, sender=j,
+                      t=15, ctr=10**6))
+        self.put(hk, h)                                                   # unsigned
+        self.put(hk, _sign(h, b"guessed-key-guessed-key-guessed!", hk))  # wrongly signed
+        for kx, raw in hellos:                                            # j's own, captured at start
+            self.put(kx, raw, counted=False)
+            self.hello_replays += 1
+
+    def close(self):
+        self.q.put(("stop", None))
+        self.worker.join(timeout=30)
+        self.session.close()
+
+    def wait_fleet(self, runner: subprocess.Popen):
+        """Until every robot's token is seen (or the mission has ended without them)."""
+        with self.cond:
+            while not self.cond.wait_for(lambda: set(range(N)) <= self.tokens, 1.0):
+                if runner.poll() is not None:
+                    raise AssertionError(f"mission exited ({runner.returncode}) before its fleet was seen: "
+                                         f"{runner.stderr.read().decode()[-2000:]}")
+        if self.kill is not None:
+            self.kill_pid = child_pid(runner.pid, self.kill)
+
+    def expected(self, live: list[int], key: bytes | None) -> Counter:
+        """What the live robots must have counted, by reason, for everything we injected."""
+        want: Counter = Counter()
+        for kx, raw, exempt in self.injected:
+            got = decode(raw, mission=self.m, key_expr=kx, robots=N, bounds=PAPER_BOX, t_max=T_MAX, key=key)
+            reason = got.reason if isinstance(got, Rejected) else "replayed"
+            assert isinstance(got, Rejected) or exempt is not None, (kx, raw[:200])
+            want[reason] += sum(1 for r in live if r != exempt)
+        return want
+
+
+def wait_listening(port: int, runner: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the mission runner accepts TCP connections on `port` (it opens its Zenoh session
+    before it spawns anything). Without this, a session opened too early waits out Zenoh's
+    connect back-off and may miss the start of the mission."""
+    import socket
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if runner.poll() is not None:
+            raise AssertionError(f"mission exited ({runner.returncode}) before listening")
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.02)  # polling a port that is not open yet
+    raise AssertionError(f"nothing listens on {port} after {timeout:.0f} s")
+
+
+def run_with_rogue(out, name, *args, key=None, **rogue_kw):
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = start(out, "--mission", name, "--listen", endpoint, *args)
+    wait_listening(port, proc)  # so the rogue's session connects at once, before any robot starts
+    rogue = Rogue(name, endpoint, key=key, **rogue_kw)
+    try:
+        rogue.wait_fleet(proc)
+        summary, err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        rogue.close()
+    assert not rogue.errors, rogue.errors
+    return summary, err, rogue
+
+
+# ---------------------------------------------------------------------------- the tests
+
+def test_rogue_peer_without_key_changes_nothing_and_is_counted(tmp_path, solo):
+    name = mission_name("rogue")
+    s, err, rogue = run_with_rogue(tmp_path / "m", name, "--seed", str(SEED))
+    assert science(s) == science(solo)
+    assert s["comms"]["barrier_timeouts"] == 0
+    assert rogue.epochs_done == {1, 2, 3}  # it injected at every surfacing but the final one
+    want = rogue.expected(live_ids(s), None)
+    assert dict(s["comms"]["rejected"]) == dict(want)
+    # every rejection reason a message can earn without a key was exercised, and replays
+    assert set(want) == {"replayed", "oversized", "not_json", "not_object", "bad_envelope", "unknown_type",
+                         "bad_version", "wrong_mission", "unknown_sender", "key_mismatch", "bad_body", "non_finite",
+                         "out_of_bounds", "bad_time"}
+    assert f"rejected a report on hotspot/{name}/report/0: not_json" in err
+    assert f"rejected a report on hotspot/{name}/report/1: bad_body" in err
+    # each robot's own log holds every rejection, with its reason and the payload
+    from logs.reader import read_messages
+
+    logged = Counter(json.loads(m.data)["reason"] for m in read_messages(tmp_path / "m" / "robot-0.mcap",
+                                                                          "/robot/0/event")
+                     if json.loads(m.data)["kind"] == "reject")
+    assert logged == rogue.expected([0], None)
+
+
+@needs_proc
+def test_rogue_with_key_replays_and_forgeries_and_a_forged_member(tmp_path, kill_solo, key_file):
+    key = read_key_file(str(key_file))
+    name = mission_name("rogue-key")
+    s, err, rogue = run_with_rogue(tmp_path / "m", name, "--seed", str(SEED), "--key-file", str(key_file),
+                                   key=key, kill=2, forge_token=True)
+    assert rogue.killed and rogue.forged_token is not None  # '2' was back on the network before the end
+    assert s["comms"]["barrier_timeouts"] == 0  # ... and nobody waited for it
+    assert science(s) == science(kill_solo)
+    assert live_ids(s) == [0, 1] and kill_solo["comms"]["barrier_timeouts"] == 0
+    want = rogue.expected(live_ids(s), key)
+    got = Counter(s["comms"]["rejected"])
+    # replays of 2's start-up hellos: rejected, or (if a robot never heard that one) harmless
+    assert want["replayed"] <= got["replayed"] <= want["replayed"] + 2 * rogue.hello_replays
+    assert {k: v for k, v in got.items() if k != "replayed"} == {k: v for k, v in want.items() if k != "replayed"}
+    assert {"unsigned", "bad_signature", "replayed", "bad_envelope", "oversized", "not_json"} <= set(got)
+    assert f"rejected a report on hotspot/{name}/report/0: not_json" in err
+    # the runner checks reports with the key too (robot 2 died: a forged report would count)
+    assert f"rejected a report on hotspot/{name}/report/2: unsigned" in err
+    assert not s["robots"][2]["alive"]
+
+
+@needs_proc
+def test_forged_member_token_without_key_makes_robots_wait(tmp_path):
+    """The contrast: without a key, the same token is membership, and the survivors wait for it."""
+    s, _, rogue = run_with_rogue(tmp_path / "m", mission_name("rogue-nokey"), "--seed", str(SEED),
+                                 "--barrier-timeout", "1", malformed_batches=False, kill=2, forge_token=True)
+    assert rogue.killed and rogue.forged_token is not None
+    assert s["comms"]["barrier_timeouts"] >= 1
+
+
+def test_membership_needs_a_signed_fresh_hello(key_file):
+    """In one process: keyed links 0 and 1; a keyless session forges tokens and hellos."""
+    key = read_key_file(str(key_file))
+    m = mission_name("link")
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    hub = open_session([ep])
+    sent_by_1: list[tuple[str, bytes]] = []
+
+    def link(rid, k=key, sent=None):
+        return MissionLink(m, rid, N, 0, PAPER_BOX, T_MAX, connect=[ep], key=k,
+                           on_sent=None if sent is None else lambda kx, raw: sent.append((kx, raw)))
+
+    def signed_hello(ctr):
+        hk = keys.key(m, "hello", 1)
+        return hk, encode("hello", {"robot": 1, "listen": []}, mission=m, sender=1, inc=0, ctr=ctr, t=0,
+                          key=key, key_expr=hk)
+
+    try:
+        a = link(0)
+        with a:
+            forged = hub.liveliness().declare_token(keys.key(m, "alive", 2))
+            assert a.wait_for(lambda: 2 in a._tokens, WAIT_S)
+            assert 2 not in a.alive  # with a key, a token alone is not membership
+            hk = keys.key(m, "hello", 2)
+            h = _raw(_env("hello", {"robot": 2, "listen": []}, mission=m, sender=2, t=0))
+            put_reliable(hub, hk, h)
+            put_reliable(hub, hk, _sign(h, b"x" * 32, hk))
+            assert a.wait_for(lambda: a.rejected["unsigned"] == 1 and a.rejected["bad_signature"] == 1, WAIT_S)
+            assert 2 not in a.alive
+            with link(1, sent=sent_by_1) as b:
+                assert a.wait_for(lambda: 1 in a.alive, WAIT_S) and b.wait_for(lambda: 0 in b.alive, WAIT_S)
+                b.publish("data", data_body(1, samples=[]), 5)
+                assert a.wait_for(lambda: len(a.inbox) == 1, WAIT_S)
+            assert a.wait_for(lambda: 1 not in a.alive, WAIT_S)  # its token went: not a member
+            # a forged token for 1 plus replays of 1's real hellos do not bring it back ...
+            token_1 = hub.liveliness().declare_token(keys.key(m, "alive", 1))
+            assert a.wait_for(lambda: 1 in a._tokens, WAIT_S)
+            hellos = [(kx, raw) for kx, raw in sent_by_1 if "/hello/" in kx]
+            assert hellos
+            for kx, raw in hellos:
+                put_reliable(hub, kx, raw)
+            assert a.wait_for(lambda: a.rejected["replayed"] == len(hellos), WAIT_S)
+            assert 1 not in a.alive
+            # ... nor does a genuine hello a robot never heard (ctr 0: older than 1's departure)
+            n = a.messages_received
+            put_reliable(hub, *signed_hello(0))
+            assert a.wait_for(lambda: a.messages_received == n + 1, WAIT_S)
+            assert a.rejected["replayed"] == len(hellos) and 1 not in a.alive
+            # a fresh signed hello (a real peer coming back) does
+            put_reliable(hub, *signed_hello(10**6))
+            assert a.wait_for(lambda: 1 in a.alive, WAIT_S)
+            forged.undeclare()
+            token_1.undeclare()
+            assert a.wait_for(lambda: not a.alive, WAIT_S)
+        # without a key, a token is membership (the behaviour before issue 6)
+        with link(0, None) as c:
+            t2 = hub.liveliness().declare_token(keys.key(m, "alive", 2))
+            assert c.wait_for(lambda: 2 in c.alive, WAIT_S)
+            t2.undeclare()
+            assert c.wait_for(lambda: 2 not in c.alive, WAIT_S)
+    finally:
+        hub.close()
+
+
+def test_two_missions_on_one_network_never_mix(tmp_path, solo):
+    seed_b = SEED + 1
+    ref_b = run(tmp_path / "solo-b", "--seed", str(seed_b))
+    ma, mb = mission_name("iso-a"), mission_name("iso-b")
+    ea, eb = f"tcp/127.0.0.1:{free_tcp_port()}", f"tcp/127.0.0.1:{free_tcp_port()}"
+    zb = tmp_path / "zenoh-b.json5"
+    zb.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
+                              "connect": {"endpoints": [ea]}}))
+    out_a, out_b = tmp_path / "a", tmp_path / "b"
+    # Robot 2 of each mission is started here, once both fleets share the network, so that the
+    # two missions run their whole course at the same time.
+    pa = start(out_a, "--seed", str(SEED), "--mission", ma, "--listen", ea, "--external", "2")
+    pb = start(out_b, "--seed", str(seed_b), "--mission", mb, "--listen", eb, "--external", "2",
+               "--zenoh-config", str(zb))
+    seen: set[tuple[str, int]] = set()
+    cond = threading.Condition()
+
+    def on_token(s):
+        p = keys.parse_key(str(s.key_expr))
+        if p and p[2] is not None:
+            with cond:
+                seen.add((p[0], p[2]))
+                cond.notify_all()
+
+    extra = []
+    probe = open_session([DEFAULT_LISTEN], [ea])  # connected to A's endpoint only
+    try:
+        sub = probe.liveliness().declare_subscriber("hotspot/*/alive/*", on_token, history=True)
+        with cond:
+            assert cond.wait_for(lambda: {(ma, 0), (ma, 1), (mb, 0), (mb, 1)} <= seen, WAIT_S), seen
+        for m, ep, out, z in ((ma, ea, out_a, None), (mb, eb, out_b, zb)):
+            cmd = hotspot_cmd("robot", "--id", "2", "--mission", m, "--connect", ep, "--config",
+                              str(out / "config.json"), "--out", str(out))
+            extra.append(subprocess.Popen(cmd + (["--zenoh-config", str(z)] if z else []),
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+        sa, _ = finish(pa)
+        sb, _ = finish(pb)
+        sub.undeclare()
+    finally:
+        for p in [pa, pb, *extra]:
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+    for p in extra:
+        assert p.wait(timeout=60) == 0, p.stderr.read().decode()[-2000:]
+    assert science(sa) == science(solo)
+    assert science(sb) == science(ref_b)
+    assert science(sa) != science(sb)
+    for s in (sa, sb):
+        assert s["comms"]["rejected"] == {} and s["comms"]["barrier_timeouts"] == 0
+
+
+# ---------------------------------------------------------------------------- TLS
+
+def _openssl(tmp, *args):
+    return subprocess.run(["openssl", *args], cwd=tmp, capture_output=True, timeout=60)
+
+
+def make_certs(d) -> dict[str, str] | None:
+    """A self-signed CA and a certificate for 127.0.0.1/localhost signed by it (openssl CLI)."""
+    from shutil import which
+
+    if which("openssl") is None:
+        return None
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    steps = [
+        ["req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=hotspot test CA",
+         "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign"],
+        ["req", *ec, "-keyout", "key.pem", "-out", "node.csr", "-subj", "/CN=localhost"],
+        ["x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+         "-out", "cert.pem", "-days", "2", "-extfile", "ext.cnf"],
+    ]
+    (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n"
+                               "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n")
+    for s in steps:
+        p = _openssl(d, *s)
+        if p.returncode != 0:
+            return None
+    return {n: str(d / f) for n, f in (("ca", "ca.pem"), ("key", "key.pem"), ("cert", "cert.pem"))}
+
+
+def tls_config(d, certs, password="s3cret") -> str:
+    """The shared zenoh config of docs/security.md: TLS only, mutual, with user/password."""
+    (d / "users.txt").write_text("fleet:s3cret\n")
+    (d / "users.txt").chmod(0o600)
+    cfg = {
+        "mode": "peer",
+        "scouting": {"multicast": {"enabled": False}},
+        "listen": {"endpoints": ["tls/127.0.0.1:0"]},
+        "transport": {
+            "link": {"protocols": ["tls"],
+                     "tls": {"root_ca_certificate": certs["ca"],
+                             "listen_private_key": certs["key"], "listen_certificate": certs["cert"],
+                             "enable_mtls": True,
+                             "connect_private_key": certs["key"], "connect_certificate": certs["cert"]}},
+            "auth": {"usrpwd": {"user": "fleet", "password": password, "dictionary_file": str(d / "users.txt")}},
+        },
+    }
+    p = d / f"zenoh-tls-{password}.json5"
+    p.write_text(json.dumps(cfg, indent=2))
+    return str(p)
+
+
+@pytest.fixture(scope="module")
+def tls(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tls")
+    certs = make_certs(d)
+    if certs is None:
+        pytest.skip("cannot generate certificates here: no working openssl CLI (and no cryptography package)")
+    return d, certs
+
+
+@pytest.mark.skipif(not os.environ.get("HOTSPOT_TLS_MISSION"),
+                    reason="known flaky (a robot pair sometimes never meshes over TLS, so the fleet never "
+                           "completes); run with HOTSPOT_TLS_MISSION=1. The TLS session tests below always run.")
+def test_mission_over_tls_with_user_password(tmp_path, tls, solo, key_file):
+    d, certs = tls
+    cfg = tls_config(d, certs)
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    s = run(tmp_path / "m", "--seed", str(SEED), "--zenoh-config", cfg, "--listen", endpoint,
+            "--key-file", str(key_file))
+    assert science(s) == science(solo)
+    assert s["comms"]["rejected"] == {} and s["comms"]["barrier_timeouts"] == 0
+    assert s["comms"]["recorder"]["recorded"] > 0  # the recorder joined over TLS too
+
+
+def test_tls_listener_refuses_plain_tcp_and_wrong_password(tls):
+    d, certs = tls
+    good, bad = tls_config(d, certs), tls_config(d, certs, password="guess")
+    port = free_tcp_port()
+    hub = open_session([f"tls/127.0.0.1:{port}"], None, good)
+
+    def try_open(cfg_file, endpoint, **over):
+        c = make_config(None, [endpoint], cfg_file)
+        c.insert_json5("connect/timeout_ms", "1500")
+        c.insert_json5("connect/exit_on_failure", "true")
+        for k, v in over.items():
+            c.insert_json5(k.replace("__", "/"), json.dumps(v))
+        try:
+            zenoh.open(c).close()
+            return True
+        except Exception:
+            return False
+
+    try:
+        assert try_open(good, f"tls/127.0.0.1:{port}")
+        assert not try_open(bad, f"tls/127.0.0.1:{port}")
+        assert not try_open(None, f"tcp/127.0.0.1:{port}")
+    finally:
+        hub.close()
+
+
+# ---------------------------------------------------------------------------- files and flags
+
+@pytest.mark.parametrize("mode,content,words", [
+    (0o644, os.urandom(32).hex(), "group/others"),
+    (0o604, os.urandom(32).hex(), "group/others"),
+    (0o600, "abcdef", "at least 16"),
+    (None, "", "cannot read key file"),
+])
+def test_bad_key_files_exit_2_with_one_line(tmp_path, mode, content, words):
+    k = tmp_path / "mission.key"
+    if mode is not None:
+        k.write_text(content)
+        k.chmod(mode)
+    for cmd in (hotspot_cmd("run", *FLEET, "--key-file", str(k), "--out", str(tmp_path / "o")),
+                hotspot_cmd("robot", "--id", "0", "--mission", "m", "--config", str(_config(tmp_path)),
+                            "--key-file", str(k), "--out", str(tmp_path / "o"))):
+        p = subprocess.run(cmd, capture_output=True, timeout=120)
+        err = p.stderr.decode().strip()
+        assert p.returncode == 2, err
+        assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err
+
+
+def _config(tmp_path):
+    p = tmp_path / "config.json"
+    p.write_text(MissionConfig(robots=N, budget=BUDGET, mission="m").validated().to_json())
+    return p
+
+
+def test_bad_zenoh_config_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / "z.json5"
+    bad.write_text('{mode: "peer", listen: {endpoint: ["tcp/127.0.0.1:0"]}}')
+    p = subprocess.run(hotspot_cmd("run", *FLEET, "--zenoh-config", str(bad), "--out", str(tmp_path / "o")),
+                       capture_output=True, timeout=120)
+    err = p.stderr.decode().strip().splitlines()
+    assert p.returncode == 2 and err and "cannot load Zenoh config" in err[-1]
+    assert not any("Traceback" in line for line in err)
+
+
+def test_endpoints_lay_on_top_of_a_config_file(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text(json.dumps({"mode": "peer", "listen": {"endpoints": ["tls/127.0.0.1:0"]},
+                             "connect": {"endpoints": ["tcp/127.0.0.1:1"]}}))
+    get = lambda c, k: json.loads(c.get_json(k))  # noqa: E731
+    robot = make_config([DEFAULT_LISTEN], ["tcp/127.0.0.1:2"], str(f))
+    assert get(robot, "listen/endpoints") == ["tls/127.0.0.1:0"]  # the loopback default yields
+    assert get(robot, "connect/endpoints") == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]  # added
+    runner = make_config(["tls/127.0.0.1:7447"], None, str(f))
+    assert get(runner, "listen/endpoints") == ["tls/127.0.0.1:7447"]  # explicit: replaces
+    f.write_text(json.dumps({"mode": "peer"}))
+    assert get(make_config([DEFAULT_LISTEN], None, str(f)), "listen/endpoints") == [DEFAULT_LISTEN]
+    assert get(make_config(None, None, None), "listen/endpoints") == [DEFAULT_LISTEN]

@@ -3,8 +3,8 @@
     python benchmarks/bench_mission.py [--repeats 3] [--budget 350] [--json]
 
 Reports, as medians over repeats: CPU seconds (process_time) and wall seconds of a
-TrueGP-MCTS mission of `budget` steps (planning, GP updates, per-step metrics and the final
-hyperparameter fit included), the per-step cost of AdaptGP and OptGP missions, and a fixed
+TrueGP-MCTS mission of `budget` steps (planning, GP updates, measurements and the final
+hyperparameter fit and estimate; not the per-step metric curves, which are analysis), the per-step cost of AdaptGP and OptGP missions, and a fixed
 machine-speed baseline measured in the same run (200 Cholesky factorisations of a 350 x 350
 SPD matrix plus 200 GP-UCB grid updates), so a figure from a loaded machine can be read
 against the machine's state at the time.
@@ -45,7 +45,7 @@ def mission(gp: str, budget: int, seed: int) -> tuple[float, float]:
     cfg = MissionConfig(robots=1, gp=gp, budget=budget, seed=seed, mission=f"bench-{seed}").validated()
     fld = load_field("synthetic")
     c0, w0 = time.process_time(), time.perf_counter()
-    simulate(cfg, fld)
+    simulate(cfg, fld, curves=False)  # the mission itself; the per-step metric curves are analysis
     return time.process_time() - c0, time.perf_counter() - w0
 
 

@@ -124,3 +124,31 @@ def test_a_robot_started_by_hand_joins_and_takes_the_config_over_zenoh(tmp_path)
     cfg = MissionConfig(robots=3, budget=20, epoch_steps=5, iterations=15, seed=7, mission="ref").validated()
     ref = simulate(cfg, load_field("synthetic"))
     assert [r["dataset_digest"] for r in s["robots"]] == [r["dataset_digest"] for r in ref["robots"]]
+
+
+def test_a_real_missions_files_pass_the_independent_readers(fleet):
+    """The npm @mcap/core indexed reader (CRCs on) and pymcap-cli doctor, on a real mission."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    _, out = fleet
+    files = sorted(out.glob("*.mcap"))
+    assert len(files) == 4
+    checker = Path(__file__).resolve().parents[1] / "tools" / "mcap-check"
+    node = shutil.which("node")
+    if node and (checker / "node_modules" / "@mcap" / "core").is_dir():
+        p = subprocess.run([node, str(checker / "check.mjs"), *map(str, files)], capture_output=True, text=True,
+                           timeout=120)
+        assert p.returncode == 0, p.stdout + p.stderr
+        for line, f in zip(p.stdout.splitlines(), files):
+            d = json.loads(line)
+            assert d["ok"] and d["messages"] == open_recording(f).report.messages, d
+    else:
+        pytest.skip("node or tools/mcap-check/node_modules missing (CI runs npm ci)")
+    exe = shutil.which("pymcap-cli") or str(Path(sys.executable).with_name("pymcap-cli"))
+    for f in files:
+        p = subprocess.run([exe, "doctor", str(f), "--format", "jsonl"], capture_output=True, text=True, timeout=120)
+        errors = [x for x in map(json.loads, (l for l in p.stdout.splitlines() if l.startswith("{")))
+                  if x.get("severity") == "error"]
+        assert p.returncode == 0 and not errors, (f, errors)

@@ -79,7 +79,7 @@ class MissionConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            raise ConfigError(f"unknown configuration key(s): {', '.join(unknown)}")
+            raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])}")
         return cls(**d).validated()
 
     @classmethod
@@ -134,6 +134,14 @@ class MissionConfig:
             self.starts = [[float(a), float(b)] for a, b in self.starts[: self.robots]]
         if not isinstance(self.faults, dict):
             raise ConfigError("faults must be an object")
+        if self.faults:
+            from comms.faults import faults_from_dict
+
+            try:
+                fc = faults_from_dict(self.faults)
+                fc.check_robots(self.robots)
+            except ValueError as e:
+                raise ConfigError(str(e).splitlines()[0] if str(e) else "bad faults") from None
         if not isinstance(self.field, str) or not self.field:
             raise ConfigError("field must be a spec string: synthetic, chlorophyll:PATH or grid:PATH.npz")
         return self

@@ -280,7 +280,7 @@ def experiment_main(a) -> int:
             print(format_faults(agg))
         else:
             print(format_table(name, agg, PAPER.get(name, {}), rows=_rows(name, agg)))
-        print(f"wrote {out}/results.json" + (f" and {out}/curves.png" if any(r["curves"] for r in results) else ""))
+        print(f"wrote {out}/results.json" + (f" and {out}/faults.png" if name == "faults" else f" and {out}/curves.png" if any(r["curves"] for r in results) else ""))
     return 0
 
 

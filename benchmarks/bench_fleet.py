@@ -65,6 +65,8 @@ def main() -> None:
     ap.add_argument("--budget", type=int, default=130)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--record-cost", action="store_true",
+                    help="also run the first fleet size without the recorder (--no-record), same seeds")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -82,7 +84,11 @@ def main() -> None:
                 gp.append(med([t["gp_s"] for t in tim]))
                 surf.append(med([t["surface_s"] for t in tim]))
                 exch.extend(exchange_ms(out, n))
-            rows.append({"robots": n, "wall_s": med(walls), "startup_s": med(startup), "plan_s": med(plan),
+            no_rec = None
+            if a.record_cost and n == a.robots[0]:
+                no_rec = med([run(["--robots", str(n), "--budget", str(a.budget), "--seed", str(i), "--no-record"],
+                                  Path(tmp) / f"n{n}-norec-{i}")[0] for i in range(a.repeats)])
+            rows.append({"robots": n, "wall_s": med(walls), "wall_no_recorder_s": no_rec, "startup_s": med(startup), "plan_s": med(plan),
                          "gp_s": med(gp), "surface_s": med(surf), "exchange_ms_median": med(exch),
                          "exchange_ms_max": max(exch) if exch else None, "surfacings": len(exch),
                          "baseline_single_inprocess_s": med(base)})
@@ -94,6 +100,9 @@ def main() -> None:
     print(f"{'robots':>6} {'wall s':>7} {'startup':>8} {'plan':>6} {'gp':>6} {'surface':>8} "
           f"{'exch ms (med/max)':>18}")
     for r in rows:
+        if r["wall_no_recorder_s"] is not None:
+            print(f"{r['robots']} robots without the recorder: {r['wall_no_recorder_s']:.2f} s wall "
+                  f"(with: {r['wall_s']:.2f} s)")
         print(f"{r['robots']:>6} {r['wall_s']:7.2f} {r['startup_s']:8.2f} {r['plan_s']:6.2f} {r['gp_s']:6.2f} "
               f"{r['surface_s']:8.2f} {r['exchange_ms_median']:9.1f}/{r['exchange_ms_max'] or 0:7.1f}")
 

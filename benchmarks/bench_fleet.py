@@ -9,8 +9,9 @@ Reported per fleet size, as medians over repeats:
   (median over robots; Python imports before that are in wall only);
 - plan / gp / surface: per robot, seconds spent planning, updating the GP, and in surfacings
   (surface includes waiting at the barriers for slower peers);
-- exchange: per surfacing, from the LAST robot's arrival at the surfacing to the last robot
-  leaving it (all three rounds delivered), read from the robots' MCAP surface records.
+- exchange: per surfacing, from the LAST robot's arrival at the surfacing to the moment the last
+  robot has received every message of its three rounds (before its GP update and repartition,
+  which are its own computation), read from the robots' MCAP surface records.
 The baseline printed beside every figure is a single-robot in-process mission of the same
 budget, measured in the same run (`hotspot run --robots 1 --in-process`).
 """
@@ -51,7 +52,7 @@ def exchange_ms(out: Path, n: int) -> list[float]:
             ex = rec.get("exchange", {})
             if "arrive_ns" in ex:
                 arrive.setdefault(rec["epoch"], []).append(ex["arrive_ns"])
-                done.setdefault(rec["epoch"], []).append(ex["done_ns"])
+                done.setdefault(rec["epoch"], []).append(ex.get("delivered_ns", ex["done_ns"]))
     return [(max(done[e]) - max(arrive[e])) / 1e6 for e in sorted(arrive) if len(arrive[e]) == n]
 
 

@@ -48,6 +48,7 @@ every own sample at every surfacing: O(N t) per surfacing instead of O(N m); see
 from __future__ import annotations
 
 import os
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -323,6 +324,9 @@ class Surfacer:
                 if fresh:
                     repaired_from[src] = repaired_from.get(src, 0) + len(fresh)
         new_repair = r.merge(rows)
+        # Every message of this surfacing is in: the exchange proper ends here. The GP's block
+        # update (deferred until read) and the repartition below are the robot's own work.
+        delivered_ns = time.time_ns()
         for src, n in sorted(repaired_from.items()):
             self.stats.bump(src, self.me, "repaired", n)
             self.on_event("repair", link=[src, self.me], epoch=epoch, detail={"samples": n, "count": n})
@@ -332,7 +336,7 @@ class Surfacer:
             r.repartition({int(k): v for k, v in positions.items()} | {self.me: r.pos}, t)
         self.last_t = t
         self.joining = set()
-        return {"epoch": epoch, "t": t, "new_data": new_data, "new_repair": new_repair,
+        return {"epoch": epoch, "t": t, "new_data": new_data, "new_repair": new_repair, "delivered_ns": delivered_ns,
                 "heard": sorted(heard), "positions": {str(k): list(v) for k, v in positions.items()},
                 "sent_own": len(mine), "sent_repair": len(send), "late_pending": len(self.late),
                 "suspect": sorted(self.suspect), "links": self.stats.as_dict(),

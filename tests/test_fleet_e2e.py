@@ -152,3 +152,33 @@ def test_a_real_missions_files_pass_the_independent_readers(fleet):
         errors = [x for x in map(json.loads, (l for l in p.stdout.splitlines() if l.startswith("{")))
                   if x.get("severity") == "error"]
         assert p.returncode == 0 and not errors, (f, errors)
+
+
+def test_replay_play_republishes_under_its_own_prefix(fleet):
+    """`replay play` puts every recorded wire message back on Zenoh, under `--prefix`, in order."""
+    import threading
+
+    from comms.session import free_tcp_port, open_session
+
+    s, out = fleet
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    want = s["comms"]["recorder"]["recorded"]
+    got, done = [], threading.Event()
+
+    def on(sample):
+        got.append(str(sample.key_expr))
+        if len(got) >= want:
+            done.set()
+
+    with open_session([ep]) as sess:
+        sub = sess.declare_subscriber("rp/**", on)
+        topics = [t for t in open_recording(out / "mission.mcap").channels if not t.startswith("/")]
+        p = subprocess.Popen(hotspot_cmd("replay", "play", str(out / "mission.mcap"), "--rate", "1000",
+                                         "--prefix", "rp", "--connect", ep, "--topics", *topics),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err.decode()[-2000:]
+        assert done.wait(30), f"received {len(got)} of {want}"
+        sub.undeclare()
+    assert all(k.startswith(f"rp/hotspot/{s['mission']}/") for k in got)
+    assert sum("/data/" in k for k in got) == 3 * 4

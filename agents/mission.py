@@ -52,7 +52,7 @@ def out_dir(cfg: MissionConfig, args) -> Path:
 
 def run_mission(cfg: MissionConfig, args) -> int:
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
-    setups = build_setups(cfg, field)  # fits (and caches) the TrueGP kernel once for all robots
+    build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
     out = out_dir(cfg, args)
     (out / "config.json").write_text(cfg.to_json() + "\n")
     t0 = time.perf_counter()
@@ -66,7 +66,7 @@ def run_mission(cfg: MissionConfig, args) -> int:
         summary = FleetRun(cfg, args, out, field).run()
     summary["wall_s"] = time.perf_counter() - t0
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    _plot(field, cfg, summary, setups, out)
+    _plot(field, cfg, summary, out)
     if getattr(args, "json", False):
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:
@@ -101,7 +101,7 @@ def _summary(cfg, res, robots, comms) -> dict:
     }
 
 
-def _plot(field, cfg, summary, setups, out: Path) -> None:
+def _plot(field, cfg, summary, out: Path) -> None:
     try:
         from field.plot import plot_field
 

@@ -174,7 +174,8 @@ class RobotProcess:
         self.recovered = recovered
         self.cfg, self.rid, self.inc = cfg, rid, inc
         self.field = load_field(cfg.field)
-        setup = build_setups(cfg, self.field)[rid]
+        self.setups = build_setups(cfg, self.field)
+        setup = self.setups[rid]
         self.robot = Robot(setup, rng_for(cfg.seed, STREAM_PLANNER, rid, inc))
         self.sensor = Sensor(self.field, setup.noise_std, rng_for(cfg.seed, STREAM_SENSOR, rid, inc))
         self.faults = FaultModel(faults_from_dict(cfg.faults), cfg.seed, cfg.robots)
@@ -224,7 +225,7 @@ class RobotProcess:
             self.wait_for_fleet()
             self.timing["startup_s"] = time.perf_counter() - t0
             if self.recovered is None:
-                starts = {r: np.array(s.start) for r, s in enumerate(build_setups(self.cfg, self.field))}
+                starts = {s.rid: np.array(s.start) for s in self.setups}
                 self.robot.repartition(starts, 0)
                 self.log.surface(self.robot, {"epoch": 0, "t": 0, "new_data": 0, "new_repair": 0, "heard": [],
                                               "positions": {}})

@@ -10,10 +10,11 @@ grid D (G points), the posterior (GPML eqs. 2.25-2.26, Alg. 2.1) is
     L L^T = K(X, X) + omega^2 I,   V = L^{-1} K(X, D),   w = L^{-1} y
     mean(D) = V^T w,               var(D) = sigma^2 - sum_rows(V * V).
 
-``GridGP`` keeps L, V and w and grows them by rows, so one new sample costs O(n G) instead of a
-refit (block Cholesky append, see ``GridGP.add``); ``set_hyper`` refits from scratch. Updates
-are deferred to the next read. On a row-major tensor grid (field.grid.Grid) K(X, D) is built from
-per-axis factors (the SE kernel is separable), so a new sample needs H + W exps, not H W.
+``GridGP`` keeps L, w, mean and var and grows them by rows, so one new sample costs O(n G)
+instead of a refit (block Cholesky append, see ``GridGP.add``); ``set_hyper`` refits from
+scratch. Updates are deferred to the next read. V itself is never stored: every product with
+K(X, D) goes through agents/crosscov.py, which on a row-major tensor grid (field.grid.Grid) keeps
+K(X, D) as per-axis factors (the SE kernel is separable), so a sample needs H + W exps, not H W.
 ``fit_hyper`` maximises the log marginal likelihood (GPML eq. 2.30, Alg. 2.1; gradient GPML
 eq. 5.9) with L-BFGS-B; ``adapt_hyper`` is AdaptGP's schedule (paper Algorithm 1, line 7).
 
@@ -29,6 +30,8 @@ from typing import Literal
 import numpy as np
 from scipy.linalg import blas, lapack, solve_triangular
 from scipy.optimize import minimize
+
+from agents.crosscov import TensorCross, make_cross
 
 __all__ = [
     "Hyper", "HyperBounds", "se_kernel", "GridGP", "log_marginal_likelihood", "fit_hyper",
@@ -170,19 +173,6 @@ def se_kernel(A, B, hyper: Hyper) -> np.ndarray:
     return d
 
 
-def _tensor_axes(grid: np.ndarray):
-    """(lon[W], lat[H]) if grid is the row-major tensor grid points[i*W + j] = (lon[j], lat[i])."""
-    G = grid.shape[0]
-    W = int(np.argmax(grid[:, 1] != grid[0, 1])) if np.any(grid[:, 1] != grid[0, 1]) else G
-    if W == 0 or G % W:
-        return None
-    H = G // W
-    lon, lat = grid[:W, 0].copy(), grid[::W, 1].copy()
-    if np.array_equal(grid[:, 0], np.tile(lon, H)) and np.array_equal(grid[:, 1], np.repeat(lat, W)):
-        return lon, lat
-    return None
-
-
 def _chol_jitter(S: np.ndarray, tiny: float) -> np.ndarray:
     """Lower Cholesky factor of S, adding tiny * 10^k to the diagonal until it exists and every
     pivot^2 exceeds tiny (see JITTER)."""
@@ -226,15 +216,16 @@ def _solve_wide_inplace(L: np.ndarray, B: np.ndarray) -> None:
 class GridGP:
     """Zero-mean GP posterior kept on a fixed grid, updated in O(n G) per new sample.
 
-    State (n samples, G grid points): L (Cholesky of K + omega^2 I, n x n), V = L^{-1} K(X, grid)
-    (n x G), w = L^{-1} y, mean = V^T w and var = sigma^2 - sum(V^2, axis 0) on the grid. Buffers
-    are preallocated for ``capacity`` samples and doubled when full.
+    State (n samples, G grid points): L (Cholesky of K + omega^2 I, n x n), w = L^{-1} y, the
+    posterior mean and var on the grid, and the cross-covariances K(X, grid) in factored form
+    (agents/crosscov.py: per-axis factors on a tensor grid, so n (H + W) numbers instead of n G).
+    Buffers are preallocated for ``capacity`` samples and doubled when full.
 
     Updates are lazy: ``add`` stores the samples and ``set_hyper`` marks the factors stale; the
     work happens at the next read (mean, std, var, predict, log_marginal_likelihood): pending
-    samples are folded in as one rank-1 or block update, or, after set_hyper, everything is refit
-    (one Cholesky, one K(X, grid), one triangular multiply). So ``add`` then ``set_hyper`` (an
-    OptGP or AdaptGP step) costs one refit, and several ``add`` calls cost one block update.
+    samples are folded in as one rank-1 or block update, or, after set_hyper (or into an empty
+    GP), everything is refit. So ``add`` then ``set_hyper`` (an OptGP or AdaptGP step) costs one
+    refit, and several ``add`` calls cost one block update.
     """
 
     def __init__(self, hyper: Hyper, grid_points, capacity: int = 256):
@@ -247,16 +238,15 @@ class GridGP:
             raise ValueError(f"GridGP: capacity must be >= 1, got {capacity}")
         self._grid = grid.copy()
         self._grid.flags.writeable = False
-        self._axes = _tensor_axes(self._grid)
         self._hyper = hyper
         self._cap = int(capacity)
         self._n = 0  # samples stored
-        self._nf = 0  # samples folded into L, V, w, mean, var
+        self._nf = 0  # samples folded into L, w, the cross-covariances, mean, var
         self._X = np.empty((self._cap, 2))
         self._y = np.empty(self._cap)
         self._L = np.zeros((self._cap, self._cap))
-        self._V = np.empty((self._cap, self._grid.shape[0]))
         self._w = np.empty(self._cap)
+        self._cross = make_cross(self._grid, self._cap)
         self._stale = False
         self._reset_posterior()
 
@@ -268,6 +258,11 @@ class GridGP:
     @property
     def grid_points(self) -> np.ndarray:
         return self._grid
+
+    @property
+    def tensor_grid(self) -> bool:
+        """True if the grid is a row-major tensor grid (factored cross-covariances)."""
+        return isinstance(self._cross, TensorCross)
 
     @property
     def n(self) -> int:
@@ -300,25 +295,6 @@ class GridGP:
         self._ensure()
         return np.sqrt(np.maximum(self._var, 0.0))
 
-    # ------------------------------------------------------------------ kernels
-    def _k_grid(self, P: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """K(P, grid), (m, G). On a tensor grid the SE kernel factorises per axis:
-        k = sigma^2 exp(-dlon^2/2l0^2) exp(-dlat^2/2l1^2), so only m (H + W) exps are needed."""
-        h = self._hyper
-        m, G = P.shape[0], self._grid.shape[0]
-        if out is None:
-            out = np.empty((m, G))
-        if self._axes is None:
-            out[...] = se_kernel(P, self._grid, h)
-            return out
-        lon, lat = self._axes
-        l0, l1 = h.lengthscales
-        ex = np.exp(-0.5 * np.square(np.subtract.outer(P[:, 0], lon) / l0))
-        ey = np.exp(-0.5 * np.square(np.subtract.outer(P[:, 1], lat) / l1)) * h.signal_std ** 2
-        # out is always C-contiguous rows of V, so this reshape is a view, not a copy
-        np.multiply(ey[:, :, None], ex[:, None, :], out=out.reshape(m, lat.size, lon.size))
-        return out
-
     # ------------------------------------------------------------------ updates
     def _reset_posterior(self) -> None:
         G = self._grid.shape[0]
@@ -331,22 +307,24 @@ class GridGP:
             cap *= 2
         if cap == self._cap:
             return
-        n, nf, G = self._n, self._nf, self._grid.shape[0]
-        X, y, L, V, w = np.empty((cap, 2)), np.empty(cap), np.zeros((cap, cap)), np.empty((cap, G)), np.empty(cap)
+        n, nf = self._n, self._nf
+        X, y, L, w = np.empty((cap, 2)), np.empty(cap), np.zeros((cap, cap)), np.empty(cap)
         X[:n], y[:n] = self._X[:n], self._y[:n]
         if not self._stale:
-            L[:nf, :nf], V[:nf], w[:nf] = self._L[:nf, :nf], self._V[:nf], self._w[:nf]
-        self._X, self._y, self._L, self._V, self._w, self._cap = X, y, L, V, w, cap
+            L[:nf, :nf], w[:nf] = self._L[:nf, :nf], self._w[:nf]
+        self._cross.grow(cap, nf)
+        self._X, self._y, self._L, self._w, self._cap = X, y, L, w, cap
 
     def add(self, X, y) -> None:
-        """Append m samples (X (m, 2), y (m,)); the factors are updated at the next read.
+        """Append samples (X (m, 2), y (m,)); the factors are updated at the next read.
 
         The pending rows are folded in as one update: m = 1 is the rank-1 Cholesky append,
-            l = L^{-1} k(X, x), d = sqrt(k(x, x) + omega^2 - l.l),
-            v = (k(x, grid) - V^T l) / d, w_new = (y - l.w) / d, mean += v w_new, var -= v^2;
-        m > 1 (peers' samples at a surfacing) is the block append
-            L21 = (L11^{-1} K12)^T, L22 = chol(K22 + omega^2 I - L21 L21^T),
-            V2 = L22^{-1} (K(X2, grid) - L21 V1), w2 = L22^{-1} (y2 - L21 w1),
+            l = L^{-1} k(X, x), d = sqrt(k(x, x) + omega^2 - l.l), c = L^{-T} l = K^{-1} k(X, x),
+            v = (k(x, grid) - K(grid, X) c) / d, w_new = (y - l.w) / d, mean += v w_new, var -= v^2
+        (v is the new row of L^{-1} K(X, grid); K(grid, X) c is one product on the factored
+        cross-covariances); m > 1 (peers' samples at a surfacing) is the block append
+            L21 = (L11^{-1} K12)^T, L22 = chol(K22 + omega^2 I - L21 L21^T), C = L11^{-T} L21^T,
+            V2 = L22^{-1} (K(X2, grid) - C^T K(X1, grid)), w2 = L22^{-1} (y2 - L21 w1),
             mean += V2^T w2, var -= sum(V2^2, axis 0).
         Cost O((n + m) m G + n^2 m). Deferring the work means add-then-set_hyper (AdaptGP and
         OptGP steps) pays for one refit only."""
@@ -365,28 +343,45 @@ class GridGP:
         self._n = n + m
 
     def _update(self) -> None:
-        """Fold the pending rows _nf.._n into L, V, w, mean, var."""
+        """Fold the pending rows _nf.._n into L, w, the cross-covariances, mean, var."""
         nf, m = self._nf, self._n - self._nf
-        if m == 1:
+        if nf == 0 and m:
+            self._fit_all()
+        elif m == 1:
             self._add_one(self._X[nf:nf + 1], float(self._y[nf]))
         elif m > 1:
             self._add_block(self._X[nf:nf + m], self._y[nf:nf + m])
         self._nf = self._n
 
+    def _fit_all(self) -> None:
+        """Posterior from scratch on all n samples (GPML Alg. 2.1 on the grid):
+        L = chol(K + omega^2 I), w = L^{-1} y, mean = K(grid, X) L^{-T} w,
+        var = sigma^2 - sum((L^{-1} K(X, grid))^2, axis 0)."""
+        h, n = self._hyper, self._n
+        X = self._X[:n]
+        self._cross.set(0, X, h)
+        S = se_kernel(X, X, h)
+        S[np.diag_indices(n)] += h.noise_std ** 2
+        L = _chol_jitter(S, JITTER * h.signal_std ** 2)
+        w = solve_triangular(L, self._y[:n], lower=True, check_finite=False)
+        alpha = solve_triangular(L, w, lower=True, trans="T", check_finite=False)
+        self._L[:n, :n], self._w[:n] = L, w
+        self._mean = self._cross.combine(alpha[:, None])[0]
+        self._var = h.signal_std ** 2 - self._cross.quad(_tri_inverse(L))
+
     def _add_one(self, x: np.ndarray, y: float) -> None:
         h, n = self._hyper, self._nf
         s2, tiny = h.signal_std ** 2, JITTER * h.signal_std ** 2
-        if n:
-            k = se_kernel(self._X[:n], x, h)[:, 0]
-            l = solve_triangular(self._L[:n, :n], k, lower=True, check_finite=False)
-        else:
-            l = np.zeros(0)
+        L = self._L[:n, :n]
+        k = se_kernel(self._X[:n], x, h)[:, 0]
+        l = solve_triangular(L, k, lower=True, check_finite=False)
         d2 = s2 + h.noise_std ** 2 - float(l @ l)
         d = math.sqrt(d2 if d2 > tiny else tiny)  # jitter, see JITTER
-        v = self._V[n]
-        self._k_grid(x, out=v[None, :])
-        if n:
-            v -= l @ self._V[:n]
+        coef = np.empty((n + 1, 1))  # d v = K(grid, X[:n+1]) [-c; 1]
+        coef[:n, 0] = -solve_triangular(L, l, lower=True, trans="T", check_finite=False)
+        coef[n, 0] = 1.0
+        self._cross.set(n, x, h)
+        v = self._cross.combine(coef)[0]
         v /= d
         w = (y - float(l @ self._w[:n])) / d
         self._L[n, :n], self._L[n, n], self._w[n] = l, d, w
@@ -395,22 +390,21 @@ class GridGP:
 
     def _add_block(self, Xn: np.ndarray, yn: np.ndarray) -> None:
         h, n, m = self._hyper, self._nf, Xn.shape[0]
-        tiny = JITTER * h.signal_std ** 2
+        L11 = self._L[:n, :n]
         S = se_kernel(Xn, Xn, h)
         S[np.diag_indices(m)] += h.noise_std ** 2
-        V2 = self._V[n:n + m]
-        self._k_grid(Xn, out=V2)
-        r = yn.copy()
-        if n:
-            L21 = solve_triangular(self._L[:n, :n], se_kernel(self._X[:n], Xn, h),
-                                   lower=True, check_finite=False).T
-            S -= L21 @ L21.T
-            V2 -= L21 @ self._V[:n]
-            r -= L21 @ self._w[:n]
-            self._L[n:n + m, :n] = L21
-        L22 = _chol_jitter(S, tiny)
+        L21 = solve_triangular(L11, se_kernel(self._X[:n], Xn, h), lower=True, check_finite=False).T
+        S -= L21 @ L21.T
+        r = yn - L21 @ self._w[:n]
+        coef = np.empty((n + m, m))  # V2 before L22^{-1}: K(grid, X[:n+m]) [-C; I]
+        coef[:n] = -solve_triangular(L11, L21.T, lower=True, trans="T", check_finite=False)
+        coef[n:] = np.eye(m)
+        self._cross.set(n, Xn, h)
+        V2 = self._cross.combine(coef)
+        L22 = _chol_jitter(S, JITTER * h.signal_std ** 2)
         _solve_wide_inplace(L22, V2)
         w2 = solve_triangular(L22, r, lower=True, check_finite=False)
+        self._L[n:n + m, :n] = L21
         self._L[n:n + m, n:n + m] = L22
         self._w[n:n + m] = w2
         self._mean += w2 @ V2
@@ -418,7 +412,7 @@ class GridGP:
 
     def set_hyper(self, hyper: Hyper) -> None:
         """Change the hyperparameters; the posterior is refit from scratch on the stored data
-        (lazily, at the next read: one Cholesky of K + omega^2 I, K(X, grid), V = L^{-1} K)."""
+        (lazily, at the next read: one Cholesky of K + omega^2 I and the grid posterior)."""
         if not isinstance(hyper, Hyper):
             raise ValueError(f"set_hyper: expected a Hyper, got {type(hyper).__name__}")
         if hyper == self._hyper:
@@ -427,7 +421,7 @@ class GridGP:
         self._stale = True
 
     def refit(self) -> None:
-        """Rebuild L, V, w, mean and var from the stored data (what set_hyper defers)."""
+        """Rebuild L, w, the cross-covariances, mean and var from the stored data (what set_hyper defers)."""
         self._nf = 0
         self._stale = False
         self._reset_posterior()

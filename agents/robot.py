@@ -91,7 +91,7 @@ class Robot:
         self.region = Region.whole(setup.box)
         self.hyper = self._initial_hyper()
         self.refits = 0  # OptGP: steps whose new optimum forced a refit of the grid posterior
-        # the whole mission's samples fit without a regrow (n x G cross-terms, 8 bytes each)
+        # the whole mission's samples fit without a regrow
         self.gp = GridGP(self.hyper, setup.grid.points, capacity=setup.n_robots * setup.n_steps + 1)
         self.samples: dict[tuple[int, int], tuple[int, float, float, float]] = {}
         self.have: dict[int, int] = {r: -1 for r in range(setup.n_robots)}

@@ -72,6 +72,12 @@ class UCBMap:
         self._u.flags.writeable = False
         # uniform axes (the usual linspace grid) take an O(1) index; others use searchsorted
         self._uniform = [self._is_uniform(a) for a in (self.lon, self.lat)]
+        # per-axis constants of the uniform lookup, as (lon, lat) pairs so both axes go in one op
+        self._lo = np.array([self.lon[0], self.lat[0]])
+        self._hi = np.array([self.lon[-1], self.lat[-1]])
+        self._scale = np.array([(W - 1) / (self.lon[-1] - self.lon[0]), (H - 1) / (self.lat[-1] - self.lat[0])])
+        self._kmax = np.array([W - 2, H - 2])
+        self._flat = self._u.reshape(-1)
 
     @staticmethod
     def _is_uniform(a: np.ndarray) -> bool:
@@ -112,11 +118,20 @@ class UCBMap:
             raise ValueError(f"UCBMap: points must have shape (..., 2), got {P.shape}")
         if not np.isfinite(P).all():
             raise ValueError("UCBMap: points must be finite")
-        j, tx = self._cell(P[..., 0], self.lon, self._uniform[0])
-        i, ty = self._cell(P[..., 1], self.lat, self._uniform[1])
+        if self._uniform[0] and self._uniform[1]:
+            # the hot path (MCTS rollouts): both axes at once, the same arithmetic as _cell
+            f = np.minimum(np.maximum(P, self._lo), self._hi)
+            f -= self._lo
+            f *= self._scale
+            k = np.minimum(f.astype(np.intp), self._kmax)
+            t = f - k
+            j, i, tx, ty = k[..., 0], k[..., 1], t[..., 0], t[..., 1]
+        else:
+            j, tx = self._cell(P[..., 0], self.lon, self._uniform[0])
+            i, ty = self._cell(P[..., 1], self.lat, self._uniform[1])
         # flat indices of the cell's four corners: fewer gathers than 2-D fancy indexing
         W = self.lon.size
-        u = self._u.reshape(-1)
+        u = self._flat
         k = i * W + j
         u00, u01, u10, u11 = u[k], u[k + 1], u[k + W], u[k + W + 1]
         top = u00 + tx * (u01 - u00)

@@ -4,15 +4,18 @@
 
 For n = 50, 100, 200, 350, 700, 1500 samples along a robot-like random walk (unit steps) on the
 paper's box, it times
-  - GridGP: add one sample (O(n G) rank-1 update) and read mean and std on the 130 x 130 grid;
+  - GridGP: add one sample (O(n G) rank-1 update on the factored cross-covariances,
+    agents/crosscov.py) and read mean and std on the 130 x 130 grid;
   - scikit-learn: GaussianProcessRegressor(optimizer=None) fit on the n samples, then
     predict(grid, return_std=True) -- what a robot without an incremental GP does each step;
 and their ratio, all in the same run, medians over repeats. Then, at n = 350:
   - OptGP step: add, fit_hyper warm-started from the previous step's result (noise fixed),
-    set_hyper (refit of L, V and the grid posterior), read mean and std;
+    set_hyper (refit of L and the grid posterior), read mean and std -- a step that refits,
+    the worst case (agents/robot.py refits only when the optimum moves by more than 1%);
   - a refit alone (set_hyper + read), which is also what an AdaptGP step costs.
+A machine-speed baseline (benchmarks/baseline.py) is measured in the same run for the absolute figures.
 Targets (issue 2): >= 50x faster than the scikit-learn refit at n = 350; OptGP <= 100 ms/step.
-The machine's load average is printed beside the numbers: timings on a shared machine vary.
+The machine's load average is printed too: timings on a shared machine vary.
 """
 from __future__ import annotations
 
@@ -29,8 +32,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from agents.gp import GridGP, Hyper, fit_hyper  # noqa: E402
+from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
 BOX = (-155.5, -129.5, 9.0, 35.0)
 NOISE = 0.05
@@ -159,6 +164,7 @@ def main(argv=None) -> int:
     print(f"bench_gp: grid 130x130, BLAS {blas}, load {load0[0]:.2f}", file=sys.stderr)
     steps = bench_steps(X, y, grid, hyper, ns, reps_gp=5 if a.quick else 9, reps_sk=2 if a.quick else 3)
     opt = bench_opt(X, y, grid, hyper, 350, reps=5 if a.quick else 9)
+    base = float(np.median([baseline_s() for _ in range(3)]))
     load1 = os.getloadavg()
 
     at350 = next(r for r in steps if r["n"] == 350)
@@ -166,14 +172,16 @@ def main(argv=None) -> int:
                "optgp_ms_at_350": {"value": opt["step_ms"], "target": "<= 100", "met": opt["step_ms"] <= 100}}
     doc = {"benchmark": "bench_gp", "grid": [130, 130], "hyper": hyper.to_dict(), "blas": blas,
            "threads_limit": a.threads or None, "cpus": os.cpu_count(), "python": platform.python_version(),
-           "load_avg_before": load0[0], "load_avg_after": load1[0], "steps": steps, "optgp": opt,
+           "load_avg_before": load0[0], "load_avg_after": load1[0], "baseline_cpu_s": base,
+           "steps": steps, "optgp": opt,
            "targets": targets, "command": "python benchmarks/bench_gp.py" + (" --quick" if a.quick else "")
            + (f" --threads {a.threads}" if a.threads else "")}
     if a.json:
         print(json.dumps(doc, indent=1))
         return 0
     print("GP step on the 130 x 130 grid (add one sample + mean/std) vs scikit-learn refit + predict")
-    print(f"BLAS: {blas}; load average {load0[0]:.2f} -> {load1[0]:.2f}; medians")
+    print(f"BLAS: {blas}; load average {load0[0]:.2f} -> {load1[0]:.2f}; medians; "
+          f"same-run baseline {base:.3f} s CPU (benchmarks/baseline.py)")
     print(f"{'n':>6} {'GridGP ms':>10} {'sklearn ms':>11} {'speed-up':>9}")
     for r in steps:
         print(f"{r['n']:>6} {r['gridgp_ms']:>10.2f} {r['sklearn_ms']:>11.1f} {r['speedup']:>8.1f}x")

@@ -4,7 +4,9 @@
 
 Reports, as medians over repeats: CPU seconds (process_time) and wall seconds of a
 TrueGP-MCTS mission of `budget` steps (planning, GP updates, measurements and the final
-hyperparameter fit and estimate; not the per-step metric curves, which are analysis), the per-step cost of AdaptGP and OptGP missions, and a fixed
+hyperparameter fit and estimate; not the per-step metric curves, which are analysis), the
+per-step cost of AdaptGP and OptGP missions, OptGP's step times over its last 50 steps (median,
+mean, max, and the steps that refit the grid posterior), and a fixed
 machine-speed baseline measured in the same run (200 Cholesky factorisations of a 350 x 350
 SPD matrix plus 200 GP-UCB grid updates), so a figure from a loaded machine can be read
 against the machine's state at the time.
@@ -20,25 +22,15 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
-import numpy as np  # noqa: E402
 
 from agents.config import MissionConfig  # noqa: E402
-from agents.sim import simulate  # noqa: E402
+from agents.sim import make_robots, simulate  # noqa: E402
 from field.spec import load_field  # noqa: E402
 
-
-def baseline() -> float:
-    rng = np.random.default_rng(0)
-    a = rng.standard_normal((350, 350))
-    s = a @ a.T + 350 * np.eye(350)
-    v = rng.standard_normal(16900)
-    t0 = time.process_time()
-    for _ in range(200):
-        np.linalg.cholesky(s)
-        np.sqrt(np.abs(v)) * 3.0 + v
-    return time.process_time() - t0
+from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
 
 def mission(gp: str, budget: int, seed: int) -> tuple[float, float]:
@@ -49,6 +41,25 @@ def mission(gp: str, budget: int, seed: int) -> tuple[float, float]:
     return time.process_time() - c0, time.perf_counter() - w0
 
 
+def opt_steps(budget: int, seed: int, last: int = 50) -> dict:
+    """Per-step CPU time of an OptGP-MCTS mission (plan, measure, fit, refit if the optimum moved),
+    over its last ``last`` steps, where n approaches the budget."""
+    cfg = MissionConfig(robots=1, gp="opt", budget=budget, seed=seed, mission=f"bench-{seed}").validated()
+    (robot,), (sensor,) = make_robots(cfg, load_field("synthetic"))
+    ts, refit = [], []
+    for _ in range(budget):
+        before = robot.refits
+        t0 = time.process_time()
+        robot.step(sensor)
+        ts.append(time.process_time() - t0)
+        refit.append(robot.refits > before)
+    tail, rtail = ts[-last:], refit[-last:]
+    with_refit = [t for t, r in zip(tail, rtail) if r]
+    return {"last_steps": last, "median_ms": 1e3 * statistics.median(tail), "mean_ms": 1e3 * statistics.mean(tail),
+            "max_ms": 1e3 * max(tail), "refits": sum(rtail),
+            "median_refit_step_ms": 1e3 * statistics.median(with_refit) if with_refit else None}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
@@ -57,11 +68,12 @@ def main() -> None:
     a = ap.parse_args()
     load_field("synthetic").hotspots(4)  # warm the field caches (not part of a mission)
     out = {"budget": a.budget, "repeats": a.repeats}
-    out["baseline_cpu_s"] = statistics.median(baseline() for _ in range(a.repeats))
+    out["baseline_cpu_s"] = statistics.median(baseline_s() for _ in range(a.repeats))
     for gp in ("true", "adapt", "opt"):
         runs = [mission(gp, a.budget, i) for i in range(a.repeats)]
         out[gp] = {"cpu_s": statistics.median(r[0] for r in runs), "wall_s": statistics.median(r[1] for r in runs),
                    "ms_per_step": 1e3 * statistics.median(r[0] for r in runs) / a.budget}
+    out["opt_last_steps"] = opt_steps(a.budget, 0)
     if a.json:
         print(json.dumps(out, indent=2))
         return
@@ -69,6 +81,9 @@ def main() -> None:
     for gp in ("true", "adapt", "opt"):
         r = out[gp]
         print(f"  {gp:5s}GP-MCTS: {r['cpu_s']:6.2f} s CPU, {r['wall_s']:6.2f} s wall, {r['ms_per_step']:6.1f} ms/step")
+    o = out["opt_last_steps"]
+    print(f"  OptGP, last {o['last_steps']} steps of seed 0: median {o['median_ms']:.1f} ms, mean {o['mean_ms']:.1f} ms, "
+          f"max {o['max_ms']:.1f} ms; {o['refits']} refits, a step with a refit {o['median_refit_step_ms'] or 0:.1f} ms (median)")
 
 
 if __name__ == "__main__":

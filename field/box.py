@@ -38,6 +38,9 @@ class Box:
             raise ValueError(f"box needs lon_min < lon_max and lat_min < lat_max, got {vals}")
         for name, v in zip(("lon_min", "lon_max", "lat_min", "lat_max"), vals):
             object.__setattr__(self, name, float(v))
+        # (lon, lat) corner pairs for the one-op test in contains (not fields: eq/hash ignore them)
+        object.__setattr__(self, "_lo", np.array([self.lon_min, self.lat_min]))
+        object.__setattr__(self, "_hi", np.array([self.lon_max, self.lat_max]))
 
     @property
     def width(self) -> float:
@@ -60,8 +63,8 @@ class Box:
     def contains(self, pts) -> np.ndarray:
         """bool[N]: whether each point lies in the closed box."""
         p = as_points(pts)
-        return ((p[:, 0] >= self.lon_min) & (p[:, 0] <= self.lon_max)
-                & (p[:, 1] >= self.lat_min) & (p[:, 1] <= self.lat_max))
+        m = (p >= self._lo) & (p <= self._hi)
+        return m[:, 0] & m[:, 1]
 
     def clip(self, pts) -> np.ndarray:
         """float[N, 2]: each point moved to the nearest point of the box."""

@@ -77,7 +77,7 @@ def test_posterior_matches_sklearn(data, grid_kind):
     rng = np.random.default_rng(3)
     grid = tensor_grid() if grid_kind == "tensor" else random_points(rng, 300)
     gp = GridGP(H0, grid)
-    assert (gp._axes is not None) == (grid_kind == "tensor")  # both kernel paths are exercised
+    assert gp.tensor_grid == (grid_kind == "tensor")  # both kernel paths are exercised
     gp.add(X, y)
     ref = oracle(X, y, H0)
     mu, sd = ref.predict(grid, return_std=True)

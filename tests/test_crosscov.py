@@ -1,0 +1,109 @@
+"""agents.crosscov: the factored cross-covariances against explicit matrices, and GridGP at mission
+scale (130 x 130 grid, a robot-like path of 350 unit steps) against scikit-learn."""
+import math
+
+import numpy as np
+import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+from agents import crosscov
+from agents.crosscov import DenseCross, TensorCross, make_cross
+from agents.gp import GridGP, Hyper, _chol_jitter, _tri_inverse, se_kernel
+
+BOX = (-155.5, -129.5, 9.0, 35.0)
+LON, LAT = np.linspace(BOX[0], BOX[1], 130), np.linspace(BOX[2], BOX[3], 130)
+GRID = np.column_stack([np.tile(LON, LAT.size), np.repeat(LAT, LON.size)])
+
+
+def walk(n, seed):
+    """n unit steps from (-149, 16), heading turning within +-pi/4, turned back at the box edge."""
+    rng = np.random.default_rng(seed)
+    pts, pos, ang = np.empty((n, 2)), np.array([-149.0, 16.0]), 0.0
+    for i in range(n):
+        ang += rng.uniform(-math.pi / 4, math.pi / 4)
+        nxt = pos + (math.cos(ang), math.sin(ang))
+        if not (BOX[0] <= nxt[0] <= BOX[1] and BOX[2] <= nxt[1] <= BOX[3]):
+            ang += math.pi
+            nxt = pos + (math.cos(ang), math.sin(ang))
+        pts[i] = pos = nxt
+    return pts
+
+
+def inverse_factor(X, h):
+    K = se_kernel(X, X, h)
+    K[np.diag_indices(len(X))] += h.noise_std ** 2
+    return _tri_inverse(_chol_jitter(K, 1e-10 * h.signal_std ** 2))
+
+
+def test_make_cross_picks_the_factored_form_only_for_tensor_grids():
+    assert isinstance(make_cross(GRID, 4), TensorCross)
+    rng = np.random.default_rng(0)
+    assert isinstance(make_cross(GRID[rng.permutation(len(GRID))], 4), DenseCross)
+
+
+@pytest.mark.parametrize("kind", ["tensor", "dense"])
+def test_combine_equals_the_explicit_product(kind):
+    rng = np.random.default_rng(1)
+    X = walk(40, 1)
+    h = Hyper(0.4, (3.0, 6.0), 0.05)
+    grid = GRID[::7] if kind == "dense" else GRID
+    c = make_cross(grid, 16)  # capacity 16 < 40: exercises grow
+    c.set(0, X[:16], h)
+    c.grow(64, 16)
+    c.set(16, X[16:], h)
+    K = se_kernel(X, grid, h)
+    np.testing.assert_allclose(c.combine(np.eye(40)[:, 5:9]), K[5:9], rtol=1e-13, atol=1e-16)
+    C = rng.standard_normal((40, 21))  # more columns than one combine chunk
+    np.testing.assert_allclose(c.combine(C), C.T @ K, rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize("l", [2.0, 5.0, 30.0])
+def test_quad_low_rank_equals_direct(l):
+    """The low-rank path is the direct sum to rounding, for short, the paper's and long lengthscales."""
+    X = walk(200, 2)
+    h = Hyper(0.25, (l, 1.1 * l), 0.05)
+    c = TensorCross(LON, LAT, 200)
+    c.set(0, X, h)
+    Li = inverse_factor(X, h)
+    direct = c._quad_direct(Li)
+    ax, rx = crosscov._truncated(c._ex[:200])
+    ay, ry = crosscov._truncated(c._ey[:200])
+    assert ax.shape[1] < 130 and ay.shape[1] < 130  # the factors are numerically low-rank
+    np.testing.assert_allclose(c._quad_lowrank(Li, ax, rx, ay, ry), direct, rtol=0, atol=1e-13 * h.signal_std ** 2)
+    np.testing.assert_allclose(c.quad(Li), direct, rtol=0, atol=1e-13 * h.signal_std ** 2)
+    # and the direct sum is what it claims: sum over rows of (Li K)^2
+    K = se_kernel(X, GRID, h)
+    np.testing.assert_allclose(direct, np.sum((Li @ K) ** 2, axis=0), rtol=1e-12, atol=1e-15)
+
+
+def test_dense_quad_equals_explicit():
+    X = walk(30, 3)
+    h = Hyper(0.25, (5.0, 5.0), 0.05)
+    grid = GRID[::11]
+    c = DenseCross(grid, 30)
+    c.set(0, X, h)
+    Li = inverse_factor(X, h)
+    np.testing.assert_allclose(c.quad(Li), np.sum((Li @ se_kernel(X, grid, h)) ** 2, axis=0), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("h", [Hyper(0.251, (5.04, 5.04), 0.05), Hyper(0.3, (2.0, 3.0), 0.05),
+                               Hyper(2.0, (30.0, 30.0), 0.05)], ids=["paper", "short", "long"])
+def test_gridgp_at_mission_scale_matches_sklearn(h):
+    """350 samples on a path, the 130 x 130 grid: a refit (set_hyper), a run of rank-1 appends and a
+    block of peers' samples all agree with scikit-learn to 1e-8."""
+    X = walk(350, 4)
+    y = np.sin(X[:, 0] / 3.0) + np.cos(X[:, 1] / 4.0) + 0.05 * np.random.default_rng(4).standard_normal(350)
+    gp = GridGP(Hyper(1.0, (10.0, 10.0), 0.05), GRID, capacity=64)
+    gp.add(X[:250], y[:250])
+    gp.mean
+    gp.set_hyper(h)  # refit of 250 samples
+    gp.mean
+    for i in range(250, 320):  # rank-1 appends
+        gp.add(X[i], y[i])
+        gp.std
+    gp.add(X[320:], y[320:])  # a block of 30
+    k = ConstantKernel(h.signal_std ** 2, "fixed") * RBF(list(h.lengthscales), "fixed")
+    mu, sd = GaussianProcessRegressor(k, alpha=h.noise_std ** 2, optimizer=None).fit(X, y).predict(GRID, return_std=True)
+    assert np.max(np.abs(gp.mean - mu)) < 1e-8
+    assert np.max(np.abs(gp.std - sd)) < 1e-8

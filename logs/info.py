@@ -57,7 +57,16 @@ def _sender(ev: dict) -> int | None:
     return None
 
 
-def _links(rec, robots: list[int]) -> dict:
+def _mission_size(rec) -> int | None:
+    """N, the number of robots in the recorded ``/mission/config`` (robot and recorder files
+    both carry it), else None."""
+    for m in rec.messages("/mission/config"):
+        cfg = _json(m.data)
+        return _int(cfg.get("robots")) if isinstance(cfg, dict) else None
+    return None
+
+
+def _links(rec, robots: list[int], n: int | None) -> dict:
     topics = list(rec.channels)
     rx = [t for t in topics if re.fullmatch(r"/robot/\d+/rx/data", t)]
     ev = [t for t in topics if re.fullmatch(r"/robot/\d+/event", t)]
@@ -70,14 +79,10 @@ def _links(rec, robots: list[int]) -> dict:
     counts: dict[tuple[int, int], dict[str, int]] = {}
 
     def bump(i, j, name, k=1):
+        if n is not None and (i >= n or j >= n):  # not a link of this fleet (a rogue's key)
+            return
         counts.setdefault((i, j), dict.fromkeys(LINK_FIELDS, 0))[name] += k
 
-    n = None
-    if wire:
-        for m in rec.messages("/mission/config"):
-            cfg = _json(m.data)
-            n = _int(cfg.get("robots")) if isinstance(cfg, dict) else None
-            break
     peers = list(range(n)) if n else robots
     for m in rec.messages(rx + ev):
         j = robot_of(m.topic)
@@ -121,18 +126,23 @@ def _links(rec, robots: list[int]) -> dict:
 
 def info(path) -> dict:
     """Summary of one recording: ``file``, ``duration_s``, ``message_count``, ``channels``
-    {topic: {``count``, ``schema``}}, ``robots``, ``links`` {"i->j": {sent, delivered, dropped,
-    late, repaired}}, ``complete`` and ``lost`` {``bytes``, ``error``} (from the tolerant reader),
+    {topic: {``count``, ``schema``}}, ``robots`` (ids below the recorded fleet size N),
+    ``foreign_ids`` (topic ids at or above N: a rogue peer's keys), ``links`` {"i->j": {sent,
+    delivered, dropped, late, repaired}} between robots, ``complete`` and ``lost`` {``bytes``, ``error``} (from the tolerant reader),
     ``start_ns``/``end_ns`` and ``metadata``. RecordingError for a file that is not MCAP."""
     rec = open_recording(path)
-    robots = sorted({r for t in rec.channels if (r := robot_of(t)) is not None})
+    ids = {r for t in rec.channels if (r := robot_of(t)) is not None}
+    n = _mission_size(rec)
+    # a topic id outside the configured fleet (a rogue peer's key) is not a robot of this mission
+    robots = sorted(ids if n is None else {r for r in ids if r < n})
     return {
         "file": str(path),
         "duration_s": rec.duration_s,
         "message_count": rec.report.messages,
         "channels": {t: {"count": n, "schema": s} for t, (s, n) in sorted(rec.channels.items())},
         "robots": robots,
-        "links": _links(rec, robots),
+        "foreign_ids": sorted(ids - set(robots)),
+        "links": _links(rec, robots, n),
         "complete": rec.report.complete,
         "lost": {"bytes": rec.report.lost_bytes, "error": rec.report.error},
         "start_ns": rec.start_ns,
@@ -161,6 +171,8 @@ def format_info(d: dict) -> str:
         f"Robots:     {', '.join(map(str, d['robots'])) or '-'}",
         f"Channels:   {len(d['channels'])}",
     ]
+    if d.get("foreign_ids"):
+        lines.insert(5, f"Not robots: {', '.join(map(str, d['foreign_ids']))} (topic ids outside the configured fleet)")
     if d["channels"]:
         lines += _table(["topic", "schema", "count"],
                         [[t, c["schema"], c["count"]] for t, c in d["channels"].items()], left=(0, 1))

@@ -107,3 +107,22 @@ def test_gridgp_at_mission_scale_matches_sklearn(h):
     mu, sd = GaussianProcessRegressor(k, alpha=h.noise_std ** 2, optimizer=None).fit(X, y).predict(GRID, return_std=True)
     assert np.max(np.abs(gp.mean - mu)) < 1e-8
     assert np.max(np.abs(gp.std - sd)) < 1e-8
+
+
+@pytest.mark.parametrize("case", ["tiny-l", "huge-l", "one-place"])
+def test_gridgp_degenerate_factors_match_the_dense_formula(case):
+    """Lengthscales at fit_hyper's bounds and samples all at one place give factors of rank ~0, 1
+    or full; the posterior still equals the textbook dense formula."""
+    rng = np.random.default_rng(5)
+    X = np.tile([[-140.0, 20.0]], (25, 1)) if case == "one-place" else walk(60, 5)
+    y = rng.standard_normal(len(X))
+    h = Hyper(0.5, {"tiny-l": (1e-2, 1e-2), "huge-l": (1e3, 1e3), "one-place": (5.0, 5.0)}[case], 0.05)
+    grid = np.column_stack([np.tile(LON[::5], 26), np.repeat(LAT[::5], 26)])
+    gp = GridGP(h, grid)
+    gp.add(X, y)
+    K = se_kernel(X, X, h) + h.noise_std ** 2 * np.eye(len(X))
+    Ks = se_kernel(X, grid, h)
+    mu = Ks.T @ np.linalg.solve(K, y)
+    var = h.signal_std ** 2 - np.einsum("ig,ig->g", Ks, np.linalg.solve(K, Ks))
+    np.testing.assert_allclose(gp.mean, mu, atol=1e-9)
+    np.testing.assert_allclose(gp.var, np.maximum(var, 0), atol=1e-9)

@@ -358,9 +358,21 @@ def test_info_counts_links(tmp_path):
         log.write("hotspot/m-1/event/2", json.dumps(
             {"type": "event", "sender": 2, "body": {"kind": "drop", "link": [1, 2], "epoch": 1}}).encode(), 9)
     d = info(q)
-    assert d["robots"] == [1, 2]
+    assert d["robots"] == [1, 2] and d["foreign_ids"] == []
     assert d["links"]["1->0"] == {"sent": 4, "delivered": 4, "dropped": 0, "late": 0, "repaired": 0}
     assert d["links"]["1->2"] == {"sent": 4, "delivered": 3, "dropped": 1, "late": 0, "repaired": 0}
+
+    # a rogue peer publishing under an id outside the configured fleet is not counted as a robot
+    with McapLog(q) as log:
+        log.write("/mission/config", {"robots": 3, "seed": 1}, 0)
+        log.write("hotspot/m-1/data/1", _envelope(1, 1, 1), 1)
+        log.write("hotspot/m-1/data/99", _envelope(99, 1, 1), 2)
+        log.write("hotspot/m-1/event/99", json.dumps(
+            {"type": "event", "sender": 99, "body": {"kind": "drop", "link": [99, 2], "epoch": 1}}).encode(), 3)
+    d = info(q)
+    assert d["robots"] == [1] and d["foreign_ids"] == [99]
+    assert set(d["links"]) == {"1->0", "1->2"}
+    assert "Not robots: 99" in format_info(d)
 
 
 # ----------------------------------------------------------------------------- independent readers

@@ -231,7 +231,9 @@ class Rogue:
         self.m, self.key = mission, key
         self.malformed_batches = malformed_batches
         self.crashed = kill if forge_token else None
-        self.kill, self.kill_pid, self.killed, self.stopped = kill, None, False, False
+        self.kill, self.kill_pid, self.killed = kill, None, False
+        self.kill_top: int | None = None  # highest seq in kill's surfacing-2 data
+        self.kill_holds: dict[int, int] = {}  # survivor -> highest seq of kill's it acked at surfacing 2
         self.cond = threading.Condition()
         self.tokens: set[int] = set()
         self.gone: set[int] = set()
@@ -280,14 +282,18 @@ class Rogue:
             return
         with self.cond:
             self.captured.append((kx, raw, {"type": env.type, "sender": env.sender, "body": env.body}))
-        if env.type == "data" and env.sender == self.kill and env.body["epoch"] == 2 and not self.stopped:
-            # Stopped as its surfacing-2 data goes out, killed once every other robot has acked
-            # surfacing 2 (so each has merged that data): it always dies having shared exactly
-            # its first 10 samples, whatever the machine's load.
-            os.kill(self.kill_pid, signal.SIGSTOP)
-            self.stopped = True
-        if (env.type == "ack" and self.stopped and not self.killed and env.body["epoch"] == 2
-                and {env.sender} | self.acks.get(2, set()) >= set(range(N)) - {self.kill}):
+        # Robot `kill` is SIGKILLed once every other robot's surfacing-2 ack says it holds the
+        # samples of kill's surfacing-2 data: it always dies having shared exactly those, and
+        # every survivor merged them in surfacing 2, whatever the machine's load. (Stopping it
+        # as that data went out was racy: its Zenoh could be stopped before the data had left
+        # for every peer, which then merged it a surfacing late.) It cannot have shared more:
+        # its surfacing 2 ends only with the survivors' repairs, and surfacing 3 is 5 steps on.
+        if env.type == "data" and env.sender == self.kill and env.body["epoch"] == 2:
+            self.kill_top = max(int(r[1]) for r in env.body["samples"])
+        if env.type == "ack" and env.body["epoch"] == 2 and env.sender != self.kill:
+            self.kill_holds[env.sender] = dict((int(o), int(q)) for o, q in env.body["have"]).get(self.kill, -1)
+        if (self.kill is not None and not self.killed and self.kill_top is not None
+                and all(self.kill_holds.get(j, -1) >= self.kill_top for j in range(N) if j != self.kill)):
             os.kill(self.kill_pid, signal.SIGKILL)
             self.killed = True
         if env.type == "data" and not env.body["final"]:
@@ -483,10 +489,6 @@ def test_rogue_with_key_replays_and_forgeries_change_nothing(tmp_path, solo, key
     assert f"rejected a report on hotspot/{name}/report/0: not_json" in err
 
 
-@pytest.mark.skipif(not os.environ.get("HOTSPOT_ROGUE_KILL"),
-                    reason="known flaky: the reference kill run and the rogue's kill run sometimes end a few "
-                           "1e-4 apart in RMSE and cumulative regret with equal digests (the kill's timing "
-                           "reaches the survivors' paths); run with HOTSPOT_ROGUE_KILL=1")
 @needs_proc
 def test_rogue_with_key_replays_and_forgeries_and_a_forged_member(tmp_path, kill_solo, key_file):
     key = read_key_file(str(key_file))

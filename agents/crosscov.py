@@ -21,8 +21,9 @@ O(n G) flops instead of a memory-bound pass over an n x G matrix (8x faster at n
 ``quad`` is the O(n^2 G) part of a refit. On a tensor grid the per-axis factors have a small
 numerical rank (a Gaussian of lengthscale l sampled over an axis of length D: ~21 at D / l = 5,
 the paper's field), and ``quad`` goes through that rank instead (``TensorCross._quad_lowrank``:
-18 ms instead of 77 ms at n = 350 for the paper's lengthscale); for short lengthscales it works through the grid in blocks of ~1300
-points, where the block of K and its product with Li stay in cache. Pure numpy/scipy, deterministic.
+18 ms instead of 77 ms at n = 350 for the paper's lengthscale); for short lengthscales it works
+through the grid in blocks of ~1300 points, where the block of K and its product with Li stay in
+cache. Pure numpy/scipy, deterministic.
 """
 from __future__ import annotations
 

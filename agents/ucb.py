@@ -72,12 +72,11 @@ class UCBMap:
         self._u.flags.writeable = False
         # uniform axes (the usual linspace grid) take an O(1) index; others use searchsorted
         self._uniform = [self._is_uniform(a) for a in (self.lon, self.lat)]
-        # per-axis constants of the uniform lookup, as (lon, lat) pairs so both axes go in one op
+        # per-axis constants of the uniform lookup in __call__, as (lon, lat) pairs: both axes in one op
         self._lo = np.array([self.lon[0], self.lat[0]])
         self._hi = np.array([self.lon[-1], self.lat[-1]])
         self._scale = np.array([(W - 1) / (self.lon[-1] - self.lon[0]), (H - 1) / (self.lat[-1] - self.lat[0])])
         self._kmax = np.array([W - 2, H - 2])
-        self._flat = self._u.reshape(-1)
 
     @staticmethod
     def _is_uniform(a: np.ndarray) -> bool:
@@ -100,15 +99,11 @@ class UCBMap:
         i, j = divmod(k, self.lon.size)
         return np.array([self.lon[j], self.lat[i]])
 
-    def _cell(self, x: np.ndarray, axis: np.ndarray, uniform: bool):
-        """Cell index k in [0, N-2] and fraction t in [0, 1] of x (clamped) along one axis."""
+    @staticmethod
+    def _searched_cell(x: np.ndarray, axis: np.ndarray):
+        """Cell index k in [0, N-2] and fraction t in [0, 1] of x (clamped) along a non-uniform axis."""
         x = np.clip(x, axis[0], axis[-1])
-        n = axis.size
-        if uniform:
-            f = (x - axis[0]) * ((n - 1) / (axis[-1] - axis[0]))
-            k = np.minimum(f.astype(np.intp), n - 2)
-            return k, f - k
-        k = np.clip(np.searchsorted(axis, x, side="right") - 1, 0, n - 2)
+        k = np.clip(np.searchsorted(axis, x, side="right") - 1, 0, axis.size - 2)
         return k, (x - axis[k]) / (axis[k + 1] - axis[k])
 
     def __call__(self, pts) -> np.ndarray:
@@ -118,20 +113,21 @@ class UCBMap:
             raise ValueError(f"UCBMap: points must have shape (..., 2), got {P.shape}")
         if not np.isfinite(P).all():
             raise ValueError("UCBMap: points must be finite")
-        if self._uniform[0] and self._uniform[1]:
-            # the hot path (MCTS rollouts): both axes at once, the same arithmetic as _cell
-            f = np.minimum(np.maximum(P, self._lo), self._hi)
-            f -= self._lo
-            f *= self._scale
-            k = np.minimum(f.astype(np.intp), self._kmax)
-            t = f - k
-            j, i, tx, ty = k[..., 0], k[..., 1], t[..., 0], t[..., 1]
-        else:
-            j, tx = self._cell(P[..., 0], self.lon, self._uniform[0])
-            i, ty = self._cell(P[..., 1], self.lat, self._uniform[1])
+        # cell index and fraction on a uniform axis, both axes in one op (the MCTS hot path):
+        # f = (clamped x - axis[0]) (N - 1) / (axis[-1] - axis[0]), k = min(floor f, N - 2)
+        f = np.minimum(np.maximum(P, self._lo), self._hi)
+        f -= self._lo
+        f *= self._scale
+        k = np.minimum(f.astype(np.intp), self._kmax)
+        t = f - k
+        j, i, tx, ty = k[..., 0], k[..., 1], t[..., 0], t[..., 1]
+        if not self._uniform[0]:
+            j, tx = self._searched_cell(P[..., 0], self.lon)
+        if not self._uniform[1]:
+            i, ty = self._searched_cell(P[..., 1], self.lat)
         # flat indices of the cell's four corners: fewer gathers than 2-D fancy indexing
         W = self.lon.size
-        u = self._flat
+        u = self._u.reshape(-1)
         k = i * W + j
         u00, u01, u10, u11 = u[k], u[k + 1], u[k + W], u[k + W + 1]
         top = u00 + tx * (u01 - u00)

@@ -128,8 +128,9 @@ def info(path) -> dict:
     """Summary of one recording: ``file``, ``duration_s``, ``message_count``, ``channels``
     {topic: {``count``, ``schema``}}, ``robots`` (ids below the recorded fleet size N),
     ``foreign_ids`` (topic ids at or above N: a rogue peer's keys), ``links`` {"i->j": {sent,
-    delivered, dropped, late, repaired}} between robots, ``complete`` and ``lost`` {``bytes``, ``error``} (from the tolerant reader),
-    ``start_ns``/``end_ns`` and ``metadata``. RecordingError for a file that is not MCAP."""
+    delivered, dropped, late, repaired}} between robots, ``complete`` and ``lost`` {``bytes``,
+    ``error``} (from the tolerant reader), ``start_ns``/``end_ns`` and ``metadata``.
+    RecordingError for a file that is not MCAP."""
     rec = open_recording(path)
     ids = {r for t in rec.channels if (r := robot_of(t)) is not None}
     n = _mission_size(rec)
@@ -139,7 +140,7 @@ def info(path) -> dict:
         "file": str(path),
         "duration_s": rec.duration_s,
         "message_count": rec.report.messages,
-        "channels": {t: {"count": n, "schema": s} for t, (s, n) in sorted(rec.channels.items())},
+        "channels": {t: {"count": count, "schema": s} for t, (s, count) in sorted(rec.channels.items())},
         "robots": robots,
         "foreign_ids": sorted(ids - set(robots)),
         "links": _links(rec, robots, n),
@@ -169,10 +170,10 @@ def format_info(d: dict) -> str:
         f"Duration:   {d['duration_s']:.3f} s",
         f"Messages:   {d['message_count']}",
         f"Robots:     {', '.join(map(str, d['robots'])) or '-'}",
-        f"Channels:   {len(d['channels'])}",
     ]
     if d.get("foreign_ids"):
-        lines.insert(5, f"Not robots: {', '.join(map(str, d['foreign_ids']))} (topic ids outside the configured fleet)")
+        lines.append(f"Not robots: {', '.join(map(str, d['foreign_ids']))} (topic ids outside the configured fleet)")
+    lines.append(f"Channels:   {len(d['channels'])}")
     if d["channels"]:
         lines += _table(["topic", "schema", "count"],
                         [[t, c["schema"], c["count"]] for t, c in d["channels"].items()], left=(0, 1))

@@ -60,10 +60,20 @@ def opt_steps(budget: int, seed: int, last: int = 50) -> dict:
             "median_refit_step_ms": 1e3 * statistics.median(with_refit) if with_refit else None}
 
 
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--budget", type=int, default=350)
+    ap.add_argument("--repeats", type=_positive, default=3)
+    ap.add_argument("--budget", type=_positive, default=350)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     load_field("synthetic").hotspots(4)  # warm the field caches (not part of a mission)

@@ -14,7 +14,7 @@ Samples are identified by (origin robot, sequence number); the dataset is a set 
 identity, so a sample that arrives twice merges silently. The robot keeps, per origin, the highest
 contiguous sequence it holds (`have`), which is what its peers use to send exactly what it lacks.
 
-The robot never touches a clock, a file or the network: a process (agents/process.py) or an
+The robot never touches a clock, a file or the network: a process (agents/programs/robot_process.py) or an
 in-process loop (agents/single.py) drives it.
 """
 
@@ -26,12 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.bst import boustrophedon
-from agents.gp import GridGP, Hyper, adapt_hyper, fit_hyper
-from agents.mcts import MCTSParams, MCTSPlanner
-from agents.partition import generators as compute_generators
-from agents.region import Region
-from agents.ucb import UCBMap, beta_t
+from agents.planning.bst import boustrophedon
+from agents.gp.hyper import Hyper, adapt_hyper, fit_hyper
+from agents.gp.posterior import GridGP
+from agents.planning.mcts import MCTSParams, MCTSPlanner
+from agents.planning.partition import generators as compute_generators
+from agents.planning.region import Region
+from agents.planning.ucb import UCBMap, beta_t
 
 #: AdaptGP's initial signal std (Algorithm 1 input sigma_0 = 1).
 ADAPT_SIGMA0 = 1.0

@@ -5,7 +5,7 @@
 For n = 50, 100, 200, 350, 700, 1500 samples along a robot-like random walk (unit steps) on the
 paper's box, it times
   - GridGP: add one sample (O(n G) rank-1 update on the factored cross-covariances,
-    agents/crosscov.py) and read mean and std on the 130 x 130 grid;
+    agents/gp/crosscov.py) and read mean and std on the 130 x 130 grid;
   - scikit-learn: GaussianProcessRegressor(optimizer=None) fit on the n samples, then
     predict(grid, return_std=True) -- what a robot without an incremental GP does each step;
 and their ratio, all in the same run, medians over repeats. Then, at n = 350:
@@ -34,7 +34,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from agents.gp import GridGP, Hyper, fit_hyper  # noqa: E402
+from agents.gp.hyper import Hyper, fit_hyper  # noqa: E402
+from agents.gp.posterior import GridGP  # noqa: E402
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
 BOX = (-155.5, -129.5, 9.0, 35.0)

@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
 
-from agents.config import MissionConfig  # noqa: E402
-from agents.sim import make_robots, simulate  # noqa: E402
+from agents.programs.config import MissionConfig  # noqa: E402
+from agents.programs.inprocess import make_robots, simulate  # noqa: E402
 from field.spec import load_field  # noqa: E402
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)

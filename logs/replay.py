@@ -5,7 +5,7 @@
 range, argmax, hotspots, TrueGP kernel), every robot's samples with their true values
 (/robot/<id>/sample), paths (/robot/<id>/step), cells (/robot/<id>/surface), final datasets
 (/robot/<id>/final) and comms events. It then runs the very functions the live run ran
-(agents/outcome.py) on the very same numbers, so its metrics equal summary.json's exactly.
+(agents/programs/outcome.py) on the very same numbers, so its metrics equal summary.json's exactly.
 """
 
 from __future__ import annotations
@@ -128,9 +128,9 @@ def load_mission(path) -> MissionRecord:
 # ---------------------------------------------------------------------- report
 def rebuild(mr: MissionRecord) -> dict:
     """The live run's science result, from the recordings alone."""
-    from agents.config import MissionConfig
-    from agents.gp import Hyper
-    from agents.outcome import mission_outcome, pooled_curve
+    from agents.programs.config import MissionConfig
+    from agents.gp.hyper import Hyper
+    from agents.programs.outcome import mission_outcome, pooled_curve
 
     cfg = MissionConfig.from_dict(mr.config)
     fld = RecordedField(mr.field)
@@ -193,8 +193,8 @@ def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.outcome import METRIC_KEYS
-    from agents.partition import voronoi_labels
+    from agents.programs.outcome import METRIC_KEYS
+    from agents.planning.partition import voronoi_labels
 
     fr = mr.field
     lon, lat = np.asarray(fr["lon"]), np.asarray(fr["lat"])

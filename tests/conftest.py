@@ -13,5 +13,5 @@ def _cache_dir(tmp_path_factory):
 
 
 def hotspot_cmd(*args):
-    """The CLI as a real subprocess (python -m agents.cli), as users run it."""
-    return [sys.executable, "-m", "agents.cli", *args]
+    """The CLI as a real subprocess (python -m agents.programs.cli), as users run it."""
+    return [sys.executable, "-m", "agents.programs.cli", *args]

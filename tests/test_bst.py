@@ -1,4 +1,4 @@
-"""Boustrophedon baseline (agents/bst.py): shape, step length, containment, coverage, budget fit,
+"""Boustrophedon baseline (agents/planning/bst.py): shape, step length, containment, coverage, budget fit,
 orientation, fleet strips."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from agents.bst import boustrophedon, bst_angle, bst_pattern, fleet_strips
-from agents.region import Region
+from agents.planning.bst import boustrophedon, bst_angle, bst_pattern, fleet_strips
+from agents.planning.region import Region
 from field.box import PAPER_BOX, Box
 
 BOX = PAPER_BOX

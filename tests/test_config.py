@@ -1,11 +1,11 @@
-"""The mission configuration loader (agents/config.py): property-based, as every process loads it."""
+"""The mission configuration loader (agents/programs/config.py): property-based, as every process loads it."""
 
 import json
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.config import ConfigError, MissionConfig
+from agents.programs.config import ConfigError, MissionConfig
 
 FIELDS = [f for f in MissionConfig.__dataclass_fields__]
 json_scalar = st.none() | st.booleans() | st.integers(-10**20, 10**20) | st.floats(allow_nan=True) | st.text(max_size=8)

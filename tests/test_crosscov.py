@@ -1,4 +1,4 @@
-"""agents.crosscov: the factored cross-covariances against explicit matrices, and GridGP at mission
+"""agents.gp.crosscov: the factored cross-covariances against explicit matrices, and GridGP at mission
 scale (130 x 130 grid, a robot-like path of 350 unit steps) against scikit-learn."""
 import math
 
@@ -7,9 +7,12 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
-from agents import crosscov
-from agents.crosscov import DenseCross, TensorCross, make_cross
-from agents.gp import GridGP, Hyper, _chol_jitter, _tri_inverse, se_kernel
+from agents.gp import crosscov
+from agents.gp.crosscov import DenseCross, TensorCross, make_cross
+from agents.gp.hyper import Hyper
+from agents.gp.kernel import se_kernel
+from agents.gp.linalg import chol_jitter as _chol_jitter, tri_inverse as _tri_inverse
+from agents.gp.posterior import GridGP
 
 BOX = (-155.5, -129.5, 9.0, 35.0)
 LON, LAT = np.linspace(BOX[0], BOX[1], 130), np.linspace(BOX[2], BOX[3], 130)

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.config import MissionConfig
-from agents.sim import is_surfacing, make_robots, surface_all
+from agents.programs.config import MissionConfig
+from agents.programs.inprocess import is_surfacing, make_robots, surface_all
 from field.spec import load_field
 from logs.info import info
 from logs.reader import open_recording, read_messages
@@ -167,7 +167,7 @@ CRASH_T = 12  # mid-epoch: the samples of t = 11, 12 were never shared
 
 @pytest.fixture(scope="module")
 def reference():
-    """Robot 2's first CRASH_T samples in the fault-free in-process fleet (agents/sim.py), which
+    """Robot 2's first CRASH_T samples in the fault-free in-process fleet (agents/programs/inprocess.py), which
     the processes reproduce exactly (tests/test_fleet_e2e.py): {(origin, seq): (t, lon, lat, value)}."""
     cfg = MissionConfig(robots=N, budget=BUDGET, epoch_steps=EPOCH, iterations=10, seed=3, mission="ref").validated()
     robots, sensors = make_robots(cfg, load_field("synthetic"))

@@ -1,4 +1,4 @@
-"""agents.gp and agents.hyper against scikit-learn's GaussianProcessRegressor (the oracle)."""
+"""agents.gp.posterior, agents.gp.hyper and agents.gp.truegp against scikit-learn's GaussianProcessRegressor (the oracle)."""
 import json
 import math
 
@@ -7,9 +7,12 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from agents import hyper as hyper_mod
-from agents.gp import (JITTER, GridGP, Hyper, HyperBounds, adapt_hyper, fit_hyper, hyper_for_step,
-                       log_marginal_likelihood, se_kernel)
+from agents.gp import truegp as hyper_mod
+from agents.gp.hyper import (Hyper, HyperBounds, adapt_hyper, fit_hyper, hyper_for_step,
+                             log_marginal_likelihood)
+from agents.gp.kernel import se_kernel
+from agents.gp.linalg import JITTER
+from agents.gp.posterior import GridGP
 
 BOX = (-155.5, -129.5, 9.0, 35.0)
 TOL = 1e-8

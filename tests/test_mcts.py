@@ -1,4 +1,4 @@
-"""GP-MCTS planner (agents/mcts.py): region safety, goal seeking, determinism, rollout lengths,
+"""GP-MCTS planner (agents/planning/mcts.py): region safety, goal seeking, determinism, rollout lengths,
 the boundary rules (turn-around, return)."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from agents.mcts import MCTSParams, MCTSPlanner
-from agents.region import Region
+from agents.planning.mcts import MCTSParams, MCTSPlanner
+from agents.planning.region import Region
 from field.box import PAPER_BOX
 
 BOX = PAPER_BOX

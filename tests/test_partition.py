@@ -1,11 +1,11 @@
-"""Voronoi partition (agents/partition.py) and regions (agents/region.py): labels, weighted
+"""Voronoi partition (agents/planning/partition.py) and regions (agents/planning/region.py): labels, weighted
 centroids (eq. 2) and their fallbacks, generator rules, cells as regions."""
 
 import numpy as np
 import pytest
 
-from agents.partition import cell_of, generators, voronoi_labels, weighted_centroids
-from agents.region import Region
+from agents.planning.partition import cell_of, generators, voronoi_labels, weighted_centroids
+from agents.planning.region import Region
 from field.box import PAPER_BOX
 
 BOX = PAPER_BOX

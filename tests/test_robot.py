@@ -1,11 +1,11 @@
-"""The Robot state machine and in-process missions (agents/robot.py, agents/sim.py)."""
+"""The Robot state machine and in-process missions (agents/robot.py, agents/programs/inprocess.py)."""
 
 import numpy as np
 import pytest
 
-from agents.config import MissionConfig
+from agents.programs.config import MissionConfig
 from agents.robot import digest_of
-from agents.sim import make_robots, simulate, surface_all
+from agents.programs.inprocess import make_robots, simulate, surface_all
 from field.spec import load_field
 
 

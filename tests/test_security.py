@@ -33,7 +33,7 @@ from collections import Counter
 import pytest
 import zenoh
 
-from agents.config import MissionConfig
+from agents.programs.config import MissionConfig
 from comms import keys
 from comms.keyfile import read_key_file
 from comms.link import MissionLink

@@ -1,11 +1,11 @@
-"""agents.ucb: the beta_t schedules and the bilinear UCB map."""
+"""agents.planning.ucb: the beta_t schedules and the bilinear UCB map."""
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from agents.ucb import UCBMap, beta_t, srinivas_beta_t
+from agents.planning.ucb import UCBMap, beta_t, srinivas_beta_t
 
 
 def grid(lon, lat):

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.gp import GridGP, Hyper
+from agents.gp.hyper import Hyper
+from agents.gp.posterior import GridGP
 from agents.robot import SAMPLE_COLS, final_estimate
 from field.metrics import DEFAULT_DETECT_RADIUS, detect_times, metrics
 

@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import blas, qr
 
+from agents.gp.kernel import axis_factor
+
 __all__ = ["TensorCross", "DenseCross", "tensor_axes", "make_cross"]
 
 #: Grid points per block in ``quad``: 1300-2600 were fastest (~54 ms at n = 350, G = 16900, one
@@ -92,8 +94,8 @@ class TensorCross:
         """Store the factors of samples P (m, 2) as rows lo..lo+m."""
         l0, l1 = hyper.lengthscales
         hi = lo + P.shape[0]
-        self._ex[lo:hi] = np.exp(-0.5 * np.square(np.subtract.outer(P[:, 0], self.lon) / l0))
-        self._ey[lo:hi] = np.exp(-0.5 * np.square(np.subtract.outer(P[:, 1], self.lat) / l1)) * hyper.signal_std ** 2
+        self._ex[lo:hi] = axis_factor(P[:, 0], self.lon, l0)
+        self._ey[lo:hi] = axis_factor(P[:, 1], self.lat, l1) * hyper.signal_std ** 2
 
     def combine(self, C: np.ndarray) -> np.ndarray:
         """C^T K(X[:n], D) for C (n, r): r products EY^T diag(C[:, r]) EX, (r, G)."""
@@ -164,7 +166,7 @@ class DenseCross:
         self._k = k
 
     def set(self, lo: int, P: np.ndarray, hyper) -> None:
-        from agents.gp import se_kernel  # noqa: PLC0415  (gp imports this module)
+        from agents.gp.kernel import se_kernel
 
         self._k[lo:lo + P.shape[0]] = se_kernel(P, self.grid, hyper)
 

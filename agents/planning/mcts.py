@@ -167,7 +167,7 @@ class MCTSPlanner:
         """Next pose from ``pos``/``heading`` with ``steps_left`` steps of budget left (>= 1).
 
         ``reward``: callable float[N, 2] -> float[N] (the GP-UCB map); ``region``: a
-        :class:`agents.region.Region`. Returns ``(next_pos float[2], next_heading, stats)`` with
+        :class:`agents.planning.region.Region`. Returns ``(next_pos float[2], next_heading, stats)`` with
         stats keys ``iterations, tree_size, max_depth, best_value, mode ('mcts'|'turnaround'|
         'return'), rollout_len_max``.
         """

@@ -15,7 +15,7 @@ as an `event` envelope, to `hotspot/<m>/event/<id>` (for the recorder and live o
 Crash and restart (issue 4). `crash = {id = T}` in the faults: at step T exactly, after the step's
 records are flushed, the process SIGKILLs itself. `restart = {id = T2}`: the runner starts
 `hotspot robot --id ID --inc 1 --recover` once the fleet reaches T2 (its last surfacing at or
-before T2; agents/mission.py). That process moves the old
+before T2; agents/programs/runner.py). That process moves the old
 log aside (`robot-<id>.mcap` -> `robot-<id>.inc0.mcap`, kept as it was: the first incarnation's
 record), recovers from it its own samples (`/robot/<id>/sample`), last position and heading
 (`/robot/<id>/step`) and the positions it knew (`/robot/<id>/surface`), writes a new
@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import ConfigError, MissionConfig
+from agents.programs.config import ConfigError, MissionConfig
 from agents.robot import Robot
-from agents.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
-from agents.sim import is_surfacing
+from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
+from agents.programs.inprocess import is_surfacing
 from comms.exchange import Schedule, Surfacer, resend_all_from_env
 from comms.faults import FaultModel, faults_from_dict
 from comms.messages import EVENT_KINDS

@@ -9,7 +9,7 @@ noise is known a priori).
 
 The fit is L-BFGS-B on the exact log marginal likelihood (GPML eq. 2.30, gradient eq. 5.9), in
 its Kronecker form for grid data (``_KronLML``, milliseconds instead of seconds at 900 points; the
-dense ``agents.gp.log_marginal_likelihood`` gives the same numbers), started from the
+dense ``agents.gp.hyper.log_marginal_likelihood`` gives the same numbers), started from the
 lengthscales 0.05, 0.1, 0.2 and 0.4 x the box diagonal (signal std = RMS of the values) and the
 best LML wins, so the result is deterministic and does not hinge on one local optimum.
 
@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.gp import Hyper, HyperBounds, minimize_scaled, one_blas_thread
+from agents.gp.hyper import Hyper, HyperBounds, minimize_scaled, one_blas_thread
+from agents.gp.kernel import axis_factor_sq, sq_diff
 
 __all__ = ["true_hyper", "fit_field_hyper", "cache_path", "FIT_VERSION", "INIT_FRACTIONS"]
 
@@ -51,7 +52,7 @@ def _box(field):
 
 class _KronLML:
     """Negative log marginal likelihood and gradient for data on a tensor grid, in
-    theta = log(sigma, l_lon, l_lat, omega) (the layout of agents.gp's objective).
+    theta = log(sigma, l_lon, l_lat, omega) (the layout of agents.gp.hyper's objective).
 
     On the grid points (lon[j], lat[i]) (row-major) the SE kernel is a Kronecker product,
     K = sigma^2 (K_lat (x) K_lon) + omega^2 I. With K_lat = Q1 diag(a) Q1^T, K_lon = Q2 diag(b) Q2^T,
@@ -62,16 +63,16 @@ class _KronLML:
     per evaluation instead of O((HW)^3)."""
 
     def __init__(self, lon: np.ndarray, lat: np.ndarray, Y: np.ndarray):
-        self.dlon = np.square(np.subtract.outer(lon, lon))
-        self.dlat = np.square(np.subtract.outer(lat, lat))
+        self.dlon = sq_diff(lon, lon)
+        self.dlat = sq_diff(lat, lat)
         self.Y = Y
         self.N = Y.size
 
     def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         s, l_lon, l_lat, w = np.exp(theta)
         s2, w2 = s * s, w * w
-        Klon = np.exp(-0.5 * self.dlon / l_lon ** 2)
-        Klat = np.exp(-0.5 * self.dlat / l_lat ** 2)
+        Klon = axis_factor_sq(self.dlon, l_lon)
+        Klat = axis_factor_sq(self.dlat, l_lat)
         a, Q1 = np.linalg.eigh(Klat)
         b, Q2 = np.linalg.eigh(Klon)
         a, b = np.maximum(a, 0.0), np.maximum(b, 0.0)  # round-off can make them slightly < 0

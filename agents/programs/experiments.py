@@ -1,7 +1,7 @@
 """`hotspot experiment NAME`: the paper's tables over many seeded trials, beside its numbers.
 
 A trial is one mission with seed = base seed + trial index. Single-robot tables (I-III) run the
-robot in-process (agents/sim.py, the same Robot code the processes run); fleet tables (IV-VI) run
+robot in-process (agents/programs/inprocess.py, the same Robot code the processes run); fleet tables (IV-VI) run
 real robot processes over Zenoh unless `--in-process` is given.
 
 Metric names (BRIEF): `NAME` at the full budget (after the final hyperparameter fit), `NAME@a-b`
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import ConfigError, MissionConfig, fresh_mission_name
-from agents.outcome import METRIC_KEYS
-from agents.paper import PAPER
+from agents.programs.config import ConfigError, MissionConfig, fresh_mission_name
+from agents.programs.outcome import METRIC_KEYS
+from agents.programs.paper import PAPER
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
 
@@ -87,7 +87,7 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
 def run_trial(job: tuple) -> dict:
     """One mission; returns its metrics, curves, detect times and costs (picklable)."""
     method, overrides, seed, in_process, out = job
-    from agents.sim import simulate
+    from agents.programs.inprocess import simulate
     from field.spec import load_field
 
     cfg = MissionConfig(**dict(overrides, seed=seed, mission=fresh_mission_name())).validated()
@@ -100,7 +100,7 @@ def run_trial(job: tuple) -> dict:
     if in_process:
         res = simulate(cfg, fld)
     else:
-        from agents.mission import FleetRun
+        from agents.programs.runner import FleetRun
 
         class _A:  # the flags FleetRun reads
             listen = zenoh_config = key_file = None

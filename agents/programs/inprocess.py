@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.config import MissionConfig
-from agents.outcome import METRIC_KEYS, mission_outcome, pooled_curve, step_metrics
+from agents.programs.config import MissionConfig
+from agents.programs.outcome import METRIC_KEYS, mission_outcome, pooled_curve, step_metrics
 from agents.robot import Robot
-from agents.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
+from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
 
 
 def is_surfacing(t: int, cfg: MissionConfig) -> bool:

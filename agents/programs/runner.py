@@ -9,7 +9,7 @@ default); robots and the recorder connect to it and mesh among themselves. It se
 configuration as a queryable (for robots started by hand on other machines with
 `hotspot robot --mission NAME --connect ENDPOINT`) and collects the robots' reports.
 
-Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/process.py);
+Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
 for a robot with `restart = T2` (T2 inside the budget) the runner watches the mission time `t` of
 the data envelopes on `hotspot/<m>/data/*` and, once the crashed process has exited and the fleet
 has reached T2 (its last surfacing at or before T2: the fleet only speaks at surfacings, and at the
@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import MissionConfig
-from agents.outcome import mission_outcome, pooled_curve, truth_at
-from agents.setups import build_setups
+from agents.programs.config import MissionConfig
+from agents.programs.outcome import mission_outcome, pooled_curve, truth_at
+from agents.programs.setups import build_setups
 from field.spec import load_field
 
 REPORT_TIMEOUT_S = 600.0
@@ -57,7 +57,7 @@ def run_mission(cfg: MissionConfig, args) -> int:
     (out / "config.json").write_text(cfg.to_json() + "\n")
     t0 = time.perf_counter()
     if getattr(args, "in_process", False):
-        from agents.sim import simulate
+        from agents.programs.inprocess import simulate
 
         res = simulate(cfg, field, progress=_progress(cfg))
         summary = _summary(cfg, res, robots=[dict(r, pid=os.getpid(), alive=True) for r in res["robots"]],
@@ -146,7 +146,7 @@ class FleetRun:
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
         self.procs: dict[int, subprocess.Popen] = {}
-        from agents.process import read_key
+        from agents.programs.robot_process import read_key
 
         self.key = read_key(getattr(args, "key_file", None))
         self.old_pids: dict[int, list[int]] = {}
@@ -156,7 +156,7 @@ class FleetRun:
         self.crash = dict(fc.crash)
         # restarts that can happen: the robot crashes first and comes back inside the budget
         self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
-        from agents.sim import is_surfacing
+        from agents.programs.inprocess import is_surfacing
 
         # the fleet's last surfacing at or before T2 (0: none): from there, its next one is the rejoin
         self.restart_when = {r: max([s for s in range(1, t2 + 1) if is_surfacing(s, cfg)], default=0)
@@ -166,7 +166,7 @@ class FleetRun:
         self._spawn_args = None
 
     def _cmd(self, *extra) -> list[str]:
-        return [sys.executable, "-m", "agents.cli", *extra]
+        return [sys.executable, "-m", "agents.programs.cli", *extra]
 
     def run(self) -> dict:
         from comms import keys

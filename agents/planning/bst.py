@@ -3,7 +3,7 @@ boustrophedon pattern" for the fleet).
 
 Geometry. Lanes run along ``u = (cos a, sin a)``; ``v = (-sin a, cos a)`` is the lane normal. The
 allowed area is a convex polygon (a box, a Voronoi cell or a strip: see
-:meth:`agents.region.Region.halfplanes`), inset by a hair (``_INSET`` x its size) so every path
+:meth:`agents.planning.region.Region.halfplanes`), inset by a hair (``_INSET`` x its size) so every path
 point is strictly inside and ``region.contains`` holds despite rounding. With ``n`` lanes the
 polygon's width ``W`` across ``v`` is cut into ``n`` equal bands and a lane runs through the middle
 of each (spacing ``d = W / n``, so no point is farther than ``d / 2`` across lanes from one). Each
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.region import Region
+from agents.planning.region import Region
 
 __all__ = ["BSTPattern", "bst_pattern", "boustrophedon", "bst_angle", "fleet_strips"]
 
@@ -147,7 +147,7 @@ def bst_pattern(region_or_box, start, n_steps: int, step: float = 1.0, angle: fl
 def boustrophedon(region_or_box, start, n_steps: int, step: float = 1.0, angle: float = 0.0) -> np.ndarray:
     """float[n_steps, 2]: the measurement positions of a boustrophedon from ``start`` (module docstring).
 
-    ``region_or_box``: a ``Box`` or an :class:`agents.region.Region` (whole box, Voronoi cell or strip).
+    ``region_or_box``: a ``Box`` or an :class:`agents.planning.region.Region` (whole box, Voronoi cell or strip).
     """
     pat = bst_pattern(region_or_box, start, n_steps, step, angle)
     start = np.asarray(start, dtype=float).reshape(2)

@@ -1,7 +1,7 @@
 """Voronoi partitioning of the prediction grid and its generators (paper eq. 2 and Algorithm 3).
 
 * Cells: each grid point belongs to its nearest generator (ties to the lowest index;
-  :func:`agents.region.nearest_generator`, shared with :class:`agents.region.Region`).
+  :func:`agents.planning.region.nearest_generator`, shared with :class:`agents.planning.region.Region`).
 * Weighted centroid of cell i (eq. 2, read as in BRIEF): ``c_i = sum_x w(x) x / sum_x w(x)`` over
   the cell's grid points, with ``w = max(mu + beta_t^(1/2) sigma, 0)`` (the GP-UCB map; negative
   values would make the "centroid" leave the cell). A cell with zero total weight falls back to
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.region import Region, nearest_generator
+from agents.planning.region import Region, nearest_generator
 
 __all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of"]
 

@@ -11,7 +11,7 @@ import json
 import os
 import sys
 
-from agents.config import GENERATOR_RULES, GP_MODES, PARTITIONS, PLANNERS, ConfigError, MissionConfig
+from agents.programs.config import GENERATOR_RULES, GP_MODES, PARTITIONS, PLANNERS, ConfigError, MissionConfig
 
 
 class BadInput(Exception):
@@ -210,7 +210,7 @@ def main(argv=None) -> int:
 
 def _dispatch(a) -> int:
     if a.cmd == "run":
-        from agents.mission import run_mission
+        from agents.programs.runner import run_mission
 
         cfg = config_from_args(a)
         if a.key_file:  # refuse a missing, exposed or short key before any process starts
@@ -219,7 +219,7 @@ def _dispatch(a) -> int:
             read_key_file(a.key_file)
         return run_mission(cfg, a)
     if a.cmd == "robot":
-        from agents.process import robot_main
+        from agents.programs.robot_process import robot_main
 
         return robot_main(a)
     if a.cmd == "record":
@@ -231,7 +231,7 @@ def _dispatch(a) -> int:
 
         return replay_main(a)
     if a.cmd == "experiment":
-        from agents.experiments import experiment_main
+        from agents.programs.experiments import experiment_main
 
         return experiment_main(a)
     if a.cmd == "field":

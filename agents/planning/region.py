@@ -5,11 +5,11 @@ A Voronoi cell (paper section III-B, definition before eq. 2) of generator ``g_o
 intersected with the environment box. Ties go to the lowest generator index, exactly as
 ``np.argmin`` breaks them, so the cells of one generator set partition the box and
 ``Region(box, g, i).contains(grid)`` equals ``voronoi_labels(grid, g) == i``
-(``agents/partition.py`` uses the same :func:`nearest_generator`).
+(``agents/planning/partition.py`` uses the same :func:`nearest_generator`).
 
 The cell is also the convex polygon ``{x in box : A x <= b}`` with one half-plane per other
 generator, ``2 (g_j - g_o) . x <= |g_j|^2 - |g_o|^2`` (the perpendicular bisector); optional extra
-half-planes (used for boustrophedon strips, ``agents/bst.py``) are intersected as well.
+half-planes (used for boustrophedon strips, ``agents/planning/bst.py``) are intersected as well.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def nearest_generator(pts: np.ndarray, generators: np.ndarray) -> np.ndarray:
     """Index of the nearest generator for each point (squared Euclidean; ties to the lowest index).
 
     The one definition of the Voronoi assignment shared by :class:`Region` and
-    ``agents.partition.voronoi_labels`` so that the two never disagree on a boundary point.
+    ``agents.planning.partition.voronoi_labels`` so that the two never disagree on a boundary point.
     """
     dx = pts[:, 0:1] - generators[:, 0]  # per axis: avoids a slow reduction over a length-2 axis
     dy = pts[:, 1:2] - generators[:, 1]

@@ -1,6 +1,6 @@
 """From a MissionConfig to the robots' setups: starts, seeds, sensors, TrueGP kernel.
 
-Shared by the in-process simulator (agents/sim.py), the robot process (agents/process.py) and
+Shared by the in-process simulator (agents/programs/inprocess.py), the robot process (agents/programs/robot_process.py) and
 replay, so every path derives exactly the same robots from the same configuration.
 """
 
@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 
-from agents.bst import fleet_strips
-from agents.config import CHLOROPHYLL_FLEET_STARTS, SINGLE_STARTS, ConfigError, MissionConfig
-from agents.hyper import true_hyper
+from agents.planning.bst import fleet_strips
+from agents.programs.config import CHLOROPHYLL_FLEET_STARTS, SINGLE_STARTS, ConfigError, MissionConfig
+from agents.gp.truegp import true_hyper
 from agents.robot import RobotSetup
 
 # Purposes of the per-robot random streams (kept apart so that, e.g., planning more or less

@@ -1,4 +1,4 @@
-"""hotspot-swarm: logs/"""
+"""hotspot-swarm: agents/, one robot's brain (robot.py, gp/, planning/) and the programs around it (programs/)."""
 
 import os as _os
 

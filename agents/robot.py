@@ -14,8 +14,8 @@ Samples are identified by (origin robot, sequence number); the dataset is a set 
 identity, so a sample that arrives twice merges silently. The robot keeps, per origin, the highest
 contiguous sequence it holds (`have`), which is what its peers use to send exactly what it lacks.
 
-The robot never touches a clock, a file or the network: a process (agents/programs/robot_process.py) or an
-in-process loop (agents/single.py) drives it.
+The robot never touches a clock, a file or the network: a robot node (agents/programs/robot_node.py)
+drives it, in its own process over Zenoh or with the fleet in one process.
 """
 
 from __future__ import annotations
@@ -33,14 +33,13 @@ from agents.planning.mcts import MCTSParams, MCTSPlanner
 from agents.planning.partition import generators as compute_generators
 from agents.planning.region import Region
 from agents.planning.ucb import UCBMap, beta_t
+from field import samples
 
 #: AdaptGP's initial signal std (Algorithm 1 input sigma_0 = 1).
 ADAPT_SIGMA0 = 1.0
 #: OptGP refits the grid posterior only when the per-step optimum moves by more than this.
 OPT_REFIT_RTOL = 1e-2
 
-# A sample row: origin, seq, t, lon, lat, value.
-SAMPLE_COLS = 6
 
 
 @dataclass
@@ -73,12 +72,16 @@ def initial_heading(start, box) -> float:
     return math.atan2(cy - start[1], cx - start[0])
 
 
-def digest_of(keys) -> str:
-    """sha256 over the sorted (origin, seq) identities of a dataset: equal sets, equal digests."""
-    h = hashlib.sha256()
-    for o, s in sorted(keys):
-        h.update(f"{o}:{s};".encode())
-    return h.hexdigest()[:16]
+def digest_of(samples: dict) -> str:
+    """sha256 over a dataset's rows: {(origin, seq): (t, lon, lat, value)} sorted by identity,
+    each packed as little-endian int64 (origin, seq, t) then float64 (lon, lat, value). Equal
+    digests mean equal samples, value for value, not only the same identities."""
+    keys = sorted(samples)
+    ints = np.array([(o, s, samples[(o, s)][0]) for o, s in keys], dtype="<i8").reshape(-1, 3)
+    flts = np.array([samples[k][1:] for k in keys], dtype="<f8").reshape(-1, 3)
+    packed = np.empty(len(keys), dtype=[("i", "<i8", 3), ("f", "<f8", 3)])
+    packed["i"], packed["f"] = ints, flts
+    return hashlib.sha256(packed.tobytes()).hexdigest()
 
 
 class Robot:
@@ -92,6 +95,8 @@ class Robot:
         self.region = Region.whole(setup.box)
         self.hyper = self._initial_hyper()
         self.refits = 0  # OptGP: steps whose new optimum forced a refit of the grid posterior
+        self.fits_not_converged = 0  # OptGP: per-step fits whose L-BFGS-B run did not converge
+        self.fit_message: str | None = None  # ... and the last one's message (cleared each step)
         # the whole mission's samples fit without a regrow
         self.gp = GridGP(self.hyper, setup.grid.points, capacity=setup.n_robots * setup.n_steps + 1)
         self.samples: dict[tuple[int, int], tuple[int, float, float, float]] = {}
@@ -112,13 +117,17 @@ class Robot:
         # AdaptGP / OptGP start from sigma_0 = 1, l_0 = the environment's diagonal (Algorithm 1).
         return Hyper(ADAPT_SIGMA0, (self.s.box.diagonal, self.s.box.diagonal), self.s.noise_std)
 
-    def _advance_hyper(self) -> None:
+    def advance_hyper(self) -> None:
         """Algorithm 1 line 7 (adapt) or a per-step maximum-likelihood fit (opt)."""
         if self.s.gp_mode == "adapt":
             self.hyper = adapt_hyper(self.t, self.s.box.diagonal, self.s.noise_std, sigma0=ADAPT_SIGMA0)
             self.gp.set_hyper(self.hyper)
         elif self.s.gp_mode == "opt" and self.gp.n >= 2:
-            new = fit_hyper(self.gp.X, self.gp.y, init=self.hyper, noise_std=self.s.noise_std)
+            new, (ok, msg) = fit_hyper(self.gp.X, self.gp.y, init=self.hyper, noise_std=self.s.noise_std,
+                                       return_status=True)
+            if not ok:  # the fit is still used (the best point L-BFGS-B reached), but counted
+                self.fits_not_converged += 1
+                self.fit_message = msg
             # A refit of the grid posterior costs O(n^2 G); skip it while the optimum moves by
             # less than OPT_REFIT_RTOL (the posterior stays exact for the kept hyperparameters).
             old = np.array([self.hyper.signal_std, *self.hyper.lengthscales])
@@ -165,7 +174,8 @@ class Robot:
         self.own_seq += 1
         self.known_positions[self.rid] = self.pos.copy()
         self.gp.add(self.pos[None, :], np.array([value]))
-        self._advance_hyper()
+        self.fit_message = None
+        self.advance_hyper()
         return {
             "t": self.t,
             "pos": [float(self.pos[0]), float(self.pos[1])],
@@ -176,7 +186,7 @@ class Robot:
             "planner": {k: v for k, v in stats.items() if isinstance(v, (int, float, str))} | {"refits": self.refits},
             "hyper": self.hyper.to_dict(),
             "x_hat": self.x_hat().tolist(),
-        }
+        } | ({"fit_not_converged": self.fit_message} if self.fit_message is not None else {})
 
     def x_hat(self) -> np.ndarray:
         """The current hotspot estimate: argmax of the posterior mean on the grid."""
@@ -220,7 +230,7 @@ class Robot:
         return len(keys)
 
     def digest(self) -> str:
-        return digest_of(self.samples.keys())
+        return digest_of(self.samples)
 
     # ------------------------------------------------------------------ partition
     def repartition(self, positions: dict[int, np.ndarray], t: int) -> None:
@@ -244,7 +254,7 @@ class Robot:
 
     # ------------------------------------------------------------------ final estimate
     def dataset_array(self) -> np.ndarray:
-        return np.array(self.sample_rows(), dtype=float).reshape(-1, SAMPLE_COLS)
+        return samples.as_rows(self.sample_rows())
 
 
 def final_estimate(rows: np.ndarray, grid, init: Hyper, noise_std: float):
@@ -252,15 +262,18 @@ def final_estimate(rows: np.ndarray, grid, init: Hyper, noise_std: float):
     (Algorithm 1, last three lines). `rows` are sample rows; they are sorted by (origin, seq) so
     the result depends on the dataset only, not on the order it was gathered in.
 
-    Returns (x_hat, mu_grid, hyper).
+    Returns (x_hat, mu_grid, hyper, (converged, message)) (the fit's L-BFGS-B status).
     """
-    rows = np.asarray(rows, dtype=float).reshape(-1, SAMPLE_COLS)
-    order = np.lexsort((rows[:, 1], rows[:, 0]))
+    rows = samples.as_rows(rows)
+    order = np.lexsort((rows[:, samples.SEQ], rows[:, samples.ORIGIN]))
     rows = rows[order]
-    X, y = rows[:, 3:5], rows[:, 5]
-    hyper = fit_hyper(X, y, init=init, noise_std=noise_std) if len(rows) >= 2 else init
+    X, y = rows[:, samples.XY], rows[:, samples.VALUE]
+    if len(rows) >= 2:
+        hyper, status = fit_hyper(X, y, init=init, noise_std=noise_std, return_status=True)
+    else:
+        hyper, status = init, (True, "fewer than 2 samples: no fit")
     gp = GridGP(hyper, grid.points, capacity=max(len(rows), 1))
     if len(rows):
         gp.add(X, y)
     mu = gp.mean.copy()
-    return grid.points[int(np.argmax(mu))].copy(), mu, hyper
+    return grid.points[int(np.argmax(mu))].copy(), mu, hyper, status

@@ -16,8 +16,10 @@ at epoch ``e`` is found by replaying the chain from 0 (cached), so it too depend
 ``(seed, link, e)``.
 
 Precedence of outcomes at one decision: fault-free final surfacing, blackout (either end),
-partition, range, dropout, burst loss, delay, delivery. Crash and restart are only parsed and
-validated here; the mission runner enforces them. ``docs/faults.md`` has the file format.
+partition, range, dropout, burst loss, delay, delivery. Crash, restart and stall are only parsed
+and validated here; the robot nodes and their drivers enforce them (a stall: the robot begins
+its surfacing after its peers' round deadline, on the logical clock in memory and by pausing
+past the barrier timeout over Zenoh). ``docs/faults.md`` has the file format.
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ class FaultConfig:
     range: float | None = None
     crash: Mapping[int, int] = field(default_factory=dict)
     restart: Mapping[int, int] = field(default_factory=dict)
+    stall: Mapping[int, frozenset[int]] = field(default_factory=dict)
     faulty_final: bool = False
 
     @property
@@ -113,6 +116,8 @@ class FaultConfig:
             d["crash"] = {str(r): t for r, t in sorted(self.crash.items())}
         if self.restart:
             d["restart"] = {str(r): t for r, t in sorted(self.restart.items())}
+        if self.stall:
+            d["stall"] = {str(r): sorted(e) for r, e in sorted(self.stall.items())}
         return d
 
     def check_robots(self, n_robots: int) -> None:
@@ -128,7 +133,7 @@ class FaultConfig:
                 if r >= n_robots:
                     bad(f"delay.links.'{i}->{j}'", r)
         for name, m in (("blackout", self.blackout_p), ("blackout", self.blackout_at),
-                        ("crash", self.crash), ("restart", self.restart)):
+                        ("crash", self.crash), ("restart", self.restart), ("stall", self.stall)):
             for r in m:
                 if r >= n_robots:
                     bad(f"{name}.'{r}'", r)
@@ -192,7 +197,7 @@ def _delay(x: Any, where: str, default_p: float = 1.0) -> Delay:
     return Delay(_nonneg_int(x, where, 1), 1.0)
 
 
-_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "faulty_final")
+_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "stall", "faulty_final")
 
 
 def faults_from_dict(d: Mapping) -> FaultConfig:
@@ -268,6 +273,14 @@ def faults_from_dict(d: Mapping) -> FaultConfig:
         if name in d:
             kw[name] = {_robot_key(k, name): _nonneg_int(v, f"{name}.'{k}'", 1)
                         for k, v in _table(d[name], name).items()}
+    if "stall" in d:
+        st = {}
+        for k, v in _table(d["stall"], "stall").items():
+            r = _robot_key(k, "stall")
+            if not isinstance(v, list) or not v:
+                _err(f"stall.'{k}'", "must be a non-empty list of surfacing indices")
+            st[r] = frozenset(_nonneg_int(e, f"stall.'{k}'[{n}]", 1) for n, e in enumerate(v))
+        kw["stall"] = st
     crash, restart = kw.get("crash", {}), kw.get("restart", {})
     for r, t2 in restart.items():
         if r not in crash:
@@ -334,7 +347,7 @@ def with_cli(base: FaultConfig | None = None, *, dropout: float | None = None,
 
 
 EXAMPLE_TOML = """\
-# hotspot faults file (--faults FILE). Surfacing indices ("epochs") count from 0.
+# hotspot faults file (--faults FILE). Surfacing indices ("epochs"): the k-th surfacing is k (1, 2, ...).
 dropout = 0.1                 # or a table: [dropout] p = 0.1, links = {"0->1" = 0.5}
 faulty_final = false          # the final surfacing is fault-free unless true
 range = 15.0                  # a link exists only between robots within this distance
@@ -348,6 +361,9 @@ loss_bad = 0.9
 [blackout]                    # per robot: a probability per surfacing, or a schedule
 "2" = 0.1
 "3" = [4, 5]
+
+[stall]                       # per robot: surfacings it reaches after the others' round deadline
+"1" = [3]
 
 [[partitions]]                # groups that cannot hear each other, epochs inclusive
 groups = [[0, 1], [2, 3]]
@@ -366,9 +382,34 @@ links = { "0->2" = 2, "1->3" = { k = 1, p = 0.5 } }
 """
 
 
-def to_toml_example() -> str:
-    """A faults file using every key (it parses with :func:`load_faults_toml`)."""
-    return EXAMPLE_TOML
+def to_toml(fc: FaultConfig) -> str:
+    """The faults file of a configuration (`load_faults_toml` reads it back to an equal one)."""
+    d = fc.to_dict()
+    lines, tables = [], []
+
+    def val(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f'"{k}" = {val(x)}' for k, x in v.items()) + " }"
+        raise TypeError(f"no TOML for {type(v).__name__}")
+
+    for k, v in d.items():
+        if k == "partitions":
+            for p in v:
+                tables.append(f"[[partitions]]\ngroups = {val(p['groups'])}\nepochs = {val(p['epochs'])}")
+        elif isinstance(v, dict):
+            body = "\n".join(f'"{kk}" = {val(x)}' if kk[0].isdigit() else f"{kk} = {val(x)}" for kk, x in v.items())
+            tables.append(f"[{k}]\n{body}")
+        else:
+            lines.append(f"{k} = {val(v)}")
+    return "\n".join(lines) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
 
 
 # --------------------------------------------------------------------------- decisions

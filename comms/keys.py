@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import re
 
+from comms.errors import CommsInputError
+
 ROOT = "hotspot"
 
 #: kinds that take a robot id: ``hotspot/<mission>/<kind>/<id>``
@@ -42,9 +44,9 @@ _ID = re.compile(r"0|[1-9][0-9]{0,17}|-1")
 
 
 def validate_mission_name(name: object) -> str:
-    """Return ``name`` if it is 1-64 characters of ``[A-Za-z0-9_-]``, else raise ValueError."""
+    """Return ``name`` if it is 1-64 characters of ``[A-Za-z0-9_-]``, else raise CommsInputError."""
     if not isinstance(name, str) or _NAME.fullmatch(name) is None:
-        raise ValueError(
+        raise CommsInputError(
             f"mission name must be 1-64 characters of A-Z a-z 0-9 _ -, got {name!r:.80}"
         )
     return name

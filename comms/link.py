@@ -2,7 +2,7 @@
 
 `MissionLink` owns one Zenoh session and everything declared on it. Received payloads are
 decoded and checked (schema, bounds, mission, replay) in Zenoh's callback thread and queued; the
-robot's own thread takes them out at the barrier rounds of a surfacing (comms/exchange.py). The
+robot's own thread takes them out at the barrier rounds of a surfacing. The
 link never decides what a message *means*: faults and merging happen in the exchange.
 
 Membership (`alive`, the peers a barrier waits for) comes from liveliness tokens
@@ -24,15 +24,14 @@ import queue
 import sys
 import threading
 import time
-from collections import Counter, defaultdict
 
 import zenoh
 
 from comms import keys
 from comms.messages import Envelope, Rejected, ReplayGuard, decode, encode
+from comms.protocol import ROUND_KINDS as RECEIVED_KINDS
 from comms.session import DEFAULT_LISTEN, open_session, put_reliable
-
-RECEIVED_KINDS = ("data", "ack", "repair")
+from comms.traffic import Traffic
 #: (incarnation, counter) below every real one
 _NEVER = (-1, -1)
 
@@ -50,10 +49,8 @@ class MissionLink:
         self.inbox: list[Envelope] = []
         self.alive: set[int] = set()  # members: what barriers wait for (see module docstring)
         self.recorder_alive = False
-        self.rejected: Counter = Counter()
         self.guard = ReplayGuard()
-        self.bytes_sent = self.bytes_received = 0
-        self.messages_sent = self.messages_received = 0
+        self.traffic = Traffic()
         # membership state, all under self.cond
         self._tokens: set[int] = set()                 # peers whose liveliness token is present
         self._hello: dict[int, tuple[int, int]] = {}   # newest verified hello (inc, ctr) per peer
@@ -89,11 +86,7 @@ class MissionLink:
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
         self._stop_hellos()
-        try:
-            self.token.undeclare()
-        except Exception:
-            pass
-        self.session.close()
+        self.session.close()  # its liveliness token and subscribers go with it
 
     def _stop_hellos(self) -> None:
         with self.cond:
@@ -188,11 +181,10 @@ class MissionLink:
                 why = self.guard.check(env)
                 if why:
                     env = Rejected(why, f"sender {env.sender} inc {env.inc} ctr {env.ctr}")
-            self.messages_received += 1
-            self.bytes_received += len(raw)
             if isinstance(env, Rejected):
-                self.rejected[env.reason] += 1
+                self.traffic.received(raw, rejected=env.reason)
             else:
+                self.traffic.received(raw, epoch=env.body.get("epoch") if env.type in RECEIVED_KINDS else None)
                 j = env.sender
                 self._top[(j, env.inc)] = max(self._top.get((j, env.inc), -1), env.ctr)
                 if env.type == "hello":
@@ -216,8 +208,7 @@ class MissionLink:
             raw = encode(kind, body, mission=self.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t,
                          key=self.key, key_expr=key_expr)
             put_reliable(self.session, key_expr, raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
+            self.traffic.sent(raw)
         if self.on_sent:
             self.on_sent(key_expr, raw)
         return key_expr, raw
@@ -246,26 +237,15 @@ class MissionLink:
                 self.cond.wait(left)
             return True
 
-    def take(self, select) -> list[Envelope]:
-        """Remove and return the queued envelopes for which select(env) is true."""
+    def comms_counters(self, upto: int | None = None) -> dict:
         with self.cond:
-            keep, out = [], []
-            for e in self.inbox:
-                (out if select(e) else keep).append(e)
-            self.inbox = keep
-            return out
+            return self.traffic.counters(upto)
 
-    def peek(self, select) -> list[Envelope]:
-        return [e for e in self.inbox if select(e)]
+    @property
+    def rejected(self):
+        return self.traffic.rejected
 
-    def comms_counters(self) -> dict:
-        return {"messages_sent": self.messages_sent, "messages_received": self.messages_received,
-                "bytes_sent": self.bytes_sent, "bytes_received": self.bytes_received,
-                "rejected": dict(self.rejected)}
+    @property
+    def messages_received(self) -> int:
+        return self.traffic.counters()["messages_received"]
 
-
-def group_by_sender(envs) -> dict[int, list[Envelope]]:
-    out = defaultdict(list)
-    for e in envs:
-        out[e.sender].append(e)
-    return out

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from comms.keys import RUNNER_ID, parse_key, validate_mission_name
+from field import samples
 
 VERSION = 1
 TYPES = ("data", "ack", "repair", "report", "event", "hello")
@@ -59,7 +60,9 @@ BOUNDS_TOL_REL = 1e-6
 #: the rejection vocabulary (also the keys of summary.json's ``comms.rejected``)
 REASONS = ("oversized", "not_json", "not_object", "bad_envelope", "unknown_type", "bad_version",
            "wrong_mission", "unknown_sender", "bad_body", "non_finite", "out_of_bounds",
-           "bad_time", "unsigned", "bad_signature", "key_mismatch")
+           "bad_time", "unsigned", "bad_signature", "key_mismatch", "validator_error")
+#: set by the tests: a bug in the validator raises instead of becoming a `validator_error` rejection
+RAISE_VALIDATOR_ERRORS = False
 
 _ENVELOPE_FIELDS = frozenset({"type", "v", "mission", "sender", "inc", "ctr", "t", "body"})
 _SIG = re.compile(r"[0-9a-f]{64}")
@@ -80,8 +83,7 @@ _NUM = {"type": "number"}
 _POS = {"type": "array", "prefixItems": [_NUM, _NUM], "items": False, "minItems": 2,
         "description": "[lon, lat]"}
 _SAMPLE = {"type": "array", "prefixItems": [_int(0), _int(0), _int(0), _NUM, _NUM, _NUM],
-           "items": False, "minItems": 6,
-           "description": "[origin robot, seq (0-based, per origin), mission time, lon, lat, value]"}
+           "items": False, "minItems": samples.WIDTH, "description": f"[{', '.join(samples.COLUMNS)}] (field/samples.py)"}
 _SAMPLES = {"type": "array", "items": _SAMPLE, "maxItems": MAX_SAMPLES}
 _EPOCH = _int(0)
 
@@ -103,7 +105,11 @@ BODY_SCHEMAS: dict[str, dict] = {
     "report": _obj({"samples_taken": _int(0), "dataset_size": _int(0),
                     "dataset_digest": {"type": "string", "pattern": "^[0-9a-f]{1,128}$"},
                     "hotspot": _POS, "final_t": _int(0), "alive": {"type": "boolean"},
-                    "samples": _SAMPLES, "pid": _int(0), "inc": _int(0),
+                    "samples": _SAMPLES, "pid": _int(0), "inc": _int(0), "fits_not_converged": _int(0),
+                    "hyper": _obj({"signal_std": {"type": "number", "exclusiveMinimum": 0},
+                                   "lengthscales": {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0},
+                                                    "minItems": 2, "maxItems": 2},
+                                   "noise_std": {"type": "number", "exclusiveMinimum": 0}}),
                     "comms": {"type": "object", "description": "the robot's comms counters and link table"},
                     "timing": {"type": "object", "description": "seconds spent per phase"}}),
     "event": _obj({"kind": {"enum": list(EVENT_KINDS)},
@@ -284,7 +290,7 @@ def _check_samples(s: Any, where: str, ctx: _Ctx) -> None:
 
 def _explain_sample(smp: Any, where: str, ctx: _Ctx) -> None:
     if type(smp) is not list or len(smp) != 6:
-        _fail("bad_body", f"{where} must be [origin, seq, t, lon, lat, value], got {_short(smp)}")
+        _fail("bad_body", f"{where} must be [{', '.join(samples.COLUMNS)}], got {_short(smp)}")
     o, q, t, x, y, v = smp
     _check_int(o, where + ".origin", 0)
     _check_int(q, where + ".seq", 0)
@@ -375,10 +381,26 @@ def _body_report(b: dict, ctx: _Ctx) -> None:
     _check_samples(b["samples"], "samples", ctx)
     _check_int(b["pid"], "pid", 0)
     _check_int(b["inc"], "inc", 0)
+    _check_int(b["fits_not_converged"], "fits_not_converged", 0)
+    _check_hyper(b["hyper"], "hyper")
     for name in ("comms", "timing"):
         if type(b[name]) is not dict:
             _fail("bad_body", f"{name} must be an object, got {_short(b[name])}")
         _check_finite_deep(b[name], name)
+
+
+def _check_hyper(h: Any, where: str) -> None:
+    """The SE-kernel hyperparameters a robot used last: positive finite numbers."""
+    if type(h) is not dict or set(h) != {"signal_std", "lengthscales", "noise_std"}:
+        _fail("bad_body", f"{where} must be {{signal_std, lengthscales, noise_std}}, got {_short(h)}")
+    ls = h["lengthscales"]
+    if type(ls) is not list or len(ls) != 2:
+        _fail("bad_body", f"{where}.lengthscales must be 2 numbers, got {_short(ls)}")
+    for name, v in (("signal_std", h["signal_std"]), ("lengthscales[0]", ls[0]), ("lengthscales[1]", ls[1]),
+                    ("noise_std", h["noise_std"])):
+        x = _check_num(v, f"{where}.{name}")
+        if not x > 0:
+            _fail("bad_body", f"{where}.{name} must be positive, got {_short(v)}")
 
 
 def _body_event(b: dict, ctx: _Ctx) -> None:
@@ -549,7 +571,11 @@ def decode(raw: bytes, *, mission: str, robots: int, bounds: Any, t_max: int,
     except _Reject as r:
         return Rejected(r.reason, r.detail[:_DETAIL_MAX])
     except Exception as e:  # noqa: BLE001 - the decoder's promise: no input bytes ever raise
-        return Rejected("not_json", f"{_pytype(e).__name__}: {e}"[:_DETAIL_MAX])
+        # Every expected failure is a _Reject; anything else is a bug in this module. The robot
+        # counts and records it (and lives on); the tests make it raise.
+        if RAISE_VALIDATOR_ERRORS:
+            raise
+        return Rejected("validator_error", f"{_pytype(e).__name__}: {e}"[:_DETAIL_MAX])
 
 
 def _decode(raw, mission, key_expr, robots, box, t_max, key, max_bytes) -> Envelope:
@@ -644,25 +670,3 @@ class ReplayGuard:
         """The newest incarnation seen from ``sender``, or ``None``."""
         cur = self._state.get(sender)
         return None if cur is None else cur[0]
-
-
-# --------------------------------------------------------------------------- samples <-> numpy
-
-def pack_samples(origin, seq, t, xy, value) -> list[list]:
-    """Wire samples ``[[origin, seq, t, lon, lat, value], ...]`` from arrays (N,), (N,), (N,), (N, 2), (N,)."""
-    ints = np.column_stack([np.asarray(origin), np.asarray(seq), np.asarray(t)]).astype(np.int64)
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    flts = np.column_stack([xy, np.asarray(value, dtype=np.float64)])
-    if len(ints) != len(flts):
-        raise ValueError(f"sample arrays disagree in length: {len(ints)} ids, {len(flts)} positions")
-    return [a + b for a, b in zip(ints.tolist(), flts.tolist())]
-
-
-def unpack_samples(samples: list) -> tuple[np.ndarray, np.ndarray]:
-    """``(ids int64[N, 3] = origin, seq, t; xyv float64[N, 3] = lon, lat, value)`` of validated samples."""
-    if not samples:
-        return np.zeros((0, 3), np.int64), np.zeros((0, 3), np.float64)
-    cols = list(zip(*samples))
-    ids = np.array(cols[:3], dtype=np.int64).T
-    xyv = np.array(cols[3:], dtype=np.float64).T
-    return ids, xyv

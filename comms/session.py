@@ -32,6 +32,8 @@ from contextlib import closing
 
 import zenoh
 
+from comms.errors import ZenohConfigError
+
 #: what a process listens on when nothing else is said: loopback only, any free port
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
@@ -59,7 +61,7 @@ def make_config(listen: list[str] | None = None, connect: list[str] | None = Non
                 config_file: str | None = None) -> zenoh.Config:
     """A peer configuration with explicit endpoints, or the user's file with our endpoints on top.
 
-    Raises ValueError (one line) for a file Zenoh cannot read or parse, or a bad endpoint.
+    Raises ZenohConfigError (one line) for a file Zenoh cannot read or parse, or a bad endpoint.
     """
     _init_logging()
     listen = [e for e in (listen or []) if e]
@@ -87,7 +89,7 @@ def _insert(c: zenoh.Config, path: str, endpoints: list[str]) -> None:
     try:
         c.insert_json5(path, json.dumps(list(endpoints)))
     except Exception as e:  # zenoh.ZError: a malformed endpoint string
-        raise ValueError(f"bad Zenoh endpoint in {endpoints}: {_zenoh_message(e)}") from None
+        raise ZenohConfigError(f"bad Zenoh endpoint in {endpoints}: {_zenoh_message(e)}") from None
 
 
 def _endpoints(c: zenoh.Config, path: str, mode: str) -> list[str]:
@@ -102,7 +104,7 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
     try:
         c = zenoh.Config.from_file(str(path))
     except Exception as e:  # zenoh.ZError: unreadable file, bad JSON5, unknown key
-        raise ValueError(f"cannot load Zenoh config {path}: {_zenoh_message(e)}") from None
+        raise ZenohConfigError(f"cannot load Zenoh config {path}: {_zenoh_message(e)}") from None
     mode = json.loads(c.get_json("mode")) or "peer"
     default_listen = json.loads(zenoh.Config().get_json("listen/endpoints"))
     file_listen = [] if json.loads(c.get_json("listen/endpoints")) == default_listen \
@@ -119,20 +121,14 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
 
 
 def open_session(listen=None, connect=None, config_file=None) -> zenoh.Session:
-    """Open a Zenoh session (see make_config); ValueError (one line) if Zenoh refuses it."""
+    """Open a Zenoh session (see make_config); ZenohConfigError (one line) if Zenoh refuses it."""
     cfg = make_config(listen, connect, config_file)
     try:
         return zenoh.open(cfg)
     except Exception as e:  # zenoh.ZError: e.g. a TLS listener whose certificate cannot be loaded
         where = f" with {config_file}" if config_file else ""
-        raise ValueError(f"cannot open a Zenoh session{where} (listen {listen or 'default'}, "
+        raise ZenohConfigError(f"cannot open a Zenoh session{where} (listen {listen or 'default'}, "
                          f"connect {connect or []}): {_zenoh_message(e)}") from None
-
-
-def reliable_publisher(session: zenoh.Session, key: str):
-    return session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
-    )
 
 
 def put_reliable(session: zenoh.Session, key: str, payload: bytes) -> None:

@@ -1,7 +1,7 @@
 """`info(path)`: what a recording holds, like ``ros2 bag info``, computed from the file alone.
 
 Per-link counts, link ``i->j`` (robot i sends, robot j receives), counted at the receiver as the
-live exchange counts them (comms/exchange.py LinkStats), from robot j's records:
+live exchange counts them (comms/protocol.py LinkStats), from robot j's records:
 
 * ``sent``: data envelopes from i that reached j: ``/robot/j/rx/data`` records with ``sender`` i;
 * ``late``: ``/robot/j/event`` records of kind ``late`` with ``peer`` i;

@@ -15,7 +15,6 @@ file of known size, and no read is larger than the file) and never raises a trac
 
 from __future__ import annotations
 
-import heapq
 import io
 import os
 import struct
@@ -308,7 +307,7 @@ class Recording:
         counts: dict[str, list] = {}
         topic_of: dict[int, str] = {}
         self.metadata: dict[str, dict[str, str]] = {}
-        self._metadata_records: list[tuple[str, dict[str, str]]] = []
+        self.metadata_records: list[tuple[str, dict[str, str]]] = []
         self.profile = self.library = ""
         self.start_ns = self.end_ns = None
         for kind, rec, schema in scan:
@@ -322,7 +321,7 @@ class Recording:
                 counts.setdefault(rec.topic, [schema.name if schema else "", 0])
             elif kind == "metadata":
                 self.metadata[rec.name] = dict(rec.metadata)
-                self._metadata_records.append((rec.name, dict(rec.metadata)))
+                self.metadata_records.append((rec.name, dict(rec.metadata)))
             elif kind == "header":
                 self.profile, self.library = rec.profile, rec.library
         self.report: ReadReport = scan.report
@@ -332,7 +331,7 @@ class Recording:
     def duration_s(self) -> float:
         return 0.0 if self.start_ns is None else (self.end_ns - self.start_ns) / 1e9
 
-    def _records(self, topics) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    def records(self, topics) -> Iterator[tuple[Schema | None, Channel, Message]]:
         """(schema, channel, message) in log-time order (file order among equal times)."""
         if self.report.complete:
             try:
@@ -358,7 +357,7 @@ class Recording:
     def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[RecordedMessage]:
         """Messages (optionally only ``topics``) as (topic, schema_name, log_time_ns, data)."""
         topics = _topics(topics)
-        for schema, channel, message in self._records(topics):
+        for schema, channel, message in self.records(topics):
             yield RecordedMessage(channel.topic, schema.name if schema else "", message.log_time, message.data)
 
     def __repr__(self) -> str:
@@ -386,51 +385,3 @@ def read_messages(path, topics: Iterable[str] | str | None = None) -> Iterator[R
     ``open_recording(path).report`` to learn what was lost.
     """
     return open_recording(path).messages(topics)
-
-
-def _same(a, b) -> bool:
-    return Path(a).resolve() == Path(b).resolve()
-
-
-def recover(src, dst) -> ReadReport:
-    """Write to ``dst`` a well-formed, indexed copy of everything readable in ``src``."""
-    from logs.writer import McapLog
-
-    if _same(src, dst):
-        raise ValueError(f"recover needs a destination other than its source {src}")
-    rec = Recording(src)
-    with McapLog(dst, profile=rec.profile or "hotspot") as log:
-        return log.copy_from(src)
-
-
-def merge(paths: Iterable, dst) -> list[ReadReport]:
-    """Merge recordings (robots' and recorder's) into ``dst``: channels deduplicated by topic and
-    schema, messages in log-time order (input order among equal times), every metadata record
-    kept (identical ones once). Returns each input's ReadReport."""
-    from logs.writer import McapLog
-
-    paths = [Path(p) for p in paths]
-    if any(_same(p, dst) for p in paths):
-        raise ValueError(f"merge needs a destination other than its inputs: {dst}")
-    recs = [Recording(p) for p in paths]  # every input checked before dst is touched
-
-    def tagged(rec):
-        for schema, channel, message in rec._records(None):
-            yield message.log_time, schema, channel, message
-
-    with McapLog(dst) as log:
-        seen = []
-        for rec in recs:
-            for meta in rec._metadata_records:
-                if meta not in seen:  # the same record in several inputs is kept once
-                    seen.append(meta)
-                    log.metadata(*meta)
-        ids: dict[tuple, int] = {}
-        for _, schema, channel, message in heapq.merge(*(tagged(r) for r in recs), key=lambda x: x[0]):
-            key = (channel.topic, channel.message_encoding, tuple(sorted(channel.metadata.items())),
-                   None if schema is None else (schema.name, schema.encoding, schema.data))
-            if key not in ids:
-                sid = 0 if schema is None else log._schema_id(schema.name, schema.encoding, schema.data)
-                ids[key] = log._channel_id(channel.topic, channel.message_encoding, sid, channel.metadata)
-            log._add(ids[key], message.log_time, message.data, message.publish_time, message.sequence)
-    return [r.report for r in recs]

@@ -31,16 +31,43 @@ def now_ns() -> int:
     return time.time_ns()
 
 
+class MemorySink:
+    """A robot log kept in memory (in-process experiments, property tests): the records of the
+    topics a restart and the mission summary read back (`topics`, exact names), as (topic, obj)."""
+
+    def __init__(self, topics):
+        self.topics = frozenset(topics)
+        self.records: list[tuple[str, object]] = []
+        self.closed = False
+
+    def wants(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def write(self, topic: str, obj, log_time_ns: int) -> None:
+        if topic in self.topics:
+            self.records.append((topic, obj))
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
 class RobotLog:
-    def __init__(self, path, rid: int, cfg, field, true_hyper, durable: str = "flush"):
+    """`path`: the MCAP file to write; or `sink`: a MemorySink (then `path` is unused)."""
+
+    def __init__(self, path, rid: int, cfg, field, true_hyper, durable: str = "flush", sink=None):
         self.rid = rid
         self.t = 0
         self.lock = threading.Lock()  # rx callbacks arrive on Zenoh's thread
-        self.log = McapLog(path, durable=durable)
+        self.log = sink if sink is not None else McapLog(path, durable=durable)
+        self._wants = getattr(self.log, "wants", lambda topic: True)
         self.grid = field.grid(cfg.grid_n)
         ts = now_ns()
         self.log.write("/mission/config", dataclasses.asdict(cfg), ts)
-        self.log.write("/mission/field", field_record(field, cfg.grid_n, true_hyper), ts)
+        if self._wants("/mission/field"):
+            self.log.write("/mission/field", field_record(field, cfg.grid_n, true_hyper), ts)
         self.log.flush()
         self.p = f"/robot/{rid}"
 
@@ -58,8 +85,9 @@ class RobotLog:
             self.log.write(f"{self.p}/sample", {"origin": self.rid, "seq": rec["seq"], "t": rec["t"],
                                                 "lon": rec["pos"][0], "lat": rec["pos"][1],
                                                 "value": rec["measurement"], "true_value": true_value}, ts)
-            self.log.write(f"{self.p}/location", schemas.location_fix(rec["pos"][0], rec["pos"][1], ts,
-                                                                      f"robot{self.rid}"), ts)
+            if self._wants(f"{self.p}/location"):
+                self.log.write(f"{self.p}/location", schemas.location_fix(rec["pos"][0], rec["pos"][1], ts,
+                                                                          f"robot{self.rid}"), ts)
 
     def surface(self, robot, info: dict) -> None:
         gens = robot.generators
@@ -78,8 +106,9 @@ class RobotLog:
         H, W = self.grid.shape
         with self.lock:
             self.log.write(f"{self.p}/surface", rec, ts)
-            self.log.write(f"{self.p}/mean", schemas.grid(self.grid.lon, self.grid.lat,
-                                                          robot.gp.mean.reshape(H, W), ts), ts)
+            if self._wants(f"{self.p}/mean"):
+                self.log.write(f"{self.p}/mean", schemas.grid(self.grid.lon, self.grid.lat,
+                                                              robot.gp.mean.reshape(H, W), ts), ts)
             self.log.flush()
 
     # ------------------------------------------------------------------ comms
@@ -118,6 +147,11 @@ class RobotLog:
     def close(self) -> None:
         with self.lock:
             self.log.close()
+
+    def abandon(self) -> None:
+        """Leave the log as a SIGKILL would (an in-process crash): flushed, never finished."""
+        with self.lock:
+            getattr(self.log, "abandon", self.log.close)()
 
 
 def field_record(field, grid_n: int, true_hyper) -> dict:

@@ -166,29 +166,18 @@ class McapLog:
         self._check_open()
         self._writer.add_metadata(name=str(name), data={str(k): str(v) for k, v in data.items()})
 
-    def copy_from(self, src):
-        """Append every readable record of recording ``src`` (finished or not) to this log.
-
-        Channels keep their topic, encodings, schema and metadata; messages keep their times and
-        bytes and stay in ``src``'s file order. Returns ``src``'s `logs.reader.ReadReport`. For a
-        restarted robot: move the old log aside, open a new McapLog and copy the old one in.
-        """
-        from logs.reader import scan_records
-
+    def raw_channel(self, topic: str, message_encoding: str, schema, metadata: dict | None = None) -> int:
+        """A channel as another recording has it (`schema`: an mcap Schema record or None);
+        returns its id here. For copying recordings (logs/salvage.py)."""
         self._check_open()
-        ids: dict[int, int] = {}
-        scan = scan_records(src)
-        for kind, rec, schema in scan:
-            if kind == "channel":
-                sid = 0 if schema is None else self._schema_id(schema.name, schema.encoding, schema.data)
-                ids[rec.id] = self._channel_id(rec.topic, rec.message_encoding, sid, rec.metadata)
-            elif kind == "message":
-                cid = ids[rec.channel_id]
-                self._add(cid, rec.log_time, rec.data, rec.publish_time, rec.sequence)
-                self._seq[cid] = max(self._seq.get(cid, 0), rec.sequence)  # write() continues the count
-            elif kind == "metadata":
-                self._writer.add_metadata(name=rec.name, data=rec.metadata)
-        return scan.report
+        sid = 0 if schema is None else self._schema_id(schema.name, schema.encoding, schema.data)
+        return self._channel_id(topic, message_encoding, sid, metadata or {})
+
+    def raw_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        """A message as another recording has it: times, bytes and sequence kept."""
+        self._check_open()
+        self._add(channel_id, log_time, data, publish_time, sequence)
+        self._seq[channel_id] = max(self._seq.get(channel_id, 0), sequence)  # write() continues the count
 
     # ------------------------------------------------------------------ lifecycle
     def _flush(self) -> None:
@@ -213,6 +202,14 @@ class McapLog:
                 os.fsync(self._file.fileno())
         finally:
             self._file.close()
+
+    def abandon(self) -> None:
+        """Close the file without its summary and footer, as a killed process leaves it (an
+        in-process robot's scheduled crash). What was flushed stays readable and recoverable."""
+        if self.closed:
+            return
+        self.closed = True
+        self._file.close()
 
     def _check_open(self) -> None:
         if self.closed:

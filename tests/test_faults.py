@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from comms.faults import (OUTCOMES, Burst, Delay, FaultConfig, FaultConfigError, FaultModel,
                           Partition, faults_from_dict, load_faults_toml, parse_id_at,
-                          to_toml_example, with_cli)
+                          EXAMPLE_TOML, with_cli)
 
 N = 4
 LINKS = [(i, j) for i in range(N) for j in range(N) if i != j]
@@ -164,7 +164,7 @@ def test_outcomes_are_the_documented_vocabulary():
 
 def test_example_file_parses_and_round_trips(tmp_path):
     p = tmp_path / "faults.toml"
-    p.write_text(to_toml_example())
+    p.write_text(EXAMPLE_TOML)
     cfg = load_faults_toml(p)
     assert cfg.dropout == 0.1 and cfg.burst == Burst(0.1, 0.4, 0.0, 0.9)
     assert cfg.partitions == (Partition(((0, 1), (2, 3)), (2, 6)),)
@@ -248,7 +248,7 @@ def test_hand_built_configs_are_validated():
 
 
 def test_cli_values_override_the_file():
-    base = faults_from_dict(tomllib.loads(to_toml_example()))
+    base = faults_from_dict(tomllib.loads(EXAMPLE_TOML))
     c = with_cli(base, dropout=0.5, range=3.0, crash=["2@40"], faulty_final=True)
     assert c.dropout == 0.5 and c.range == 3.0 and c.crash == {1: 65, 2: 40} and c.faulty_final
     assert c.burst == base.burst

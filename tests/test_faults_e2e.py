@@ -1,11 +1,15 @@
-"""No measurement lost (issue 4), end to end: real robot processes over Zenoh, real faults.
+"""No measurement lost, and equal worlds (issues 4 and 10), end to end: real robot processes over
+Zenoh, real faults, and the same missions in process over the in-memory network.
 
-Each mission runs `hotspot run` (robots as OS processes, the recorder, MCAP logs). The property
-checked everywhere: after the fault-free final surfacing every surviving robot holds the same
-dataset, equal, value for value, to the union of what the survivors measured and what the dead
-had shared, both computed from the robots' own logs (`/robot/<id>/sample`, `/robot/<id>/tx/data`),
-not from the summary. Missions are small (4 robots, 25 steps, 5 surfacings); each is shared by
-the asserts that need it (module-scoped fixtures).
+Each process mission runs `hotspot run` (robots as OS processes, the recorder, MCAP logs); its
+in-process twin runs `hotspot run --in-process` with the same seed, faults and mission name. The
+twins must agree on the science (hotspot, metrics, detect times, dataset digests), every per-link
+counter, the rejections, the barrier timeouts and the message and byte counts (no key, so no
+process-only kinds: docs/DESIGN.md). And everywhere: after the fault-free final surfacing every
+surviving robot holds the same dataset, equal, value for value, to the union of what the
+survivors measured and what the dead had shared, both computed from the robots' own logs
+(`/robot/<id>/sample`, `/robot/<id>/tx/data`), not from the summary. Missions are small
+(4 robots, 25 steps, 5 surfacings); each is shared by the asserts that need it.
 """
 
 import json
@@ -17,9 +21,6 @@ from pathlib import Path
 
 import pytest
 
-from agents.programs.config import MissionConfig
-from agents.programs.inprocess import is_surfacing, make_robots, surface_all
-from field.spec import load_field
 from logs.info import info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd
@@ -35,20 +36,41 @@ FAULTS = {
     "partition": "[[partitions]]\ngroups = [[0, 1], [2, 3]]\nepochs = [1, 3]\n",
     "delay": "[delay]\nk = 2\np = 0.6\n",
     "range": "range = 2.5\n",
+    # everything at once, a crash and a restart included
+    "combined": ("dropout = 0.2\n[burst]\np_gb = 0.2\np_bg = 0.4\nloss_bad = 0.8\n[blackout]\n\"3\" = [2]\n"
+                 "[[partitions]]\ngroups = [[0, 1], [2, 3]]\nepochs = [3, 3]\n[delay]\nk = 1\np = 0.3\n"
+                 "[crash]\n\"1\" = 8\n[restart]\n\"1\" = 13\n"),
 }
 
 
-def run_mission(tmp: Path, name: str, *args, faults: str | None = None, seed: int = 3):
-    out = tmp / name
-    extra = []
+def run_mission(tmp: Path, name: str, *args, faults: str | None = None, seed: int = 3, in_process: bool = False):
+    """`hotspot run` of the small fleet; the mission is named after the case, so twins match."""
+    out = tmp / (f"{name}-inproc" if in_process else name)
+    extra = ["--mission", f"m-{name}"] + (["--in-process"] if in_process else [])
     if faults is not None:
         f = tmp / f"{name}.toml"
         f.write_text(faults)
-        extra = ["--faults", str(f)]
+        extra += ["--faults", str(f)]
     p = subprocess.run(hotspot_cmd("run", *FLEET, "--seed", str(seed), *extra, *args, "--out", str(out), "--json"),
                        capture_output=True, timeout=300)
     assert p.returncode == 0, p.stderr.decode()[-3000:]
     return json.loads(p.stdout), out
+
+
+def science(s: dict) -> dict:
+    return {"hotspot": s["hotspot"], "metrics": s["metrics"], "detect_times": s["detect_times"],
+            "robots": [(r["id"], r["alive"], r["dataset_digest"], r["samples_in_dataset"]) for r in s["robots"]]}
+
+
+def comms(s: dict) -> dict:
+    c = s["comms"]
+    return {k: c[k] for k in ("links", "rejected", "barrier_timeouts", "messages_sent", "messages_received",
+                              "bytes_sent", "bytes_received", "event_messages", "event_bytes")}
+
+
+def assert_equal_worlds(proc: dict, inproc: dict) -> None:
+    assert science(proc) == science(inproc)
+    assert comms(proc) == comms(inproc)
 
 
 # ------------------------------------------------------------------ what the logs say
@@ -115,14 +137,24 @@ def missions(tmp):
     """One mission per fault model, run on demand and kept for the module."""
     cache = {}
 
-    def get(kind):
-        if kind not in cache:
-            cache[kind] = run_mission(tmp, kind, faults=FAULTS[kind])
-        return cache[kind]
+    def get(kind, in_process=False):
+        if (kind, in_process) not in cache:
+            cache[(kind, in_process)] = run_mission(tmp, kind, faults=FAULTS[kind], in_process=in_process)
+        return cache[(kind, in_process)]
     return get
 
 
 @pytest.mark.parametrize("kind", list(FAULTS))
+def test_in_process_equals_processes_under_each_fault_model(missions, kind):
+    """Issue 10: the same protocol and faults over the in-memory network give the same mission."""
+    (s, out), (si, outi) = missions(kind), missions(kind, in_process=True)
+    assert_equal_worlds(s, si)
+    assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # nobody is lost for good, even in 'combined'
+    if kind == "combined":
+        assert s["robots"][1]["restarted_at"] == 13 and si["robots"][1]["restarted_at"] == 13
+
+
+@pytest.mark.parametrize("kind", [k for k in FAULTS if k != "combined"])
 def test_no_sample_lost_under_each_fault_model(missions, kind):
     s, out = missions(kind)
     expected = assert_no_loss(s, out)
@@ -166,25 +198,16 @@ CRASH_T = 12  # mid-epoch: the samples of t = 11, 12 were never shared
 
 
 @pytest.fixture(scope="module")
-def reference():
-    """Robot 2's first CRASH_T samples in the fault-free in-process fleet (agents/programs/inprocess.py), which
-    the processes reproduce exactly (tests/test_fleet_e2e.py): {(origin, seq): (t, lon, lat, value)}."""
-    cfg = MissionConfig(robots=N, budget=BUDGET, epoch_steps=EPOCH, iterations=10, seed=3, mission="ref").validated()
-    robots, sensors = make_robots(cfg, load_field("synthetic"))
-    for t in range(1, CRASH_T + 1):
-        for r, sen in zip(robots, sensors):
-            r.step(sen)
-        if is_surfacing(t, cfg):
-            surface_all(robots, t)
-    return {(o, q): (t, x, y, v) for o, q, t, x, y, v in robots[2].sample_rows([(2, q) for q in range(CRASH_T)])}
-
-
-@pytest.fixture(scope="module")
 def crashed(tmp):
     return run_mission(tmp, "crash", "--crash", f"2@{CRASH_T}")
 
 
-def test_a_killed_robot_loses_nothing_it_measured(crashed, reference):
+@pytest.fixture(scope="module")
+def crashed_in_process(tmp):
+    return run_mission(tmp, "crash", "--crash", f"2@{CRASH_T}", in_process=True)
+
+
+def test_a_killed_robot_loses_nothing_it_measured(crashed, crashed_in_process):
     """Issue 5: SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
     s, out = crashed
     rec = open_recording(out / "robot-2.mcap")
@@ -192,8 +215,12 @@ def test_a_killed_robot_loses_nothing_it_measured(crashed, reference):
     mine = logged(out, 2)
     assert sorted(mine) == [(2, q) for q in range(CRASH_T)]
     assert [mine[(2, q)][0] for q in range(CRASH_T)] == list(range(1, CRASH_T + 1))
-    # the same samples, value for value, as the fault-free in-process reference (same seed)
-    assert mine == reference
+    # the same samples, value for value, and the same mission as in process (same seed): the
+    # in-process crash leaves its log unfinished too
+    si, outi = crashed_in_process
+    assert mine == logged(outi, 2)
+    assert not open_recording(outi / "robot-2.mcap").report.complete
+    assert_equal_worlds(s, si)
     events = [json.loads(m.data) for m in read_messages(out / "robot-2.mcap", "/robot/2/event")]
     assert [e["detail"]["t"] for e in events if e["kind"] == "crash"] == [CRASH_T]
 
@@ -217,9 +244,13 @@ def restarted(tmp):
     return run_mission(tmp, "restart", "--crash", f"2@{CRASH_T}", "--restart", f"2@{RESTART_T}")
 
 
-def test_a_restarted_robot_recovers_its_samples_and_rejoins(restarted):
+def test_a_restarted_robot_recovers_its_samples_and_rejoins(restarted, tmp):
     s, out = restarted
     expected = assert_no_loss(s, out)
+    si, outi = run_mission(tmp, "restart", "--crash", f"2@{CRASH_T}", "--restart", f"2@{RESTART_T}",
+                           in_process=True)
+    assert_equal_worlds(s, si)
+    assert assert_no_loss(si, outi) == expected
     r2 = s["robots"][2]
     assert r2["alive"] and r2["inc"] == 1 and r2["restarted_at"] == RESTART_T
     assert r2["previous_pids"] and r2["pid"] not in r2["previous_pids"]

@@ -8,7 +8,8 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from agents.gp import truegp as hyper_mod
-from agents.gp.hyper import (Hyper, HyperBounds, adapt_hyper, fit_hyper, hyper_for_step,
+from agents.programs import kernel_cache
+from agents.gp.hyper import (Hyper, HyperBounds, adapt_hyper, fit_hyper,
                              log_marginal_likelihood)
 from agents.gp.kernel import se_kernel
 from agents.gp.linalg import JITTER
@@ -331,17 +332,18 @@ def test_adapt_hyper_schedule():
     assert all(a.signal_std < b.signal_std and a.lengthscales[0] > b.lengthscales[0] for a, b in zip(s, s[1:]))
 
 
-def test_hyper_for_step_modes(data):
+def test_fit_status_says_whether_lbfgsb_converged(data):
     X, y = data
-    gp = GridGP(H0, tensor_grid(5, 4))
-    true_h = Hyper(0.25, (5.0, 5.0), 0.05)
-    assert hyper_for_step("true", 10, gp, true_h, 36.8, 0.05) == true_h
-    assert hyper_for_step("adapt", 10, gp, true_h, 36.8, 0.05) == adapt_hyper(10, 36.8, 0.05)
-    assert hyper_for_step("opt", 1, gp, true_h, 36.8, 0.05) == H0  # no data yet
-    gp.add(X, y)
-    assert hyper_for_step("opt", 60, gp, true_h, 36.8, 0.05) == fit_hyper(X, y, H0, noise_std=0.05)
-    with pytest.raises(ValueError):
-        hyper_for_step("magic", 1, gp, true_h, 36.8, 0.05)
+    h, (ok, msg) = fit_hyper(X, y, H0, noise_std=0.05, return_status=True)
+    assert ok and h == fit_hyper(X, y, H0, noise_std=0.05)
+    h, lml, (ok, _) = fit_hyper(X, y, H0, noise_std=0.05, return_lml=True, return_status=True)
+    assert np.isfinite(lml) and ok
+    # a gradient that points the wrong way: the line search fails, and the status says so
+    from agents.gp.hyper import minimize_scaled
+
+    _, _, ok, msg = minimize_scaled(lambda th: (float(th @ th), -2 * th), np.array([1.0, 2.0]),
+                                    np.array([[-5.0, 5.0], [-5.0, 5.0]]))
+    assert not ok and "ABNORMAL" in msg.upper()
 
 
 # ------------------------------------------------------------------------------------------ true_hyper
@@ -372,9 +374,9 @@ class StandInField:
 
 @pytest.fixture(autouse=True)
 def _fresh_memo():
-    hyper_mod._MEMO.clear()
+    kernel_cache._MEMO.clear()
     yield
-    hyper_mod._MEMO.clear()
+    kernel_cache._MEMO.clear()
 
 
 def test_kron_lml_equals_dense():
@@ -400,52 +402,52 @@ def test_true_hyper_fits_uses_sensor_noise_and_caches(tmp_path):
     best = log_marginal_likelihood(X, y, Hyper(s, ls, w))
     for k in (0.9, 1.1):
         assert best > log_marginal_likelihood(X, y, Hyper(s, (ls[0] * k, ls[1] * k), w))
-    path = hyper_mod.cache_path(f.digest(), 30, tmp_path)
+    path = kernel_cache.cache_path(f.digest(), 30, tmp_path)
     rec = json.loads(path.read_text())
     assert rec["digest"] == f.digest() and rec["lengthscales"] == list(ls)
     calls = f.calls
     assert true_hyper_call(f, tmp_path, noise=0.1) == h.replace(noise_std=0.1)  # in-process memo
-    hyper_mod._MEMO.clear()
+    kernel_cache._MEMO.clear()
     assert true_hyper_call(f, tmp_path) == h  # from the file, no new fit
     assert f.calls == calls
 
 
 def true_hyper_call(f, d, noise=0.05):
-    return hyper_mod.true_hyper(f, noise, cache_dir=d)
+    return kernel_cache.true_hyper(f, noise, cache_dir=d)
 
 
 def test_true_hyper_corrupt_cache_is_rewritten(tmp_path):
     f = StandInField(width=3.0)
-    path = hyper_mod.cache_path(f.digest(), 30, tmp_path)
+    path = kernel_cache.cache_path(f.digest(), 30, tmp_path)
     path.write_text("{not json")
     h = true_hyper_call(f, tmp_path)
     assert json.loads(path.read_text())["signal_std"] == h.signal_std
     path.write_text(json.dumps({"version": hyper_mod.FIT_VERSION, "digest": "other", "n": 30,
                                 "signal_std": 9.0, "lengthscales": [1, 1], "fit_noise_std": 1.0}))
-    hyper_mod._MEMO.clear()
+    kernel_cache._MEMO.clear()
     assert true_hyper_call(f, tmp_path) == h  # a record for another field is not trusted
     path.write_text("[1, 2]")
-    hyper_mod._MEMO.clear()
+    kernel_cache._MEMO.clear()
     assert true_hyper_call(f, tmp_path) == h
 
 
 def test_true_hyper_cache_dir_from_env(tmp_path, monkeypatch):
     monkeypatch.setenv("HOTSPOT_CACHE", str(tmp_path / "env"))
     f = StandInField(tag="env")
-    hyper_mod.true_hyper(f, 0.05)
-    assert hyper_mod.cache_path(f.digest(), 30).parent == tmp_path / "env"
-    assert hyper_mod.cache_path(f.digest(), 30).exists()
+    kernel_cache.true_hyper(f, 0.05)
+    assert kernel_cache.cache_path(f.digest(), 30).parent == tmp_path / "env"
+    assert kernel_cache.cache_path(f.digest(), 30).exists()
 
 
 def test_true_hyper_unwritable_cache_is_not_an_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    h = hyper_mod.true_hyper(StandInField(tag="ro"), 0.05, cache_dir=blocker / "sub")
+    h = kernel_cache.true_hyper(StandInField(tag="ro"), 0.05, cache_dir=blocker / "sub")
     assert h.noise_std == 0.05
 
 
 def test_true_hyper_rejects_bad_input(tmp_path):
     with pytest.raises(ValueError):
-        hyper_mod.true_hyper(StandInField(), 0.0, cache_dir=tmp_path)
+        kernel_cache.true_hyper(StandInField(), 0.0, cache_dir=tmp_path)
     with pytest.raises(ValueError):
-        hyper_mod.true_hyper(StandInField(), 0.05, n=1, cache_dir=tmp_path)
+        kernel_cache.true_hyper(StandInField(), 0.05, n=1, cache_dir=tmp_path)

@@ -17,7 +17,8 @@ from mcap.reader import make_reader
 
 from logs import schemas
 from logs.info import format_info, info
-from logs.reader import RecordingError, merge, open_recording, read_messages, recover
+from logs.reader import RecordingError, open_recording, read_messages
+from logs.salvage import copy_into, merge, recover
 from logs.writer import McapLog
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -198,7 +199,7 @@ def test_restart_continues_a_killed_log(tmp_path):
     old.write_bytes(data[: len(data) - 150])  # killed: summary and footer missing, last chunk cut
     new = tmp_path / "new.mcap"
     with McapLog(new) as log:
-        report = log.copy_from(old)
+        report = copy_into(log, old)
         log.write("/robot/0/event", {"t": 11, "kind": "restart", "reason": "test"}, 10**12)
     before = open_recording(old)
     after = open_recording(new)

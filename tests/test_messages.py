@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from comms import keys, messages
 from comms.messages import (ENVELOPE_SCHEMA, REASONS, SCHEMAS, TYPES, Envelope, Rejected,
-                            ReplayGuard, decode, encode, pack_samples, unpack_samples)
+                            ReplayGuard, decode, encode)
 
 try:  # a dev dependency; without it only the schema-agreement checks are skipped
     import jsonschema
@@ -145,6 +145,9 @@ def bodies(draw, type_, t, sender):
                 "dataset_digest": draw(st.text("0123456789abcdef", min_size=1, max_size=64)),
                 "hotspot": draw(pos), "final_t": draw(st.integers(0, t)), "alive": draw(st.booleans()),
                 "samples": draw(samples(t)), "pid": draw(st.integers(0, 2**22)), "inc": draw(st.integers(0, 5)),
+                "fits_not_converged": draw(st.integers(0, 10)),
+                "hyper": {"signal_std": draw(_floats(1e-3, 10)), "lengthscales": [draw(_floats(1e-2, 50)), 5.0],
+                          "noise_std": draw(_floats(1e-3, 1))},
                 "comms": {"messages_sent": draw(st.integers(0, 100))}, "timing": {"plan_s": draw(_floats(0, 10))}}
     if type_ == "event":
         link = draw(st.none() | st.tuples(st.integers(0, N - 1), st.integers(0, N - 1)).map(list))
@@ -405,7 +408,9 @@ CASES = [
     ("bad_time", _env(body=_body(epoch=T_MAX + 2)), {}),
     ("bad_time", _env(type="report", body={"samples_taken": 1, "dataset_size": 1, "dataset_digest": "ab",
                                            "hotspot": [-140.0, 20.0], "final_t": 21, "alive": True,
-                                           "samples": [], "pid": 1, "inc": 0, "comms": {}, "timing": {}}), {}),
+                                           "samples": [], "pid": 1, "inc": 0, "comms": {}, "timing": {},
+                                           "fits_not_converged": 0, "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 5.0],
+                                                     "noise_std": 0.01}}), {}),
     ("unsigned", _env(), {"key": KEY, "key_expr": keys.key(MISSION, "data", 1)}),
     ("bad_signature", _env(sig="0" * 64), {"key": KEY, "key_expr": keys.key(MISSION, "data", 1)}),
     ("key_mismatch", _env(), {"key_expr": keys.key(MISSION, "data", 2)}),
@@ -421,8 +426,21 @@ def test_each_rejection_reason(reason, obj, kw):
     assert isinstance(r, Rejected) and r.reason == reason, r
 
 
+def test_a_validator_bug_is_a_counted_rejection_in_a_robot_and_an_error_in_the_tests(monkeypatch):
+    import comms.messages as m
+
+    def broken(body, ctx):
+        raise KeyError("a bug")
+    monkeypatch.setitem(m._BODY_CHECKS, "data", broken)
+    with pytest.raises(KeyError):  # the tests run with RAISE_VALIDATOR_ERRORS (tests/conftest.py)
+        decode(_raw(_env()), **CFG)
+    monkeypatch.setattr(m, "RAISE_VALIDATOR_ERRORS", False)
+    r = decode(_raw(_env()), **CFG)
+    assert isinstance(r, Rejected) and r.reason == "validator_error" and "KeyError" in r.detail
+
+
 def test_every_reason_is_exercised_and_baseline_is_valid():
-    assert {c[0] for c in CASES} == set(REASONS)
+    assert {c[0] for c in CASES} | {"validator_error"} == set(REASONS)
     assert isinstance(decode(_raw(_env()), **CFG), Envelope)
     runner_event = _env(type="event", sender=-1, body={"kind": "crash", "link": None, "epoch": 3, "detail": {}})
     assert isinstance(decode(_raw(runner_event), **CFG, key_expr=keys.key(MISSION, "event", -1)), Envelope)
@@ -467,16 +485,13 @@ def test_encode_refuses_bad_messages():
 
 
 def test_encode_accepts_numpy_values():
-    s = pack_samples(np.array([0, 1]), np.array([3, 4]), np.array([5, 6]),
-                     np.array([[-140.0, 20.0], [-141.0, 21.0]]), np.array([0.1, 0.2]))
+    s = [[np.int64(0), np.int64(3), np.int64(5), np.float64(-140.0), np.float64(20.0), np.float64(0.1)],
+         [1, 4, 6, -141.0, 21.0, 0.2]]
     b = {"epoch": np.int64(1), "final": False, "pos": np.array([-140.0, 20.0]),
          "heading": np.float64(0.5), "samples": s}
     r = decode(encode("data", b, mission=MISSION, sender=np.int64(0), inc=0, ctr=0, t=6), **CFG)
     assert isinstance(r, Envelope)
-    ids, xyv = unpack_samples(r.body["samples"])
-    assert ids.dtype == np.int64 and ids.tolist() == [[0, 3, 5], [1, 4, 6]]
-    np.testing.assert_array_equal(xyv, [[-140.0, 20.0, 0.1], [-141.0, 21.0, 0.2]])
-    assert unpack_samples([])[0].shape == (0, 3)
+    assert r.body["samples"] == [[0, 3, 5, -140.0, 20.0, 0.1], [1, 4, 6, -141.0, 21.0, 0.2]]
 
 
 # --------------------------------------------------------------------------- replay guard

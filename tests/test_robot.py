@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from agents.programs.config import MissionConfig
-from agents.robot import digest_of
-from agents.programs.inprocess import make_robots, simulate, surface_all
+from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.inprocess import InProcessFleet, simulate
+from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
+from agents.robot import Robot, digest_of
 from field.spec import load_field
 
 
@@ -18,6 +19,13 @@ def small(**kw):
     base = dict(robots=2, budget=12, epoch_steps=4, iterations=10, grid_n=40, mission="unit")
     base.update(kw)
     return MissionConfig(**base).validated()
+
+
+def make_robots(cfg, field):
+    """Bare robots and their sensors (no protocol), as a robot node builds them."""
+    setups = build_setups(cfg, field)
+    return ([Robot(s, rng_for(cfg.seed, STREAM_PLANNER, s.rid)) for s in setups],
+            [Sensor(field, s.noise_std, rng_for(cfg.seed, STREAM_SENSOR, s.rid)) for s in setups])
 
 
 def test_merge_is_idempotent_and_tracks_contiguous_have(field):
@@ -52,25 +60,28 @@ def test_block_merge_equals_sequential_posterior(field):
     np.testing.assert_allclose(b.gp.std, b2.gp.std, atol=1e-10)
 
 
-def test_digest_depends_on_the_set_only():
-    assert digest_of([(0, 1), (1, 0)]) == digest_of([(1, 0), (0, 1)])
-    assert digest_of([(0, 1)]) != digest_of([(0, 2)])
+def test_digest_covers_the_rows_not_only_their_identities():
+    a = {(0, 1): (2, -150.0, 20.0, 0.5), (1, 0): (1, -140.0, 15.0, 0.25)}
+    assert digest_of(a) == digest_of(dict(reversed(list(a.items()))))  # order does not matter
+    assert digest_of(a) != digest_of({**a, (0, 1): (2, -150.0, 20.0, 0.5000001)})  # a value does
+    assert digest_of(a) != digest_of({**a, (0, 1): (3, -150.0, 20.0, 0.5)})  # a time does
+    assert digest_of(a) != digest_of({(0, 2): a[(0, 1)], (1, 0): a[(1, 0)]})  # an identity does
 
 
 def test_fleet_stays_in_its_cells_and_ends_identical(field):
     cfg = small(robots=3, budget=20, epoch_steps=5)
-    robots, sensors = make_robots(cfg, field)
+    fleet = InProcessFleet(cfg, field)
+    fleet.start()
     for t in range(1, cfg.n_steps + 1):
-        for r, s in zip(robots, sensors):
-            region = r.region
-            rec = r.step(s)
+        regions = {rid: n.robot.region for rid, n in fleet.nodes.items()}
+        for node, rec in fleet.step(t):
             if rec["action"] != "return":  # 'return' = outside its new cell, heading back in
-                assert region.contains(r.pos[None, :])[0]
-        if t % cfg.epoch_steps == 0 or t == cfg.n_steps:
-            surface_all(robots, t)
-    digests = {r.digest() for r in robots}
-    assert len(digests) == 1
+                assert regions[node.rid].contains(node.robot.pos[None, :])[0]
+        fleet.surface(t)
+    robots = [n.robot for n in fleet.nodes.values()]
+    assert len({r.digest() for r in robots}) == 1
     assert all(len(r.samples) == 3 * cfg.n_steps for r in robots)
+    assert all(n.protocol.have == n.robot.have for n in fleet.nodes.values())  # the index is the robot's
 
 
 def test_same_seed_same_result_and_other_seed_differs(field):

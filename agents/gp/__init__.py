@@ -1,1 +1,1 @@
-"""gp"""
+"""agents/gp/: the Gaussian process (kernel, posterior on the grid, hyperparameters)."""

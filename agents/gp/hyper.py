@@ -2,16 +2,14 @@
 
 ``Hyper`` holds (sigma, (l_lon, l_lat), omega); ``fit_hyper`` maximises the log marginal likelihood
 (GPML eq. 2.30, Alg. 2.1; gradient GPML eq. 5.9) with L-BFGS-B; ``adapt_hyper`` is AdaptGP's
-schedule (paper Algorithm 1, line 7); ``hyper_for_step`` picks per GP mode (TrueGP, AdaptGP, OptGP).
+schedule (paper Algorithm 1, line 7). Which one a robot uses per step is agents/robot.py's.
 
 Pure numpy/scipy: no I/O, no clocks, deterministic.
 """
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from scipy.linalg import lapack
@@ -20,31 +18,12 @@ from scipy.optimize import minimize
 from agents.gp.kernel import as_points, se_from_sq_diff, sq_diff
 from agents.gp.linalg import JITTER, chol_jitter
 
-__all__ = ["Hyper", "HyperBounds", "log_marginal_likelihood", "fit_hyper", "adapt_hyper", "hyper_for_step",
-           "HyperMode", "minimize_scaled", "one_blas_thread"]
+__all__ = ["Hyper", "HyperBounds", "log_marginal_likelihood", "fit_hyper", "adapt_hyper", "minimize_scaled"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 #: fit_hyper's default L-BFGS-B tolerances (see fit_hyper).
 FIT_FTOL, FIT_GTOL = 1e-6, 1e-3
 
-_BLAS = []
-
-
-def one_blas_thread():
-    """Context limiting BLAS to one thread. The LML fit works on n x n matrices (n <= ~1500),
-    where threads gain little; on a busy 2-core machine OpenBLAS's spinning threads made a
-    warm-started fit at n = 350 8x slower (345 ms vs 43 ms). No-op without threadpoolctl."""
-    if not _BLAS:
-        try:
-            from threadpoolctl import ThreadpoolController  # installed with scikit-learn
-            _BLAS.append(ThreadpoolController())
-        except Exception:  # pragma: no cover
-            _BLAS.append(None)
-    ctl = _BLAS[0]
-    return contextlib.nullcontext() if ctl is None else ctl.limit(limits=1, user_api="blas")
-
-
-# ---------------------------------------------------------------------------------------- Hyper
 @dataclass(frozen=True)
 class Hyper:
     """SE-kernel hyperparameters: signal std sigma, per-axis lengthscales (l_lon, l_lat), noise std omega."""
@@ -179,7 +158,8 @@ def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray, ftol: float = 2.220446
     the full gradient step (no 1/|g| normalisation), and the LML's gradient in log parameters is
     O(n): unscaled, one step from a too-smooth start lands in the flat white-noise corner
     (lengthscale at its floor) and stays there. Scaled, the first step is at most 1 in log space.
-    ftol, gtol: L-BFGS-B's options (scipy's defaults). Returns (theta, unscaled value)."""
+    ftol, gtol: L-BFGS-B's options (scipy's defaults). Returns (theta, unscaled value,
+    converged, L-BFGS-B's message)."""
     v0, g0 = f(th0)
     c = max(1.0, float(np.linalg.norm(g0)))
     memo = {th0.tobytes(): (v0, g0)}
@@ -190,7 +170,7 @@ def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray, ftol: float = 2.220446
 
     res = minimize(scaled, th0, jac=True, method="L-BFGS-B", bounds=logb,
                    options={"ftol": ftol, "gtol": gtol})
-    return res.x, float(res.fun) * c
+    return res.x, float(res.fun) * c, bool(res.success), str(res.message)
 
 
 def _check_data(X, y) -> tuple[np.ndarray, np.ndarray]:
@@ -217,7 +197,7 @@ def log_marginal_likelihood(X, y, hyper: Hyper, eval_gradient: bool = False):
 def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBounds | None = None,
               restarts: int = 0, rng: np.random.Generator | None = None,
               diagonal: float | None = None, return_lml: bool = False,
-              ftol: float = FIT_FTOL, gtol: float = FIT_GTOL):
+              ftol: float = FIT_FTOL, gtol: float = FIT_GTOL, return_status: bool = False):
     """Maximise the log marginal likelihood over (log sigma, log l0, log l1[, log omega]) with
     L-BFGS-B and the analytic gradient, warm-started from ``init`` (clipped into the bounds).
 
@@ -231,8 +211,10 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
     defaults stop once a step gains < 1e-6 of |LML| (~5e-4 nats at n = 350), which moves the
     hyperparameters by ~1e-4 relative and halves the evaluations of a warm-started OptGP step;
     scipy's own (2.2e-9, 1e-5) give a tighter fit.
-    BLAS runs single-threaded inside (``one_blas_thread``).
-    Returns the fitted Hyper (and its LML if return_lml). With no data, returns ``init``.
+    (BLAS threads: agents/__init__.py asks for one per process; on a loaded 2-core machine
+    OpenBLAS's spinning threads made a warm-started fit at n = 350 8x slower.)
+    Returns the fitted Hyper (and its LML if return_lml; and, if return_status, whether the
+    winning start's L-BFGS-B run converged and its message). With no data, returns ``init``.
     """
     if not isinstance(init, Hyper):
         raise ValueError(f"fit_hyper: init must be a Hyper, got {type(init).__name__}")
@@ -245,7 +227,7 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
         raise ValueError(f"fit_hyper: restarts must be >= 0, got {restarts}")
     if X.shape[0] == 0:
         h0 = init if noise_std is None else init.replace(noise_std=noise_std)
-        return (h0, 0.0) if return_lml else h0
+        return _fit_result(h0, 0.0, (True, "no data"), return_lml, return_status)
     if bounds is None:
         if diagonal is None:
             diagonal = float(np.hypot(*np.ptp(X, axis=0)))
@@ -264,16 +246,19 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
         starts += [rng.uniform(logb[:, 0], logb[:, 1]) for _ in range(int(restarts))]
     f = _LML(X, y, noise_std)
     best = None
-    with one_blas_thread():
-        for th0 in starts:
-            th, val = minimize_scaled(f, th0, logb, ftol=ftol, gtol=gtol)
-            if np.isfinite(val) and (best is None or val < best[0]):
-                best = (val, th)
+    for th0 in starts:
+        th, val, ok, msg = minimize_scaled(f, th0, logb, ftol=ftol, gtol=gtol)
+        if np.isfinite(val) and (best is None or val < best[0]):
+            best = (val, th, (ok, msg))
     if best is None:
         raise np.linalg.LinAlgError("fit_hyper: the marginal likelihood was not finite at any start")
     s, l0, l1, w = f.unpack(best[1])
-    h = Hyper(s, (l0, l1), w)
-    return (h, -best[0]) if return_lml else h
+    return _fit_result(Hyper(s, (l0, l1), w), -best[0], best[2], return_lml, return_status)
+
+
+def _fit_result(h: Hyper, lml: float, status: tuple[bool, str], return_lml: bool, return_status: bool):
+    out = (h,) + ((lml,) if return_lml else ()) + ((status,) if return_status else ())
+    return out if len(out) > 1 else h
 
 
 # ---------------------------------------------------------------------------------------- schedules
@@ -290,23 +275,3 @@ def adapt_hyper(t: int, l0, noise_std: float, sigma0: float = 1.0) -> Hyper:
     if len(l0s) != 2:
         raise ValueError(f"adapt_hyper: l0 must be a scalar or a pair, got {l0!r}")
     return Hyper(float(sigma0) * lt, (l0s[0] / lt, l0s[1] / lt), noise_std)
-
-
-HyperMode = Literal["true", "adapt", "opt"]
-
-
-def hyper_for_step(mode: HyperMode, t: int, gp: GridGP, true_h: Hyper, l0, noise_std: float,
-                   sigma0: float = 1.0, diagonal: float | None = None) -> Hyper:
-    """The hyperparameters to use after the t-th sample, per mode:
-    'true' -> true_h; 'adapt' -> adapt_hyper(t, l0, noise_std, sigma0);
-    'opt'  -> fit_hyper(gp.X, gp.y) warm-started from gp.hyper with the noise fixed
-    (gp.hyper itself while fewer than 2 samples). Call gp.set_hyper(result) afterwards."""
-    if mode == "true":
-        return true_h
-    if mode == "adapt":
-        return adapt_hyper(t, l0, noise_std, sigma0)
-    if mode == "opt":
-        if gp.n < 2:
-            return gp.hyper
-        return fit_hyper(gp.X, gp.y, init=gp.hyper, noise_std=noise_std, diagonal=diagonal)
-    raise ValueError(f"unknown GP mode {mode!r} (expected 'true', 'adapt' or 'opt')")

@@ -1,1 +1,1 @@
-"""planning"""
+"""agents/planning/: where to go next (GP-UCB, MCTS, boustrophedon, regions, partitions)."""

@@ -1,1 +1,1 @@
-"""programs"""
+"""agents/programs/: the programs around the brain (CLI, config, runner, robot nodes, experiments)."""

@@ -1,17 +1,18 @@
 """`hotspot`: the command line. Parses, validates, dispatches; the work lives in other modules.
 
-Exit codes (BRIEF contract): 0 success; 2 bad input, with one line on stderr and no traceback;
-1 anything else.
+Exit codes (BRIEF contract, docs/errors.md): 0 success; 2 bad input, with one line on stderr
+and no traceback (`USER_ERRORS`: each room's input-error types); 1 anything else, also one line
+naming what failed (`--debug` shows the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 
 from agents.programs.config import GENERATOR_RULES, GP_MODES, PARTITIONS, PLANNERS, ConfigError, MissionConfig
+from comms.session import DEFAULT_LISTEN
 
 
 class BadInput(Exception):
@@ -56,26 +57,33 @@ def _at(text: str):
 
 def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("mission")
-    g.add_argument("--robots", type=int, default=4, help="number of robots (default 4; 1 = Table I's single robot)")
-    g.add_argument("--field", default="synthetic", help="synthetic | chlorophyll:PATH (NEO CSV) | grid:PATH.npz")
-    g.add_argument("--planner", choices=PLANNERS, default="mcts", help="GP-MCTS or boustrophedon (default mcts)")
-    g.add_argument("--gp", choices=GP_MODES, default="true", help="hyperparameters: true | adapt | opt (default true)")
-    g.add_argument("--partition", choices=PARTITIONS, default="voronoi", help="fleet partition (default voronoi)")
-    g.add_argument("--generators", choices=GENERATOR_RULES, default=MissionConfig.generators,
+    d = MissionConfig  # every default is the configuration's own (agents/programs/config.py)
+    g.add_argument("--robots", type=int, default=d.robots,
+                   help=f"number of robots (default {d.robots}; 1 = Table I's single robot)")
+    g.add_argument("--field", default=d.field, help=f"field spec (default {d.field}; docs/fields.md)")
+    g.add_argument("--planner", choices=PLANNERS, default=d.planner, help=f"GP-MCTS or boustrophedon (default {d.planner})")
+    g.add_argument("--gp", choices=GP_MODES, default=d.gp, help=f"hyperparameters known, scheduled or optimised (default {d.gp})")
+    g.add_argument("--partition", choices=PARTITIONS, default=d.partition, help=f"fleet partition (default {d.partition})")
+    g.add_argument("--generators", choices=GENERATOR_RULES, default=d.generators,
                    help="Voronoi generators: robot positions, one weighted-centroid step, or Lloyd iterations "
-                        f"(default {MissionConfig.generators}; see README)")
+                        f"(default {d.generators}; see README)")
     g.add_argument("--budget", type=int, default=None, help="time budget (default 350 for one robot, 130 for a fleet)")
-    g.add_argument("--epoch-steps", type=int, default=MissionConfig.epoch_steps,
-                   help=f"steps between surfacings (default {MissionConfig.epoch_steps})")
-    g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    g.add_argument("--noise-pct", type=float, default=5.0, help="sensor noise std, %% of the field range (default 5)")
-    g.add_argument("--step", type=float, default=1.0, help="step length (default 1)")
-    g.add_argument("--eta", type=float, default=0.0, help="measurement time (default 0)")
-    g.add_argument("--iterations", type=int, default=50, help="MCTS build iterations (default 50)")
+    g.add_argument("--epoch-steps", type=int, default=d.epoch_steps, help=f"steps between surfacings (default {d.epoch_steps})")
+    g.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default {d.seed})")
+    g.add_argument("--noise-pct", type=float, default=d.noise_pct,
+                   help=f"sensor noise std, %% of the field range (default {d.noise_pct:g})")
+    g.add_argument("--step", type=float, default=d.step, help=f"step length (default {d.step:g})")
+    g.add_argument("--eta", type=float, default=d.eta, help=f"measurement time (default {d.eta:g})")
+    g.add_argument("--iterations", type=int, default=d.iterations, help=f"MCTS build iterations (default {d.iterations})")
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
     g.add_argument("--detect-radius", type=float, default=None, help="hotspot detection radius (degrees)")
-    g.add_argument("--barrier-timeout", type=float, default=10.0, help="seconds to wait for a live peer (default 10)")
+    g.add_argument("--grid", type=int, default=d.grid_n, dest="grid_n",
+                   help=f"prediction grid points per axis (default the paper's {d.grid_n})")
+    g.add_argument("--barrier-timeout", type=float, default=None,
+                   help=f"seconds to wait for a live peer (default {d.barrier_timeout:g})")
+    g.add_argument("--resend-all", action="store_true",
+                   help="traffic baseline: every robot resends all its samples at every surfacing")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
 
 
@@ -84,7 +92,8 @@ def config_from_args(a) -> MissionConfig:
         mission=a.mission, robots=a.robots, field=a.field, planner=a.planner, gp=a.gp, partition=a.partition,
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
-        detect_radius=a.detect_radius, barrier_timeout=a.barrier_timeout,
+        detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all,
+        barrier_timeout=MissionConfig.barrier_timeout if a.barrier_timeout is None else a.barrier_timeout,
     )
     if (getattr(a, "faults", None) or getattr(a, "dropout", None) is not None or getattr(a, "crash", None)
             or getattr(a, "restart", None) or getattr(a, "faulty_final", False)):
@@ -92,6 +101,18 @@ def config_from_args(a) -> MissionConfig:
     if getattr(a, "no_record", False):
         cfg.record = False
     return cfg.validated()
+
+
+#: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
+NETWORK_FLAGS = (("listen", "--listen"), ("zenoh_config", "--zenoh-config"), ("external", "--external"),
+                 ("key_file", "--key-file"), ("barrier_timeout", "--barrier-timeout"))
+
+
+def refuse_network_flags(a) -> None:
+    """--in-process runs every robot in this process: a network flag would be silently ignored."""
+    for attr, flag in NETWORK_FLAGS:
+        if getattr(a, attr, None) not in (None, False, [], ""):
+            raise BadInput(f"{flag} needs robot processes over Zenoh; drop it or drop --in-process")
 
 
 def faults_from_args(a) -> dict:
@@ -107,10 +128,17 @@ def faults_from_args(a) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hotspot", description="Find the hotspot of a field with a fleet of robots over Zenoh.")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error (not recorded anywhere)")
+    p = _Parser(prog="hotspot", description="Find the hotspot of a field with a fleet of robots over Zenoh.",
+                parents=[common])
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
-    r = sub.add_parser("run", help="run a whole mission on this machine (robot processes over Zenoh)")
+    def command(group, name, **kw):  # every (sub)command takes --debug too
+        return group.add_parser(name, parents=[common], **kw)
+
+    r = command(sub, "run", help="run a whole mission on this machine (robot processes over Zenoh)")
     add_mission_flags(r)
     f = r.add_argument_group("faults")
     f.add_argument("--faults", default=None, help="TOML faults file (see docs/faults.md)")
@@ -123,16 +151,18 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--zenoh-config", default=None, help="Zenoh configuration file, passed through unchanged")
     n.add_argument("--key-file", default=None, help="mission key: sign and check every message (HMAC-SHA256)")
     n.add_argument("--external", type=int, nargs="*", default=[], help="robot ids NOT started here (they join)")
-    n.add_argument("--in-process", action="store_true", help="run the robots in this process, no Zenoh (fast)")
+    n.add_argument("--in-process", action="store_true",
+                   help="run the robots in this process over an in-memory network: the same protocol and faults, "
+                        "logical round deadlines (fast, deterministic)")
     n.add_argument("--no-record", action="store_true", help="do not start the mission recorder")
     n.add_argument("--out", default=None, help="output directory (default runs/<mission>/)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
 
-    rb = sub.add_parser("robot", help="one robot process (fleets spanning machines)")
+    rb = command(sub, "robot", help="one robot process (fleets spanning machines)")
     rb.add_argument("--id", type=int, required=True)
     rb.add_argument("--mission", required=True)
     rb.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of the mission")
-    rb.add_argument("--listen", default="tcp/127.0.0.1:0")
+    rb.add_argument("--listen", default=DEFAULT_LISTEN, help=f"this robot's Zenoh endpoint (default {DEFAULT_LISTEN})")
     rb.add_argument("--config", default=None, help="mission config JSON (default: ask the mission over Zenoh)")
     rb.add_argument("--zenoh-config", default=None)
     rb.add_argument("--key-file", default=None)
@@ -140,22 +170,22 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
 
-    rc = sub.add_parser("record", help="record a mission's traffic to MCAP")
+    rc = command(sub, "record", help="record a mission's traffic to MCAP")
     rc.add_argument("--connect", action="append", default=[], required=True)
     rc.add_argument("--mission", required=True)
     rc.add_argument("--out", required=True)
     rc.add_argument("--zenoh-config", default=None)
 
-    rp = sub.add_parser("replay", help="look into, re-publish and analyse recordings")
+    rp = command(sub, "replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=_Parser)
-    ri = rsub.add_parser("info", help="like ros2 bag info")
+    ri = command(rsub, "info", help="like ros2 bag info")
     ri.add_argument("file")
     ri.add_argument("--json", action="store_true")
-    rr = rsub.add_parser("report", help="rebuild the mission's metrics and plots from recordings alone")
+    rr = command(rsub, "report", help="rebuild the mission's metrics and plots from recordings alone")
     rr.add_argument("path", help="a mission directory or an MCAP file")
     rr.add_argument("--out", default=None)
     rr.add_argument("--json", action="store_true")
-    rpl = rsub.add_parser("play", help="re-publish recorded messages over Zenoh")
+    rpl = command(rsub, "play", help="re-publish recorded messages over Zenoh")
     rpl.add_argument("file")
     rpl.add_argument("--rate", type=float, default=10.0, help="mission-time units per second (default 10)")
     rpl.add_argument("--start-offset", type=float, default=0.0)
@@ -164,14 +194,16 @@ def build_parser() -> argparse.ArgumentParser:
     rpl.add_argument("--connect", action="append", default=[])
     rpl.add_argument("--listen", default=None)
     rpl.add_argument("--prefix", default="replay")
-    rrec = rsub.add_parser("recover", help="write a well-formed copy of an unfinished recording")
+    rrec = command(rsub, "recover", help="write a well-formed copy of an unfinished recording")
     rrec.add_argument("file")
     rrec.add_argument("--out", required=True)
 
-    ex = sub.add_parser("experiment", help="reproduce a table of the paper over many trials")
+    ex = command(sub, "experiment", help="reproduce a table of the paper over many trials")
     ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults")
-    ex.add_argument("--trials", type=int, default=None)
-    ex.add_argument("--jobs", type=int, default=1)
+    ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")
+    ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
+                    help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")
+    ex.add_argument("--jobs", type=int, default=1, help="parallel in-process trials (default 1)")
     ex.add_argument("--seed", type=int, default=0)
     ex.add_argument("--field", default=None)
     ex.add_argument("--budget", type=int, default=None)
@@ -180,31 +212,48 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--json", action="store_true")
     ex.add_argument("--out", default=None)
 
-    fs = sub.add_parser("field", help="fields")
+    fs = command(sub, "field", help="fields")
     fsub = fs.add_subparsers(dest="field_cmd", required=True, parser_class=_Parser)
-    show = fsub.add_parser("show", help="draw a field and its hotspots")
+    show = command(fsub, "show", help="draw a field and its hotspots")
     show.add_argument("spec")
     show.add_argument("--out", required=True)
     return p
 
 
+def _user_errors() -> tuple:
+    """Every room's bad-input error types (exit 2)."""
+    from comms.errors import CommsInputError
+    from comms.faults import FaultConfigError
+    from field.spec import FieldSpecError
+    from logs.reader import RecordingError
+
+    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError)
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    debug = getattr(args, "debug", False)
     try:
         return _dispatch(args) or 0
-    except (BadInput, ConfigError) as e:
-        sys.stderr.write(f"hotspot: error: {e}\n")
-        return 2
-    except ValueError as e:  # validation errors from field/, comms/, logs/ are user errors
-        sys.stderr.write(f"hotspot: error: {e}\n")
+    except _user_errors() as e:
+        if debug:
+            raise
+        sys.stderr.write(f"hotspot: error: {_one_line(e)}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("hotspot: interrupted\n")
-        return 1
-    except Exception as e:  # not the user's fault: still one line, exit 1 (HOTSPOT_DEBUG=1 shows where)
-        if os.environ.get("HOTSPOT_DEBUG"):
+        return 130
+    except Exception as e:  # not the user's input: still one line naming what failed, exit 1
+        if debug:
             raise
-        sys.stderr.write(f"hotspot: internal error: {type(e).__name__}: {e} (HOTSPOT_DEBUG=1 for the traceback)\n")
+        from comms.errors import MissionUnreachable
+
+        what = "" if isinstance(e, MissionUnreachable) else f"internal error: {type(e).__name__}: "
+        sys.stderr.write(f"hotspot: {what}{_one_line(e)} (--debug for the traceback)\n")
         return 1
 
 
@@ -212,6 +261,8 @@ def _dispatch(a) -> int:
     if a.cmd == "run":
         from agents.programs.runner import run_mission
 
+        if a.in_process:
+            refuse_network_flags(a)
         cfg = config_from_args(a)
         if a.key_file:  # refuse a missing, exposed or short key before any process starts
             from comms.keyfile import read_key_file
@@ -227,6 +278,10 @@ def _dispatch(a) -> int:
 
         return record_main(a)
     if a.cmd == "replay":
+        if a.replay_cmd == "report":
+            from agents.programs.report import report_main
+
+            return report_main(a)
         from logs.replay import replay_main
 
         return replay_main(a)
@@ -244,10 +299,6 @@ def _dispatch(a) -> int:
         return 0
     return 1
 
-
-def emit_json(obj) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=False) + "\n")
-    sys.stdout.flush()
 
 
 if __name__ == "__main__":

@@ -58,6 +58,7 @@ class MissionConfig:
     barrier_timeout: float = 10.0
     faults: dict[str, Any] = dataclasses.field(default_factory=dict)
     record: bool = True
+    resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -132,6 +133,9 @@ class MissionConfig:
             if len(self.starts) < self.robots:
                 raise ConfigError(f"--starts gives {len(self.starts)} positions for {self.robots} robots")
             self.starts = [[float(a), float(b)] for a, b in self.starts[: self.robots]]
+        for name in ("record", "resend_all"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name.replace('_', '-')} must be true or false, got {getattr(self, name)!r:.40}")
         if not isinstance(self.faults, dict):
             raise ConfigError("faults must be an object")
         if self.faults:
@@ -142,9 +146,25 @@ class MissionConfig:
                 fc.check_robots(self.robots)
             except ValueError as e:
                 raise ConfigError(str(e).splitlines()[0] if str(e) else "bad faults") from None
+            self.faults = fc.to_dict()  # one spelling of each configuration
+            last = n_surfacings(self)  # surfacings count from 1; the last is the final one
+            for rid, epochs in fc.stall.items():
+                if last in epochs:
+                    raise ConfigError(f"faults: stall.'{rid}' includes the final surfacing ({last}): a robot "
+                                      f"stalled there would miss the fleet's last exchange")
         if not isinstance(self.field, str) or not self.field:
             raise ConfigError("field must be a spec string: synthetic, chlorophyll:PATH or grid:PATH.npz")
         return self
+
+
+def is_surfacing(t: int, cfg: MissionConfig) -> bool:
+    """Robots surface every epoch_steps steps and once more when the budget is spent."""
+    return t % cfg.epoch_steps == 0 or t == cfg.n_steps
+
+
+def n_surfacings(cfg: MissionConfig) -> int:
+    """How many surfacings a mission holds (the last one is the final surfacing)."""
+    return cfg.n_steps // cfg.epoch_steps + (1 if cfg.n_steps % cfg.epoch_steps else 0)
 
 
 def _finite(v) -> bool:

@@ -86,19 +86,15 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
 
 def run_trial(job: tuple) -> dict:
     """One mission; returns its metrics, curves, detect times and costs (picklable)."""
-    method, overrides, seed, in_process, out = job
+    method, overrides, seed, in_process, out, curves = job
     from agents.programs.inprocess import simulate
     from field.spec import load_field
 
     cfg = MissionConfig(**dict(overrides, seed=seed, mission=fresh_mission_name())).validated()
-    if cfg.faults:
-        from comms.faults import faults_from_dict
-
-        cfg.faults = faults_from_dict(cfg.faults).to_dict()
     fld = load_field(cfg.field)
     t0 = time.perf_counter()
     if in_process:
-        res = simulate(cfg, fld)
+        res = simulate(cfg, fld, curves=curves)
     else:
         from agents.programs.runner import FleetRun
 
@@ -237,18 +233,28 @@ def plot_faults(agg: dict, path: Path, trials: int) -> None:
 def experiment_main(a) -> int:
     name = a.name
     methods, default_trials, needs_processes = _methods(name, a)
-    trials = a.trials or default_trials
+    if a.methods:
+        unknown = [m for m in a.methods if m not in methods]
+        if unknown:
+            raise ConfigError(f"--methods: {unknown[0]!r} is not a method of {name} ({', '.join(methods)})")
+        methods = {m: methods[m] for m in a.methods}
+    trials = default_trials if a.trials is None else a.trials
     if trials < 1:
         raise ConfigError(f"--trials must be >= 1, got {trials}")
     if a.jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
     in_process = (not needs_processes) or a.in_process
+    if a.jobs > 1 and not in_process:
+        raise ConfigError(f"--jobs {a.jobs}: {name}'s trials are fleets of robot processes, run one at a time "
+                          f"(their processes already share the cores); add --in-process to run them in parallel")
+    # the fault study reports detect times and end-of-mission metrics: no per-step curves
+    curves = name != "faults"
     out = Path(a.out or Path("runs") / f"experiment-{name}")
     out.mkdir(parents=True, exist_ok=True)
     seeds = [a.seed + i for i in range(trials)]
-    jobs = [(m, o, s, in_process, str(out)) for m, o in methods.items() for s in seeds]
+    jobs = [(m, o, s, in_process, str(out), curves) for m, o in methods.items() for s in seeds]
     # Validate every configuration before spending any time.
-    for m, o, s, _, _ in jobs[:len(methods)]:
+    for m, o, s, *_ in jobs[:len(methods)]:
         MissionConfig(**dict(o, seed=s)).validated()
     log(f"experiment {name}: {len(methods)} methods x {trials} trials "
         f"({'in-process' if in_process else 'robot processes over Zenoh'}), jobs {a.jobs}")

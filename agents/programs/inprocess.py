@@ -1,90 +1,218 @@
-"""In-process missions: the same Robot code as the robot processes, driven by a plain loop.
+"""In-process missions: the robot processes' code, all in this process, over the in-memory network.
 
-Used for the single-robot tables (I-III), for quick studies (partition variants) and as the
-reference a fault-free multi-process mission must reproduce exactly: with no faults every
-surfacing delivers every robot's new samples and position to every other robot, which is what
-this loop does (Algorithm 3).
+Every robot is the same `RobotNode` as in a robot process (agents/programs/robot_node.py), with
+the same surfacing protocol, fault decisions, logs, crashes, restarts and final reports; only the
+transport differs: comms/memnet.py carries the same encoded envelopes through the same decoder,
+and round deadlines are logical events (they fire only where a peer really stays silent: a
+stalled robot). So for every fault model that does not depend on the wall clock, an in-process
+mission equals the multi-process mission of the same seed and faults: the same science, the same
+per-link counters (tests/test_equal_worlds.py).
+
+The loop: every live robot takes step t (in id order); at a surfacing time the whole fleet
+surfaces (`MemoryNetwork.run_surfacing`); a crashed robot leaves the network at its crash step;
+a restarted one comes back, recovered from its own log, once the fleet has finished its last
+surfacing at or before the restart time (as the mission runner restarts a process). Then every
+survivor reports and the summary is built as for processes (agents/programs/summary.py).
+
+With `out`, robots write their `robot-<id>.mcap` and the network's tap writes `mission.mcap`
+there (so `hotspot replay report` works on an in-process run); without it (experiments, property
+tests) each robot's log is an in-memory sink holding what a restart and the summary read back.
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 
-from agents.programs.config import MissionConfig
-from agents.programs.outcome import METRIC_KEYS, mission_outcome, pooled_curve, step_metrics
-from agents.robot import Robot
-from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
+from agents.gp.hyper import Hyper
+from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.outcome import METRIC_KEYS, mission_outcome, step_metrics, truth_at
+from agents.programs.robot_node import (STALL_FACTOR, RobotNode, log_paths, log_state, recover_from_file,
+                                        recover_from_records, robot_topics, surfacing_times)
+from agents.programs.setups import build_setups
+from agents.programs.summary import fleet_summary
+from comms.faults import faults_from_dict
+from comms.memnet import MemoryNetwork
+from field import samples
+from comms.messages import Rejected, decode
+from logs.robotlog import MemorySink, RobotLog
 
 
-def is_surfacing(t: int, cfg: MissionConfig) -> bool:
-    """Robots surface every epoch_steps steps and once more when the budget is spent."""
-    return t % cfg.epoch_steps == 0 or t == cfg.n_steps
+class InProcessFleet:
+    """One mission's robots in this process (see the module docstring)."""
+
+    def __init__(self, cfg: MissionConfig, field, out: Path | None = None, tap=None):
+        self.cfg, self.field, self.out = cfg, field, None if out is None else Path(out)
+        self.setups = build_setups(cfg, field)
+        fc = faults_from_dict(cfg.faults)
+        self.crash = dict(fc.crash)
+        # restarts that can happen: the robot crashes first and comes back inside the budget
+        self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
+        self.restart_when = {r: (surfacing_times(cfg, t2) or [0])[-1] for r, t2 in self.pending_restart.items()}
+        self.restarted: dict[int, int] = {}
+        self.tap = tap  # sees every publication: the mission recording, or an observer's
+        if self.out is not None and cfg.record and tap is None:
+            from logs.recorder import MissionRecording
+
+            self.tap = MissionRecording(self.out / "mission.mcap")
+        self.net = MemoryNetwork(cfg.mission, cfg.robots, field.box, cfg.n_steps, tap=self.tap)
+        self.sinks: dict[int, list[MemorySink]] = {}  # rid -> one sink per incarnation (no `out`)
+        self.nodes: dict[int, RobotNode] = {}
+        self.dead: set[int] = set()
+
+    # ------------------------------------------------------------------ robots
+    def _log(self, rid: int):
+        setup = self.setups[rid]
+        if self.out is not None:
+            return RobotLog(self.out / f"robot-{rid}.mcap", rid, self.cfg, self.field, setup.true_hyper)
+        sink = MemorySink(robot_topics(rid))
+        self.sinks.setdefault(rid, []).append(sink)
+        return RobotLog(None, rid, self.cfg, self.field, setup.true_hyper, sink=sink)
+
+    def _node(self, rid: int, inc: int = 0, recovered=None) -> RobotNode:
+        log = self._log(rid)
+        ep = {}
+
+        def connect(**hooks):
+            ep["e"] = self.net.join(rid, inc, **hooks)
+            return ep["e"]
+
+        node = RobotNode(self.cfg, rid, inc, self.field, self.setups, log, connect, lambda a: ep["e"].arm(a),
+                         recovered=recovered)
+        node.start()
+        return node
+
+    def _recover(self, rid: int, inc: int, t2: int) -> dict:
+        if self.out is not None:
+            cur, prev = self.out / f"robot-{rid}.mcap", self.out / f"robot-{rid}.inc{inc - 1}.mcap"
+            os.replace(cur, prev)  # as the restarted process does: the old log is kept aside
+            rec = recover_from_file(prev, rid)
+        else:
+            rec = recover_from_records(self.sinks[rid][-1].records, rid)
+            rec.update({"from": "memory", "complete": True, "lost_bytes": 0})
+        rec.update(t2=t2, crash_t=self.crash.get(rid))
+        return rec
+
+    def log_states(self, rid: int) -> list[dict]:
+        """Per incarnation of robot rid: its incarnation, own sample seqs, last exchange counters."""
+        if self.out is not None:
+            from agents.programs.robot_node import file_records
+
+            return [dict(log_state(file_records(f, robot_topics(rid))[0], rid), inc=n)
+                    for n, f in enumerate(p for p in log_paths(self.out, rid) if p.exists())]
+        return [dict(log_state(s.records, rid), inc=n) for n, s in enumerate(self.sinks.get(rid, []))]
+
+    # ------------------------------------------------------------------ the mission
+    def run(self, progress=None, curves: bool = True) -> dict:
+        cfg = self.cfg
+        own_curves = {k: [] for k in METRIC_KEYS}
+        self._truths: list[float] = []  # one robot: the true values along its path, for its curves
+        try:
+            self.start()
+            for t in range(1, cfg.n_steps + 1):
+                self.step(t)
+                if cfg.robots == 1 and curves and 0 in self.nodes:
+                    self._single_curve_point(own_curves)
+                self.surface(t)
+                if progress:
+                    progress(t, cfg.n_steps)
+            reports = self.report()
+        finally:
+            rec_info = self.close()
+        pid = os.getpid()
+        summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
+                                self.crash, self.restarted, {}, self.log_states, rec_info,
+                                curves=curves and cfg.robots > 1)
+        if cfg.robots == 1:
+            self._single_science(summary, reports[0], own_curves if curves else None)
+        return summary
+
+    def start(self) -> None:
+        for rid in range(self.cfg.robots):
+            self.nodes[rid] = self._node(rid)
+
+    def step(self, t: int) -> list:
+        """Every live robot takes step t (a restarted one only after its restart time); a robot
+        whose scheduled crash strikes leaves. Returns [(node, record)]."""
+        out = []
+        for rid in sorted(self.nodes):
+            node = self.nodes[rid]
+            if node.robot.t >= t:
+                continue
+            out.append((node, node.step()))
+            if node.crashed:
+                self._end(rid)
+        return out
+
+    def surface(self, t: int) -> None:
+        """The fleet's surfacing at t, if one is due; then the restarts that are due."""
+        if is_surfacing(t, self.cfg):
+            parts = [self.nodes[r] for r in sorted(self.nodes)]
+            stall = STALL_FACTOR * self.cfg.barrier_timeout
+            self.net.run_surfacing(parts, {n.rid: stall for n in parts if n.stalls_now()})
+        self._restarts(t)
+
+    def report(self) -> dict[int, dict]:
+        """Every survivor reports (over the network, as to the mission runner) and leaves;
+        returns the reports as the runner decodes them."""
+        for rid in sorted(self.nodes):
+            self.nodes[rid].report()
+            self.net.leave(rid)
+        reports = {}
+        for rid, raw in sorted(self.net.reports.items()):
+            env = decode(raw, mission=self.cfg.mission, robots=self.cfg.robots, bounds=self.field.box,
+                         t_max=self.cfg.n_steps)
+            if isinstance(env, Rejected):  # our own robots' reports: a failure here is a bug
+                raise RuntimeError(f"robot {rid}'s report does not decode: {env.reason}: {env.detail}")
+            reports[rid] = env.body
+        return reports
+
+    def close(self) -> dict:
+        """Close every log and the mission recording; returns what the recording holds."""
+        for node in self.nodes.values():
+            node.log.close()
+        return (self.tap.close() or {}) if self.tap is not None else {}
+
+    def _end(self, rid: int) -> None:
+        """A robot crashed: it leaves the network (its liveliness goes) and stops."""
+        node = self.nodes.pop(rid)
+        self.net.leave(rid)
+        node.log.abandon()
+        self.dead.add(rid)
+
+    def _restarts(self, t: int) -> None:
+        """Bring back every crashed robot whose restart is due: once the fleet has finished its last
+        surfacing at or before the restart time (as the mission runner does)."""
+        for rid, t2 in sorted(self.pending_restart.items()):
+            if rid in self.dead and t >= self.restart_when[rid]:
+                del self.pending_restart[rid]
+                self.dead.discard(rid)
+                self.nodes[rid] = self._node(rid, 1, recovered=self._recover(rid, 1, t2))
+                self.restarted[rid] = t2
+
+    # ------------------------------------------------------------------ one robot (Tables I-III)
+    def _single_curve_point(self, curves: dict) -> None:
+        """Table I-III curves: the robot's own posterior at every step, its own hyperparameters."""
+        node = self.nodes[0]
+        self._truths.append(node.sensor.last_true)
+        r = node.robot
+        m = step_metrics(self.field, r.x_hat(), r.gp.mean, self._truths, self.cfg.grid_n)
+        for k in METRIC_KEYS:
+            curves[k].append(float(m[k]))
+
+    def _single_science(self, summary: dict, report: dict, curves) -> None:
+        """One robot: the final fit starts from the hyperparameters the robot used last."""
+        rows = samples.as_rows(report["samples"])
+        init = self.setups[0].true_hyper if self.cfg.gp == "true" else Hyper.from_dict(report["hyper"])
+        res = mission_outcome(self.field, rows, truth_at(self.field, rows[:, samples.XY]), init, self.setups[0].noise_std,
+                              self.cfg.grid_n, self.cfg.detect_radius)
+        for k in ("hotspot", "metrics", "detect_times", "final_fit"):
+            summary[k] = res[k]
+        summary["curves"] = curves
 
 
-def make_robots(cfg: MissionConfig, field):
-    setups = build_setups(cfg, field)
-    robots, sensors = [], []
-    for s in setups:
-        robots.append(Robot(s, rng_for(cfg.seed, STREAM_PLANNER, s.rid)))
-        sensors.append(Sensor(field, s.noise_std, rng_for(cfg.seed, STREAM_SENSOR, s.rid)))
-    starts = {r.rid: r.pos.copy() for r in robots}
-    for r in robots:
-        r.repartition(starts, 0)
-    return robots, sensors
-
-
-def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True) -> dict:
-    """Run a whole mission in this process. Returns the outcome plus curves and paths."""
-    robots, sensors = make_robots(cfg, field)
-    true_vals: dict[tuple[int, int], float] = {}
-    own_curves = {k: [] for k in METRIC_KEYS}
-    paths = [[r.pos.tolist()] for r in robots]
-    epochs = 0
-    for t in range(1, cfg.n_steps + 1):
-        for r, sen in zip(robots, sensors):
-            rec = r.step(sen)
-            true_vals[(r.rid, rec["seq"])] = sen.last_true
-            paths[r.rid].append(rec["pos"])
-        if cfg.robots == 1 and curves:
-            r = robots[0]
-            path_true = [true_vals[k] for k in sorted(true_vals)]
-            m = step_metrics(field, r.x_hat(), r.gp.mean, path_true, cfg.grid_n)
-            for k in METRIC_KEYS:
-                own_curves[k].append(float(m[k]))
-        if is_surfacing(t, cfg) and cfg.robots > 1:
-            epochs += 1
-            surface_all(robots, t)
-        if progress:
-            progress(t, cfg.n_steps)
-    rows = robots[0].dataset_array()
-    tv = np.array([true_vals[(int(o), int(s))] for o, s in rows[:, :2]])
-    out = mission_outcome(field, rows, tv, robots[0].s.true_hyper if cfg.gp == "true" else robots[0].hyper,
-                          robots[0].s.noise_std, cfg.grid_n, cfg.detect_radius)
-    if curves:
-        out["curves"] = own_curves if cfg.robots == 1 else pooled_curve(
-            field, rows, tv, robots[0].s.true_hyper, cfg.n_steps, cfg.grid_n)
-    out["paths"] = paths
-    out["robots"] = [
-        {"id": r.rid, "samples_taken": r.own_seq, "dataset_size": len(r.samples), "dataset_digest": r.digest(),
-         "hotspot": [float(v) for v in r.x_hat()]}
-        for r in robots
-    ]
-    out["surfacings"] = epochs
-    return out
-
-
-def surface_all(robots, t: int) -> None:
-    """A fault-free surfacing: everyone gets every peer's new samples and current position."""
-    outboxes = {}
-    for r in robots:
-        peers_have = [p.have for p in robots if p is not r]
-        lack = set()
-        for h in peers_have:
-            lack.update(r.lacking(h, origins={r.rid}))
-        outboxes[r.rid] = r.sample_rows(lack)
-    positions = {r.rid: r.pos.copy() for r in robots}
-    for r in robots:
-        inbox = [row for p in robots if p is not r for row in outboxes[p.rid]]
-        r.merge(inbox)
-    for r in robots:
-        r.repartition(positions, t)
+def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None) -> dict:
+    """Run a whole mission in this process; returns its summary.json document."""
+    return InProcessFleet(cfg, field, out).run(progress=progress, curves=curves)

@@ -19,10 +19,17 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.gp.posterior import GridGP
-from agents.robot import SAMPLE_COLS, final_estimate
+from agents.robot import final_estimate
+from field import samples
 from field.metrics import DEFAULT_DETECT_RADIUS, detect_times, metrics
 
 METRIC_KEYS = ("terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct")
+
+
+def empty_comms() -> dict:
+    """summary.json's comms block with nothing counted."""
+    return {"messages_sent": 0, "messages_received": 0, "bytes_sent": 0, "bytes_received": 0, "links": {},
+            "rejected": {}, "barrier_timeouts": 0}
 
 
 def truth_at(field, xy) -> np.ndarray:
@@ -42,13 +49,13 @@ def pooled_curve(field, rows: np.ndarray, true_values: np.ndarray, hyper: Hyper,
     """Metrics at t = 1..n_steps of the pooled GP (all samples with time <= t), TrueGP kernel.
 
     Incremental: the samples of each mission time are appended as one block (O(n G) each)."""
-    rows = np.asarray(rows, dtype=float).reshape(-1, SAMPLE_COLS)
-    order = np.lexsort((rows[:, 1], rows[:, 0], rows[:, 2]))
+    rows = samples.as_rows(rows)
+    order = np.lexsort((rows[:, samples.SEQ], rows[:, samples.ORIGIN], rows[:, samples.T]))
     rows, tv = rows[order], np.asarray(true_values, dtype=float)[order]
     grid = field.grid(grid_n)
     gp = GridGP(hyper, grid.points, capacity=max(len(rows), 1))
     curves = {k: [] for k in METRIC_KEYS}
-    t_col = rows[:, 2].astype(int)
+    t_col = rows[:, samples.T].astype(int)
     bounds = np.searchsorted(t_col, np.arange(0, n_steps + 1), side="right")
     for t in range(1, n_steps + 1):
         a, b = bounds[t - 1], bounds[t]
@@ -66,18 +73,18 @@ def mission_outcome(field, rows, true_values, init_hyper: Hyper, noise_std: floa
                     detect_radius: float | None = None, k_hotspots: int = 4) -> dict:
     """Final estimate and metrics of a mission from its dataset (rows: origin, seq, t, lon, lat, y).
 
-    Returns {hotspot, true_hotspot, metrics, detect_times, final_hyper}."""
-    rows = np.asarray(rows, dtype=float).reshape(-1, SAMPLE_COLS)
+    Returns {hotspot, true_hotspot, metrics, detect_times, final_fit {hyper, converged, message}}."""
+    rows = samples.as_rows(rows)
     tv = np.asarray(true_values, dtype=float)
     grid = field.grid(grid_n)
-    x_hat, mu, hyper = final_estimate(rows, grid, init_hyper, noise_std)
+    x_hat, mu, hyper, (ok, msg) = final_estimate(rows, grid, init_hyper, noise_std)
     m = metrics(field, x_hat, mu, tv, grid=grid)
     r = DEFAULT_DETECT_RADIUS if detect_radius is None else detect_radius
-    dt = detect_times(field, rows[:, 3:5], rows[:, 2].astype(int), radius=r, k=k_hotspots)
+    dt = detect_times(field, rows[:, samples.XY], rows[:, samples.T].astype(int), radius=r, k=k_hotspots)
     return {
         "hotspot": [float(x_hat[0]), float(x_hat[1])],
         "true_hotspot": [float(v) for v in field.argmax],
         "metrics": {k: float(m[k]) for k in METRIC_KEYS},
         "detect_times": [None if v is None else int(v) for v in dt],
-        "final_hyper": hyper.to_dict(),
+        "final_fit": {"hyper": hyper.to_dict(), "converged": ok, "message": msg},
     }

@@ -31,9 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.programs.config import MissionConfig
-from agents.programs.outcome import mission_outcome, pooled_curve, truth_at
+from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.robot_node import file_records, log_paths, log_state, robot_topics, surfacing_times
 from agents.programs.setups import build_setups
+from agents.programs.summary import fleet_summary
+from comms.protocol import Schedule
 from field.spec import load_field
 
 REPORT_TIMEOUT_S = 600.0
@@ -59,9 +61,7 @@ def run_mission(cfg: MissionConfig, args) -> int:
     if getattr(args, "in_process", False):
         from agents.programs.inprocess import simulate
 
-        res = simulate(cfg, field, progress=_progress(cfg))
-        summary = _summary(cfg, res, robots=[dict(r, pid=os.getpid(), alive=True) for r in res["robots"]],
-                           comms=_empty_comms())
+        summary = simulate(cfg, field, progress=_progress(cfg), out=out)
     else:
         summary = FleetRun(cfg, args, out, field).run()
     summary["wall_s"] = time.perf_counter() - t0
@@ -79,26 +79,6 @@ def _progress(cfg):
         if t == n or t % max(1, n // 10) == 0:
             log(f"  t = {t}/{n}")
     return cb
-
-
-def _empty_comms() -> dict:
-    return {"messages_sent": 0, "messages_received": 0, "bytes_sent": 0, "bytes_received": 0, "links": {},
-            "rejected": {}, "barrier_timeouts": 0}
-
-
-def _summary(cfg, res, robots, comms) -> dict:
-    return {
-        "config": json.loads(cfg.to_json()),
-        "mission": cfg.mission,
-        "hotspot": res["hotspot"],
-        "true_hotspot": res["true_hotspot"],
-        "metrics": res["metrics"],
-        "detect_times": res["detect_times"],
-        "robots": robots,
-        "comms": comms,
-        "curves": res.get("curves"),
-        "paths": res.get("paths"),
-    }
 
 
 def _plot(field, cfg, summary, out: Path) -> None:
@@ -129,6 +109,9 @@ def print_summary(s: dict, out: Path) -> None:
             back = f", restarted at t = {r['restarted_at']}" if "restarted_at" in r else ", not restarted"
             print(f"  robot {r['id']}: crashed at t = {r['crashed_at']}{back}; {r.get('samples_logged')} samples "
                   f"in its logs, {r['samples_in_dataset']} in the survivors' dataset")
+    ff = s.get("final_fit") or {}
+    if ff and not ff["converged"]:
+        print(f"  warning: the final hyperparameter fit did not converge ({ff['message']}); its best point is used")
     if "dataset" in s:
         d = s["dataset"]
         print(f"  survivors' datasets {'agree' if d['agree'] else 'DIFFER'}: {d['size']} samples")
@@ -154,15 +137,14 @@ class FleetRun:
 
         fc = faults_from_dict(cfg.faults)
         self.crash = dict(fc.crash)
+        self.schedule = Schedule(fc.crash, fc.restart)
         # restarts that can happen: the robot crashes first and comes back inside the budget
         self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
-        from agents.programs.inprocess import is_surfacing
-
-        # the fleet's last surfacing at or before T2 (0: none): from there, its next one is the rejoin
-        self.restart_when = {r: max([s for s in range(1, t2 + 1) if is_surfacing(s, cfg)], default=0)
-                             for r, t2 in self.pending_restart.items()}
+        # the fleet's last surfacing at or before T2 (0: none): once it is over, the robot comes back
+        # and rejoins at the next one
+        self.restart_when = {r: (surfacing_times(cfg, t2) or [0])[-1] for r, t2 in self.pending_restart.items()}
         self.restarted: dict[int, int] = {}
-        self.fleet_t = 0  # highest mission time seen on a data envelope
+        self.repaired_at: dict[int, set[int]] = {}  # surfacing time -> robots whose repair round was heard
         self._spawn_args = None
 
     def _cmd(self, *extra) -> list[str]:
@@ -185,7 +167,7 @@ class FleetRun:
             decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report))
             decls.append(session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack))
             if self.pending_restart:
-                decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data))
+                decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair))
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
             log(f"mission {cfg.mission}: listening on {endpoint}; output {self.out}")
             if cfg.record:
@@ -205,13 +187,8 @@ class FleetRun:
             token.undeclare()
         finally:
             self._reap()
-            for d in decls:
-                try:
-                    d.undeclare()
-                except Exception:
-                    pass
             rec_info = self._stop_recorder(recorder)
-            session.close()
+            session.close()  # undeclares the queryables and subscribers with it
         return self._build_summary(rec_info)
 
     # ---------------------------------------------------------------- processes
@@ -256,6 +233,7 @@ class FleetRun:
         try:
             return json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
+            log(f"  the recorder (exit {proc.returncode}) did not report what it recorded: {out[-200:]!r}")
             return {}
 
     def _reap(self) -> None:
@@ -288,27 +266,36 @@ class FleetRun:
             self.reports[env.sender] = env.body
             self.cond.notify_all()
 
-    def _on_data(self, sample) -> None:
-        """Follow the fleet's mission time (for restarts), from checked envelopes only."""
+    def _on_repair(self, sample) -> None:
+        """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;
+        checked envelopes only."""
         from comms.messages import Rejected
 
         env = self._decode(sample)
         if isinstance(env, Rejected):
             return
         with self.cond:
-            if env.t > self.fleet_t:
-                self.fleet_t = env.t
-                self.cond.notify_all()
+            self.repaired_at.setdefault(env.t, set()).add(env.sender)
+            self.cond.notify_all()
+
+    def _surfacing_over(self, t: int) -> bool:
+        """Called under self.cond: every robot that takes part in the surfacing at time t (not
+        scheduled down, process still running) has published its repair round, so nothing of it
+        is left for a newcomer to hear (a restart then joins only at the next surfacing)."""
+        if t == 0:
+            return True
+        live = {r for r, p in self.procs.items() if p.poll() is None and not self.schedule.dead(r, t)}
+        return live <= self.repaired_at.get(t, set())
 
     def _maybe_restart(self) -> None:
         """Called under self.cond: start the new incarnation of every robot whose time has come."""
         for rid, t2 in sorted(self.pending_restart.items()):
             p = self.procs.get(rid)
-            if self.fleet_t < self.restart_when[rid] or p is None or p.poll() is None:
-                continue  # not yet, or the crashed process has not exited yet
+            if p is None or p.poll() is None or not self._surfacing_over(self.restart_when[rid]):
+                continue  # the crashed process has not exited yet, or the fleet is not there yet
             del self.pending_restart[rid]
             log(f"  restarting robot {rid} (crashed at t = {self.crash.get(rid)}, exit {p.returncode}) "
-                f"at fleet time {self.fleet_t}; it resumes at t = {t2}")
+                f"after the fleet's surfacing at t = {self.restart_when[rid]}; it resumes at t = {t2}")
             self.old_pids.setdefault(rid, []).append(p.pid)
             self.procs[rid] = self._spawn_robot(rid, *self._spawn_args, inc=1)
             self.restarted[rid] = t2
@@ -343,97 +330,23 @@ class FleetRun:
                 self.cond.wait(0.2)  # also re-checks child processes that exited without reporting
 
     def _build_summary(self, rec_info: dict) -> dict:
-        cfg = self.cfg
-        alive = sorted(self.reports)
-        if not alive:
-            raise RuntimeError("no robot reported: every robot died")
-        base = self.reports[alive[0]]
-        rows = np.array(base["samples"], dtype=float).reshape(-1, 6)
-        tv = truth_at(self.field, rows[:, 3:5])
-        setups = build_setups(cfg, self.field)
-        setup0 = setups[0]
-        init = setup0.true_hyper
-        res = mission_outcome(self.field, rows, tv, init, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
-        res["curves"] = pooled_curve(self.field, rows, tv, setup0.true_hyper, cfg.n_steps, cfg.grid_n)
-        robots = []
-        by_origin = {rid: int(np.sum(rows[:, 0] == rid)) for rid in range(cfg.robots)}
-        dead_incs = {}  # rid -> log states of incarnations that never reported
-        for rid in range(cfg.robots):
-            rep = self.reports.get(rid)
-            p = self.procs.get(rid)
-            if rep:
-                entry = {"id": rid, "pid": rep["pid"], "alive": True, "samples_taken": rep["samples_taken"],
-                         "dataset_size": rep["dataset_size"], "dataset_digest": rep["dataset_digest"],
-                         "hotspot": rep["hotspot"], "timing": rep.get("timing"), "inc": rep.get("inc", 0)}
-            else:
-                entry = {"id": rid, "pid": p.pid if p else None, "alive": False, "samples_taken": None,
-                         "dataset_size": None, "dataset_digest": None, "hotspot": None}
-            entry["samples_in_dataset"] = by_origin[rid]
-            if rid in self.crash:
-                entry["crashed_at"] = self.crash[rid]
-                states = self._log_states(rid)
-                entry["samples_logged"] = len(set().union(*(st["seqs"] for st in states))) if states else None
-                dead_incs[rid] = [st for st in states if not (rep and st["inc"] == rep.get("inc", 0))]
-            if rid in self.restarted:
-                entry["restarted_at"] = self.restarted[rid]
-                entry["previous_pids"] = self.old_pids.get(rid, [])
-            robots.append(entry)
-        comms = _empty_comms()
-        for rep in self.reports.values():
-            c = rep["comms"]
-            for k in ("messages_sent", "messages_received", "bytes_sent", "bytes_received", "barrier_timeouts"):
-                comms[k] += c.get(k, 0)
-            for k in ("event_messages", "event_bytes"):
-                comms[k] = comms.get(k, 0) + c.get(k, 0)
-            for reason, n in c.get("rejected", {}).items():
-                comms["rejected"][reason] = comms["rejected"].get(reason, 0) + n
-            for link, v in c.get("links", {}).items():
-                comms["links"][link] = dict(v)
-        # Incarnations that died count up to their last surfacing, from their own logs.
-        for rid, states in dead_incs.items():
-            for st in states:
-                c = st["exchange"]
-                for k in ("messages_sent", "messages_received", "bytes_sent", "bytes_received"):
-                    comms[k] += (c.get("comms") or {}).get(k, 0)
-                comms["barrier_timeouts"] += c.get("barrier_timeouts", 0)
-                for link, v in (c.get("links") or {}).items():
-                    cur = comms["links"].setdefault(link, dict.fromkeys(v, 0))
-                    for f, n in v.items():
-                        cur[f] = cur.get(f, 0) + n
-        comms["links"] = dict(sorted(comms["links"].items()))
-        comms["recorder"] = rec_info
-        paths = []
-        for rid in range(cfg.robots):
-            sel = rows[rows[:, 0] == rid]
-            sel = sel[np.argsort(sel[:, 1])]
-            paths.append([list(setups[rid].start)] + sel[:, 3:5].tolist())
-        res["paths"] = paths
-        summary = _summary(cfg, res, robots, comms)
-        digests = {r["dataset_digest"] for r in robots if r["alive"]}
-        summary["dataset"] = {"size": int(len(rows)), "agree": len(digests) == 1,
-                              "by_origin": {str(k): v for k, v in by_origin.items()}}
-        return summary
+        pids = {rid: p.pid for rid, p in self.procs.items()}
+        return fleet_summary(self.cfg, self.field, build_setups(self.cfg, self.field), self.reports, pids,
+                             self.crash, self.restarted, self.old_pids, self._log_states, rec_info)
 
     def _log_states(self, rid: int) -> list[dict]:
         """Per log file of robot `rid` (every incarnation): its incarnation, the seqs of its own
         /sample records, and the `exchange` of its last /robot/<id>/surface record."""
-        from logs.reader import RecordingError, read_messages
+        from logs.reader import RecordingError
 
         out = []
-        files = sorted(self.out.glob(f"robot-{rid}.inc*.mcap")) + [self.out / f"robot-{rid}.mcap"]
-        for n, f in enumerate(files):
+        for n, f in enumerate(log_paths(self.out, rid)):
             if not f.exists():
                 continue
-            st = {"file": f.name, "inc": n, "seqs": set(), "exchange": {}}
             try:
-                for m in read_messages(f, [f"/robot/{rid}/sample", f"/robot/{rid}/surface"]):
-                    obj = json.loads(m.data)
-                    if m.topic.endswith("/sample"):
-                        st["seqs"].add(int(obj["seq"]))
-                    else:
-                        st["exchange"] = obj.get("exchange") or {}
-            except (RecordingError, ValueError) as e:
+                records = file_records(f, robot_topics(rid))[0]
+            except RecordingError as e:
                 log(f"  cannot read {f}: {e}")
-            out.append(st)
+                records = []
+            out.append(dict(log_state(records, rid), inc=n))
         return out
-

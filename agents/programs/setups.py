@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.planning.bst import fleet_strips
 from agents.programs.config import CHLOROPHYLL_FLEET_STARTS, SINGLE_STARTS, ConfigError, MissionConfig
-from agents.gp.truegp import true_hyper
+from agents.programs.kernel_cache import true_hyper
 from agents.robot import RobotSetup
 
 # Purposes of the per-robot random streams (kept apart so that, e.g., planning more or less

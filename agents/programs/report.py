@@ -1,0 +1,121 @@
+"""`hotspot replay report`: a mission's science rebuilt from its MCAP files alone.
+
+It runs the very functions the live run ran (agents/programs/outcome.py) on the very numbers
+the robots recorded (logs/mission_record.py), so its metrics equal summary.json's exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents.gp.hyper import Hyper
+from agents.planning.partition import voronoi_labels
+from agents.programs.config import MissionConfig
+from agents.programs.outcome import METRIC_KEYS, mission_outcome, pooled_curve
+from field import samples
+from logs.info import info
+from logs.mission_record import MissionRecord, RecordedField, load_mission
+from logs.reader import RecordingError
+
+
+def rebuild(mr: MissionRecord) -> dict:
+    """The live run's science result, from the recordings alone."""
+    cfg = MissionConfig.from_dict(mr.config)
+    fld = RecordedField(mr.field)
+    if not mr.finals:
+        raise RecordingError("no robot's final record: the mission did not finish (try the robots' own logs)")
+    base = mr.finals[min(mr.finals)]
+    rows = samples.as_rows(base["samples"])
+    try:
+        tv = np.array([mr.samples[(int(o), int(s))]["true_value"] for o, s in rows[:, :2]])
+    except KeyError as e:
+        raise RecordingError(f"sample {e} of the final dataset has no sample record (a robot log is missing)") \
+            from None
+    th = Hyper.from_dict(mr.field["true_hyper"])
+    noise = th.noise_std
+    res = mission_outcome(fld, rows, tv, th, noise, cfg.grid_n, cfg.detect_radius)
+    res["curves"] = pooled_curve(fld, rows, tv, th, cfg.n_steps, cfg.grid_n)
+    res["robots"] = [{"id": rid, "alive": True, "samples_taken": f.get("samples_taken"),
+                      "dataset_size": f.get("dataset_size"), "dataset_digest": f.get("dataset_digest"),
+                      "hotspot": f.get("hotspot")} for rid, f in sorted(mr.finals.items())]
+    dead = sorted(set(range(cfg.robots)) - set(mr.finals))
+    res["robots"] += [{"id": rid, "alive": False} for rid in dead]
+    res["mission"] = cfg.mission
+    res["config"] = mr.config
+    res["incomplete_files"] = mr.incomplete
+    return res
+
+
+def report_main(a) -> int:
+    path = Path(a.path)
+    mr = load_mission(path)
+    res = rebuild(mr)
+    links = {}
+    for f in mr.files:
+        if f.name.startswith("robot-"):
+            links.update(info(f).get("links", {}))
+    res["comms"] = {"links": dict(sorted(links.items()))}
+    out = Path(a.out) if a.out else (path if path.is_dir() else path.parent) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    _plots(mr, res, out)
+    (out / "report.json").write_text(json.dumps(res, indent=2) + "\n")
+    if a.json:
+        sys.stdout.write(json.dumps(res, indent=2) + "\n")
+    else:
+        m = res["metrics"]
+        print(f"mission {res['mission']}: hotspot ({res['hotspot'][0]:.2f}, {res['hotspot'][1]:.2f})")
+        for k, v in m.items():
+            print(f"  {k:28s} {v:10.4f}")
+        print(f"  detect times {res['detect_times']}")
+        for w in mr.incomplete:
+            print(f"  incomplete: {w}")
+        print(f"  wrote {out}/report.json, paths.png, curves.png")
+    return 0
+
+
+def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fr = mr.field
+    lon, lat = np.asarray(fr["lon"]), np.asarray(fr["lat"])
+    truth = np.asarray(fr["truth"]).reshape(lat.size, lon.size)
+    # Paths, and the cells each robot computed at the middle surfacing.
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
+    for ax, title in zip(axes, ("paths over the true field", "cells at mid-mission (robot 0's view)")):
+        ax.imshow(truth, origin="lower", extent=[lon[0], lon[-1], lat[0], lat[-1]], cmap="viridis")
+        ax.set_title(title)
+        ax.set_xlabel("lon")
+        ax.set_ylabel("lat")
+    for rid, steps in sorted(mr.steps.items()):
+        p = np.array([s["pos"] for s in steps])
+        axes[0].plot(p[:, 0], p[:, 1], "-", lw=1.2, label=f"robot {rid}")
+    axes[0].plot(*res["hotspot"], "r*", ms=14, label="reported")
+    axes[0].legend(fontsize=7)
+    surf = mr.surfaces.get(0, [])
+    if len(surf) > 1 and surf[len(surf) // 2].get("generators"):
+        s = surf[len(surf) // 2]
+        g = np.asarray(s["generators"])
+        pts = np.column_stack([np.tile(lon, lat.size), np.repeat(lat, lon.size)])
+        lab = voronoi_labels(pts, g).reshape(lat.size, lon.size)
+        axes[1].contour(lon, lat, lab, levels=np.arange(len(g)) + 0.5, colors="w", linewidths=1)
+        axes[1].plot(g[:, 0], g[:, 1], "wx", ms=9)
+        axes[1].set_title(f"cells robot 0 computed at t = {s['t']}")
+    fig.tight_layout()
+    fig.savefig(out / "paths.png", dpi=90)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    for ax, k in zip(axes, METRIC_KEYS):
+        c = res["curves"][k]
+        ax.plot(np.arange(1, len(c) + 1), c)
+        ax.set_title(k)
+        ax.set_xlabel("mission time")
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=90)
+    plt.close(fig)

@@ -1,0 +1,300 @@
+"""A robot node: the pure `Robot` (brain), its surfacing protocol, its sensor and its own log.
+
+The same node runs in both worlds: in its own OS process over Zenoh
+(agents/programs/robot_process.py drives it with comms/zenoh_driver.py) and, with every other
+robot of the fleet, inside one process over the in-memory network (agents/programs/inprocess.py
+with comms/memnet.py). The node holds everything those drivers share:
+
+- stepping: plan, move, measure with the simulator's sensor, learn; log the step (flushed);
+  tell the protocol of the new own sample; a scheduled crash (`crash = {id = T}`) ends the node
+  at step T once its records are out;
+- surfacing: `begin_actions()` starts a surfacing in the protocol; `execute(actions)` carries out
+  what the protocol returns (publish on the endpoint, merge into the robot's GP, record events,
+  arm the round deadline, repartition when it has surfaced);
+- the end: the final report (dataset digest, samples, own estimate, comms counters).
+
+An endpoint is comms/link.py's `MissionLink` or comms/memnet.py's `MemoryEndpoint`: both have
+`publish(kind, body, t)`, `comms_counters()` and `alive`.
+
+Restart (issue 4): a node built with `recovered` (from `recover_from_records` on its previous
+incarnation's log) takes incarnation `inc`, mission time T2, its own samples, its last position
+and heading and the fleet positions it knew; the budget between the crash and T2 is lost; it
+rejoins at the first surfacing after T2, where its peers wait for it (the schedule is in every
+robot's configuration).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
+from agents.robot import Robot
+from comms.faults import FaultModel, faults_from_dict
+from comms.messages import EVENT_KINDS
+from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
+
+#: a stalled robot (faults `[stall]`) begins its surfacing this many barrier timeouts late
+STALL_FACTOR = 1.5
+
+
+def surfacing_times(cfg: MissionConfig, upto: int) -> list[int]:
+    """Mission times 1..upto at which the fleet surfaces."""
+    return [s for s in range(1, min(upto, cfg.n_steps) + 1) if is_surfacing(s, cfg)]
+
+
+class RobotNode:
+    """One robot of a mission, transport-agnostic (see the module docstring).
+
+    connect(on_envelope, on_reject, on_sent) -> endpoint: opens the robot's network endpoint with
+    the log's hooks; arm(ArmDeadline): starts a round deadline on the driver's clock;
+    log: a logs.robotlog.RobotLog (an MCAP file, or an in-memory sink)."""
+
+    def __init__(self, cfg: MissionConfig, rid: int, inc: int, field, setups, log, connect, arm,
+                 recovered: dict | None = None):
+        self.t_created = time.perf_counter()
+        self.cfg, self.rid, self.inc, self.field = cfg, rid, inc, field
+        self.setups = setups
+        setup = setups[rid]
+        self.robot = Robot(setup, rng_for(cfg.seed, STREAM_PLANNER, rid, inc))
+        self.sensor = Sensor(field, setup.noise_std, rng_for(cfg.seed, STREAM_SENSOR, rid, inc))
+        self.faults = FaultModel(faults_from_dict(cfg.faults), cfg.seed, cfg.robots)
+        fc = self.faults.config
+        self.crash_at = fc.crash.get(rid) if inc == 0 else None
+        self.stall_epochs = set(fc.stall.get(rid, ()))
+        self.schedule = Schedule(fc.crash, fc.restart)
+        self.log = log
+        self.arm = arm
+        self.event_messages = self.event_bytes = 0
+        self.recovered = recovered
+        self.t0 = 0 if recovered is None else recovered["t2"]
+        done = surfacing_times(cfg, self.t0)
+        self.epoch = len(done)  # surfacings the fleet held before this incarnation's mission time
+        self.protocol = SurfacingProtocol(rid, cfg.robots, self.faults, self.schedule, cfg.barrier_timeout,
+                                          resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
+                                          first_epoch=self.epoch + 1, rejoining=recovered is not None)
+        self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
+        self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0}
+        self.crashed = False
+        self.last_surfaced: Surfaced | None = None
+        self._surface_t0 = self._arrive_ns = 0
+
+    # ------------------------------------------------------------------ events
+    def event(self, kind: str, link=None, epoch=None, detail=None) -> None:
+        """Log a comms event and publish it on hotspot/<m>/event/<id> (kinds of the event schema)."""
+        self.log.event(kind, link=link, epoch=epoch, detail=detail)
+        if kind not in EVENT_KINDS:
+            return  # local bookkeeping (e.g. late_delivered): the log has it
+        body = {"kind": kind, "link": None if link is None else [int(v) for v in link], "epoch": epoch,
+                "detail": detail or {}}
+        try:
+            _, raw = self.endpoint.publish("event", body, self.robot.t)
+        except Exception as e:  # noqa: BLE001 - a diagnostic never stops a robot; say so
+            sys.stderr.write(f"robot {self.rid}: event {kind} not published: {type(e).__name__}: {e}\n")
+            return
+        self.event_messages += 1
+        self.event_bytes += len(raw)
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Before the first step: the initial cells (or, for a restart, the recovered state)."""
+        self.timing["startup_s"] = time.perf_counter() - self.t_created
+        if self.recovered is None:
+            starts = {s.rid: np.array(s.start) for s in self.setups}
+            self.robot.repartition(starts, 0)
+            self.log.surface(self.robot, {"epoch": 0, "t": 0, "new_data": 0, "new_repair": 0, "heard": [],
+                                          "positions": {}})
+        else:
+            self._restore()
+        self.log.flush()
+
+    @property
+    def done(self) -> bool:
+        return self.robot.done
+
+    def step(self) -> dict:
+        """One step; afterwards `crashed` tells whether the scheduled crash struck (the driver
+        then ends this node: SIGKILL for a process)."""
+        ts = time.perf_counter()
+        planned = self.robot.plan()
+        tg = time.perf_counter()
+        rec = self.robot.apply(planned, self.sensor)
+        self.timing["plan_s"] += tg - ts
+        self.timing["gp_s"] += time.perf_counter() - tg
+        self.protocol.add_own([[self.rid, rec["seq"], rec["t"], rec["pos"][0], rec["pos"][1], rec["measurement"]]])
+        self.log.step(rec, self.sensor.last_true, self.robot)
+        if "fit_not_converged" in rec:  # OptGP's per-step fit: counted in the report, recorded here
+            self.log.event("fit_not_converged", detail={"t": rec["t"], "message": rec["fit_not_converged"][:160]})
+        self.log.flush()  # every step's records are out of the process before anything else
+        if self.crash_at is not None and rec["t"] >= self.crash_at:
+            self.event("crash", detail={"t": rec["t"], "samples": self.robot.own_seq})
+            self.log.flush()
+            self.crashed = True
+        return rec
+
+    def surfacing_due(self) -> bool:
+        return is_surfacing(self.robot.t, self.cfg)
+
+    def stalls_now(self) -> bool:
+        """Faults `[stall]`: this robot misses the round deadlines of the coming surfacing."""
+        return self.epoch + 1 in self.stall_epochs
+
+    def begin_actions(self) -> list:
+        """Start the surfacing due now (its actions are for `execute`)."""
+        self.epoch += 1
+        self._surface_t0 = time.perf_counter()
+        self._arrive_ns = time.time_ns()
+        r = self.robot
+        return self.protocol.begin(self.epoch, r.t, r.done, r.pos, r.heading, r.known_positions)
+
+    def execute(self, actions) -> None:
+        """Carry out the protocol's actions, in order."""
+        for a in actions:
+            if isinstance(a, Publish):
+                self.endpoint.publish(a.kind, a.body, self.robot.t)
+            elif isinstance(a, Merge):
+                self.robot.merge(a.rows)
+            elif isinstance(a, Record):
+                self.event(a.kind, link=a.link, epoch=a.epoch, detail=a.detail)
+            elif isinstance(a, ArmDeadline):
+                self.arm(a)
+            elif isinstance(a, Surfaced):
+                self._surfaced(a)
+
+    def _surfaced(self, s: Surfaced) -> None:
+        info = dict(s.info, delivered_ns=time.time_ns(), arrive_ns=self._arrive_ns)
+        # Partition from the positions this robot knows (stale where it heard nothing).
+        if not s.final:
+            self.robot.repartition(s.positions, s.t)
+        info["comms"] = self.endpoint.comms_counters(upto=s.epoch)
+        info["done_ns"] = time.time_ns()
+        self.timing["surface_s"] += time.perf_counter() - self._surface_t0
+        self.log.surface(self.robot, info)
+        self.log.flush()
+        self.last_surfaced = s
+
+    def report(self) -> dict:
+        """The final report, published to the mission runner and logged."""
+        r = self.robot
+        # The robot's own estimate: argmax of its posterior after the final surfacing. The
+        # mission's estimate (after the final hyperparameter fit) is the runner's, from the
+        # survivors' identical datasets, so the fleet does not repeat that fit N times.
+        x_hat = r.x_hat()
+        comms = self.endpoint.comms_counters()
+        p = self.protocol
+        body = {
+            "samples_taken": r.own_seq, "dataset_size": len(r.samples), "dataset_digest": r.digest(),
+            "hotspot": [float(x_hat[0]), float(x_hat[1])], "final_t": r.t, "alive": True,
+            "samples": r.sample_rows(), "hyper": r.hyper.to_dict(), "fits_not_converged": r.fits_not_converged,
+            "comms": comms | {"links": p.stats.as_dict(), "barrier_timeouts": p.barrier_timeouts,
+                              "event_messages": self.event_messages, "event_bytes": self.event_bytes,
+                              "resend_all": p.resend_all},
+            "timing": self.timing, "pid": os.getpid(), "inc": self.inc,
+        }
+        self.endpoint.publish("report", body, r.t)
+        self.log.final(body)
+        return body
+
+    # ------------------------------------------------------------------ restart
+    def _restore(self) -> None:
+        rec = self.recovered
+        restore(self.robot, rec, self.t0)
+        self.protocol.add_own(rec["rows"])
+        detail = {"inc": self.inc, "from": rec["from"], "samples": len(rec["rows"]),
+                  "crash_t": rec["crash_t"], "last_step_t": rec["t"], "restart_t": self.t0,
+                  "lost_steps": self.t0 - rec["t"], "pos": self.robot.pos.tolist(),
+                  "log_complete": rec["complete"], "log_lost_bytes": rec["lost_bytes"]}
+        self.event("restart", detail=detail)
+
+
+def restore(robot: Robot, rec: dict, t: int) -> None:
+    """Put a fresh Robot into the state recovered from its log, at mission time `t`."""
+    robot.merge(rec["rows"])  # own samples into the GP and `have`
+    robot.own_seq = len(rec["rows"])
+    robot.t = t  # the budget between the crash and t is lost
+    if rec["pos"] is not None:
+        robot.pos = np.asarray(rec["pos"], dtype=float)
+        robot.heading = float(rec["heading"])
+    robot.known_positions[robot.rid] = robot.pos.copy()
+    robot.advance_hyper()  # AdaptGP's schedule / OptGP's fit at the new mission time
+    known = {int(k): np.asarray(v, dtype=float) for k, v in rec["positions"].items()}
+    robot.repartition(known | {robot.rid: robot.pos}, t)
+
+
+def recover_from_records(records, rid: int) -> dict:
+    """What robot `rid` knew before it died, from its own (possibly unfinished) log's records
+    `(topic, obj)` of /robot/<id>/sample, /step and /surface.
+
+    Returns {'rows': own sample rows [rid, seq, t, lon, lat, value] with seq 0..n-1 (the
+    contiguous prefix), 'true_values', 'pos', 'heading', 't' (its last step), 'positions'
+    {id: [lon, lat]} (the fleet positions it knew at its last surfacing)}."""
+    samples, last_step, last_surface = {}, None, None
+    for topic, obj in records:
+        kind = topic.rsplit("/", 1)[1]
+        if kind == "sample" and int(obj["origin"]) == rid:
+            samples[int(obj["seq"])] = obj
+        elif kind == "step" and (last_step is None or obj["t"] >= last_step["t"]):
+            last_step = obj
+        elif kind == "surface" and (last_surface is None or obj["t"] >= last_surface["t"]):
+            last_surface = obj
+    n = 0
+    while n in samples:
+        n += 1
+    rows = [[rid, s, int(samples[s]["t"]), float(samples[s]["lon"]), float(samples[s]["lat"]),
+             float(samples[s]["value"])] for s in range(n)]
+    return {"rows": rows, "true_values": [float(samples[s]["true_value"]) for s in range(n)],
+            "pos": None if last_step is None else [float(v) for v in last_step["pos"]],
+            "heading": None if last_step is None else float(last_step["heading"]),
+            "t": 0 if last_step is None else int(last_step["t"]),
+            "positions": {} if last_surface is None else last_surface.get("positions", {})}
+
+
+def log_state(records, rid: int) -> dict:
+    """From one incarnation's log records: the seqs of its own /sample records and the
+    `exchange` of its last /surface record (its counters at its last surfacing)."""
+    seqs, exchange = set(), {}
+    for topic, obj in records:
+        if topic.endswith("/sample"):
+            seqs.add(int(obj["seq"]))
+        elif topic.endswith("/surface"):
+            exchange = obj.get("exchange") or {}
+    return {"seqs": seqs, "exchange": exchange}
+
+
+def file_records(path, topics):
+    """(topic, obj) of the JSON records on `topics` in an MCAP file (finished or not), and the
+    reader's report (complete? bytes lost?). An unreadable file raises RecordingError."""
+    from logs.reader import open_recording
+
+    rec = open_recording(path)
+    out = []
+    for m in rec.messages(list(topics)):
+        try:
+            out.append((m.topic, json.loads(m.data)))
+        except ValueError:
+            continue
+    return out, rec.report
+
+
+def recover_from_file(path, rid: int) -> dict:
+    """`recover_from_records` on robot `rid`'s log file, with where it came from."""
+    records, report = file_records(path, robot_topics(rid))
+    rec = recover_from_records(records, rid)
+    rec.update({"from": Path(path).name, "complete": report.complete, "lost_bytes": report.lost_bytes})
+    return rec
+
+
+def robot_topics(rid: int) -> list[str]:
+    p = f"/robot/{rid}"
+    return [f"{p}/sample", f"{p}/step", f"{p}/surface"]
+
+
+def log_paths(out: Path, rid: int) -> list[Path]:
+    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
+    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]

@@ -1,0 +1,526 @@
+"""One robot's side of the surfacing protocol, as a pure state machine (no Zenoh, clock, file or thread).
+
+At surfacing e (after every `epoch_steps` steps, and once more when the budget is spent) each
+robot runs three rounds; each round is a barrier over the peers it expects (`expected_peers`):
+
+1. data:   publish {epoch, pos, heading, own samples above the send floor}, where the floor
+           (`send_floor`) is the lowest, over the expected peers, of what each is known to hold
+           of my samples (the highest contiguous sequence, from its acks). Without faults this
+           is exactly the epoch's new samples.
+2. ack:    publish {epoch, have (after merging round 1), pos}. Everyone now knows what everyone
+           it heard holds.
+3. repair: for every peer j heard this surfacing, publish what j still lacks (`repairs`):
+           - relays: samples of an origin o other than j and me, when I am the lowest-id robot
+             heard this surfacing that holds all of them contiguously (`relay_elected`). This is
+             how samples of a robot whose link failed, or that died after sharing with only
+             some, reach everyone in the same surfacing;
+           - own samples at or below the floor (so not in my data message) that j lacks: a peer
+             whose knowledge was reset (a new incarnation, `incarnation_reset`; a scheduled
+             restart is forgotten before the floor is computed) or that was not expected when
+             the floor was computed (a laggard).
+
+Why nothing is lost. Every copy of a sample extends its holder's contiguous prefix (an origin
+sends from floor + 1, and the floor never exceeds what a peer really holds; a relay sends from the
+peer's acked prefix), so have-vectors describe datasets exactly. A sample is lost for good only
+if no holder is ever heard by the peer that lacks it: the final surfacing is fault-free by
+default, so there every survivor hears every survivor, gets every origin's own samples in round 1
+(floors are lower bounds) and every other sample some survivor holds in round 3.
+
+Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
+each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack
+and repair are used then, or at the final surfacing, never lost), or cut by a partition, a
+blackout or the range limit; one decision covers the three rounds of that link in that surfacing.
+The message still crossed the network, so injected faults never make anyone wait. Scheduled
+crashes and restarts (`Schedule`) are known to every robot: a robot is not waited for from its
+crash time on, and at the first surfacing after its restart its peers first wait for its
+liveliness (the `join` round), then for its messages (that data round, and a restarted robot's
+own first one, wait as long as the join round: a process start is slow). Only a real fault (a dead or stalled peer)
+makes a round end at its deadline (`ROUND_DEADLINE`): the missing peers become suspect (not
+waited for) until a message from them arrives, except at the final surfacing, where every live
+peer is waited for once more. Every deadline that fires is counted and recorded.
+
+The machine. Inputs: `add_own(rows)` (the robot's own new samples), `begin(...)` (a surfacing
+starts), `handle(envelopes, alive, deadline)` (checked envelopes that arrived, the current
+membership, a fired deadline's token). Outputs: a list of actions, executed in order by a driver
+(comms/zenoh_driver.py over Zenoh, comms/memnet.py in memory): `Publish`, `Merge` (rows for the
+robot's GP, one block each), `Record` (an event for the log and the event channel), `ArmDeadline`
+(the round just entered ends at its deadline unless it completes first) and `Surfaced` (the
+barrier's decision: what was heard, the positions to repartition from, the counters).
+
+The protocol keeps its own index of the samples the robot holds (it is told of every own sample
+and merges every received row), so that it can compute have-vectors and repairs without asking
+the robot; the robot's GP gets the same rows through `Merge`.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: the kinds of envelope the protocol exchanges (every robot subscribes to these)
+ROUND_KINDS = ("data", "ack", "repair")
+#: a scheduled restart is a process start: its peers wait this long for its liveliness
+JOIN_TIMEOUT_S = 60.0
+#: the rounds of one surfacing, in order ("join" only where a scheduled restart rejoins)
+ROUNDS = ("join", "data", "ack", "repair")
+
+
+# ---------------------------------------------------------------------------- actions
+@dataclass(frozen=True)
+class Publish:
+    """Send one envelope of `kind` with `body` (the driver encodes, signs and counts it)."""
+    kind: str
+    body: dict
+
+
+@dataclass(frozen=True)
+class Merge:
+    """Rows [origin, seq, t, lon, lat, value] for the robot to merge (one GP block update).
+    `round` is 'data' (late exchanges due now and this surfacing's data) or 'repair'."""
+    rows: list
+    round: str
+
+
+@dataclass(frozen=True)
+class Record:
+    """An event for the robot's log and, if its kind is public, the mission's event channel."""
+    kind: str
+    link: tuple | None = None
+    epoch: int | None = None
+    detail: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ArmDeadline:
+    """The round just entered ends after `seconds` unless it completes first; the driver calls
+    `handle(deadline=token)` then (a wall-clock timer over Zenoh, a logical event in memory)."""
+    round: str
+    seconds: float
+    token: int
+
+
+@dataclass(frozen=True)
+class Surfaced:
+    """The surfacing is over. `positions` (id -> [lon, lat], this robot's own included) are what
+    the robot repartitions from (unless `final`); `info` goes to the log."""
+    epoch: int
+    t: int
+    final: bool
+    positions: dict
+    info: dict
+
+
+# ---------------------------------------------------------------------------- bookkeeping
+class LinkStats:
+    """Per directed link i->j, counted at the receiver j: exchanges sent (arrived on the wire),
+    delivered, dropped (any fault), late, and samples repaired (relayed by i, new to j)."""
+
+    FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
+
+    def __init__(self):
+        self.links: dict[str, dict[str, int]] = defaultdict(lambda: dict.fromkeys(self.FIELDS, 0))
+
+    def bump(self, src: int, dst: int, what: str, n: int = 1) -> None:
+        self.links[f"{src}->{dst}"][what] += n
+
+    def as_dict(self) -> dict:
+        return {k: dict(v) for k, v in sorted(self.links.items())}
+
+
+class Schedule:
+    """The scheduled crashes and restarts of a mission (mission times, from the faults config)."""
+
+    def __init__(self, crash: dict[int, int] | None = None, restart: dict[int, int] | None = None):
+        self.crash, self.restart = dict(crash or {}), dict(restart or {})
+
+    def dead(self, j: int, t: int) -> bool:
+        """Robot j is down at a surfacing at mission time t (it crashes at step T, before T's surfacing)."""
+        tc = self.crash.get(j)
+        if tc is None or t < tc:
+            return False
+        tr = self.restart.get(j)
+        return tr is None or t <= tr
+
+    def joins(self, j: int, t: int, prev_t: int) -> bool:
+        """Surfacing t (the previous one was at prev_t) is the first after robot j's restart."""
+        tr = self.restart.get(j)
+        return tr is not None and prev_t <= tr < t
+
+
+@dataclass
+class LateExchange:
+    """An exchange that arrived but is used `due` surfacings later (a `late` fault decision)."""
+    due: int
+    src: int
+    epoch: int
+    kind: str
+    inc: int
+    body: dict
+
+
+# ---------------------------------------------------------------------------- the rules
+def expected_peers(me: int, alive: set, joining: set, schedule: Schedule, t: int, suspect: set,
+                   final: bool) -> set:
+    """Membership: the peers a round waits for. Live (liveliness) or joining (a scheduled
+    restart), not me, not scheduled dead at t, not suspect; the final surfacing waits for
+    suspects too (every live peer gets one more chance)."""
+    exp = {j for j in (alive | joining) if j != me and not schedule.dead(j, t)}
+    return exp if final else exp - suspect
+
+
+def send_floor(peer_have: dict[int, dict[int, int]], me: int, peers, resend_all: bool = False) -> int:
+    """Send floor: my samples above it go in my data message. The lowest, over `peers`, of the
+    highest contiguous sequence of mine each is known to hold (-1: none known, or
+    `resend_all`, the traffic baseline that resends everything every time)."""
+    if resend_all:
+        return -1
+    return min((peer_have.get(j, {}).get(me, -1) for j in peers), default=-1)
+
+
+def relay_elected(me: int, addressee: int, origin: int, top: int, holders: dict[int, dict[int, int]]) -> bool:
+    """Relay election: I send `addressee` the samples of `origin` it lacks (up to seq `top`)
+    only if I am the lowest-id robot heard this surfacing, other than the two of them, that
+    holds them all contiguously, so exactly one robot relays them."""
+    cands = [h for h, hh in holders.items() if h not in (addressee, origin) and hh.get(origin, -1) >= top]
+    return bool(cands) and min(cands) == me
+
+
+def repairs(me: int, n: int, held: dict[int, list[int]], heard: dict[int, dict[int, int]],
+            have: dict[int, int], floor: int) -> tuple[set, set]:
+    """What my repair message carries: for every heard peer j and origin o != j, the samples of o
+    that j's ack shows it lacks, if they are mine at or below the floor, or relayed by election.
+    `held[o]` lists the sequences of origin o I hold. Returns (identities, addressees)."""
+    holders = dict(heard)
+    holders[me] = dict(have)
+    send, to = set(), set()
+    for j, jh in heard.items():
+        for o in range(n):
+            if o == j:
+                continue
+            need = [s for s in held.get(o, ()) if s > jh.get(o, -1)]
+            if o == me:
+                need = [s for s in need if s <= floor]
+            if not need:
+                continue
+            if o != me and not relay_elected(me, j, o, max(need), holders):
+                continue
+            send.update((o, s) for s in need)
+            to.add(j)
+    return send, to
+
+
+def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, dict[int, int]], sender: int, inc: int) -> bool:
+    """Incarnation reset: a newer incarnation of a peer knows only what it recovered, so forget
+    what it was known to hold. Returns True if it reset."""
+    old = peer_inc.get(sender)
+    if old is None or inc > old:
+        peer_inc[sender] = inc
+        if old is not None:
+            peer_have[sender] = {}
+            return True
+    return False
+
+
+def late_due(queue: list[LateExchange], epoch: int, final: bool) -> tuple[list[LateExchange], list[LateExchange]]:
+    """Late delivery: the queued exchanges due at `epoch` (all of them at the final surfacing,
+    which is fault-free), and those still waiting."""
+    due = [x for x in queue if final or x.due <= epoch]
+    return due, [x for x in queue if not (final or x.due <= epoch)]
+
+
+# ---------------------------------------------------------------------------- the machine
+class SurfacingProtocol:
+    """One robot's side of the protocol (see the module docstring).
+
+    me, n_robots: ids; faults: a comms.faults.FaultModel (receiver-side decisions); schedule:
+    crashes and restarts; barrier_timeout: a round's deadline in seconds; resend_all: the traffic
+    baseline; last_t: mission time of the fleet's previous surfacing (a restart starts
+    mid-mission); first_epoch: this incarnation's first surfacing (envelopes of earlier ones
+    were not meant for it and are ignored); rejoining: a restarted robot whose first data round
+    waits as long as its peers wait for it to join.
+    """
+
+    def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
+                 resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False):
+        self.me, self.n = me, n_robots
+        self.faults, self.schedule = faults, schedule
+        self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
+        self.first_epoch = first_epoch
+        self.rejoining = rejoining
+        # what this robot holds: (origin, seq) -> (t, lon, lat, value), and per origin the
+        # highest contiguous seq (-1: none)
+        self.rows: dict[tuple[int, int], tuple] = {}
+        self.held: dict[int, list[int]] = defaultdict(list)
+        self.have: dict[int, int] = {r: -1 for r in range(n_robots)}
+        # what each peer is known to hold (from its acks that reached us; a lower bound)
+        self.peer_have: dict[int, dict[int, int]] = {j: {} for j in range(n_robots) if j != me}
+        self.peer_inc: dict[int, int] = {}
+        self.stats = LinkStats()
+        self.barrier_timeouts = 0
+        self.suspect: set[int] = set()
+        self.late: list[LateExchange] = []
+        self.alive: set[int] = set()
+        self.inbox: list = []
+        self.last_t = last_t
+        self.round: str | None = None  # None between surfacings
+        self.joined = False  # this surfacing waits for a scheduled restart
+        self._token = 0
+        self._timed_out = False
+
+    # ------------------------------------------------------------------ the dataset index
+    def add_own(self, rows) -> None:
+        """The robot's own new samples (after each step, and those a restart recovered)."""
+        self._absorb(rows)
+
+    def _absorb(self, rows) -> int:
+        """Index rows [origin, seq, t, lon, lat, value]; returns how many were new."""
+        new = 0
+        touched = set()
+        for o, s, t, lon, lat, v in rows:
+            k = (int(o), int(s))
+            if k in self.rows:
+                continue
+            self.rows[k] = (int(t), float(lon), float(lat), float(v))
+            self.held[k[0]].append(k[1])
+            touched.add(k[0])
+            new += 1
+        for o in touched:
+            h = self.have.get(o, -1)
+            while (o, h + 1) in self.rows:
+                h += 1
+            self.have[o] = h
+        return new
+
+    def sample_rows(self, keys) -> list[list]:
+        """Wire rows [origin, seq, t, lon, lat, value] of the given identities, sorted."""
+        return [[o, s, *self.rows[(o, s)]] for o, s in sorted(keys)]
+
+    # ------------------------------------------------------------------ inputs
+    def begin(self, epoch: int, t: int, final: bool, pos, heading: float, known_positions: dict) -> list:
+        """A surfacing starts: this robot is at `pos` (facing `heading`) at mission time t and
+        knows its peers' positions `known_positions` (used only by a range fault)."""
+        assert self.round is None, "a surfacing is already in progress"
+        self.epoch, self.t, self.final = epoch, t, final
+        self.pos = [float(v) for v in pos]
+        self.heading = float(heading)
+        self.known = {int(k): np.asarray(v, dtype=float) for k, v in known_positions.items()}
+        self.positions: dict[int, list] = {}
+        self.decisions: dict[tuple[int, int], object] = {}
+        self.joining = {j for j in range(self.n) if j != self.me and self.schedule.joins(j, t, self.last_t)}
+        self.joined = bool(self.joining)
+        for j in self.joining:
+            self._forget_restarted(j)
+        self.heard: dict[int, dict[int, int]] = {}
+        out: list = []
+        # Late exchanges due now.
+        due, self.late = late_due(self.late, epoch, final)
+        self.late_rows: list = []
+        late_n: dict[int, int] = defaultdict(int)
+        for x in due:
+            if x.inc < self.peer_inc.get(x.src, x.inc):
+                continue  # an older incarnation's knowledge; its samples came again since
+            if x.kind == "ack":
+                self._merge_have(x.src, {int(o): int(s) for o, s in x.body["have"]})
+            elif x.kind == "data" or self.me in x.body["to"]:
+                self.late_rows.extend(x.body["samples"])
+                late_n[x.src] += len(x.body["samples"])
+        for src, k in sorted(late_n.items()):
+            out.append(Record("late_delivered", (src, self.me), epoch, {"samples": k}))
+        if self.joining:
+            out += self._enter("join")
+        else:
+            out += self._start_data()
+        return out + self._advance()
+
+    def handle(self, envelopes=(), alive=None, deadline: int | None = None) -> list:
+        """Feed what happened since the last call, then run as far as the barriers allow:
+        `envelopes` (decoded, checked data/ack/repair envelopes), `alive` (the peers whose
+        liveliness is present now), `deadline` (the token of a deadline that fired)."""
+        for e in envelopes:
+            if e.type in ROUND_KINDS and e.body.get("epoch", -1) >= self.first_epoch:
+                self.inbox.append(e)
+        if alive is not None:
+            self.alive = {int(j) for j in alive if j != self.me}
+        if deadline is not None and self.round is not None and deadline == self._token:
+            self._timed_out = True
+        return self._advance() if self.round is not None else []
+
+    # ------------------------------------------------------------------ rounds
+    def _enter(self, rnd: str) -> list:
+        self.round = rnd
+        self._token += 1
+        self._timed_out = False
+        if rnd == "join" or (rnd == "data" and (self.rejoining or self.joined)):
+            # a restart is a process start: its first data is as slow to come as its liveliness
+            secs = max(JOIN_TIMEOUT_S, self.barrier_timeout)
+            self.rejoining = False
+        else:
+            secs = self.barrier_timeout
+        return [ArmDeadline(rnd, secs, self._token)]
+
+    def expected(self) -> set:
+        return expected_peers(self.me, self.alive, self.joining, self.schedule, self.t, self.suspect, self.final)
+
+    def _seen(self, kind: str) -> set:
+        return {e.sender for e in self.inbox if e.type == kind and e.body.get("epoch", -1) >= self.epoch}
+
+    def _missing(self) -> set:
+        if self.round == "join":
+            return self.joining - self.alive
+        return self.expected() - self._seen(self.round)
+
+    def _advance(self) -> list:
+        """Close rounds while their barrier holds (or their deadline fired)."""
+        out: list = []
+        while self.round is not None:
+            missing = self._missing()
+            if missing and not self._timed_out:
+                break
+            if missing:  # round deadline: count it, leave the missing behind
+                self.barrier_timeouts += 1
+                self.suspect.update(missing)
+                if self.round == "join":
+                    self.joining -= missing
+                out.append(Record("barrier_timeout", None, self.epoch,
+                                  {"round": self.round, "missing": sorted(missing)}))
+            out += getattr(self, f"_close_{self.round}")()
+        return out
+
+    def _take(self, kind: str) -> dict[int, list]:
+        """Remove and return the queued `kind` envelopes of this epoch or earlier (a laggard's
+        older ones still carry data), per sender in id order, oldest first, so what is counted
+        where never depends on arrival order. A sender heard is no longer suspect."""
+        keep, took = [], []
+        for e in self.inbox:
+            (took if e.type == kind and e.body.get("epoch", -1) <= self.epoch else keep).append(e)
+        self.inbox = keep
+        by_sender: dict[int, list] = defaultdict(list)
+        for e in sorted(took, key=lambda e: (e.sender, e.inc, e.body["epoch"], e.ctr)):
+            incarnation_reset(self.peer_inc, self.peer_have, e.sender, e.inc)
+            by_sender[e.sender].append(e)
+            self.suspect.discard(e.sender)
+        return by_sender
+
+    def _decide(self, src: int, src_epoch: int, src_pos):
+        """One fault decision per link and surfacing, shared by its three rounds."""
+        key = (src, src_epoch)
+        if key not in self.decisions:
+            pos = None
+            if self.faults.config.range is not None:
+                p = src_pos if src_pos is not None else self.known.get(src, self.pos)
+                pos = {src: np.asarray(p, float), self.me: np.asarray(self.pos, float)}
+            self.decisions[key] = self.faults.decide(src, self.me, src_epoch, positions=pos, final=self.final)
+        return self.decisions[key]
+
+    def _forget_restarted(self, j: int) -> None:
+        """Scheduled restart: robot j comes back knowing only its own samples, so what it was
+        known to hold goes now, before the send floor is computed (its first message would say
+        so too late: the floor of this surfacing's data is computed before anything is heard),
+        with its earlier incarnation's acks still waiting as late exchanges."""
+        self.peer_have[j] = {}
+        self.late = [x for x in self.late if not (x.src == j and x.kind == "ack")]
+
+    def _merge_have(self, src: int, have: dict[int, int]) -> None:
+        ph = self.peer_have.setdefault(src, {})
+        for o, s in have.items():
+            if s > ph.get(o, -1):
+                ph[o] = s
+
+    def _queue_late(self, src: int, e, d, kind: str) -> None:
+        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc, e.body))
+
+    def _close_join(self) -> list:
+        return self._start_data()
+
+    def _start_data(self) -> list:
+        """Round 1: my own samples that some expected peer lacks."""
+        self.floor = send_floor(self.peer_have, self.me, self.expected(), self.resend_all)
+        self.sent_own = [s for s in self.held.get(self.me, ()) if s > self.floor]
+        body = {"epoch": self.epoch, "final": self.final, "pos": list(self.pos), "heading": self.heading,
+                "samples": self.sample_rows((self.me, s) for s in self.sent_own)}
+        return [Publish("data", body)] + self._enter("data")
+
+    def _close_data(self) -> list:
+        out: list = []
+        rows = list(self.late_rows)
+        for src, envs in self._take("data").items():
+            for e in envs:
+                ep = e.body["epoch"]
+                self.stats.bump(src, self.me, "sent")
+                d = self._decide(src, ep, e.body["pos"])
+                if d.outcome == "deliver":
+                    self.stats.bump(src, self.me, "delivered")
+                    rows.extend(e.body["samples"])
+                    if ep == self.epoch:
+                        self.positions[src] = e.body["pos"]
+                elif d.outcome == "late":
+                    self.stats.bump(src, self.me, "late")
+                    self._queue_late(src, e, d, "data")
+                    out.append(Record("late", (src, self.me), ep, {"delay": d.delay, "reason": d.reason}))
+                else:
+                    self.stats.bump(src, self.me, "dropped")
+                    out.append(Record(d.outcome, (src, self.me), ep, {"reason": d.reason}))
+        self.new_data = self._absorb(rows)
+        if rows:
+            out.append(Merge(rows, "data"))
+        # Round 2: what I hold now.
+        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "pos": list(self.pos)}
+        return out + [Publish("ack", body)] + self._enter("ack")
+
+    def _close_ack(self) -> list:
+        for src, envs in self._take("ack").items():
+            for e in envs:
+                d = self._decide(src, e.body["epoch"], e.body["pos"])
+                if d.outcome == "late":
+                    self._queue_late(src, e, d, "ack")
+                if d.outcome != "deliver":
+                    continue
+                have = {int(o): int(s) for o, s in e.body["have"]}
+                self._merge_have(src, have)
+                if e.body["epoch"] == self.epoch:
+                    self.heard[src] = have
+                    self.positions.setdefault(src, e.body["pos"])
+        # Round 3: what a heard peer still lacks.
+        send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
+        self.sent_repair = len(send)
+        body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
+        return [Publish("repair", body)] + self._enter("repair")
+
+    def _close_repair(self) -> list:
+        out: list = []
+        rows: list = []
+        repaired_from: dict[int, int] = {}  # src -> samples new to me that it relayed
+        seen = set(self.rows)
+        for src, envs in self._take("repair").items():
+            for e in envs:
+                d = self._decide(src, e.body["epoch"], None)
+                if self.me not in e.body["to"]:
+                    continue
+                if d.outcome == "late":
+                    self._queue_late(src, e, d, "repair")
+                if d.outcome != "deliver":
+                    continue
+                rows.extend(e.body["samples"])
+                fresh = {(int(o), int(q)) for o, q, *_ in e.body["samples"]} - seen
+                seen |= fresh
+                if fresh:
+                    repaired_from[src] = repaired_from.get(src, 0) + len(fresh)
+        new_repair = self._absorb(rows)
+        if rows:
+            out.append(Merge(rows, "repair"))
+        for src, k in sorted(repaired_from.items()):
+            self.stats.bump(src, self.me, "repaired", k)
+            out.append(Record("repair", (src, self.me), self.epoch, {"samples": k, "count": k}))
+        positions = {int(k): v for k, v in self.positions.items()}
+        info = {"epoch": self.epoch, "t": self.t, "new_data": self.new_data, "new_repair": new_repair,
+                "heard": sorted(self.heard), "positions": {str(k): list(v) for k, v in self.positions.items()},
+                "sent_own": len(self.sent_own), "sent_repair": self.sent_repair, "late_pending": len(self.late),
+                "suspect": sorted(self.suspect), "links": self.stats.as_dict(),
+                "barrier_timeouts": self.barrier_timeouts}
+        done = Surfaced(self.epoch, self.t, self.final, positions | {self.me: list(self.pos)}, info)
+        self.last_t = self.t
+        self.joining = set()
+        self.round = None
+        return out + [done]

@@ -1,0 +1,85 @@
+"""Salvaging recordings: a well-formed copy of an unfinished file, and several files merged.
+
+`recover(src, dst)` writes a finished, indexed copy of everything readable in `src` (a robot's
+log after a SIGKILL, or any file whose end was lost): what `hotspot replay recover` runs.
+`copy_into(log, src)` appends a recording to an open McapLog (the same, record for record).
+`merge(paths, dst)` merges recordings (robots' and recorder's) into one file. All three read
+with the tolerant reader (logs/reader.py) and write through McapLog's raw channel and message
+methods, so times, bytes and sequence numbers are kept.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+from pathlib import Path
+from typing import Iterable
+
+from logs.reader import ReadReport, Recording, RecordingError, scan_records
+from logs.writer import McapLog
+
+
+def _same_file(a, b) -> bool:
+    """The same file: the same path, or another name of it (a hard or symbolic link)."""
+    a, b = Path(a), Path(b)
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # b does not exist (yet): it cannot be a
+        return False
+
+
+def copy_into(log: McapLog, src) -> ReadReport:
+    """Append every readable record of recording `src` (finished or not) to `log`: channels with
+    their topic, encodings, schema and metadata; messages with their times and bytes, in `src`'s
+    file order; metadata records. Returns `src`'s ReadReport."""
+    ids: dict[int, int] = {}
+    scan = scan_records(src)
+    for kind, rec, schema in scan:
+        if kind == "channel":
+            ids[rec.id] = log.raw_channel(rec.topic, rec.message_encoding, schema, rec.metadata)
+        elif kind == "message":
+            log.raw_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+        elif kind == "metadata":
+            log.metadata(rec.name, rec.metadata)
+    return scan.report
+
+
+def recover(src, dst) -> ReadReport:
+    """Write to `dst` a well-formed, indexed copy of everything readable in `src`."""
+    if _same_file(src, dst):
+        raise RecordingError(f"recover needs a destination other than its source {src}")
+    rec = Recording(src)
+    with McapLog(dst, profile=rec.profile or "hotspot") as log:
+        return copy_into(log, src)
+
+
+def merge(paths: Iterable, dst) -> list[ReadReport]:
+    """Merge recordings into `dst`: channels deduplicated by topic and schema, messages in
+    log-time order (input order among equal times), every metadata record kept (identical ones
+    once). Returns each input's ReadReport."""
+    paths = [Path(p) for p in paths]
+    if any(_same_file(p, dst) for p in paths):
+        raise RecordingError(f"merge needs a destination other than its inputs: {dst}")
+    recs = [Recording(p) for p in paths]  # every input checked before dst is touched
+
+    def tagged(rec):
+        for schema, channel, message in rec.records(None):
+            yield message.log_time, schema, channel, message
+
+    with McapLog(dst) as log:
+        seen = []
+        for rec in recs:
+            for meta in rec.metadata_records:
+                if meta not in seen:  # the same record in several inputs is kept once
+                    seen.append(meta)
+                    log.metadata(*meta)
+        ids: dict[tuple, int] = {}
+        for _, schema, channel, message in heapq.merge(*(tagged(r) for r in recs), key=lambda x: x[0]):
+            key = (channel.topic, channel.message_encoding, tuple(sorted(channel.metadata.items())),
+                   None if schema is None else (schema.name, schema.encoding, schema.data))
+            if key not in ids:
+                ids[key] = log.raw_channel(channel.topic, channel.message_encoding, schema, channel.metadata)
+            log.raw_message(ids[key], message.log_time, message.data, message.publish_time, message.sequence)
+    return [r.report for r in recs]

@@ -1,0 +1,218 @@
+"""Deterministic simulation testing of the surfacing protocol (issue 10).
+
+Hypothesis draws random fleets (2 to 8 robots, budgets up to 30, epochs of 2 to 6 steps, the
+boustrophedon planner on a small grid, so a schedule costs milliseconds) and random fault
+schedules (per-link dropout, bursts, partitions and blackouts over random surfacings, delays,
+range limits, crashes with and without restart, stalls; never a faulty final surfacing, never a
+stall at it, and at least one robot that lives to the end). Each runs in process: the real robot
+nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
+Checked, for every schedule:
+
+- termination: every round of every surfacing ends (the network raises if one cannot) and the
+  mission reports;
+- no sample lost: after the final surfacing every survivor holds exactly the samples the
+  survivors took (a restarted robot's included: it recovers its own from its log) and every
+  sample any survivor ever merged (what the dead had delivered to the living), value for value
+  as measured;
+- agreement: the survivors' datasets (and digests) are equal;
+- have-vectors never go back within an incarnation;
+- a data message carries only its sender's own samples, exactly those above its send floor,
+  and a repair message only samples that an addressee's last ack (this surfacing) lacked.
+
+Runs repeat (`derandomize=True`). A failing schedule prints the `hotspot run --in-process`
+command, with its faults file written beside it, that replays it exactly.
+"""
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agents.programs.config import MissionConfig, n_surfacings
+from agents.programs.inprocess import InProcessFleet
+from comms.faults import faults_from_dict, to_toml
+from comms.messages import decode
+from field.spec import load_field
+
+SCHEDULES = int(os.environ.get("HOTSPOT_DST_SCHEDULES", "1000"))
+GRID = 10
+
+
+@st.composite
+def schedules(draw):
+    n = draw(st.integers(2, 8))
+    epoch = draw(st.integers(2, 6))
+    budget = draw(st.integers(epoch, 30))
+    # the boustrophedon ignores cells: no partition to compute (tests/test_faults_e2e.py has them)
+    cfg = dict(robots=n, epoch_steps=epoch, budget=budget, seed=draw(st.integers(0, 2**20)), planner="bst",
+               partition="none", grid_n=GRID, mission="m-dst")
+    n_surf = n_surfacings(MissionConfig(**cfg).validated())
+    inner = list(range(1, n_surf))  # every surfacing but the final one
+    robots = st.integers(0, n - 1)
+    f = {}
+    if draw(st.booleans()):
+        links = draw(st.dictionaries(st.tuples(robots, robots).filter(lambda l: l[0] != l[1]),
+                                     st.floats(0, 1), max_size=4))
+        f["dropout"] = {"p": draw(st.floats(0, 0.9)), "links": {f"{i}->{j}": p for (i, j), p in links.items()}}
+    if draw(st.booleans()):
+        f["burst"] = {"p_gb": draw(st.floats(0, 1)), "p_bg": draw(st.floats(0.05, 1)),
+                      "loss_good": draw(st.floats(0, 0.3)), "loss_bad": draw(st.floats(0.5, 1))}
+    if inner and draw(st.booleans()):
+        parts = []
+        for _ in range(draw(st.integers(1, 2))):
+            a = draw(st.sampled_from(inner))
+            b = draw(st.sampled_from([e for e in inner if e >= a]))
+            k = draw(st.integers(2, 3))
+            label = draw(st.lists(st.integers(0, k), min_size=n, max_size=n))  # label k: in no group
+            groups = [[r for r in range(n) if label[r] == g] for g in range(k)]
+            parts.append({"groups": [g for g in groups if g] or [[0]], "epochs": [a, b]})
+        f["partitions"] = parts
+    if inner and draw(st.booleans()):
+        f["blackout"] = {str(r): (sorted(draw(st.sets(st.sampled_from(inner), min_size=1)))
+                                  if draw(st.booleans()) else draw(st.floats(0, 0.6)))
+                         for r in draw(st.sets(robots, min_size=1, max_size=n))}
+    if draw(st.booleans()):
+        f["delay"] = {"k": draw(st.integers(1, 3)), "p": draw(st.floats(0, 1))}
+    if draw(st.booleans()):
+        f["range"] = draw(st.floats(0.5, 40))
+    steps = MissionConfig(**cfg).validated().n_steps
+    crashers = draw(st.sets(robots, max_size=n))
+    crash, restart = {}, {}
+    for r in sorted(crashers):
+        crash[str(r)] = draw(st.integers(1, steps))
+        if crash[str(r)] < steps - 1 and draw(st.booleans()):
+            restart[str(r)] = draw(st.integers(crash[str(r)] + 1, steps - 1))
+    dead_for_good = [r for r in crash if r not in restart]
+    if len(dead_for_good) == n:  # somebody must live to report
+        del crash[dead_for_good[0]]
+    if crash:
+        f["crash"], f["restart"] = crash, restart
+    if inner and draw(st.booleans()):
+        f["stall"] = {str(r): sorted(draw(st.sets(st.sampled_from(inner), min_size=1, max_size=2)))
+                      for r in draw(st.sets(robots, min_size=1, max_size=2))}
+    cfg["faults"] = faults_from_dict(f).to_dict()
+    return cfg
+
+
+class Observer:
+    """A tap on the in-memory network: checks every data and repair message against its
+    sender's protocol state at the moment it is published."""
+
+    def __init__(self, cfg, box):
+        self.cfg, self.box = cfg, box
+        self.fleet = None
+        self.problems: list[str] = []
+
+    def alive(self, key, present):
+        pass
+
+    def message(self, key_expr, raw):
+        env = decode(raw, mission=self.cfg.mission, robots=self.cfg.robots, bounds=self.box, t_max=self.cfg.n_steps)
+        assert not hasattr(env, "reason"), f"a robot published an invalid envelope: {env}"
+        if env.type not in ("data", "repair"):
+            return
+        p = self.fleet.nodes[env.sender].protocol
+        ids = [(s[0], s[1]) for s in env.body["samples"]]
+        if env.type == "data":
+            want = [(p.me, s) for s in sorted(p.held.get(p.me, ())) if s > p.floor]
+            if ids != want:
+                self.problems.append(f"robot {p.me}'s data at surfacing {p.epoch} carries {ids}, not its own "
+                                     f"samples above its floor {p.floor} ({want})")
+        else:
+            for o, s in ids:
+                if not any(o != j and p.heard[j].get(o, -1) < s for j in env.body["to"]):
+                    self.problems.append(f"robot {p.me}'s repair at surfacing {p.epoch} sends ({o}, {s}), which no "
+                                         f"addressee {env.body['to']} lacked by its last ack")
+
+    def close(self):
+        return {}
+
+
+def run_schedule(cfg_kw: dict, field) -> None:
+    cfg = MissionConfig(**cfg_kw).validated()
+    obs = Observer(cfg, field.box)
+    fleet = InProcessFleet(cfg, field, tap=obs)
+    obs.fleet = fleet
+    taken: dict[tuple[int, int], tuple] = {}  # every sample measured, as measured
+    merged: dict[tuple[int, int], set] = {}  # (rid, inc) -> every identity it ever held
+    have_seen: dict[tuple[int, int], dict] = {}  # (rid, inc) -> its last have-vector
+    problems = obs.problems
+    fleet.start()
+    for t in range(1, cfg.n_steps + 1):
+        for node, rec in fleet.step(t):
+            taken[(node.rid, rec["seq"])] = (rec["t"], *rec["pos"], rec["measurement"])
+        fleet.surface(t)
+        for rid, node in fleet.nodes.items():
+            key = (rid, node.inc)
+            merged.setdefault(key, set()).update(node.robot.samples)
+            prev = have_seen.get(key, {})
+            if any(node.protocol.have.get(o, -1) < h for o, h in prev.items()):
+                problems.append(f"robot {rid}'s have-vector went back at t = {t}: {prev} -> {node.protocol.have}")
+            have_seen[key] = dict(node.protocol.have)
+            if node.protocol.have != node.robot.have:
+                problems.append(f"robot {rid}'s protocol index and its dataset disagree at t = {t}")
+    survivors = sorted(fleet.nodes)
+    assert survivors, "the schedule left nobody to report"
+    incs = {r: fleet.nodes[r].inc for r in survivors}
+    reports = fleet.report()
+    fleet.close()
+    assert sorted(reports) == survivors
+    finals = {rid: {(o, s): (tt, x, y, v) for o, s, tt, x, y, v in reports[rid]["samples"]} for rid in survivors}
+    # what a survivor's last incarnation ever held (an earlier incarnation's merges died with it)
+    expected_ids = set().union(*(merged[(r, incs[r])] for r in survivors))
+    expected_ids |= {k for k in taken if k[0] in survivors}
+    for rid in survivors:
+        got = finals[rid]
+        if set(got) != expected_ids:
+            problems.append(f"robot {rid} ends with {len(got)} samples; missing {sorted(expected_ids - set(got))[:8]}, "
+                            f"extra {sorted(set(got) - expected_ids)[:8]}")
+        wrong = [k for k, v in got.items() if taken.get(k) != v]
+        if wrong:
+            problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
+    if len({reports[r]["dataset_digest"] for r in survivors}) != 1:
+        problems.append("the survivors' dataset digests differ")
+    if problems:
+        raise AssertionError("\n".join(problems[:10]) + "\n" + replay_command(cfg))
+
+
+def replay_command(cfg: MissionConfig) -> str:
+    """The command that replays this schedule, its faults file written beside it."""
+    d = Path(tempfile.mkdtemp(prefix="hotspot-dst-"))
+    faults = d / "faults.toml"
+    faults.write_text(to_toml(faults_from_dict(cfg.faults)))
+    return (f"replay: hotspot run --in-process --robots {cfg.robots} --budget {cfg.budget} --epoch-steps "
+            f"{cfg.epoch_steps} --seed {cfg.seed} --planner {cfg.planner} --grid {cfg.grid_n} --faults {faults} "
+            f"--mission {cfg.mission} --out {d / 'run'}")
+
+
+@pytest.fixture(scope="module")
+def field():
+    return load_field("synthetic")
+
+
+@settings(max_examples=SCHEDULES, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(cfg=schedules())
+def test_random_fleets_under_random_faults_lose_nothing_and_agree(cfg, field):
+    run_schedule(cfg, field)
+
+
+def test_the_replay_command_replays_the_schedule(field, tmp_path):
+    """A schedule's printed command runs the same mission through the CLI."""
+    import subprocess
+    import sys
+
+    cfg = MissionConfig(robots=3, budget=12, epoch_steps=3, seed=5, planner="bst", grid_n=GRID, mission="m-dst",
+                        faults={"dropout": {"p": 0.5, "links": {}}, "crash": {"1": 5}, "restart": {"1": 8},
+                                "stall": {"2": [2]}}).validated()
+    cmd = replay_command(cfg).removeprefix("replay: hotspot ").split()
+    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", *cmd, "--json"], capture_output=True, timeout=120)
+    assert p.returncode == 0, p.stderr.decode()[-2000:]
+    s = json.loads(p.stdout)
+    assert s["config"]["faults"] == cfg.faults and s["config"]["grid_n"] == GRID
+    assert s["robots"][1]["restarted_at"] == 8 and s["comms"]["barrier_timeouts"] >= 1  # the stall
+    run_schedule(dict(json.loads(cfg.to_json())), field)  # and the harness agrees with it

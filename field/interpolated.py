@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from field.base import Field
 from field.box import PAPER_BOX, Box
-from field.spec import FieldSpecError
+from field.errors import FieldSpecError
 
 #: NASA NEO's CSV no-data value
 NEO_NODATA = 99999.0

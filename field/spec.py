@@ -2,16 +2,14 @@
 
 `load_field(spec)` returns the field, cached per spec (and, for files, per resolved path, size and
 modification time, so an edited file is reloaded). Every bad spec or unreadable or malformed file
-raises `FieldSpecError`, a ValueError with a one-line message naming the file and the problem.
+raises `FieldSpecError` (field/errors.py), a ValueError with a one-line message naming the file and the problem.
 """
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-
-class FieldSpecError(ValueError):
-    """A field spec or field file that cannot be used; the message is one line."""
+from field.errors import FieldSpecError
 
 
 SPEC_FORMS = "synthetic, chlorophyll:PATH (NASA NEO CSV) or grid:PATH.npz"
@@ -45,7 +43,7 @@ def load_field(spec: str):
         raise FieldSpecError(f"{path}: not a regular file (from field spec {spec!r})")
     key = (kind, str(path.resolve()), st.st_size, st.st_mtime_ns)
     if key not in _CACHE:
-        # imported here: field.interpolated imports FieldSpecError from this module
+        # imported here: loading a file is the only case that needs the interpolation code
         from field.interpolated import load_neo_csv, load_npz
         _CACHE[key] = load_neo_csv(path) if kind == "chlorophyll" else load_npz(path)
     return _CACHE[key]

@@ -13,7 +13,8 @@ from field.base import Field
 from field.box import PAPER_BOX, Box
 from field.grid import Grid
 from field.interpolated import InterpolatedField, load_neo_csv, load_npz
-from field.spec import FieldSpecError, load_field
+from field.errors import FieldSpecError
+from field.spec import load_field
 from field.synthetic import BUMP_CENTRES, SyntheticField
 
 

@@ -28,7 +28,6 @@ pass through the same nearby data.
 """
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import NoReturn
 
@@ -36,13 +35,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from field.base import Field
-from field.box import PAPER_BOX, Box
+from field.box import Box
 from field.errors import FieldSpecError
-
-#: NASA NEO's CSV no-data value
-NEO_NODATA = 99999.0
-#: NEO CSV shapes (rows, columns) -> resolution in degrees
-NEO_SHAPES = {(360, 720): 0.5, (1800, 3600): 0.1}
 
 _CHUNK = 4096  # query points per vectorised block (bounds the (chunk, neighbors) temporaries)
 _TILE_CHUNK = 512  # tile systems per batched solve
@@ -167,6 +161,10 @@ class InterpolatedField(Field):
         pts = np.column_stack((lon2[valid], lat2[valid]))
         spacing = max(np.median(np.abs(np.diff(lon))), np.median(np.abs(np.diff(lat))))
         self.n_data = int(valid.sum())
+        # the data as given (NaN = no data), for plots of where data was missing
+        self.data_lon, self.data_lat, self.data_values = lon.copy(), lat.copy(), values.copy()
+        for a in (self.data_lon, self.data_lat, self.data_values):
+            a.flags.writeable = False
         self._interp = LocalTPS(pts, values[valid], spacing, tile=tile, neighbors=neighbors)
 
     def _values(self, pts: np.ndarray) -> np.ndarray:
@@ -175,61 +173,6 @@ class InterpolatedField(Field):
 
 def _fail(path, what: str) -> NoReturn:
     raise FieldSpecError(f"{path}: {what}")
-
-
-def load_neo_csv(path, box: Box = PAPER_BOX) -> InterpolatedField:
-    """A NASA NEO CSV (e.g. MY1DMW_CHLORA) cut to `box` and interpolated.
-
-    Format: headerless comma-separated floats, rows north to south, columns west to east, values
-    at cell centres, the first cell centred half a cell from (-180, 90); 99999.0 = no data;
-    720 x 360 values at 0.5 deg or 3600 x 1800 at 0.1 deg (resolution inferred from the shape).
-    Kept: cells whose centres lie in the box plus a one-cell margin (so the interpolant is
-    supported at the box's edges). No-data (99999.0, NaN) cells are dropped before interpolation.
-    Raises FieldSpecError naming the file on any problem.
-    """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        _fail(path, f"cannot read NEO CSV ({e.strerror or e})")
-    lines = [ln.strip().rstrip(b",") for ln in raw.splitlines()]
-    while lines and not lines[-1]:
-        lines.pop()
-    if not lines:
-        _fail(path, "empty file, expected a NEO CSV")
-    ncols = {ln.count(b",") + 1 for ln in lines}
-    shape = (len(lines), ncols.pop() if len(ncols) == 1 else -1)
-    if shape not in NEO_SHAPES:
-        got = (f"{shape[1]} x {shape[0]}" if shape[1] > 0
-               else f"{len(lines)} rows of unequal length")
-        _fail(path, f"a NEO CSV must hold 720 x 360 values (0.5 deg) or 3600 x 1800 (0.1 deg), "
-                    f"columns x rows; got {got}")
-    res = NEO_SHAPES[shape]
-    lat_c = 90.0 - res * (np.arange(shape[0]) + 0.5)
-    lon_c = -180.0 + res * (np.arange(shape[1]) + 0.5)
-    eps = 1e-9
-    rows = np.flatnonzero((lat_c >= box.lat_min - res - eps) & (lat_c <= box.lat_max + res + eps))
-    cols = np.flatnonzero((lon_c >= box.lon_min - res - eps) & (lon_c <= box.lon_max + res + eps))
-    if rows.size == 0 or cols.size == 0:
-        _fail(path, f"the box {_box_str(box)} lies outside the globe's grid")
-    try:
-        block = np.loadtxt(io.BytesIO(b"\n".join(lines[r] for r in rows)), delimiter=",",
-                           dtype=np.float64, ndmin=2)
-    except ValueError as e:
-        _fail(path, f"malformed NEO CSV, not all values are numbers ({str(e).splitlines()[0]})")
-    vals = block[:, cols]
-    vals[(vals == NEO_NODATA) | ~np.isfinite(vals)] = np.nan
-    lat, lon = lat_c[rows], lon_c[cols]
-    inside = ((lat[:, None] >= box.lat_min) & (lat[:, None] <= box.lat_max)
-              & (lon[None, :] >= box.lon_min) & (lon[None, :] <= box.lon_max))
-    if not np.any(inside & ~np.isnan(vals)):
-        _fail(path, f"no valid data inside the box {_box_str(box)} (all cells are "
-                    f"{NEO_NODATA:g} = no data)")
-    try:
-        return InterpolatedField(lon, lat[::-1], vals[::-1], name=f"chlorophyll:{path.name}",
-                                 box=box)
-    except ValueError as e:
-        _fail(path, str(e))
 
 
 def load_npz(path) -> InterpolatedField:
@@ -258,7 +201,3 @@ def load_npz(path) -> InterpolatedField:
         return InterpolatedField(arrs["lon"], arrs["lat"], arrs["values"], name=f"grid:{path.name}")
     except ValueError as e:
         _fail(path, str(e))
-
-
-def _box_str(box: Box) -> str:
-    return f"lon {box.lon_min:g}..{box.lon_max:g}, lat {box.lat_min:g}..{box.lat_max:g}"

@@ -3,7 +3,8 @@
 | spec | field |
 |---|---|
 | `synthetic` | the paper's 4-maxima field, reconstructed (field/synthetic.py) |
-| `chlorophyll:PATH` | a NASA NEO chlorophyll CSV (field/interpolated.py) |
+| `chlorophyll:PATH` | a NASA NEO chlorophyll file: float GeoTIFF, palette GeoTIFF or CSV (field/chlorophyll.py) |
+| `chlorophyll:builtin` | the shipped crop of a real 8-day file (field/data/README.md) |
 | `grid:PATH.npz` | a user's grid: arrays lon (W), lat (H), values (H x W) (field/interpolated.py) |
 | `gp:SEED[,lengthscale=L]` | a seeded draw of a zero-mean SE-kernel GP (field/random_fields.py) |
 | `bumps:SEED[,k=K]` | K >= 4 seeded random Gaussian bumps (field/random_fields.py) |
@@ -12,7 +13,7 @@
 canonical parameters, so `gp:3` and `gp:3,lengthscale=5` are one object; files per resolved path,
 size and modification time, so an edited file is reloaded). Every bad spec or unreadable or
 malformed file raises `FieldSpecError` (field/errors.py), a ValueError with a one-line message
-naming the spec or the file.
+naming the spec or the file. A file literally named `builtin` is `chlorophyll:./builtin`.
 """
 from __future__ import annotations
 
@@ -23,8 +24,8 @@ from pathlib import Path
 
 from field.errors import FieldSpecError
 
-SPEC_FORMS = ("synthetic, chlorophyll:PATH (NASA NEO CSV), grid:PATH.npz, "
-              "gp:SEED[,lengthscale=L] or bumps:SEED[,k=K]")
+SPEC_FORMS = ("synthetic, chlorophyll:PATH (NASA NEO GeoTIFF or CSV), chlorophyll:builtin, "
+              "grid:PATH.npz, gp:SEED[,lengthscale=L] or bumps:SEED[,k=K]")
 
 _CACHE: dict = {}
 _SEED = re.compile(r"[0-9]{1,19}")
@@ -116,16 +117,24 @@ def load_field(spec: str):
         raise FieldSpecError(f"unknown field spec {spec!r}; expected {SPEC_FORMS}")
     if not arg:
         raise FieldSpecError(f"field spec {spec!r} names no file; expected {kind}:PATH")
-    path = Path(os.path.expanduser(arg))
+    name = None
+    if kind == "chlorophyll" and arg == "builtin":
+        from field.chlorophyll import builtin_path
+        path, name = builtin_path(), "chlorophyll:builtin"
+    else:
+        path = Path(os.path.expanduser(arg))
     try:
         st = path.stat()
     except OSError:
         raise FieldSpecError(f"{path}: no such file (from field spec {spec!r})") from None
     if not path.is_file():
         raise FieldSpecError(f"{path}: not a regular file (from field spec {spec!r})")
-    key = (kind, str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = (kind, str(path.resolve()), st.st_size, st.st_mtime_ns, name)
     if key not in _CACHE:
-        # imported here: loading a file is the only case that needs the interpolation code
-        from field.interpolated import load_neo_csv, load_npz
-        _CACHE[key] = load_neo_csv(path) if kind == "chlorophyll" else load_npz(path)
+        if kind == "chlorophyll":
+            from field.chlorophyll import load_chlorophyll
+            _CACHE[key] = load_chlorophyll(path, name=name)
+        else:
+            from field.interpolated import load_npz
+            _CACHE[key] = load_npz(path)
     return _CACHE[key]

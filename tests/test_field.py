@@ -12,8 +12,9 @@ from scipy.interpolate import RBFInterpolator
 from field.base import Field
 from field.box import PAPER_BOX, Box
 from field.grid import Grid
-from field.interpolated import InterpolatedField, load_neo_csv, load_npz
+from field.chlorophyll import load_neo_csv
 from field.errors import FieldSpecError
+from field.interpolated import InterpolatedField, load_npz
 from field.spec import load_field
 from field.synthetic import BUMP_CENTRES, SyntheticField
 
@@ -266,14 +267,19 @@ def test_load_neo_csv_05_cuts_the_box_and_interpolates(neo05):
                                                       np.arange(8.75, 35.5, 0.5)))))
 
 
-def test_load_neo_csv_01_infers_resolution_from_shape(tmp_path):
+def test_load_neo_csv_01_is_averaged_to_the_papers_half_degree_cells(tmp_path):
     box = Box(-140.0, -138.0, 20.0, 22.0)
     p = write_neo(tmp_path / "neo01.csv", 0.1, box=box)
     f = load_neo_csv(p, box=box)
-    assert f.n_data == 22 * 22  # 20 x 20 centres inside plus a one-cell margin
-    q = np.array([[-139.95, 20.05], [-138.05, 21.95], [-139.0, 21.0]])  # two centres and a corner
-    assert np.allclose(f.values(q[:2]), smooth(q[:2, 0], q[:2, 1]), atol=1e-7)
-    assert abs(f.values(q[2:])[0] - smooth(-139.0, 21.0)) < 1e-4
+    # 4 x 4 half-degree cells inside plus a one-cell ring, each the mean of its 5 x 5 0.1-deg cells
+    assert f.n_data == 6 * 6 and f.cells.shape == (6, 6) and f.inside.sum() == 16
+    assert np.allclose(f.cells_lon, np.arange(-140.25, -137.5, 0.5))
+    assert np.allclose(f.cells_lat, np.arange(19.75, 22.5, 0.5))
+    sub = np.arange(5) * 0.1 - 0.2  # offsets of a cell's 0.1-deg centres from its centre
+    for lon, lat in [(-139.75, 20.25), (-138.25, 21.75), (-140.25, 22.25)]:
+        expect = smooth(lon + sub[None, :], lat + sub[:, None]).mean()
+        assert f.values([[lon, lat]])[0] == pytest.approx(expect, abs=1e-7)
+    assert f.source_res == 0.1 and f.encoding == "csv" and f.nodata_fraction == 0.0
 
 
 @pytest.mark.parametrize("shape", [(360, 719), (359, 720), (100, 200)])
@@ -389,5 +395,7 @@ def test_plot_field_writes_png(synthetic, tmp_path):
 
 def test_science_modules_do_not_import_matplotlib():
     code = ("import sys, field.box, field.grid, field.base, field.synthetic, field.interpolated, "
-            "field.spec, field.metrics; assert 'matplotlib' not in sys.modules")
+            "field.spec, field.metrics, field.errors, field.random_fields, field.chlorophyll, "
+            "field.geotiff; assert 'matplotlib' not in sys.modules; "
+            "assert 'tifffile' not in sys.modules  # only loading a GeoTIFF imports it")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -5,6 +5,7 @@ canvas (no pyplot, no global backend switch), so the science modules never load 
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +19,14 @@ def plot_field(field: Field, out_png, paths=None, mu_grid=None, hotspot=None, ti
     numbered triangles: the others) and each robot's path (list of (N, 2) arrays; circle = start);
     if `mu_grid` ((m*m,) or (m, m) on the field's m x m grid) is given, a second panel shows the
     posterior mean; `hotspot` (lon, lat), the reported hotspot, is a red cross on every panel.
-    Returns the path written.
+    For a field interpolated from grid data (`data_values`, NaN = no data), the cells without data
+    are hatched on the true field; a field's `units` label the colour bar and its `caption` is
+    printed under the figure. Returns the path written.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
     box = field.box
     extent = (box.lon_min, box.lon_max, box.lat_min, box.lat_max)
@@ -43,7 +48,15 @@ def plot_field(field: Field, out_png, paths=None, mu_grid=None, hotspot=None, ti
         ax = fig.add_subplot(1, len(images), k + 1)
         im = ax.imshow(img, origin="lower", extent=extent, cmap="viridis", vmin=vmin, vmax=vmax,
                        aspect="auto", interpolation="nearest")
-        fig.colorbar(im, ax=ax, shrink=0.85)
+        cb = fig.colorbar(im, ax=ax, shrink=0.85)
+        if getattr(field, "units", None):
+            cb.set_label(field.units)
+        if k == 0:
+            missing = _missing_cells(field)
+            if missing is not None:
+                ax.add_collection(PolyCollection(missing, facecolors=(0.6, 0.6, 0.6, 0.45),
+                                                 edgecolors=(0.25, 0.25, 0.25, 0.9),
+                                                 linewidths=0.0, hatch="xxx"))
         ax.plot(hs[0, 0], hs[0, 1], marker="*", ms=15, color="white", mec="black", ls="none",
                 label="global max")
         for j, (x, y) in enumerate(hs[1:], start=2):
@@ -65,11 +78,39 @@ def plot_field(field: Field, out_png, paths=None, mu_grid=None, hotspot=None, ti
         ax.set_xlabel("longitude")
         ax.set_ylabel("latitude")
         ax.set_title(label)
-        if k == 0 and (paths or hotspot is not None):
-            ax.legend(loc="best", fontsize=7, framealpha=0.6)
+        handles, _ = ax.get_legend_handles_labels()
+        if k == 0 and _missing_cells(field) is not None:
+            handles.append(Patch(facecolor=(0.6, 0.6, 0.6, 0.45), edgecolor=(0.25, 0.25, 0.25),
+                                 hatch="xxx", label="no data (interpolated)"))
+        if k == 0 and (paths or hotspot is not None or len(handles) > 1):
+            ax.legend(handles=handles, loc="best", fontsize=7, framealpha=0.6)
     fig.suptitle(title if title is not None else field.name)
-    fig.tight_layout()
+    caption = getattr(field, "caption", None)
+    lines = textwrap.wrap(caption, 80 * len(images)) if caption else []
+    if lines:
+        fig.text(0.5, 0.005, "\n".join(lines), ha="center", va="bottom", fontsize=7)
+    fig.tight_layout(rect=(0, 0.03 * len(lines), 1, 1))
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     return out
+
+
+def _missing_cells(field: Field):
+    """(N, 4, 2) corners of the data cells without data (NaN in `data_values`), or None.
+
+    Cell edges are the midpoints between the data's centres (half a spacing beyond the ends)."""
+    v = getattr(field, "data_values", None)
+    if v is None or not np.isnan(v).any():
+        return None
+
+    def edges(c):
+        c = np.asarray(c, dtype=np.float64)
+        mid = 0.5 * (c[1:] + c[:-1])
+        return np.concatenate(([c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]))
+
+    ex, ey = edges(field.data_lon), edges(field.data_lat)
+    i, j = np.nonzero(np.isnan(v))  # row i = lat, column j = lon
+    x0, x1, y0, y1 = ex[j], ex[j + 1], ey[i], ey[i + 1]
+    return np.stack([np.column_stack((x0, y0)), np.column_stack((x1, y0)),
+                     np.column_stack((x1, y1)), np.column_stack((x0, y1))], axis=1)

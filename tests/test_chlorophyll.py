@@ -305,6 +305,20 @@ def test_field_show_draws_the_builtin_field(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "chlorophyll:builtin" in p.stdout
 
 
+def test_plot_marks_the_cells_without_data():
+    from field.plot import _missing_cells
+
+    f = load_field("chlorophyll:builtin")
+    quads = _missing_cells(f)
+    assert quads.shape == (int(np.isnan(f.cells).sum()), 4, 2)
+    # each quad is a 0.5-deg cell around a no-data centre
+    centres = quads.mean(axis=1)
+    i = np.searchsorted(f.cells_lat, centres[:, 1])
+    j = np.searchsorted(f.cells_lon, centres[:, 0])
+    assert np.all(np.isnan(f.cells[i, j]))
+    assert np.allclose(np.ptp(quads, axis=1), 0.5)
+
+
 def test_mostly_empty_small_box_and_outside_box(tmp_path):
     with pytest.raises(FieldSpecError, match="does not reach the box"):
         load_chlorophyll(builtin_path(), box=Box(0.0, 10.0, 0.0, 10.0))

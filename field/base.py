@@ -39,7 +39,7 @@ class Field(ABC):
     #: side of the fine evaluation grid used for f_max, f_min, argmax and hotspots
     FINE_N = 520
     #: number of evenly spaced levels of the prominence sweep before bisection refines it
-    PROMINENCE_LEVELS = 64
+    PROMINENCE_LEVELS = 32
 
     def __init__(self, name: str, box: Box):
         if not isinstance(box, Box):
@@ -210,13 +210,17 @@ class Field(ABC):
             self._hotspots[k] = out
         return self._hotspots[k].copy()
 
-    def _prominences(self, img: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def _prominences(self, img: np.ndarray, k: int,
+                     exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Local-maximum candidates (flat indices, sorted by height, highest first) and prominences.
 
         Algorithm: a sweep over PROMINENCE_LEVELS even levels brackets every candidate's key col
         (one `ndimage.label` per level, all candidates at once); then bisection narrows the
         brackets of the candidates that could rank among the k - 1 most prominent non-global peaks
-        until they are within 1e-6 of the range. Dominance at level v: p's component of {f >= v}
+        until they are within 1e-6 of the range, or (unless `exact`) until a bracket overlaps no
+        other contender's, when its rank is settled (the order of the top k is then the same as
+        with full bisection; only the prominence values of settled peaks stay as brackets'
+        midpoints). Dominance at level v: p's component of {f >= v}
         holds a candidate of better rank (higher, or equal and earlier), which is equivalent to
         holding a higher cell because the maximum of every component is a candidate.
         """
@@ -266,6 +270,13 @@ class Field(ABC):
             else:
                 cut = np.sort(p_lo[1:])[-m]  # the m-th best guaranteed prominence
                 contenders = others[p_hi[1:] >= cut]
+            if not exact:
+                # a bracket apart from every other contender's has a settled rank: a contender
+                # whose rank is open overlaps another contender (non-contenders lie below the cut)
+                lo_c, hi_c = p_lo[contenders], p_hi[contenders]
+                overlap = (lo_c[:, None] <= hi_c[None, :]) & (lo_c[None, :] <= hi_c[:, None])
+                np.fill_diagonal(overlap, False)
+                contenders = contenders[overlap.any(axis=1)]
             contenders = contenders[(col_hi[contenders] - col_lo[contenders]) > tol]
             if contenders.size == 0:
                 break

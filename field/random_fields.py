@@ -80,7 +80,7 @@ class _NormalisedField(Field):
         # cheap pre-test: fewer than four local maxima (3 x 3, counted with plateaus) cannot pass
         if np.count_nonzero(img >= ndimage.maximum_filter(img, size=3, mode="nearest")) < 4:
             return 0.0
-        _, prom = self._prominences(img, 4)
+        _, prom = self._prominences(img, 4, exact=True)  # compared with a threshold: exact
         rest = np.sort(prom[1:])[::-1]
         return float(rest[2]) / spread if rest.size >= 3 else 0.0
 
@@ -129,10 +129,13 @@ class GPField(_NormalisedField):
                               np.linspace(box.lat_min, box.lat_max, nh))
         A_lon = _axis_factor(box.lon_min, box.lon_max, nw, lengthscale)
         A_lat = _axis_factor(box.lat_min, box.lat_max, nh, lengthscale)
+        # the acceptance check runs on every `step`-th node, spacing ~l/10 (the field hardly
+        # changes within it; checking on all nodes would cost 4 to 9 times more per draw)
+        step = max(1, int(lengthscale / 10.0 / h + 1e-9))
         rng = np.random.default_rng(seed)
         for draw in range(1, MAX_DRAWS + 1):
             G = A_lat @ rng.standard_normal((nh, nw)) @ A_lon.T
-            if self._fourth_prominence(G) >= MIN_PROMINENCE:
+            if self._fourth_prominence(G[::step, ::step]) >= MIN_PROMINENCE:
                 break
         else:
             raise FieldSpecError(f"{self.name}: none of {MAX_DRAWS} draws has four maxima of "

@@ -200,8 +200,9 @@ def test_palette_geotiff_and_neo_csv_of_the_same_cells_give_the_same_field(tmp_p
                                          colormap=np.stack([ramp, ramp[::-1], ramp])))
     flt = load_chlorophyll(builtin_path())
     assert pal.encoding == "palette"
-    # the float values are the palette scale quantised (README), so the two agree to 1e-6
-    assert np.allclose(pal.cells, flt.cells, rtol=2e-5, atol=0, equal_nan=True)
+    # the float values are the palette scale quantised (README), so the two agree to float32
+    # rounding (measured 5.7e-8 relative)
+    assert np.allclose(pal.cells, flt.cells, rtol=1e-6, atol=0, equal_nan=True)
     # a 720 x 360 NEO CSV holding the same 0.5-deg means (99999 = no data) is the same field
     cells = np.full((360, 720), 99999.0)
     r0, c0 = int(round((90 - 35.5) / 0.5)), int(round((-156.0 + 180) / 0.5))

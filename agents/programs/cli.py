@@ -224,7 +224,7 @@ def _user_errors() -> tuple:
     """Every room's bad-input error types (exit 2)."""
     from comms.errors import CommsInputError
     from comms.faults import FaultConfigError
-    from field.spec import FieldSpecError
+    from field.errors import FieldSpecError
     from logs.reader import RecordingError
 
     return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError)

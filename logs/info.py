@@ -129,7 +129,8 @@ def info(path) -> dict:
     {topic: {``count``, ``schema``}}, ``robots`` (ids below the recorded fleet size N),
     ``foreign_ids`` (topic ids at or above N: a rogue peer's keys), ``links`` {"i->j": {sent,
     delivered, dropped, late, repaired}} between robots, ``complete`` and ``lost`` {``bytes``,
-    ``error``} (from the tolerant reader), ``start_ns``/``end_ns`` and ``metadata``.
+    ``error``} (from the tolerant reader), ``start_ns``/``end_ns``, ``metadata`` {name: {key:
+    value}} and ``attachments`` [{name, media_type, size, log_time_ns}].
     RecordingError for a file that is not MCAP."""
     rec = open_recording(path)
     ids = {r for t in rec.channels if (r := robot_of(t)) is not None}
@@ -149,6 +150,8 @@ def info(path) -> dict:
         "start_ns": rec.start_ns,
         "end_ns": rec.end_ns,
         "metadata": rec.metadata,
+        "attachments": [{"name": a.name, "media_type": a.media_type, "size": a.size, "log_time_ns": a.log_time_ns}
+                        for a in rec.attachments],
     }
 
 
@@ -180,4 +183,16 @@ def format_info(d: dict) -> str:
     if d["links"]:
         lines.append("Links:")
         lines += _table(["link", *LINK_FIELDS], [[k, *(v[f] for f in LINK_FIELDS)] for k, v in d["links"].items()])
+    meta = d.get("metadata") or {}
+    lines.append(f"Metadata:   {len(meta)}")
+    for name, kv in sorted(meta.items()):
+        lines.append(f"  {name}")
+        for k, v in sorted(kv.items()):
+            v = " ".join(str(v).split())
+            lines.append(f"    {k}: {v if len(v) <= 100 else v[:97] + '...'}".rstrip())
+    atts = d.get("attachments") or []
+    lines.append(f"Attachments: {len(atts)}")
+    if atts:
+        lines += _table(["name", "media type", "bytes"], [[a["name"], a["media_type"], a["size"]] for a in atts],
+                        left=(0, 1))
     return "\n".join(lines)

@@ -57,6 +57,13 @@ class RecordedMessage(NamedTuple):
     data: bytes
 
 
+class AttachmentInfo(NamedTuple):
+    name: str
+    media_type: str
+    size: int
+    log_time_ns: int
+
+
 class _Broken(Exception):
     pass
 
@@ -188,8 +195,8 @@ class scan_records:
     """Sequential, validating scan of a recording: iterate for ``(kind, record, schema)`` tuples.
 
     ``kind`` is 'header', 'schema', 'channel' (``schema`` is the channel's Schema or None),
-    'message' or 'metadata', in file order; a chunk's records come out only once the whole chunk
-    has checked out. After the iteration, ``.report`` is the `ReadReport`. Raises RecordingError
+    'message', 'metadata' or 'attachment', in file order; a chunk's records come out only once
+    the whole chunk has checked out. After the iteration, ``.report`` is the `ReadReport`. Raises RecordingError
     at construction for a file that is not MCAP.
     """
 
@@ -262,6 +269,8 @@ class scan_records:
                         out.append(("message", r, None))
                     elif iop == Opcode.METADATA:
                         out.append(("metadata", r, None))
+                    elif iop == Opcode.ATTACHMENT:
+                        out.append(("attachment", r, None))
                     elif iop == Opcode.HEADER:
                         out.append(("header", r, None))
                     elif iop == Opcode.DATA_END:
@@ -299,8 +308,9 @@ class scan_records:
 
 class Recording:
     """An opened recording: ``report``, ``channels`` {topic: (schema_name, count)}, ``metadata``
-    {name: {key: value}} (a repeated name: last wins), ``start_ns``/``end_ns`` (None without
-    messages), ``profile``, ``library``; `messages()` iterates in log-time order."""
+    {name: {key: value}} (a repeated name: last wins), ``attachments`` [AttachmentInfo (name,
+    media_type, size, log_time_ns)], ``start_ns``/``end_ns`` (None without messages),
+    ``profile``, ``library``; `messages()` iterates in log-time order."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -309,6 +319,8 @@ class Recording:
         topic_of: dict[int, str] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self._metadata_records: list[tuple[str, dict[str, str]]] = []
+        self.attachments: list[AttachmentInfo] = []
+        self._attachment_records: list[Attachment] = []
         self.profile = self.library = ""
         self.start_ns = self.end_ns = None
         for kind, rec, schema in scan:
@@ -323,6 +335,9 @@ class Recording:
             elif kind == "metadata":
                 self.metadata[rec.name] = dict(rec.metadata)
                 self._metadata_records.append((rec.name, dict(rec.metadata)))
+            elif kind == "attachment":
+                self.attachments.append(AttachmentInfo(rec.name, rec.media_type, len(rec.data), rec.log_time))
+                self._attachment_records.append(rec)
             elif kind == "header":
                 self.profile, self.library = rec.profile, rec.library
         self.report: ReadReport = scan.report
@@ -406,7 +421,7 @@ def recover(src, dst) -> ReadReport:
 def merge(paths: Iterable, dst) -> list[ReadReport]:
     """Merge recordings (robots' and recorder's) into ``dst``: channels deduplicated by topic and
     schema, messages in log-time order (input order among equal times), every metadata record
-    kept (identical ones once). Returns each input's ReadReport."""
+    and attachment kept (identical ones once). Returns each input's ReadReport."""
     from logs.writer import McapLog
 
     paths = [Path(p) for p in paths]
@@ -425,6 +440,12 @@ def merge(paths: Iterable, dst) -> list[ReadReport]:
                 if meta not in seen:  # the same record in several inputs is kept once
                     seen.append(meta)
                     log.metadata(*meta)
+        kept = set()
+        for rec in recs:
+            for a in rec._attachment_records:
+                if (a.name, a.data) not in kept:
+                    kept.add((a.name, a.data))
+                    log.attachment(a.name, a.data, a.media_type, a.log_time, a.create_time)
         ids: dict[tuple, int] = {}
         for _, schema, channel, message in heapq.merge(*(tagged(r) for r in recs), key=lambda x: x[0]):
             key = (channel.topic, channel.message_encoding, tuple(sorted(channel.metadata.items())),

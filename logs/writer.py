@@ -166,12 +166,24 @@ class McapLog:
         self._check_open()
         self._writer.add_metadata(name=str(name), data={str(k): str(v) for k, v in data.items()})
 
+    def attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream",
+                   log_time_ns: int | None = None, create_time_ns: int | None = None) -> None:
+        """An Attachment record (a file carried inside the recording, e.g. the field's source)."""
+        self._check_open()
+        import time as _time
+
+        now = _time.time_ns()
+        self._writer.add_attachment(create_time=int(now if create_time_ns is None else create_time_ns),
+                                    log_time=int(now if log_time_ns is None else log_time_ns), name=str(name),
+                                    media_type=str(media_type), data=bytes(data))
+
     def copy_from(self, src):
         """Append every readable record of recording ``src`` (finished or not) to this log.
 
         Channels keep their topic, encodings, schema and metadata; messages keep their times and
-        bytes and stay in ``src``'s file order. Returns ``src``'s `logs.reader.ReadReport`. For a
-        restarted robot: move the old log aside, open a new McapLog and copy the old one in.
+        bytes and stay in ``src``'s file order; metadata and attachments are copied too. Returns
+        ``src``'s `logs.reader.ReadReport`. For a restarted robot: move the old log aside, open a
+        new McapLog and copy the old one in.
         """
         from logs.reader import scan_records
 
@@ -188,6 +200,8 @@ class McapLog:
                 self._seq[cid] = max(self._seq.get(cid, 0), rec.sequence)  # write() continues the count
             elif kind == "metadata":
                 self._writer.add_metadata(name=rec.name, data=rec.metadata)
+            elif kind == "attachment":
+                self.attachment(rec.name, rec.data, rec.media_type, rec.log_time, rec.create_time)
         return scan.report
 
     # ------------------------------------------------------------------ lifecycle

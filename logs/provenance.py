@@ -1,0 +1,103 @@
+"""What every recording says about where it came from: MCAP Metadata records and the field's
+source as an Attachment, so `mcap info`, Foxglove and `hotspot replay info` show them without
+reading a single message.
+
+Metadata records (all values strings, as MCAP requires):
+
+==================  ==================================================================
+name                keys
+==================  ==================================================================
+hotspot.versions    ``hotspot-swarm``, ``eclipse-zenoh``, ``mcap``, ``numpy``, ``python``
+hotspot.process     ``role`` (robot, recorder, runner), ``host``, ``pid``, ``argv``, ``robot``
+hotspot.mission     ``mission``, ``robots``, ``seed``, ``field``, ``config`` (the whole
+                    configuration as JSON)
+hotspot.field       ``spec``, ``name``, ``digest`` (field.base digest of the truth on the
+                    130 x 130 grid), ``source`` (the data file, or ``spec``)
+hotspot.recording   recorder files: ``filtered`` (true/false), ``topics``, ``exclude``,
+                    ``complete_mission`` (false when a filter dropped anything it could)
+==================  ==================================================================
+
+Attachment (the recorder's ``mission.mcap``): ``field-source/<file name>`` with the bytes of the
+data file the field was read from (``chlorophyll:PATH``, ``grid:PATH.npz``), or
+``field-source/spec.txt`` holding the spec itself for a field computed from its spec alone
+(``synthetic``, seeded families).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sys
+import time
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+
+_MEDIA = {".csv": "text/csv", ".npz": "application/x-npz", ".tif": "image/tiff", ".tiff": "image/tiff",
+          ".txt": "text/plain", ".json": "application/json"}
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib_metadata.version(dist)
+    except importlib_metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def versions() -> dict[str, str]:
+    return {"hotspot-swarm": _version("hotspot-swarm"), "eclipse-zenoh": _version("eclipse-zenoh"),
+            "mcap": _version("mcap"), "numpy": _version("numpy"), "python": sys.version.split()[0]}
+
+
+def process(role: str, robot: int | None = None) -> dict[str, str]:
+    d = {"role": role, "host": socket.gethostname(), "pid": str(os.getpid()), "argv": " ".join(sys.argv)[:2000]}
+    if robot is not None:
+        d["robot"] = str(robot)
+    return d
+
+
+def mission(cfg: dict) -> dict[str, str]:
+    """From the configuration as a dict (MissionConfig.to_json, or its asdict)."""
+    return {"mission": str(cfg.get("mission", "")), "robots": str(cfg.get("robots", "")),
+            "seed": str(cfg.get("seed", "")), "field": str(cfg.get("field", "")),
+            "config": json.dumps(cfg, sort_keys=True, default=str)}
+
+
+def source_file(spec: str) -> Path | None:
+    """The data file a field spec reads (``KIND:PATH`` naming an existing file), else None."""
+    kind, sep, arg = str(spec).partition(":")
+    if not sep or not arg:
+        return None
+    p = Path(os.path.expanduser(arg.split(",")[0]))
+    return p if p.is_file() else None
+
+
+def field(spec: str, fld=None) -> dict[str, str]:
+    src = source_file(spec)
+    d = {"spec": str(spec), "source": str(src) if src else "spec"}
+    if fld is not None:
+        d["name"] = str(fld.name)
+        d["digest"] = str(fld.digest())
+    return d
+
+
+def field_attachment(spec: str) -> tuple[str, str, bytes]:
+    """(name, media type, bytes) of the field's source (module docstring)."""
+    src = source_file(spec)
+    if src is None:
+        return "field-source/spec.txt", "text/plain", (str(spec) + "\n").encode()
+    return f"field-source/{src.name}", _MEDIA.get(src.suffix.lower(), "application/octet-stream"), src.read_bytes()
+
+
+def write(log, role: str, cfg: dict | None = None, fld=None, robot: int | None = None) -> None:
+    """The standard metadata records into ``log`` (a logs.writer.McapLog)."""
+    log.metadata("hotspot.versions", versions())
+    log.metadata("hotspot.process", process(role, robot))
+    if cfg is not None:
+        log.metadata("hotspot.mission", mission(cfg))
+        log.metadata("hotspot.field", field(cfg.get("field", ""), fld))
+
+
+def attach_field(log, spec: str) -> None:
+    name, media, data = field_attachment(spec)
+    log.attachment(name, data, media, time.time_ns())

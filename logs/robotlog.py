@@ -4,13 +4,19 @@ Channels (schemas in logs/schemas.py):
   /mission/config, /mission/field     what replay needs to stand alone (written once at start)
   /robot/<id>/step                    state after every step (position, measurement, truth, planner, x_hat)
   /robot/<id>/sample                  each own sample with its true value
-  /robot/<id>/location                the same position as foxglove.LocationFix
+  /robot/<id>/location                the same position (and heading) as foxglove.LocationFix
+  /robot/<id>/scene                   foxglove.SceneUpdate: every step the robot's arrow, label and path
+                                      since its last surfacing; every surfacing its whole path
   /robot/<id>/surface                 every surfacing: generators, own centroid, positions known, GP summary
-  /robot/<id>/mean                    posterior mean at every surfacing as foxglove.Grid
+  /robot/<id>/mean, /robot/<id>/std   posterior mean and standard deviation at every surfacing (foxglove.Grid)
+  /robot/<id>/log                     every event as a foxglove.Log line (level WARNING for faults)
   /robot/<id>/tx/<kind>, rx/<kind>    the exact envelope bytes sent and received
   /robot/<id>/event                   every fault-layer decision, rejection, timeout, crash
   /robot/<id>/final                   the final report
-log_time is wall-clock time of the event; every record also carries mission time `t`.
+log_time is wall-clock time of the event; every record also carries mission time `t`; the
+Foxglove views (location, scene, mean, std, log) are built by logs/view.py, the live view's own
+builders, stamped with the wall time of the record they show. Metadata records (versions,
+process, mission, field: logs/provenance.py) open the file.
 The log is flushed after every step (`flush`), so a SIGKILL loses nothing the robot measured.
 """
 
@@ -23,7 +29,7 @@ import time
 
 import numpy as np
 
-from logs import schemas
+from logs import provenance, schemas, view
 from logs.writer import McapLog
 
 
@@ -38,8 +44,12 @@ class RobotLog:
         self.lock = threading.Lock()  # rx callbacks arrive on Zenoh's thread
         self.log = McapLog(path, durable=durable)
         self.grid = field.grid(cfg.grid_n)
+        self.path: list[tuple[float, float]] = []
+        self.trail_from = 0  # index in self.path where the path since the last surfacing starts
+        cfg_dict = dataclasses.asdict(cfg)
+        provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
         ts = now_ns()
-        self.log.write("/mission/config", dataclasses.asdict(cfg), ts)
+        self.log.write("/mission/config", cfg_dict, ts)
         self.log.write("/mission/field", field_record(field, cfg.grid_n, true_hyper), ts)
         self.log.flush()
         self.p = f"/robot/{rid}"
@@ -58,8 +68,11 @@ class RobotLog:
             self.log.write(f"{self.p}/sample", {"origin": self.rid, "seq": rec["seq"], "t": rec["t"],
                                                 "lon": rec["pos"][0], "lat": rec["pos"][1],
                                                 "value": rec["measurement"], "true_value": true_value}, ts)
-            self.log.write(f"{self.p}/location", schemas.location_fix(rec["pos"][0], rec["pos"][1], ts,
-                                                                      f"robot{self.rid}"), ts)
+            lon, lat = rec["pos"][0], rec["pos"][1]
+            self.path.append((float(lon), float(lat)))
+            self.log.write(f"{self.p}/location", view.location(lon, lat, rec["heading"], ts, f"robot{self.rid}"), ts)
+            self.log.write(f"{self.p}/scene", view.robot_scene(self.rid, lon, lat, rec["heading"],
+                                                               self.path[self.trail_from:], ts), ts)
 
     def surface(self, robot, info: dict) -> None:
         gens = robot.generators
@@ -80,6 +93,11 @@ class RobotLog:
             self.log.write(f"{self.p}/surface", rec, ts)
             self.log.write(f"{self.p}/mean", schemas.grid(self.grid.lon, self.grid.lat,
                                                           robot.gp.mean.reshape(H, W), ts), ts)
+            self.log.write(f"{self.p}/std", schemas.grid(self.grid.lon, self.grid.lat,
+                                                         robot.gp.std.reshape(H, W), ts, name="std"), ts)
+            if len(self.path) >= 2:
+                self.log.write(f"{self.p}/scene", view.path_scene(self.rid, self.path, ts), ts)
+                self.trail_from = len(self.path) - 1
             self.log.flush()
 
     # ------------------------------------------------------------------ comms
@@ -93,6 +111,9 @@ class RobotLog:
         self._w(f"{self.p}/event", {"t": self.t, "kind": "reject", "reason": rej.reason, "key": key_expr,
                                     "detail": {"detail": rej.detail[:500]},
                                     "payload_b64": base64.b64encode(raw[:4096]).decode()})
+        self._w(f"{self.p}/log", view.log_msg(view.event_text(self.rid, self.t, "reject", None,
+                                                              {"reason": f"{rej.reason} on {key_expr[:120]}"}),
+                                              now_ns(), "WARNING", f"robot{self.rid}"))
 
     def event(self, kind: str, link=None, epoch=None, detail=None) -> None:
         rec = {"t": self.t, "kind": kind, "epoch": epoch, "detail": detail or {}}
@@ -102,7 +123,13 @@ class RobotLog:
         for k in ("count", "reason"):
             if k in rec["detail"]:
                 rec[k] = rec["detail"][k]
-        self._w(f"{self.p}/event", rec)
+        ts = now_ns()
+        line = view.log_msg(view.event_text(self.rid, self.t, kind, rec.get("peer"), rec["detail"]), ts,
+                            view.level_of(kind), f"robot{self.rid}")
+        with self.lock:
+            if not self.log.closed:
+                self.log.write(f"{self.p}/event", rec, ts)
+                self.log.write(f"{self.p}/log", line, ts)
 
     def final(self, body: dict) -> None:
         self._w(f"{self.p}/final", {"id": self.rid, "t": body["final_t"], "hotspot": body["hotspot"],

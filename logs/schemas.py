@@ -15,8 +15,10 @@ Three families of channels (see docs/recording.md for the full list):
   ``hotspot.RobotFinal``). Every one but the configuration carries the mission time ``t``; the
   MCAP log_time is the wall time of the event. They allow additional properties, so a field can
   be added without a new schema version.
-* Foxglove views (``foxglove.LocationFix``, ``foxglove.Grid``, ``foxglove.Log``), field for field
-  as Foxglove's published JSON schemas, so a recording opens meaningfully in Foxglove. A view is
+* Foxglove views (``foxglove.LocationFix``, ``foxglove.Grid``, ``foxglove.Log``,
+  ``foxglove.SceneUpdate``), field for field as Foxglove's published JSON schemas (SceneUpdate:
+  the primitives the project draws), so a recording opens meaningfully in Foxglove; the tests
+  validate what is written against the official schemas of the npm package @foxglove/schemas. A view is
   written with the same log_time as the step or surfacing record it shows, which carries ``t``.
 """
 
@@ -213,6 +215,7 @@ LOCATION_FIX = {
         "position_covariance": {"type": "array", "items": _NUM, "minItems": 9, "maxItems": 9},
         "position_covariance_type": _enum("foxglove.PositionCovarianceType",
                                           ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"]),
+        "heading": {"type": "number", "description": "Heading (yaw angle), in radians, measured clockwise from north"},
     },
 }
 
@@ -237,6 +240,50 @@ GRID = {
             "properties": {"name": {"type": "string"}, "offset": {"type": "integer", "minimum": 0},
                            "type": _enum("foxglove.NumericType", NUMERIC_TYPES)}}},
         "data": {"type": "string", "contentEncoding": "base64"},
+    },
+}
+
+_POSE = {"title": "foxglove.Pose", "type": "object",
+         "properties": {"position": {**_XYZ, "title": "foxglove.Vector3"},
+                        "orientation": {**_QUAT, "title": "foxglove.Quaternion"}}}
+_COLOR = {"title": "foxglove.Color", "type": "object",
+          "properties": {"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM}}
+_PRIMS = {
+    "arrows": {"title": "foxglove.ArrowPrimitive", "type": "object", "properties": {
+        "pose": _POSE, "shaft_length": _NUM, "shaft_diameter": _NUM, "head_length": _NUM,
+        "head_diameter": _NUM, "color": _COLOR}},
+    "spheres": {"title": "foxglove.SpherePrimitive", "type": "object", "properties": {
+        "pose": _POSE, "size": {**_XYZ, "title": "foxglove.Vector3"}, "color": _COLOR}},
+    "lines": {"title": "foxglove.LinePrimitive", "type": "object", "properties": {
+        "type": _enum("foxglove.LineType", ["LINE_STRIP", "LINE_LOOP", "LINE_LIST"]), "pose": _POSE,
+        "thickness": _NUM, "scale_invariant": {"type": "boolean"},
+        "points": {"type": "array", "items": {**_XYZ, "title": "foxglove.Point3"}}, "color": _COLOR,
+        "colors": {"type": "array", "items": _COLOR}, "indices": {"type": "array", "items": _INT}}},
+    "texts": {"title": "foxglove.TextPrimitive", "type": "object", "properties": {
+        "pose": _POSE, "billboard": {"type": "boolean"}, "font_size": _NUM,
+        "scale_invariant": {"type": "boolean"}, "color": _COLOR, "text": {"type": "string"}}},
+}
+_OTHER_PRIMS = ("cubes", "cylinders", "triangles", "models")  # written empty
+
+SCENE_UPDATE = {
+    "title": "foxglove.SceneUpdate",
+    "description": "An update to the entities displayed in a 3D scene (the primitives this project draws: "
+                   "arrows, spheres, lines, texts; see Foxglove's schema for the others)",
+    "type": "object",
+    "properties": {
+        "deletions": {"type": "array", "items": {
+            "title": "foxglove.SceneEntityDeletion", "type": "object",
+            "properties": {"timestamp": _TIME, "type": _enum("foxglove.SceneEntityDeletionType", ["MATCHING_ID", "ALL"]),
+                           "id": {"type": "string"}}}},
+        "entities": {"type": "array", "items": {
+            "title": "foxglove.SceneEntity", "type": "object",
+            "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+                           "lifetime": {**_TIME, "title": "duration"}, "frame_locked": {"type": "boolean"},
+                           "metadata": {"type": "array", "items": {
+                               "title": "foxglove.KeyValuePair", "type": "object",
+                               "properties": {"key": {"type": "string"}, "value": {"type": "string"}}}},
+                           **{k: {"type": "array", "items": v} for k, v in _PRIMS.items()},
+                           **{k: {"type": "array"} for k in _OTHER_PRIMS}}}},
     },
 }
 
@@ -281,7 +328,8 @@ TOPICS: list[tuple[re.Pattern, str, Any]] = [
     (re.compile(rf"/robot/{_ID}/final"), "hotspot.RobotFinal", ROBOT_FINAL),
     (re.compile(rf"/robot/{_ID}/(tx|rx)/{_KIND}"), ENVELOPE_NAME, envelope_schema),
     (re.compile(rf"/robot/{_ID}/location"), "foxglove.LocationFix", LOCATION_FIX),
-    (re.compile(rf"/robot/{_ID}/mean"), "foxglove.Grid", GRID),
+    (re.compile(rf"/robot/{_ID}/(mean|std)"), "foxglove.Grid", GRID),
+    (re.compile(rf"/robot/{_ID}/scene"), "foxglove.SceneUpdate", SCENE_UPDATE),
     (re.compile(rf"/robot/{_ID}/log"), "foxglove.Log", LOG),
     (re.compile(r"/mission/config"), "hotspot.MissionConfig", MISSION_CONFIG),
     (re.compile(r"/mission/field"), "hotspot.MissionField", MISSION_FIELD),

@@ -1,0 +1,271 @@
+"""Telemetry for the live view: robots publish it on Zenoh, the runner feeds it to `LiveView`.
+
+Why Zenoh rather than tailing the robots' logs (docs/live.md has the whole argument): a robot
+started on another machine (`hotspot robot --connect ...`) writes its log there, so only the
+network reaches the viewer from every robot; and it keeps the view's data apart from the
+robots' exchange. The rules that keep it harmless:
+
+* key ``hotspot/<mission>/viz/<id>``: robots never subscribe to it (their subscribers are on
+  ``data``, ``ack``, ``repair`` and ``hello``), so it cannot reach a robot's GP or barrier;
+* published on the robot's own session with ``CongestionControl.DROP`` and best-effort
+  reliability, through this module's own publisher, never through the mission link, so it is
+  not counted in the mission's ``comms`` counters and a slow or absent viewer never blocks a
+  robot (Zenoh drops instead; with no subscriber at all Zenoh sends nothing);
+* bounded: a pose (~120 bytes) per step, a surfacing summary per surfacing, and one posterior
+  (mean and std, float32, ~2 x 4 x 130 x 130 bytes) per surfacing from the lowest-id live robot
+  only (each robot knows the live set from the liveliness tokens);
+* the subscriber checks every payload (JSON object, known kind, robot id of the fleet, finite
+  numbers, grid of the field's shape) and drops what fails; unsigned, so with a mission key a
+  forger can fake what a viewer sees, never what a robot does.
+
+Payload: one compact JSON object ``{"v": 1, "kind": K, "id": ROBOT, "t": T, ...}`` with kinds
+``pose`` (lon, lat, heading), ``surface`` (epoch, generators, ids, links), ``posterior``
+(epoch, shape [H, W], mean_b64, std_b64 little-endian float32), ``event`` (event, peer,
+detail), ``final`` (hotspot).
+
+`InProcessFeed` is the same feed for ``--in-process`` missions, called by the loop that steps
+the robots in the runner's own process.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import threading
+
+import numpy as np
+
+ROOT = "hotspot"
+VERSION = 1
+KINDS = ("pose", "surface", "posterior", "event", "final")
+
+
+def viz_key(mission: str, rid: int, root: str = ROOT) -> str:
+    """``<root>/<mission>/viz/<rid>``."""
+    from comms.keys import validate_mission_name
+
+    validate_mission_name(mission)
+    if type(rid) is not int or rid < 0:
+        raise ValueError(f"viz key needs a robot id >= 0, got {rid!r:.40}")
+    return f"{root}/{mission}/viz/{rid}"
+
+
+def viz_wildcard(mission: str, root: str = ROOT) -> str:
+    from comms.keys import validate_mission_name
+
+    validate_mission_name(mission)
+    return f"{root}/{mission}/viz/*"
+
+
+def _f32(a) -> str:
+    return base64.b64encode(np.ascontiguousarray(np.asarray(a, dtype="<f4")).tobytes()).decode()
+
+
+def _dumps(obj) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def generators_of(robot) -> tuple[list | None, list[int]]:
+    """(generators as lists, the robot ids they belong to) of a `agents.robot.Robot`."""
+    gens = getattr(robot, "generators", None)
+    ids = sorted(int(k) for k in robot.known_positions)
+    return (None if gens is None else np.asarray(gens, float).tolist()), ids
+
+
+# ----------------------------------------------------------------------------- robot side
+class VizPublisher:
+    """A robot's telemetry publisher (robot side). ``VizPublisher(session, mission, rid)``.
+
+    Every method takes plain values and returns at once; nothing here raises into the robot's
+    step (a failed put is counted in ``failures``). Calls come from the robot's own thread.
+    """
+
+    def __init__(self, session, mission: str, rid: int, root: str = ROOT):
+        import zenoh
+
+        self.rid = int(rid)
+        self.key = viz_key(mission, self.rid, root)
+        self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP,
+                                             reliability=zenoh.Reliability.BEST_EFFORT)
+        self.sent = self.bytes = self.failures = 0
+
+    def _put(self, kind: str, t: int, body: dict) -> None:
+        try:
+            raw = _dumps({"v": VERSION, "kind": kind, "id": self.rid, "t": int(t), **body})
+            self.pub.put(raw)
+        except Exception:  # telemetry never stops a robot
+            self.failures += 1
+            return
+        self.sent += 1
+        self.bytes += len(raw)
+
+    def pose(self, t: int, lon: float, lat: float, heading: float) -> None:
+        self._put("pose", t, {"lon": float(lon), "lat": float(lat), "heading": float(heading)})
+
+    def surface(self, t: int, epoch: int, robot, links: dict | None = None, live=None) -> None:
+        """After a surfacing: cells and incoming link counts; the posterior too when this robot
+        is the lowest id among itself and ``live`` (the peer ids it currently hears)."""
+        gens, ids = generators_of(robot)
+        self._put("surface", t, {"epoch": int(epoch), "generators": gens, "ids": ids, "links": links or {}})
+        if live is None or self.rid <= min([int(j) for j in live] + [self.rid]):
+            shape = list(robot.s.grid.shape)
+            self._put("posterior", t, {"epoch": int(epoch), "shape": shape, "mean_b64": _f32(robot.gp.mean),
+                                       "std_b64": _f32(robot.gp.std)})
+
+    def event(self, t: int, kind: str, peer=None, detail=None) -> None:
+        d = {k: v for k, v in (detail or {}).items() if isinstance(v, (int, float, str, bool)) and k != "payload_b64"}
+        self._put("event", t, {"event": str(kind), "peer": None if peer is None else int(peer), "detail": d})
+
+    def final(self, t: int, hotspot) -> None:
+        self._put("final", t, {"hotspot": [float(hotspot[0]), float(hotspot[1])]})
+
+    def close(self) -> None:
+        try:
+            self.pub.undeclare()
+        except Exception:
+            pass
+
+
+# ----------------------------------------------------------------------------- runner side
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _point(p) -> bool:
+    return isinstance(p, list) and len(p) == 2 and all(_num(v) for v in p)
+
+
+class VizSubscriber:
+    """Feeds a `LiveView` from ``<root>/<mission>/viz/*`` (runner side).
+
+    ``VizSubscriber(session, mission, n_robots, view, grid_shape)``; Zenoh calls back on its own
+    thread and the view serialises. ``accepted`` / ``dropped`` count payloads; ``close()``
+    undeclares. A robot's ``final`` message makes the view draw the reported hotspot only if the
+    caller passes ``final_from_robots=True`` (the runner usually calls ``view.final`` itself with
+    the mission's own result).
+    """
+
+    def __init__(self, session, mission: str, n_robots: int, view, grid_shape, root: str = ROOT,
+                 final_from_robots: bool = False):
+        self.view, self.n = view, int(n_robots)
+        self.shape = tuple(int(v) for v in grid_shape)
+        self.final_from_robots = final_from_robots
+        self.accepted = self.dropped = 0
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(viz_wildcard(mission, root), self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        try:
+            ok = self.handle(sample.payload.to_bytes())
+        except Exception:
+            ok = False
+        with self.lock:
+            if ok:
+                self.accepted += 1
+            else:
+                self.dropped += 1
+
+    def _grid(self, b64) -> np.ndarray | None:
+        if not isinstance(b64, str):
+            return None
+        a = np.frombuffer(base64.b64decode(b64, validate=True), dtype="<f4")
+        if a.size != self.shape[0] * self.shape[1]:
+            return None
+        return a.reshape(self.shape)
+
+    def handle(self, raw: bytes) -> bool:
+        """Check one payload and feed it to the view; False (and nothing fed) if it is bad."""
+        try:
+            m = json.loads(raw)
+        except (ValueError, UnicodeDecodeError):
+            return False
+        if not isinstance(m, dict) or m.get("v") != VERSION or m.get("kind") not in KINDS:
+            return False
+        rid, t = m.get("id"), m.get("t")
+        if type(rid) is not int or not 0 <= rid < self.n or type(t) is not int or t < 0:
+            return False
+        kind = m["kind"]
+        if kind == "pose":
+            if not all(_num(m.get(k)) for k in ("lon", "lat", "heading")):
+                return False
+            self.view.pose(rid, t, m["lon"], m["lat"], m["heading"])
+        elif kind == "surface":
+            gens, ids, links = m.get("generators"), m.get("ids"), m.get("links")
+            if type(m.get("epoch")) is not int:
+                return False
+            if gens is not None and not (isinstance(gens, list) and all(_point(p) for p in gens)
+                                         and isinstance(ids, list) and len(ids) == len(gens)
+                                         and all(type(i) is int for i in ids)):
+                return False
+            if not isinstance(links, dict) or not all(
+                    isinstance(v, dict) and all(type(c) is int for c in v.values()) for v in links.values()):
+                return False
+            self.view.surface(rid, t, m["epoch"], gens, ids, links)
+        elif kind == "posterior":
+            mean, std = self._grid(m.get("mean_b64")), self._grid(m.get("std_b64"))
+            if mean is None or std is None or type(m.get("epoch")) is not int:
+                return False
+            self.view.posterior(rid, t, m["epoch"], mean, std)
+        elif kind == "event":
+            ev, peer, detail = m.get("event"), m.get("peer"), m.get("detail")
+            if not isinstance(ev, str) or not (peer is None or type(peer) is int) or not isinstance(detail, dict):
+                return False
+            self.view.event(rid, t, ev, peer, detail)
+            if ev == "crash":
+                self.view.robot_lost(rid, t)
+        elif kind == "final":
+            if not _point(m.get("hotspot")):
+                return False
+            if self.final_from_robots:
+                self.view.final(t, m["hotspot"])
+        return True
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+
+
+# ----------------------------------------------------------------------------- in-process
+class InProcessFeed:
+    """The view's feed for ``--in-process`` missions (all robots in the caller's process).
+
+    Call ``step(robot, rec)`` after each robot's step, ``surface(robots, t, epoch)`` after a
+    fault-free surfacing (agents/programs/inprocess.py `surface_all`: every robot delivered to
+    every other, so each link i->j counts one sent and one delivered), and ``final(t, hotspot,
+    metrics)`` at the end. The posterior shown is the lowest-id robot's, as in a fleet.
+    """
+
+    def __init__(self, view):
+        self.view = view
+        self.links: dict[str, dict[str, int]] = {}
+
+    def start(self, t: int = 0) -> None:
+        self.view.start(t)
+
+    def step(self, robot, rec: dict) -> None:
+        self.view.pose(robot.rid, rec["t"], rec["pos"][0], rec["pos"][1], robot.heading)
+
+    def surface(self, robots, t: int, epoch: int) -> None:
+        ids = [r.rid for r in robots]
+        for r in robots:
+            into = {}
+            for i in ids:
+                if i == r.rid:
+                    continue
+                c = self.links.setdefault(f"{i}->{r.rid}", dict.fromkeys(
+                    ("sent", "delivered", "dropped", "late", "repaired"), 0))
+                c["sent"] += 1
+                c["delivered"] += 1
+                into[f"{i}->{r.rid}"] = dict(c)
+            gens, gids = generators_of(r)
+            self.view.surface(r.rid, t, epoch, gens, gids, into)
+        low = min(robots, key=lambda r: r.rid)
+        shape = low.s.grid.shape
+        self.view.posterior(low.rid, t, epoch, np.asarray(low.gp.mean).reshape(shape),
+                            np.asarray(low.gp.std).reshape(shape))
+
+    def final(self, t: int, hotspot, true_hotspot=None, metrics=None) -> None:
+        self.view.final(t, hotspot, true_hotspot, metrics)

@@ -235,40 +235,33 @@ def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
 
 
 # ---------------------------------------------------------------------- play
-def _mission_time(data: bytes) -> float | None:
-    try:
-        obj = json.loads(data)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    t = obj.get("t") if isinstance(obj, dict) else None
-    return float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) else None
-
-
 def play_main(a) -> int:
-    """Re-publish recorded messages in order over Zenoh, `rate` mission-time units per second,
-    under `prefix` (default 'replay'), so nothing live is touched."""
+    """Re-publish recorded messages in mission-time order over Zenoh, `rate` mission-time units
+    per second, under `prefix` (default 'replay'), so nothing live is touched. Several files (a
+    mission directory) are merged and every message goes out once (logs/timeline.py). With
+    ``--foxglove [HOST:]PORT`` the recordings are served to Foxglove instead (logs/playback.py)."""
+    if getattr(a, "foxglove", None):
+        from logs.playback import serve_main
+
+        return serve_main(a)
     from comms.session import open_session
+    from logs.timeline import raw_timeline
 
     if not a.rate > 0:
         raise ValueError(f"--rate must be > 0, got {a.rate}")
-    rec = open_recording(a.file)
     topics = set(a.topics) if a.topics else None
-    msgs = [m for m in rec.messages() if topics is None or m.topic in topics]
+    msgs = [m for m in raw_timeline(a.files) if topics is None or m.topic in topics]
     if not msgs:
-        raise RecordingError(f"{a.file}: no messages to play" + (f" on {sorted(topics)}" if topics else ""))
-    times = []
-    last = 0.0
-    for m in msgs:  # mission time of each message; records without one keep the previous
-        t = _mission_time(m.data)
-        last = t if t is not None else last
-        times.append(last)
+        raise RecordingError(f"{' '.join(map(str, a.files))}: no messages to play"
+                             + (f" on {sorted(topics)}" if topics else ""))
     prefix = a.prefix.strip("/")
     listen = [a.listen] if a.listen else ["tcp/127.0.0.1:0"]
     with open_session(listen, a.connect or None) as s:
         while True:
             t0 = time.monotonic()
             sent = 0
-            for m, t in zip(msgs, times):
+            for m in msgs:
+                t = m.t_ns / 1e9
                 if t < a.start_offset:
                     continue
                 due = t0 + (t - a.start_offset) / a.rate

@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--mission", required=True)
     rc.add_argument("--out", required=True)
     rc.add_argument("--zenoh-config", default=None)
+    rc.add_argument("--topics", default=None, metavar="REGEX", help="record only keys matching REGEX (re.search)")
+    rc.add_argument("--exclude", default=None, metavar="REGEX", help="do not record keys matching REGEX")
 
     rp = sub.add_parser("replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=_Parser)
@@ -155,8 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument("path", help="a mission directory or an MCAP file")
     rr.add_argument("--out", default=None)
     rr.add_argument("--json", action="store_true")
-    rpl = rsub.add_parser("play", help="re-publish recorded messages over Zenoh")
-    rpl.add_argument("file")
+    rpl = rsub.add_parser("play", help="re-publish recorded messages over Zenoh, or serve them to Foxglove")
+    rpl.add_argument("files", nargs="+", help="MCAP files or mission directories (each message served once)")
+    rpl.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+                     help="serve to Foxglove with play/pause/seek/speed (default 127.0.0.1:8765) instead of Zenoh")
     rpl.add_argument("--rate", type=float, default=10.0, help="mission-time units per second (default 10)")
     rpl.add_argument("--start-offset", type=float, default=0.0)
     rpl.add_argument("--topics", nargs="*", default=None)

@@ -12,16 +12,19 @@ robots' exchange. The rules that keep it harmless:
   not counted in the mission's ``comms`` counters and a slow or absent viewer never blocks a
   robot (Zenoh drops instead; with no subscriber at all Zenoh sends nothing);
 * bounded: a pose (~120 bytes) per step, a surfacing summary per surfacing, and one posterior
-  (mean and std, float32, ~2 x 4 x 130 x 130 bytes) per surfacing from the lowest-id live robot
-  only (each robot knows the live set from the liveliness tokens);
+  (mean and std, float32, 2 x 4 x 130 x 130 = 135 kB) per surfacing from the lowest-id live
+  robot only (each robot knows the live set from the liveliness tokens). The posterior is raw
+  bytes (no base64) on its own key ``viz/<id>/posterior`` at priority DATA_LOW: Zenoh queues
+  each priority apart (2 batches of 64 kB by default), so the big message never pushes the small
+  ones out of the queue, and it may wait for room as fragmented messages do (Zenoh's 50 ms);
 * the subscriber checks every payload (JSON object, known kind, robot id of the fleet, finite
   numbers, grid of the field's shape) and drops what fails; unsigned, so with a mission key a
   forger can fake what a viewer sees, never what a robot does.
 
 Payload: one compact JSON object ``{"v": 1, "kind": K, "id": ROBOT, "t": T, ...}`` with kinds
-``pose`` (lon, lat, heading), ``surface`` (epoch, generators, ids, links), ``posterior``
-(epoch, shape [H, W], mean_b64, std_b64 little-endian float32), ``event`` (event, peer,
-detail), ``final`` (hotspot).
+``pose`` (lon, lat, heading), ``surface`` (epoch, generators, ids, links), ``event`` (event,
+peer, detail), ``final`` (hotspot); ``posterior``: that JSON header (epoch, shape [H, W]) as the
+Zenoh attachment, and the payload the little-endian float32 mean then std, row-major.
 
 `InProcessFeed` is the same feed for ``--in-process`` missions, called by the loop that steps
 the robots in the runner's own process.
@@ -29,7 +32,6 @@ the robots in the runner's own process.
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import threading
@@ -55,11 +57,11 @@ def viz_wildcard(mission: str, root: str = ROOT) -> str:
     from comms.keys import validate_mission_name
 
     validate_mission_name(mission)
-    return f"{root}/{mission}/viz/*"
+    return f"{root}/{mission}/viz/**"
 
 
-def _f32(a) -> str:
-    return base64.b64encode(np.ascontiguousarray(np.asarray(a, dtype="<f4")).tobytes()).decode()
+def _f32(a) -> bytes:
+    return np.ascontiguousarray(np.asarray(a, dtype="<f4")).tobytes()
 
 
 def _dumps(obj) -> bytes:
@@ -88,7 +90,12 @@ class VizPublisher:
         self.key = viz_key(mission, self.rid, root)
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP,
                                              reliability=zenoh.Reliability.BEST_EFFORT)
+        self.grid_pub = session.declare_publisher(self.key + "/posterior",
+                                                  congestion_control=zenoh.CongestionControl.DROP,
+                                                  reliability=zenoh.Reliability.BEST_EFFORT,
+                                                  priority=zenoh.Priority.DATA_LOW)
         self.sent = self.bytes = self.failures = 0
+        self.kinds = {}
 
     def _put(self, kind: str, t: int, body: dict) -> None:
         try:
@@ -99,6 +106,7 @@ class VizPublisher:
             return
         self.sent += 1
         self.bytes += len(raw)
+        self.kinds[kind] = self.kinds.get(kind, 0) + 1
 
     def pose(self, t: int, lon: float, lat: float, heading: float) -> None:
         self._put("pose", t, {"lon": float(lon), "lat": float(lat), "heading": float(heading)})
@@ -109,9 +117,21 @@ class VizPublisher:
         gens, ids = generators_of(robot)
         self._put("surface", t, {"epoch": int(epoch), "generators": gens, "ids": ids, "links": links or {}})
         if live is None or self.rid <= min([int(j) for j in live] + [self.rid]):
-            shape = list(robot.s.grid.shape)
-            self._put("posterior", t, {"epoch": int(epoch), "shape": shape, "mean_b64": _f32(robot.gp.mean),
-                                       "std_b64": _f32(robot.gp.std)})
+            self.posterior(t, epoch, robot.gp.mean, robot.gp.std, robot.s.grid.shape)
+
+    def posterior(self, t: int, epoch: int, mean, std, shape) -> None:
+        """The posterior mean and std (H*W, row-major) on the grid of ``shape`` (H, W)."""
+        try:
+            head = _dumps({"v": VERSION, "kind": "posterior", "id": self.rid, "t": int(t), "epoch": int(epoch),
+                           "shape": [int(shape[0]), int(shape[1])]})
+            raw = _f32(mean) + _f32(std)
+            self.grid_pub.put(raw, attachment=head)
+        except Exception:  # telemetry never stops a robot
+            self.failures += 1
+            return
+        self.sent += 1
+        self.bytes += len(raw) + len(head)
+        self.kinds["posterior"] = self.kinds.get("posterior", 0) + 1
 
     def event(self, t: int, kind: str, peer=None, detail=None) -> None:
         d = {k: v for k, v in (detail or {}).items() if isinstance(v, (int, float, str, bool)) and k != "payload_b64"}
@@ -121,10 +141,11 @@ class VizPublisher:
         self._put("final", t, {"hotspot": [float(hotspot[0]), float(hotspot[1])]})
 
     def close(self) -> None:
-        try:
-            self.pub.undeclare()
-        except Exception:
-            pass
+        for p in (self.pub, self.grid_pub):
+            try:
+                p.undeclare()
+            except Exception:
+                pass
 
 
 # ----------------------------------------------------------------------------- runner side
@@ -139,53 +160,83 @@ def _point(p) -> bool:
 class VizSubscriber:
     """Feeds a `LiveView` from ``<root>/<mission>/viz/*`` (runner side).
 
-    ``VizSubscriber(session, mission, n_robots, view, grid_shape)``; Zenoh calls back on its own
-    thread and the view serialises. ``accepted`` / ``dropped`` count payloads; ``close()``
-    undeclares. A robot's ``final`` message makes the view draw the reported hotspot only if the
-    caller passes ``final_from_robots=True`` (the runner usually calls ``view.final`` itself with
-    the mission's own result).
+    ``VizSubscriber(session, mission, n_robots, view, grid_shape)``. Zenoh's callback only queues
+    the payload; a worker thread of ours checks it and feeds the view, so building and sending
+    Foxglove messages never holds up Zenoh's receive thread (which would push back, through TCP,
+    onto the robots' sessions, where DROP would then discard telemetry). The queue holds
+    ``queue_size`` payloads; beyond that the newest is discarded and counted in ``overflow``.
+    ``accepted`` / ``dropped`` (failed the checks) count handled payloads; ``close()`` undeclares
+    and stops the worker after the queue is drained. A robot's ``final`` message makes the view
+    draw the reported hotspot only with ``final_from_robots=True`` (the runner usually calls
+    ``view.final`` itself with the mission's own result).
     """
 
     def __init__(self, session, mission: str, n_robots: int, view, grid_shape, root: str = ROOT,
-                 final_from_robots: bool = False):
+                 final_from_robots: bool = False, queue_size: int = 10_000):
+        import queue
+
         self.view, self.n = view, int(n_robots)
         self.shape = tuple(int(v) for v in grid_shape)
         self.final_from_robots = final_from_robots
-        self.accepted = self.dropped = 0
+        self.accepted = self.dropped = self.overflow = 0
+        self.kinds = {}
         self.lock = threading.Lock()
+        self.queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self.worker = threading.Thread(target=self._work, name="viz-feed", daemon=True)
+        self.worker.start()
         self.sub = session.declare_subscriber(viz_wildcard(mission, root), self._on_sample)
 
     def _on_sample(self, sample) -> None:
+        import queue
+
         try:
-            ok = self.handle(sample.payload.to_bytes())
-        except Exception:
-            ok = False
+            att = sample.attachment
+            self.queue.put_nowait((sample.payload.to_bytes(), None if att is None else att.to_bytes()))
+        except queue.Full:
+            with self.lock:
+                self.overflow += 1
+
+    def _work(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            try:
+                kind = self.handle(*item)
+            except Exception:
+                kind = None
+            with self.lock:
+                if kind:
+                    self.accepted += 1
+                    self.kinds[kind] = self.kinds.get(kind, 0) + 1
+                else:
+                    self.dropped += 1
+
+    @property
+    def handled(self) -> int:
+        """Payloads received so far: accepted, dropped or overflowed."""
         with self.lock:
-            if ok:
-                self.accepted += 1
-            else:
-                self.dropped += 1
+            return self.accepted + self.dropped + self.overflow
 
-    def _grid(self, b64) -> np.ndarray | None:
-        if not isinstance(b64, str):
-            return None
-        a = np.frombuffer(base64.b64decode(b64, validate=True), dtype="<f4")
-        if a.size != self.shape[0] * self.shape[1]:
-            return None
-        return a.reshape(self.shape)
-
-    def handle(self, raw: bytes) -> bool:
-        """Check one payload and feed it to the view; False (and nothing fed) if it is bad."""
+    def handle(self, raw: bytes, attachment: bytes | None = None) -> str | None:
+        """Check one payload (and, for a posterior, its attachment) and feed it to the view;
+        returns its kind, or None (and nothing fed) if it is bad."""
         try:
-            m = json.loads(raw)
+            m = json.loads(raw if attachment is None else attachment)
         except (ValueError, UnicodeDecodeError):
-            return False
+            return None
         if not isinstance(m, dict) or m.get("v") != VERSION or m.get("kind") not in KINDS:
-            return False
+            return None
         rid, t = m.get("id"), m.get("t")
         if type(rid) is not int or not 0 <= rid < self.n or type(t) is not int or t < 0:
-            return False
+            return None
         kind = m["kind"]
+        if (kind == "posterior") != (attachment is not None):
+            return None
+        ok = self._feed(kind, m, rid, t, raw)
+        return kind if ok else None
+
+    def _feed(self, kind: str, m: dict, rid: int, t: int, raw: bytes) -> bool:
         if kind == "pose":
             if not all(_num(m.get(k)) for k in ("lon", "lat", "heading")):
                 return False
@@ -203,10 +254,13 @@ class VizSubscriber:
                 return False
             self.view.surface(rid, t, m["epoch"], gens, ids, links)
         elif kind == "posterior":
-            mean, std = self._grid(m.get("mean_b64")), self._grid(m.get("std_b64"))
-            if mean is None or std is None or type(m.get("epoch")) is not int:
+            n = self.shape[0] * self.shape[1]
+            if m.get("shape") != list(self.shape) or len(raw) != 2 * 4 * n or type(m.get("epoch")) is not int:
                 return False
-            self.view.posterior(rid, t, m["epoch"], mean, std)
+            a = np.frombuffer(raw, dtype="<f4")
+            if not np.all(np.isfinite(a)):
+                return False
+            self.view.posterior(rid, t, m["epoch"], a[:n].reshape(self.shape), a[n:].reshape(self.shape))
         elif kind == "event":
             ev, peer, detail = m.get("event"), m.get("peer"), m.get("detail")
             if not isinstance(ev, str) or not (peer is None or type(peer) is int) or not isinstance(detail, dict):
@@ -226,6 +280,8 @@ class VizSubscriber:
             self.sub.undeclare()
         except Exception:
             pass
+        self.queue.put(None)  # after everything queued: the worker drains, then stops
+        self.worker.join(timeout=30)
 
 
 # ----------------------------------------------------------------------------- in-process

@@ -55,15 +55,20 @@ function decoderFor(ch) {
   throw new Error(`channel ${ch.topic}: unsupported encoding ${ch.encoding}`);
 }
 
+let finished = false;
 function finish(ok, why) {
+  if (finished) return; // messages keep arriving while the report is written: report once
+  finished = true;
   if (why) report.errors.push(why);
   report.ok = ok && report.errors.length === 0;
-  process.stdout.write(JSON.stringify(report) + "\n");
   const code = report.ok ? 0 : 1;
-  // close the socket politely (the server logs a reset otherwise); exit once it is closed
-  ws.once("close", () => process.exit(code));
-  ws.close();
-  setTimeout(() => process.exit(code), 2000).unref();
+  // stdout to a pipe is asynchronous: exit only once the report is written and the socket is
+  // closed politely (the server logs a reset otherwise)
+  process.stdout.write(JSON.stringify(report) + "\n", () => {
+    ws.once("close", () => process.exit(code));
+    ws.close();
+    setTimeout(() => process.exit(code), 2000).unref();
+  });
 }
 
 const timer = setTimeout(() => {
@@ -174,6 +179,7 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   r.first_ns ??= timestamp.toString();
   r.last_ns = timestamp.toString();
   r.fields ??= Object.keys(msg).sort();
+  if (msg.data instanceof Uint8Array) r.data_bytes = msg.data.length; // a Grid's cells
   if (pb.step === "after-seek") pb.afterSeek.push(timestamp);
   check();
 });
@@ -192,10 +198,11 @@ async function seekPhase() {
   pb.seek = await request("pause", 100.0, target);
   pb.step = "after-seek";
   pb.resume = await request("play", 100.0);
+  check();
 }
 
 function check() {
-  if (!allChannelsHeard()) return;
+  if (finished || !allChannelsHeard()) return;
   if (!playback) {
     clearTimeout(timer);
     finish(true);
@@ -205,7 +212,7 @@ function check() {
     seekPhase().catch((e) => finish(false, String(e)));
     return;
   }
-  if (pb.step === "after-seek" && pb.afterSeek.length >= 3) {
+  if (pb.step === "after-seek" && pb.resume && pb.afterSeek.length >= 3) {
     clearTimeout(timer);
     report.playback = {
       play: pb.play, pause: pb.pause, seek: pb.seek, resume: pb.resume, seek_time: pb.seekTime,

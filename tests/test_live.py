@@ -1,0 +1,446 @@
+"""Watching missions in Foxglove (issue 13): the live server, replay with playback control, and
+recordings that carry their provenance, all checked with real components.
+
+* a real 3-robot mission (robot processes over Zenoh, with dropout so faults happen) is run once;
+  its files are validated against the official JSON schemas of the npm package @foxglove/schemas
+  (every foxglove.* channel, SceneUpdate and Log included), read back for metadata and the
+  field's source attachment, and served by `hotspot replay play --foxglove` to a Node client
+  (@foxglove/ws-protocol) that subscribes to every channel, decodes every message and drives
+  play, pause and seek with the SDK's playback-control messages;
+* the live server (`LiveView`) is fed by a real in-process mission whose telemetry crosses real
+  Zenoh sessions (`VizPublisher` -> `VizSubscriber`), with the same Node client connected;
+* bad input (endpoint, port in use, bad regex) gives one line and exit 2; the recorder's filters
+  really filter; the committed layout is what its generator writes; the mission PNG is drawn.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import hotspot_cmd
+
+ROOT = Path(__file__).resolve().parents[1]
+TOOLS = ROOT / "tools" / "mcap-check"
+CLIENT = TOOLS / "ws-client.mjs"
+NODE = shutil.which("node")
+needs_node = pytest.mark.skipif(NODE is None or not (TOOLS / "node_modules" / "@foxglove" / "ws-protocol").exists(),
+                                reason="node and `npm ci --prefix tools/mcap-check` are needed")
+
+
+def _client(url: str, *extra: str, timeout: float = 40.0) -> subprocess.Popen:
+    return subprocess.Popen([NODE, str(CLIENT), url, "--timeout", str(timeout), *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=TOOLS)
+
+
+def _result(p: subprocess.Popen, timeout: float = 60.0) -> dict:
+    out, err = p.communicate(timeout=timeout)
+    assert out.strip(), f"client printed nothing (exit {p.returncode}): {err[-2000:]}"
+    return json.loads(out.strip().splitlines()[-1])
+
+
+# ----------------------------------------------------------------------------- a real mission
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory):
+    out = tmp_path_factory.mktemp("live-mission")
+    p = subprocess.run(hotspot_cmd("run", "--robots", "3", "--budget", "20", "--epoch-steps", "5", "--dropout", "0.4",
+                                   "--seed", "3", "--out", str(out), "--json"), capture_output=True, text=True,
+                       timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout), out
+
+
+@pytest.fixture(scope="module")
+def official_schemas():
+    """The JSON schemas of @foxglove/schemas, as the npm package ships them."""
+    if NODE is None or not (TOOLS / "node_modules" / "@foxglove" / "schemas").exists():
+        pytest.skip("node and `npm ci --prefix tools/mcap-check` are needed")
+    p = subprocess.run([NODE, "-e", 'process.stdout.write(JSON.stringify(require("@foxglove/schemas/jsonschema")))'],
+                       capture_output=True, text=True, cwd=TOOLS, timeout=60)
+    assert p.returncode == 0, p.stderr
+    import jsonschema
+
+    schemas = {s["title"]: s for s in json.loads(p.stdout).values() if isinstance(s, dict) and "title" in s}
+    for s in schemas.values():  # the official files must themselves be valid schemas
+        jsonschema.validators.validator_for(s).check_schema(s)
+    return {name: jsonschema.validators.validator_for(s)(s) for name, s in schemas.items()}
+
+
+def test_recorded_foxglove_channels_validate_against_official_schemas(mission, official_schemas):
+    from logs.reader import open_recording
+
+    _, out = mission
+    files = sorted(out.glob("*.mcap"))
+    checked: dict[str, int] = {}
+    for f in files:
+        rec = open_recording(f)
+        assert rec.report.complete, (f, rec.report)
+        for m in rec.messages():
+            if not m.schema_name.startswith("foxglove."):
+                continue
+            official_schemas[m.schema_name].validate(json.loads(m.data))
+            checked[m.schema_name] = checked.get(m.schema_name, 0) + 1
+    assert set(checked) == {"foxglove.LocationFix", "foxglove.Grid", "foxglove.SceneUpdate", "foxglove.Log"}, checked
+    # 3 robots x 20 steps of locations; a SceneUpdate per step and per surfacing; mean + std per surfacing
+    assert checked["foxglove.LocationFix"] == 60 and checked["foxglove.SceneUpdate"] >= 60
+
+
+def test_view_messages_validate_against_official_schemas(mission, official_schemas):
+    """What the live server and replay serve, in its JSON form, is valid Foxglove too."""
+    from logs.timeline import mission_timeline
+    from logs.view import as_json
+
+    _, out = mission
+    items, info = mission_timeline([out])
+    assert info is not None
+    seen = set()
+    for it in items:
+        if it.view and it.schema_name.startswith("foxglove."):
+            official_schemas[it.schema_name].validate(as_json(it.data))
+            seen.add(it.topic)
+    assert {"/mission/scene", "/mission/truth", "/mission/log", "/fleet/posterior", "/fleet/cells",
+            "/fleet/comms", "/robot/0/scene", "/robot/0/location", "/robot/0/log"} <= seen
+
+
+def test_metadata_and_field_attachment(mission):
+    from logs.info import format_info, info
+
+    s, out = mission
+    for f in sorted(out.glob("robot-*.mcap")) + [out / "mission.mcap"]:
+        d = info(f)
+        meta = d["metadata"]
+        assert {"hotspot.versions", "hotspot.process", "hotspot.mission", "hotspot.field"} <= set(meta), (f, meta)
+        assert meta["hotspot.versions"]["eclipse-zenoh"] not in ("", "not installed")
+        assert meta["hotspot.mission"]["mission"] == s["mission"]
+        assert json.loads(meta["hotspot.mission"]["config"])["robots"] == 3
+        assert meta["hotspot.field"]["spec"] == "synthetic" and len(meta["hotspot.field"]["digest"]) == 16
+        assert meta["hotspot.process"]["pid"].isdigit()
+    d = info(out / "mission.mcap")
+    assert d["metadata"]["hotspot.recording"]["filtered"] == "false"
+    assert d["metadata"]["hotspot.process"]["role"] == "recorder"
+    assert [(a["name"], a["size"]) for a in d["attachments"]] == [("field-source/spec.txt", len("synthetic\n"))]
+    text = format_info(d)
+    assert "hotspot.recording" in text and "field-source/spec.txt" in text
+    p = subprocess.run(hotspot_cmd("replay", "info", str(out / "mission.mcap"), "--json"), capture_output=True,
+                       text=True, timeout=60, cwd=ROOT)
+    assert p.returncode == 0 and json.loads(p.stdout)["attachments"][0]["media_type"] == "text/plain"
+
+
+def test_attachment_of_a_data_file_survives_merge(tmp_path):
+    from logs import provenance
+    from logs.reader import merge, open_recording
+    from logs.writer import McapLog
+
+    npz = tmp_path / "f.npz"
+    np.savez(npz, lon=np.linspace(0, 1, 3), lat=np.linspace(0, 1, 2), values=np.zeros((2, 3)))
+    with McapLog(tmp_path / "a.mcap") as log:
+        provenance.write(log, "recorder", {"mission": "m", "robots": 1, "seed": 0, "field": f"grid:{npz}"})
+        provenance.attach_field(log, f"grid:{npz}")
+    merge([tmp_path / "a.mcap"], tmp_path / "b.mcap")
+    for f in ("a.mcap", "b.mcap"):
+        rec = open_recording(tmp_path / f)
+        assert [(a.name, a.size) for a in rec.attachments] == [("field-source/f.npz", npz.stat().st_size)]
+        assert rec.metadata["hotspot.field"]["source"] == str(npz)
+
+
+# ----------------------------------------------------------------------------- replay --foxglove
+@needs_node
+def test_replay_play_foxglove_serves_every_channel_once_with_seek(mission):
+    s, out = mission
+    srv = subprocess.Popen(hotspot_cmd("replay", "play", str(out), "--foxglove", "127.0.0.1:0"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        line = srv.stderr.readline()  # "replay: serving N messages ... at ws://HOST:PORT ..."
+        assert "ws://" in line, line + srv.stderr.read()
+        url = line.split(" at ", 1)[1].split()[0]
+        r = _result(_client(url, "--playback", "--seek-fraction", "0.5"))
+    finally:
+        srv.terminate()
+        srv.communicate(timeout=30)
+    assert srv.returncode == 0
+    assert r["ok"], r["errors"]
+    assert r["subprotocol"] == "foxglove.sdk.v1"
+    assert set(r["server"]["capabilities"]) >= {"playbackControl", "time"}
+    assert r["server"]["dataEndTime"]["sec"] == 20
+    ch = r["channels"]
+    assert all(c["count"] >= 1 for c in ch.values())
+    # the live view's channels, rebuilt from the records, in the SDK's protobuf types
+    assert ch["/fleet/posterior"]["encoding"] == "protobuf" and ch["/fleet/posterior"]["schema"] == "foxglove.Grid"
+    assert ch["/robot/2/scene"]["schema"] == "foxglove.SceneUpdate"
+    # every envelope once, on its wire key: no /robot/<id>/tx or rx copies
+    assert not [t for t in ch if "/tx/" in t or "/rx/" in t]
+    m = s["mission"]
+    data_keys = [t for t in ch if t.startswith(f"hotspot/{m}/data/")]
+    assert sorted(data_keys) == [f"hotspot/{m}/data/{i}" for i in range(3)]
+    # played once up to the end (before the seek): each robot published 4 data envelopes
+    pb = r["playback"]
+    assert pb["seek"]["did_seek"] and pb["seek"]["current_time"] == pb["seek_time"] == str(10 * 10**9)
+    assert int(pb["after_seek_min_ns"]) >= 10 * 10**9
+
+
+def test_timeline_dedup_counts(mission):
+    """Each data envelope is in 3 robot logs (tx + 2 rx) and the recorder's file: served once."""
+    from logs.reader import open_recording
+    from logs.timeline import raw_timeline
+
+    s, out = mission
+    raw = raw_timeline([out])
+    m = s["mission"]
+    sent = sum(len([1 for _ in open_recording(out / f"robot-{i}.mcap").messages(f"/robot/{i}/tx/data")])
+               for i in range(3))
+    assert sum(it.topic.startswith(f"hotspot/{m}/data/") for it in raw) == sent == 3 * 4
+    assert sum(it.topic == "/mission/config" for it in raw) == 1
+    assert not [it for it in raw if it.topic.startswith("/robot/") and it.topic.split("/")[3] in ("tx", "rx")]
+
+
+# ----------------------------------------------------------------------------- live
+def _wait_until(cond, timeout: float) -> bool:
+    """Poll an observable condition (a counter, a file's content) until it holds or time runs out."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    tick = threading.Event()
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        tick.wait(0.05)
+    return True
+
+
+@needs_node
+def test_live_view_served_to_a_node_client_during_a_mission(tmp_path):
+    """Robots (their own process: tests/live_fleet.py) publish telemetry on Zenoh; this process,
+    in the runner's place, subscribes and serves it with LiveView; a Node client watches."""
+    from agents.programs.config import MissionConfig
+    from comms.session import free_tcp_port, open_session
+    from field.spec import load_field
+    from logs.live import LiveView
+    from logs.view import FieldInfo
+    from logs.viz import VizSubscriber
+
+    cfg = MissionConfig(mission="live-test", robots=3, budget=15, epoch_steps=5, seed=2).validated()
+    field = load_field(cfg.field)
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with LiveView("127.0.0.1", 0, FieldInfo.from_field(field, cfg.grid_n)) as view, open_session([ep]) as runner:
+        view.add_robots(range(cfg.robots))
+        n_channels = len(view.sink.channels)
+        client = _client(view.url, timeout=40)
+        assert view.wait_for_subscriptions(n_channels, 30), "the client never subscribed to every channel"
+        sub = VizSubscriber(runner, cfg.mission, cfg.robots, view, field.grid(cfg.grid_n).shape)
+        handled = runner.declare_queryable(f"hotspot/{cfg.mission}/viz-handled",
+                                           lambda q: q.reply(q.key_expr, str(sub.handled).encode()))
+        view.start(0)
+        # Telemetry is DROP by design (test_viz_publisher_never_blocks_on_a_stuck_viewer); here
+        # the data path is under test, so the fleet may wait up to 2 s (Zenoh: 50 ms) for queue
+        # room for a fragmented posterior on a loaded machine rather than drop it.
+        zcfg = tmp_path / "fleet.json5"
+        zcfg.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
+                                    "transport": {"link": {"tx": {"queue": {"congestion_control": {"drop": {
+                                        "max_wait_before_drop_fragments": 2_000_000}}}}}}}))
+        fleet = subprocess.run([sys.executable, str(ROOT / "tests" / "live_fleet.py"), ep, cfg.mission,
+                                str(cfg.robots), str(cfg.budget), str(cfg.epoch_steps), str(cfg.seed), str(zcfg)],
+                               capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert fleet.returncode == 0, fleet.stderr[-3000:]
+        sent = json.loads(fleet.stdout.strip().splitlines()[-1])
+        # the last payloads may still be in flight: wait for the subscriber's own count
+        assert _wait_until(lambda: sub.handled >= sent["sent"], 20), (sub.kinds, sent)
+        handled.undeclare()
+        sub.close()
+        view.final(cfg.n_steps, sent["hotspot"], metrics={"terminal_regret_pct": 1.5})
+        r = _result(client)
+    assert sent["failures"] == 0 and sub.dropped == sub.overflow == 0 and sub.accepted == sent["sent"]
+    assert r["ok"], r["errors"]
+    assert r["subprotocol"] == "foxglove.sdk.v1" and "time" in r["server"]["capabilities"]
+    ch = r["channels"]
+    assert len(ch) == n_channels == 8 + 3 * cfg.robots
+    assert all(c["count"] >= 1 for c in ch.values()), {t: c["count"] for t, c in ch.items()}
+    # one posterior per surfacing (3), the lowest-id robot's; a pose per step per robot
+    assert ch["/fleet/posterior"]["count"] == cfg.n_steps // cfg.epoch_steps
+    assert ch["/robot/1/location"]["count"] == cfg.n_steps
+    assert {"column_count", "fields", "data"} <= set(ch["/fleet/posterior"]["fields"])
+    assert ch["/fleet/posterior"]["data_bytes"] == cfg.grid_n ** 2 * 2 * 4  # mean and std, float32
+    assert ch["/robot/0/scene"]["schema"] == "foxglove.SceneUpdate" and ch["/robot/0/scene"]["encoding"] == "protobuf"
+    assert ch["/mission/result"]["encoding"] == "json"
+    # server time is mission time: the last step is t = 15 s
+    assert int(r["time_ns"]) == cfg.n_steps * 10**9 and int(ch["/robot/0/location"]["last_ns"]) == 15 * 10**9
+
+
+def test_viz_publisher_never_blocks_on_a_stuck_viewer():
+    """A viewer whose receive callback never returns cannot hold up a robot's telemetry puts
+    (CongestionControl.DROP): 60 posteriors (8 MB) are all put while the callback is stuck."""
+    from comms.session import free_tcp_port, open_session
+    from logs.viz import VizPublisher
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    release, entered = threading.Event(), threading.Event()
+
+    def stuck(sample):
+        entered.set()
+        release.wait(60)
+    grid = np.zeros(130 * 130)
+    with open_session([ep]) as viewer, open_session(None, [ep]) as robot:
+        sub = viewer.declare_subscriber("hotspot/stuck/viz/**", stuck)
+        pub = VizPublisher(robot, "stuck", 0)
+        seen = threading.Event()
+        lst = pub.grid_pub.declare_matching_listener(lambda st: st.matching and seen.set())
+        assert pub.grid_pub.matching_status.matching or seen.wait(20)
+        done = threading.Event()
+
+        def publish():
+            for t in range(60):
+                pub.posterior(t, t, grid, grid, (130, 130))
+            done.set()
+        th = threading.Thread(target=publish, daemon=True)
+        th.start()
+        finished = done.wait(30)
+        stuck_meanwhile = entered.is_set() and not release.is_set()
+        release.set()
+        th.join(30)
+        lst.undeclare()
+        pub.close()
+        sub.undeclare()
+    assert finished and stuck_meanwhile and pub.sent == 60 and pub.failures == 0
+
+
+def test_view_rules_one_posterior_per_surfacing_lowest_id():
+    from logs.timeline import CaptureSink
+    from logs.view import FieldInfo, MissionView
+
+    lon, lat = np.linspace(0, 10, 6), np.linspace(0, 5, 4)
+    info = FieldInfo("f", {"lon_min": 0, "lon_max": 10, "lat_min": 0, "lat_max": 5}, lon, lat,
+                     np.zeros((4, 6)), np.array([[5.0, 2.5]]))
+    sink = CaptureSink()
+    v = MissionView(sink, info)
+    z = np.zeros((4, 6))
+    assert v.posterior(2, 10, 1, z, z) and v.posterior(0, 10, 1, z, z)  # a lower id replaces
+    assert not v.posterior(1, 10, 1, z, z)  # a higher id does not
+    assert v.posterior(1, 20, 2, z, z) and not v.posterior(0, 10, 1, z, z)  # an older surfacing is dropped
+    grids = [it for it in sink.items if it.topic == "/fleet/posterior"]
+    assert len(grids) == 3 and grids[0].t_ns == 10 * 10**9
+    g = grids[-1].data
+    assert g["cell_stride"] == 8 and [f["name"] for f in g["fields"]] == ["mean", "std"] and len(g["data"]) == 4 * 6 * 8
+
+
+def test_voronoi_polygons_tile_the_box():
+    from agents.planning.partition import voronoi_labels
+    from logs.cells import voronoi_polygons
+
+    rng = np.random.default_rng(4)
+    box = {"lon_min": -155.5, "lon_max": -129.5, "lat_min": 9.0, "lat_max": 35.0}
+    gens = np.column_stack([rng.uniform(-155, -130, 6), rng.uniform(9.5, 34.5, 6)])
+    polys = voronoi_polygons(gens, box)
+
+    def area(p):
+        x, y = np.array(p).T
+        return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    assert sum(area(p) for p in polys) == pytest.approx(26 * 26)
+    pts = np.column_stack([rng.uniform(-155.5, -129.5, 400), rng.uniform(9, 35, 400)])
+    lab = voronoi_labels(pts, gens)
+    for k, p in enumerate(polys):  # every point labelled k lies inside polygon k (convex, ccw)
+        q = np.array(p)
+        e = np.roll(q, -1, axis=0) - q
+        inside = np.all(e[:, 0] * (pts[:, None, 1] - q[:, 1]) - e[:, 1] * (pts[:, None, 0] - q[:, 0]) >= -1e-9, axis=1)
+        assert np.all(inside[lab == k])
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_port_in_use_and_bad_endpoints_exit_2(tmp_path, mission):
+    from logs.live import LiveError, LiveView, parse_endpoint
+    from logs.view import FieldInfo
+
+    _, out = mission
+    info = FieldInfo("f", {"lon_min": 0, "lon_max": 1, "lat_min": 0, "lat_max": 1}, np.linspace(0, 1, 2),
+                     np.linspace(0, 1, 2), None, np.zeros((0, 2)))
+    with LiveView("127.0.0.1", 0, info) as v:
+        with pytest.raises(LiveError, match="in use"):
+            LiveView("127.0.0.1", v.port, info)
+        for ep in (f"127.0.0.1:{v.port}", "70000", "not:a:port"):
+            p = subprocess.run(hotspot_cmd("replay", "play", str(out), "--foxglove", ep), capture_output=True,
+                               text=True, timeout=60, cwd=ROOT)
+            assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, (ep, p.stderr)
+    assert parse_endpoint("9000") == ("127.0.0.1", 9000) and parse_endpoint("[::1]:1") == ("::1", 1)
+
+
+def test_record_filters_and_bad_regex(tmp_path):
+    from comms import keys
+    from comms.session import free_tcp_port, open_session
+    from logs.info import info
+
+    p = subprocess.run(hotspot_cmd("record", "--connect", "tcp/127.0.0.1:1", "--mission", "m", "--out",
+                                   str(tmp_path / "x.mcap"), "--topics", "data/("), capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)
+    assert p.returncode == 2 and "--topics: bad regular expression" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.mcap").exists()
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    out = tmp_path / "f.mcap"
+    with open_session([ep]) as s:
+        ready = threading.Event()
+        tok = s.liveliness().declare_subscriber(keys.key("m-f", "recorder/alive"), lambda _: ready.set(), history=True)
+        rec = subprocess.Popen(hotspot_cmd("record", "--connect", ep, "--mission", "m-f", "--out", str(out),
+                                           "--topics", "/(data|ack)/", "--exclude", "/ack/1$"),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        assert ready.wait(30), "the recorder never declared its token"
+        for kind in ("data", "ack", "repair"):
+            for rid in (0, 1):
+                s.put(keys.key("m-f", kind, rid), b'{"x": 1}')
+        s.put(keys.key("m-f", "data", 9), b'{"marker": 1}')  # the last put, and it passes the filters
+
+        def marker_recorded():  # Zenoh keeps one session's puts in order: the marker comes last
+            from logs.reader import RecordingError, open_recording
+            try:
+                return "hotspot/m-f/data/9" in open_recording(out).channels
+            except RecordingError:
+                return False
+        assert _wait_until(marker_recorded, 30), "the recorder never wrote the marker"
+        rec.send_signal(2)
+        stdout, stderr = rec.communicate(timeout=60)
+        tok.undeclare()
+    assert rec.returncode == 0, stderr
+    res = json.loads(stdout.strip().splitlines()[-1])
+    d = info(out)
+    assert sorted(t for t in d["channels"] if not t.startswith("/")) == [
+        "hotspot/m-f/ack/0", "hotspot/m-f/data/0", "hotspot/m-f/data/1", "hotspot/m-f/data/9"]
+    assert res["filtered_out"]["messages"] == 3
+    assert d["metadata"]["hotspot.recording"]["filtered"] == "true"
+    assert d["metadata"]["hotspot.recording"]["complete_mission"] == "false"
+
+
+# ----------------------------------------------------------------------------- layout and PNG
+def test_layout_file_is_generated_and_names_view_topics():
+    p = subprocess.run([sys.executable, str(ROOT / "tools" / "foxglove" / "make_layout.py"), "--check"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stdout + p.stderr
+    text = (ROOT / "tools" / "foxglove" / "hotspot-layout.json").read_text()
+    for topic in ("/fleet/posterior", "/fleet/cells", "/robot/0/scene", "/fleet/links"):
+        assert topic in text
+    from logs import view
+
+    for topic in ("/fleet/posterior", "/fleet/cells", "/fleet/links", "/mission/scene"):
+        assert topic in view.__doc__
+
+
+def test_plot_mission_draws_three_panels(tmp_path, mission):
+    from field.plot import plot_mission
+    from field.spec import load_field
+
+    s, _ = mission
+    f = load_field("synthetic")
+    g = f.grid(130)
+    png = plot_mission(tmp_path / "m.png", g.lon, g.lat, f.truth(130), f.truth(130) * 0.5, paths=s["paths"],
+                       generators=[[-150, 20], [-135, 25], [-140, 12]], cell_ids=[0, 1, 2], hotspot=s["hotspot"],
+                       true_hotspot=s["true_hotspot"], curves={k: s["curves"][k] for k in ("terminal_regret_pct",
+                                                                                         "avg_cumulative_regret_pct")})
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(png)
+    assert img.shape[1] > 2.5 * img.shape[0]  # three panels side by side
+    with pytest.raises(ValueError, match="mu must have"):
+        plot_mission(tmp_path / "bad.png", g.lon, g.lat, f.truth(130), np.zeros(10))

@@ -5,8 +5,8 @@ Channels (schemas in logs/schemas.py):
   /robot/<id>/step                    state after every step (position, measurement, truth, planner, x_hat)
   /robot/<id>/sample                  each own sample with its true value
   /robot/<id>/location                the same position (and heading) as foxglove.LocationFix
-  /robot/<id>/scene                   foxglove.SceneUpdate: every step the robot's arrow, label and path
-                                      since its last surfacing; every surfacing its whole path
+  /robot/<id>/scene                   foxglove.SceneUpdate at every surfacing: the robot's arrow, label and
+                                      whole path (the live view and replay also draw it every step)
   /robot/<id>/surface                 every surfacing: generators, own centroid, positions known, GP summary
   /robot/<id>/mean, /robot/<id>/std   posterior mean and standard deviation at every surfacing (foxglove.Grid)
   /robot/<id>/log                     every event as a foxglove.Log line (level WARNING for faults)
@@ -45,7 +45,7 @@ class RobotLog:
         self.log = McapLog(path, durable=durable)
         self.grid = field.grid(cfg.grid_n)
         self.path: list[tuple[float, float]] = []
-        self.trail_from = 0  # index in self.path where the path since the last surfacing starts
+        self.heading = 0.0
         cfg_dict = dataclasses.asdict(cfg)
         provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
         ts = now_ns()
@@ -70,9 +70,8 @@ class RobotLog:
                                                 "value": rec["measurement"], "true_value": true_value}, ts)
             lon, lat = rec["pos"][0], rec["pos"][1]
             self.path.append((float(lon), float(lat)))
+            self.heading = float(rec["heading"])
             self.log.write(f"{self.p}/location", view.location(lon, lat, rec["heading"], ts, f"robot{self.rid}"), ts)
-            self.log.write(f"{self.p}/scene", view.robot_scene(self.rid, lon, lat, rec["heading"],
-                                                               self.path[self.trail_from:], ts), ts)
 
     def surface(self, robot, info: dict) -> None:
         gens = robot.generators
@@ -95,9 +94,11 @@ class RobotLog:
                                                           robot.gp.mean.reshape(H, W), ts), ts)
             self.log.write(f"{self.p}/std", schemas.grid(self.grid.lon, self.grid.lat,
                                                          robot.gp.std.reshape(H, W), ts, name="std"), ts)
-            if len(self.path) >= 2:
-                self.log.write(f"{self.p}/scene", view.path_scene(self.rid, self.path, ts), ts)
-                self.trail_from = len(self.path) - 1
+            if len(self.path) >= 2:  # the robot and its whole path (a per-step scene costs ~240 us)
+                x, y = self.path[-1]
+                sc = view.path_scene(self.rid, self.path, ts)
+                sc["entities"] += view.robot_scene(self.rid, x, y, self.heading, [], ts)["entities"]
+                self.log.write(f"{self.p}/scene", sc, ts)
             self.log.flush()
 
     # ------------------------------------------------------------------ comms

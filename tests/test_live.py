@@ -88,8 +88,8 @@ def test_recorded_foxglove_channels_validate_against_official_schemas(mission, o
             official_schemas[m.schema_name].validate(json.loads(m.data))
             checked[m.schema_name] = checked.get(m.schema_name, 0) + 1
     assert set(checked) == {"foxglove.LocationFix", "foxglove.Grid", "foxglove.SceneUpdate", "foxglove.Log"}, checked
-    # 3 robots x 20 steps of locations; a SceneUpdate per step and per surfacing; mean + std per surfacing
-    assert checked["foxglove.LocationFix"] == 60 and checked["foxglove.SceneUpdate"] >= 60
+    # 3 robots x 20 steps of locations; a SceneUpdate per robot per surfacing (t = 5, 10, 15, 20)
+    assert checked["foxglove.LocationFix"] == 60 and checked["foxglove.SceneUpdate"] == 12
 
 
 def test_view_messages_validate_against_official_schemas(mission, official_schemas):

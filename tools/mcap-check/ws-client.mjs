@@ -4,7 +4,9 @@
 // the channel advertises, with protobufjs; JSON with JSON.parse) and exits once every channel has
 // delivered at least one decoded message.
 //
-//   node tools/mcap-check/ws-client.mjs URL [--timeout S] [--playback] [--seek-fraction F]
+//   node tools/mcap-check/ws-client.mjs URL [--timeout S] [--playback] [--seek-fraction F] [--until-close]
+//
+// --until-close (a viewer for benchmarks): keep watching until the server closes the connection.
 //
 // --playback: the server is a recording being played (hotspot replay play --foxglove). The 0.8
 // client has no playback control, so this script speaks the SDK's documented binary messages
@@ -35,6 +37,8 @@ const opt = (name, dflt) => {
 const timeoutS = Number(opt("--timeout", "30"));
 const playback = args.includes("--playback");
 const seekFraction = Number(opt("--seek-fraction", "0.5"));
+// --until-close: a viewer for benchmarks: stay subscribed until the server goes away, then report
+const untilClose = args.includes("--until-close");
 if (!url) {
   process.stderr.write("usage: node ws-client.mjs URL [--timeout S] [--playback] [--seek-fraction F]\n");
   process.exit(2);
@@ -136,6 +140,12 @@ client.on("error", (e) => {
   report.errors.push(String(e?.message ?? e));
 });
 client.on("open", () => { report.subprotocol = ws.protocol; });
+client.on("close", () => {
+  if (untilClose) {
+    clearTimeout(timer);
+    finish(Object.values(report.channels).some((c) => c.count > 0), undefined);
+  }
+});
 client.on("serverInfo", (info) => {
   report.server = { name: info.name, capabilities: info.capabilities, dataStartTime: info.dataStartTime ?? null,
                     dataEndTime: info.dataEndTime ?? null };
@@ -202,7 +212,7 @@ async function seekPhase() {
 }
 
 function check() {
-  if (finished || !allChannelsHeard()) return;
+  if (finished || untilClose || !allChannelsHeard()) return;
   if (!playback) {
     clearTimeout(timer);
     finish(true);

@@ -1,0 +1,268 @@
+"""What watching a mission live costs: the live server's share of a 4-robot mission's wall time.
+
+    python benchmarks/bench_live.py [--robots 4] [--budget 130] [--runs 5] [--port 18765] [--json]
+    python benchmarks/bench_live.py --feed-only [--json]
+
+Whole missions (needs `hotspot run --live [HOST:]PORT`; skipped with a note until the runner has
+the flag): ``--runs`` rounds, each running, in an order rotated every round (interleaved, so a
+slow minute of a shared machine hits every variant alike),
+  * ``off``:     `hotspot run` without --live;
+  * ``live``:    `hotspot run --live 127.0.0.1:PORT`, nobody watching;
+  * ``viewer``:  the same with one viewer: the Node client (tools/mcap-check/ws-client.mjs
+                 --until-close) subscribed to every channel from the start to the end.
+Reported: median wall time of each, the overhead of live and of live + viewer against off (s
+and %), against the target max(5 %, 0.3 s), and the viewer's own CPU time (its user + sys,
+from wait4), which is not the mission's cost but runs on the same cores.
+
+The feed path (always measured; it is what a live mission adds to each robot and to the
+runner, measured on real data of an in-process mission of the same size):
+  * robot side, per step and per surfacing: `VizPublisher` puts (pose; surface summary and the
+    posterior) on a Zenoh session, with no subscriber and with one subscribed;
+  * runner side, per surfacing: `VizSubscriber` checks plus `LiveView` building the messages,
+    with no client (channels without subscribers are skipped) and with the Node client.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+CLIENT = ROOT / "tools" / "mcap-check" / "ws-client.mjs"
+TARGET_PCT, TARGET_S = 5.0, 0.3
+
+
+def _bad(msg: str) -> None:
+    sys.stderr.write(f"bench_live: error: {msg}\n")
+    sys.exit(2)
+
+
+def has_live_flag() -> bool:
+    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "run", "--help"], capture_output=True,
+                       text=True, cwd=ROOT)
+    return "--live" in p.stdout
+
+
+def _wait_port(port: int, timeout: float = 60.0) -> bool:
+    """Until something accepts TCP connections on 127.0.0.1:port (the live server is up)."""
+    import socket
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        threading.Event().wait(0.05)
+    return False
+
+
+def one_mission(variant: str, robots: int, budget: int, port: int, seed: int) -> dict:
+    out = Path(tempfile.mkdtemp(prefix=f"bench-live-{variant}-"))
+    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
+           "--seed", str(seed), "--out", str(out), "--json"]
+    if variant != "off":
+        cmd += ["--live", f"127.0.0.1:{port}"]
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=ROOT)
+    viewer_cpu = None
+    if variant == "viewer":
+        if not _wait_port(port):
+            p.kill()
+            raise RuntimeError("the live server never came up")
+        v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600"],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=CLIENT.parent)
+    p.communicate()
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"{variant} mission failed (exit {p.returncode})")
+    if variant == "viewer":
+        _, status, ru = os.wait4(v.pid, 0)
+        v.returncode = os.waitstatus_to_exitcode(status)
+        viewer_cpu = ru.ru_utime + ru.ru_stime
+        v.stdout.read()
+    return {"wall_s": wall, "viewer_cpu_s": viewer_cpu}
+
+
+def missions(robots: int, budget: int, runs: int, port: int) -> dict:
+    variants = ["off", "live", "viewer"]
+    res: dict[str, list] = {v: [] for v in variants}
+    for k in range(runs):
+        order = variants[k % 3:] + variants[:k % 3]
+        for v in order:
+            res[v].append(one_mission(v, robots, budget, port, seed=k))
+            sys.stderr.write(f"  run {k + 1}/{runs} {v:6s} {res[v][-1]['wall_s']:.2f} s\n")
+    med = {v: statistics.median(r["wall_s"] for r in res[v]) for v in variants}
+    target = max(TARGET_PCT / 100 * med["off"], TARGET_S)
+    out = {"runs": runs, "robots": robots, "budget": budget, "median_wall_s": med, "target_s": target}
+    for v in ("live", "viewer"):
+        d = med[v] - med["off"]
+        out[f"{v}_overhead_s"] = d
+        out[f"{v}_overhead_pct"] = 100 * d / med["off"]
+        out[f"{v}_within_target"] = d <= target
+    out["viewer_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res["viewer"])
+    out["raw"] = res
+    return out
+
+
+# ----------------------------------------------------------------------------- the feed path
+def _in_process_trace(robots: int, budget: int, epoch_steps: int):
+    """Run an in-process mission and keep what the robots would publish, per step and surfacing."""
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import is_surfacing, make_robots, surface_all
+    from field.spec import load_field
+
+    cfg = MissionConfig(mission="bench-live", robots=robots, budget=budget, epoch_steps=epoch_steps).validated()
+    field = load_field(cfg.field)
+    fleet, sensors = make_robots(cfg, field)
+    steps, surfaces = [], []
+    for t in range(1, cfg.n_steps + 1):
+        for r, sen in zip(fleet, sensors):
+            rec = r.step(sen)
+            steps.append((r.rid, rec["t"], rec["pos"][0], rec["pos"][1], r.heading))
+        if is_surfacing(t, cfg):
+            surface_all(fleet, t)
+            surfaces.append((t, [(r.rid, r.generators.copy() if r.generators is not None else None,
+                                  sorted(r.known_positions), r.gp.mean.copy(), r.gp.std.copy()) for r in fleet]))
+    return cfg, field, steps, surfaces
+
+
+class _Robot:
+    """What VizPublisher.surface reads of a robot, from a recorded surfacing."""
+
+    def __init__(self, rid, gens, ids, mean, std, shape):
+        class _S:
+            pass
+        self.rid, self.generators = rid, gens
+        self.known_positions = {i: None for i in ids}
+        self.gp = _S()
+        self.gp.mean, self.gp.std = mean, std
+        self.s = _S()
+        self.s.grid = _S()
+        self.s.grid.shape = shape
+
+
+def feed_path(robots: int, budget: int, epoch_steps: int) -> dict:
+    from comms.session import free_tcp_port, open_session
+    from logs.live import LiveView
+    from logs.view import FieldInfo
+    from logs.viz import VizPublisher, VizSubscriber
+
+    cfg, field, steps, surfaces = _in_process_trace(robots, budget, epoch_steps)
+    shape = field.grid(cfg.grid_n).shape
+    res = {"steps": len(steps), "surfacings": len(surfaces)}
+    for watched in (False, True):
+        ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+        with open_session([ep]) as runner, open_session(None, [ep]) as fleet_s:
+            view = LiveView("127.0.0.1", 0, FieldInfo.from_field(field, cfg.grid_n))
+            view.add_robots(range(robots))
+            client = None
+            sub = None
+            if watched:
+                client = subprocess.Popen(["node", str(CLIENT), view.url, "--until-close", "--timeout", "600"],
+                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=CLIENT.parent)
+                view.wait_for_subscriptions(len(view.sink.channels), 30)
+                sub = VizSubscriber(runner, cfg.mission, robots, view, shape)
+            pubs = [VizPublisher(fleet_s, cfg.mission, r) for r in range(robots)]
+            if watched:
+                for p in pubs:
+                    for pub in (p.pub, p.grid_pub):
+                        seen = threading.Event()
+                        lst = pub.declare_matching_listener(lambda st, e=seen: st.matching and e.set())
+                        pub.matching_status.matching or seen.wait(20)
+                        lst.undeclare()
+            t0 = time.perf_counter()
+            for rid, t, lon, lat, h in steps:
+                pubs[rid].pose(t, lon, lat, h)
+            per_step = (time.perf_counter() - t0) / len(steps)
+            t0 = time.perf_counter()
+            for k, (t, rs) in enumerate(surfaces):
+                for rid, gens, ids, mean, std in rs:
+                    pubs[rid].surface(t, k + 1, _Robot(rid, gens, ids, mean, std, shape), {},
+                                      live=[i for i in range(robots) if i != rid])
+            per_surf = (time.perf_counter() - t0) / len(surfaces)
+            key = "subscribed" if watched else "no_subscriber"
+            res[f"robot_pose_put_us_{key}"] = per_step * 1e6
+            res[f"robot_surfacing_puts_ms_{key}"] = per_surf * 1e3 / robots
+            # runner side: the same telemetry straight into LiveView (what VizSubscriber calls)
+            t0 = time.perf_counter()
+            for rid, t, lon, lat, h in steps:
+                view.pose(rid, t, lon, lat, h)
+            view_step = (time.perf_counter() - t0) / len(steps)
+            t0 = time.perf_counter()
+            for k, (t, rs) in enumerate(surfaces):
+                for rid, gens, ids, mean, std in rs:
+                    view.surface(rid, t, k + 1, gens, ids, {})
+                low = min(rs, key=lambda x: x[0])
+                view.posterior(low[0], t, k + 1, low[3].reshape(shape), low[4].reshape(shape))
+            view_surf = (time.perf_counter() - t0) / len(surfaces)
+            vkey = "with_client" if watched else "no_client"
+            res[f"runner_view_per_step_us_{vkey}"] = view_step * 1e6
+            res[f"runner_view_per_surfacing_ms_{vkey}"] = view_surf * 1e3
+            for p in pubs:
+                p.close()
+            if sub:
+                sub.close()
+            view.close()
+            if client:
+                _, status, ru = os.wait4(client.pid, 0)
+                res["viewer_cpu_s"] = ru.ru_utime + ru.ru_stime
+                client.stdout.read()
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--robots", type=int, default=4)
+    ap.add_argument("--budget", type=int, default=130)
+    ap.add_argument("--epoch-steps", type=int, default=10)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--port", type=int, default=18765)
+    ap.add_argument("--feed-only", action="store_true", help="measure the feed path only")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    for name in ("robots", "budget", "runs", "epoch_steps"):
+        if getattr(a, name) < 1:
+            _bad(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(a, name)}")
+    if not 0 < a.port < 65536:
+        _bad(f"--port must be in 1..65535, got {a.port}")
+    out = {"feed": feed_path(a.robots, a.budget, a.epoch_steps)}
+    if not a.feed_only:
+        if has_live_flag():
+            out["missions"] = missions(a.robots, a.budget, a.runs, a.port)
+        else:
+            out["missions"] = None
+            out["note"] = "`hotspot run --live` does not exist yet: whole-mission runs skipped"
+    if a.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    f = out["feed"]
+    print(f"feed path ({a.robots} robots, {f['steps']} robot steps, {f['surfacings']} surfacings):")
+    for k, v in f.items():
+        if k not in ("steps", "surfacings"):
+            print(f"  {k:44s} {v:10.3f}")
+    m = out.get("missions")
+    if m:
+        print(f"whole missions, medians of {m['runs']} interleaved runs (target {m['target_s']:.2f} s):")
+        for v, w in m["median_wall_s"].items():
+            print(f"  {v:8s} {w:8.2f} s")
+        for v in ("live", "viewer"):
+            print(f"  {v} overhead {m[f'{v}_overhead_s']:+.2f} s ({m[f'{v}_overhead_pct']:+.1f} %), "
+                  f"{'within' if m[f'{v}_within_target'] else 'OVER'} target")
+        print(f"  viewer CPU (its own process) {m['viewer_cpu_s_median']:.2f} s")
+    elif "note" in out:
+        print(out["note"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -328,6 +328,42 @@ def test_view_rules_one_posterior_per_surfacing_lowest_id():
     assert g["cell_stride"] == 8 and [f["name"] for f in g["fields"]] == ["mean", "std"] and len(g["data"]) == 4 * 6 * 8
 
 
+def test_in_process_feed_of_a_real_mission():
+    """--in-process: InProcessFeed, called by the loop that steps the robots, feeds the view."""
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import is_surfacing, make_robots, surface_all
+    from field.spec import load_field
+    from logs.timeline import CaptureSink
+    from logs.view import FieldInfo, MissionView
+    from logs.viz import InProcessFeed
+
+    cfg = MissionConfig(mission="feed", robots=2, budget=8, epoch_steps=4, seed=1).validated()
+    field = load_field(cfg.field)
+    sink = CaptureSink()
+    feed = InProcessFeed(MissionView(sink, FieldInfo.from_field(field, cfg.grid_n)))
+    robots, sensors = make_robots(cfg, field)
+    feed.start(0)
+    epoch = 0
+    for t in range(1, cfg.n_steps + 1):
+        for r, sen in zip(robots, sensors):
+            feed.step(r, r.step(sen))
+        if is_surfacing(t, cfg):
+            epoch += 1
+            surface_all(robots, t)
+            feed.surface(robots, t, epoch)
+    feed.final(cfg.n_steps, robots[0].x_hat())
+    by = {}
+    for it in sink.items:
+        by.setdefault(it.topic, []).append(it)
+    assert len(by["/fleet/posterior"]) == 2 and len(by["/robot/1/location"]) == cfg.n_steps
+    assert [m.data["robot"] for m in by["/fleet/links"]] == [0, 1, 0, 1]
+    assert by["/fleet/links"][-1].data["links"] == {"0->1": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0,
+                                                            "repaired": 0}}
+    cells = by["/fleet/cells"][-1].data["entities"]
+    assert sorted(e["id"] for e in cells) == ["cell0", "cell1"] and all(e["lines"] for e in cells)
+    assert by["/mission/result"][0].data["hotspot"] == [float(v) for v in robots[0].x_hat()]
+
+
 def test_voronoi_polygons_tile_the_box():
     from agents.planning.partition import voronoi_labels
     from logs.cells import voronoi_polygons

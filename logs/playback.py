@@ -64,7 +64,10 @@ class Player:
         self.server = None
         self.sink = None
         self.raw_channels: dict[str, foxglove.Channel] = {}
-        self.pending_snapshot = start_ns is not None
+        # the state at the start position goes out when playback first starts (a snapshot sent
+        # before any client is there would reach nobody); a seek sends its own at once
+        self.pending_snapshot = False
+        self.primed = self.index == 0
         self.stopped = False
         self.published = 0
 
@@ -138,6 +141,8 @@ class Player:
             if req.playback_command == PlaybackCommand.Play and self.status != PlaybackStatus.Ended:
                 if self.status != PlaybackStatus.Playing:
                     self.anchor = (time.monotonic(), self.anchor[1])
+                if not self.primed:
+                    self.pending_snapshot = True
                 self.status = PlaybackStatus.Playing
             elif req.playback_command == PlaybackCommand.Pause and self.status == PlaybackStatus.Playing:
                 self.anchor = (time.monotonic(), self._now_ns())
@@ -161,6 +166,7 @@ class Player:
                     return
                 if self.pending_snapshot:
                     self.pending_snapshot = False
+                    self.primed = True
                     pos = self.position
                     for it in self.snapshot(self.index):
                         self._emit(it, pos)

@@ -56,6 +56,13 @@ class RecordedMessage(NamedTuple):
     data: bytes
 
 
+class AttachmentInfo(NamedTuple):
+    name: str
+    media_type: str
+    size: int
+    log_time_ns: int
+
+
 class _Broken(Exception):
     pass
 
@@ -187,8 +194,8 @@ class scan_records:
     """Sequential, validating scan of a recording: iterate for ``(kind, record, schema)`` tuples.
 
     ``kind`` is 'header', 'schema', 'channel' (``schema`` is the channel's Schema or None),
-    'message' or 'metadata', in file order; a chunk's records come out only once the whole chunk
-    has checked out. After the iteration, ``.report`` is the `ReadReport`. Raises RecordingError
+    'message', 'metadata' or 'attachment', in file order; a chunk's records come out only once
+    the whole chunk has checked out. After the iteration, ``.report`` is the `ReadReport`. Raises RecordingError
     at construction for a file that is not MCAP.
     """
 
@@ -261,6 +268,8 @@ class scan_records:
                         out.append(("message", r, None))
                     elif iop == Opcode.METADATA:
                         out.append(("metadata", r, None))
+                    elif iop == Opcode.ATTACHMENT:
+                        out.append(("attachment", r, None))
                     elif iop == Opcode.HEADER:
                         out.append(("header", r, None))
                     elif iop == Opcode.DATA_END:
@@ -298,8 +307,9 @@ class scan_records:
 
 class Recording:
     """An opened recording: ``report``, ``channels`` {topic: (schema_name, count)}, ``metadata``
-    {name: {key: value}} (a repeated name: last wins), ``start_ns``/``end_ns`` (None without
-    messages), ``profile``, ``library``; `messages()` iterates in log-time order."""
+    {name: {key: value}} (a repeated name: last wins), ``attachments`` [AttachmentInfo (name,
+    media_type, size, log_time_ns)], ``start_ns``/``end_ns`` (None without messages),
+    ``profile``, ``library``; `messages()` iterates in log-time order."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -308,6 +318,8 @@ class Recording:
         topic_of: dict[int, str] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.metadata_records: list[tuple[str, dict[str, str]]] = []
+        self.attachments: list[AttachmentInfo] = []
+        self.attachment_records: list[Attachment] = []
         self.profile = self.library = ""
         self.start_ns = self.end_ns = None
         for kind, rec, schema in scan:
@@ -322,6 +334,9 @@ class Recording:
             elif kind == "metadata":
                 self.metadata[rec.name] = dict(rec.metadata)
                 self.metadata_records.append((rec.name, dict(rec.metadata)))
+            elif kind == "attachment":
+                self.attachments.append(AttachmentInfo(rec.name, rec.media_type, len(rec.data), rec.log_time))
+                self.attachment_records.append(rec)
             elif kind == "header":
                 self.profile, self.library = rec.profile, rec.library
         self.report: ReadReport = scan.report

@@ -5,12 +5,24 @@ payload, byte for byte, on a channel named by its key expression (schema: the wi
 Liveliness changes are recorded too, as events. The recorder declares its own liveliness token
 `hotspot/<m>/recorder/alive` only after its subscriber exists, so a mission that waits for that
 token never publishes before it is heard. SIGINT or SIGTERM closes the file cleanly; the last
-line on stdout is a JSON object with how many messages were recorded, per kind.
+line on stdout is a JSON object with how many messages were recorded, per kind, and how many
+keys the filters left out.
+
+Filters, as `ros2 bag record --regex / --exclude`: ``--topics REGEX`` keeps only keys in which
+REGEX is found (Python `re.search`), ``--exclude REGEX`` drops keys in which it is found; a
+liveliness event is filtered by its token's key. A bad expression is refused before anything
+starts. The file's ``hotspot.recording`` metadata says whether it was filtered, so a filtered
+file never passes for "every byte of the mission".
+
+Metadata (logs/provenance.py): versions and process at once; the mission configuration and the
+field (spec, digest) as soon as the mission's runner answers the configuration query, with the
+field's source (data file or spec) as an attachment.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sys
 import threading
@@ -21,23 +33,77 @@ import zenoh
 
 from comms import keys
 from comms.session import DEFAULT_LISTEN, open_session
-from logs import schemas
+from logs import provenance, schemas
 from logs.writer import McapLog
+
+CONFIG_WAIT_S = 10.0
+
+
+def compile_filter(pattern: str | None, flag: str) -> re.Pattern | None:
+    """The compiled ``--topics`` / ``--exclude`` expression; ValueError (one line) if it is bad."""
+    if pattern is None:
+        return None
+    try:
+        return re.compile(pattern)
+    except re.error as e:
+        raise ValueError(f"{flag}: bad regular expression {pattern!r}: {e}") from None
+
+
+def key_filter(topics: re.Pattern | None, exclude: re.Pattern | None):
+    """keep(key) -> bool for the two filters."""
+    def keep(key: str) -> bool:
+        return (topics is None or topics.search(key) is not None) and (exclude is None or exclude.search(key) is None)
+    return keep
+
+
+def _field_metadata(rec: "MissionRecording", session, mission: str) -> None:
+    """Ask the runner for the configuration; write the mission and field metadata and the
+    field's source attachment (nothing if no runner answers: a recorder of a hand-started fleet)."""
+    try:
+        for reply in session.get(keys.key(mission, "config"), timeout=CONFIG_WAIT_S):
+            if reply.ok is None:
+                continue
+            cfg = json.loads(reply.ok.payload.to_bytes())
+            fld = None
+            try:
+                from field.spec import load_field
+
+                fld = load_field(cfg.get("field", ""))
+            except Exception:  # a field this machine cannot load: the spec is still recorded
+                pass
+            rec.mission_metadata(cfg, fld)
+            return
+    except Exception as e:  # metadata never stops a recording
+        sys.stderr.write(f"recorder: no mission metadata: {e}\n")
 
 
 class MissionRecording:
-    """mission.mcap: every payload under the mission's key space, byte for byte, on a channel
-    named by its key expression, and liveliness changes as /mission/event records. Written by
-    the recorder process (from Zenoh) and by in-process missions (from the in-memory network).
-    Thread-safe: Zenoh calls back from its own threads."""
+    """mission.mcap: every payload under the mission's key space that the filter keeps, byte for
+    byte, on a channel named by its key expression, liveliness changes as /mission/event records,
+    and the metadata of logs/provenance.py. Written by the recorder process (from Zenoh) and by
+    in-process missions (from the in-memory network). Thread-safe: Zenoh calls back from its own
+    threads."""
 
-    def __init__(self, path):
+    def __init__(self, path, role: str = "recorder", topics: str | None = None, exclude: str | None = None):
+        self.keep = key_filter(compile_filter(topics, "--topics"), compile_filter(exclude, "--exclude"))
+        filtered = topics is not None or exclude is not None
         self.counts: Counter = Counter()
+        self.skipped: Counter = Counter()
         self.lock = threading.Lock()
         self.log = McapLog(path)
+        provenance.write(self.log, role)
+        self.log.metadata("hotspot.recording", {
+            "filtered": str(filtered).lower(), "topics": topics or "", "exclude": exclude or "",
+            "complete_mission": str(not filtered).lower(),
+            "note": ("only keys passing --topics/--exclude were recorded: NOT every byte of the mission" if filtered
+                     else "every payload that crossed the mission's key space")})
         self.log.channel("/mission/event", "hotspot.Event", schemas.EVENT)
 
     def message(self, key_expr: str, raw: bytes) -> None:
+        if not self.keep(key_expr):
+            with self.lock:
+                self.skipped["messages"] += 1
+            return
         parsed = keys.parse_key(key_expr)
         with self.lock:
             if not self.log.closed:
@@ -45,10 +111,22 @@ class MissionRecording:
                 self.counts[parsed[1] if parsed else "other"] += 1
 
     def alive(self, key_expr: str, present: bool) -> None:
+        if not self.keep(key_expr):
+            with self.lock:
+                self.skipped["events"] += 1
+            return
         with self.lock:
             if not self.log.closed:
                 self.log.write("/mission/event", {"t": 0, "kind": "alive" if present else "gone", "key": key_expr},
                                time.time_ns())
+
+    def mission_metadata(self, cfg: dict, fld) -> None:
+        """The mission and field metadata and the field's source attachment."""
+        with self.lock:
+            if not self.log.closed:
+                self.log.metadata("hotspot.mission", provenance.mission(cfg))
+                self.log.metadata("hotspot.field", provenance.field(cfg.get("field", ""), fld))
+                provenance.attach_field(self.log, cfg.get("field", ""))
 
     def flush(self) -> None:
         with self.lock:
@@ -59,7 +137,8 @@ class MissionRecording:
         """Finish the file; returns what was recorded (the recorder prints it)."""
         with self.lock:
             self.log.close()
-        return {"recorded": sum(self.counts.values()), "by_kind": dict(self.counts), "file": str(self.log.path)}
+        return {"recorded": sum(self.counts.values()), "by_kind": dict(self.counts), "file": str(self.log.path),
+                "filtered_out": dict(self.skipped)}
 
 
 def record_main(a) -> int:
@@ -67,7 +146,7 @@ def record_main(a) -> int:
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    rec = MissionRecording(a.out)
+    rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None))
     session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
     try:
         sub = session.declare_subscriber(
@@ -76,7 +155,10 @@ def record_main(a) -> int:
             keys.kind_wildcard(a.mission, "alive"),
             lambda s: rec.alive(str(s.key_expr), s.kind == zenoh.SampleKind.PUT), history=True)
         token = session.liveliness().declare_token(keys.key(a.mission, "recorder/alive"))
-        sys.stderr.write(f"recorder: recording hotspot/{a.mission}/** to {a.out}\n")
+        sys.stderr.write(f"recorder: recording hotspot/{a.mission}/** to {a.out}"
+                         + (" (filtered)" if getattr(a, "topics", None) or getattr(a, "exclude", None) else "")
+                         + "\n")
+        threading.Thread(target=_field_metadata, args=(rec, session, a.mission), daemon=True).start()
         while not stop.wait(0.5):
             rec.flush()
         token.undeclare()

@@ -2,7 +2,8 @@
 
 `recover(src, dst)` writes a finished, indexed copy of everything readable in `src` (a robot's
 log after a SIGKILL, or any file whose end was lost): what `hotspot replay recover` runs.
-`copy_into(log, src)` appends a recording to an open McapLog (the same, record for record).
+`copy_into(log, src)` appends a recording to an open McapLog (the same, record for record:
+channels, messages, metadata, attachments).
 `merge(paths, dst)` merges recordings (robots' and recorder's) into one file. All three read
 with the tolerant reader (logs/reader.py) and write through McapLog's raw channel and message
 methods, so times, bytes and sequence numbers are kept.
@@ -43,6 +44,8 @@ def copy_into(log: McapLog, src) -> ReadReport:
             log.raw_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
         elif kind == "metadata":
             log.metadata(rec.name, rec.metadata)
+        elif kind == "attachment":
+            log.attachment(rec.name, rec.data, rec.media_type, rec.log_time, rec.create_time)
     return scan.report
 
 
@@ -57,8 +60,8 @@ def recover(src, dst) -> ReadReport:
 
 def merge(paths: Iterable, dst) -> list[ReadReport]:
     """Merge recordings into `dst`: channels deduplicated by topic and schema, messages in
-    log-time order (input order among equal times), every metadata record kept (identical ones
-    once). Returns each input's ReadReport."""
+    log-time order (input order among equal times), every metadata record and attachment kept
+    (identical ones once). Returns each input's ReadReport."""
     paths = [Path(p) for p in paths]
     if any(_same_file(p, dst) for p in paths):
         raise RecordingError(f"merge needs a destination other than its inputs: {dst}")
@@ -75,6 +78,12 @@ def merge(paths: Iterable, dst) -> list[ReadReport]:
                 if meta not in seen:  # the same record in several inputs is kept once
                     seen.append(meta)
                     log.metadata(*meta)
+        kept = set()
+        for rec in recs:
+            for a in rec.attachment_records:
+                if (a.name, a.data) not in kept:
+                    kept.add((a.name, a.data))
+                    log.attachment(a.name, a.data, a.media_type, a.log_time, a.create_time)
         ids: dict[tuple, int] = {}
         for _, schema, channel, message in heapq.merge(*(tagged(r) for r in recs), key=lambda x: x[0]):
             key = (channel.topic, channel.message_encoding, tuple(sorted(channel.metadata.items())),

@@ -179,6 +179,18 @@ class McapLog:
         self._add(channel_id, log_time, data, publish_time, sequence)
         self._seq[channel_id] = max(self._seq.get(channel_id, 0), sequence)  # write() continues the count
 
+    def attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream",
+                   log_time_ns: int | None = None, create_time_ns: int | None = None) -> None:
+        """An Attachment record (a file carried inside the recording, e.g. the field's source)."""
+        self._check_open()
+        import time as _time
+
+        now = _time.time_ns()
+        self._writer.add_attachment(create_time=int(now if create_time_ns is None else create_time_ns),
+                                    log_time=int(now if log_time_ns is None else log_time_ns), name=str(name),
+                                    media_type=str(media_type), data=bytes(data))
+
+
     # ------------------------------------------------------------------ lifecycle
     def _flush(self) -> None:
         self._writer.flush()  # closes the chunk in progress, flushes the file object

@@ -106,6 +106,7 @@ BODY_SCHEMAS: dict[str, dict] = {
                     "dataset_digest": {"type": "string", "pattern": "^[0-9a-f]{1,128}$"},
                     "hotspot": _POS, "final_t": _int(0), "alive": {"type": "boolean"},
                     "samples": _SAMPLES, "pid": _int(0), "inc": _int(0), "fits_not_converged": _int(0),
+                    "cells": {"type": "object", "description": "the robot's last Voronoi generators and their ids"},
                     "hyper": _obj({"signal_std": {"type": "number", "exclusiveMinimum": 0},
                                    "lengthscales": {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0},
                                                     "minItems": 2, "maxItems": 2},
@@ -382,11 +383,28 @@ def _body_report(b: dict, ctx: _Ctx) -> None:
     _check_int(b["pid"], "pid", 0)
     _check_int(b["inc"], "inc", 0)
     _check_int(b["fits_not_converged"], "fits_not_converged", 0)
+    _check_cells(b["cells"], "cells", ctx)
     _check_hyper(b["hyper"], "hyper")
     for name in ("comms", "timing"):
         if type(b[name]) is not dict:
             _fail("bad_body", f"{name} must be an object, got {_short(b[name])}")
         _check_finite_deep(b[name], name)
+
+
+def _check_cells(c: Any, where: str, ctx: _Ctx) -> None:
+    """{generators: [[lon, lat], ...] or null, ids: [robot id, ...]} (as many ids as generators)."""
+    if type(c) is not dict or set(c) != {"generators", "ids"}:
+        _fail("bad_body", f"{where} must be {{generators, ids}}, got {_short(c)}")
+    ids, gens = c["ids"], c["generators"]
+    if type(ids) is not list:
+        _fail("bad_body", f"{where}.ids must be a list, got {_short(ids)}")
+    for i, r in enumerate(ids):
+        _check_robot(r, f"{where}.ids[{i}]", ctx)
+    if gens is not None:
+        if type(gens) is not list or len(gens) != len(ids):
+            _fail("bad_body", f"{where}.generators must be null or one [lon, lat] per id, got {_short(gens)}")
+        for i, g in enumerate(gens):
+            _check_pos(g, f"{where}.generators[{i}]", ctx)
 
 
 def _check_hyper(h: Any, where: str) -> None:

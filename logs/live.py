@@ -276,11 +276,17 @@ class LiveView:
     def final(self, t, hotspot, true_hotspot=None, metrics=None) -> None:
         self._call("final", t, hotspot, true_hotspot, metrics)
 
-    def close(self) -> None:
+    def close(self, linger: float = 0.0) -> None:
+        """Stop the server. With ``linger``, first give connected viewers up to that many seconds
+        to take what is queued for them (the SDK has no flush): it stops as soon as none is
+        subscribed any more, or when the time is up."""
         with self.lock:
             if self.closed:
                 return
             self.closed = True
+        if linger > 0:
+            with self.subs.cond:
+                self.subs.cond.wait_for(lambda: self.subs.count <= 0, linger)
         self.server.stop()
 
     def __enter__(self) -> "LiveView":

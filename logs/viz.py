@@ -26,8 +26,8 @@ Payload: one compact JSON object ``{"v": 1, "kind": K, "id": ROBOT, "t": T, ...}
 peer, detail), ``final`` (hotspot); ``posterior``: that JSON header (epoch, shape [H, W]) as the
 Zenoh attachment, and the payload the little-endian float32 mean then std, row-major.
 
-`InProcessFeed` is the same feed for ``--in-process`` missions, called by the loop that steps
-the robots in the runner's own process.
+`DirectViz` is the same feed for ``--in-process`` missions (the robots run in the runner's own
+process and feed its view directly); `NoViz` is no view at all.
 """
 
 from __future__ import annotations
@@ -285,43 +285,43 @@ class VizSubscriber:
 
 
 # ----------------------------------------------------------------------------- in-process
-class InProcessFeed:
-    """The view's feed for ``--in-process`` missions (all robots in the caller's process).
+class DirectViz:
+    """A robot's telemetry for an in-process mission: the `VizPublisher` interface, feeding the
+    runner's `LiveView` directly (the robots run in the runner's own process), with the same
+    rules: a pose per step, cells and incoming link counts per surfacing, and the posterior from
+    the lowest-id live robot only."""
 
-    Call ``step(robot, rec)`` after each robot's step, ``surface(robots, t, epoch)`` after a
-    fault-free surfacing (agents/programs/inprocess.py `surface_all`: every robot delivered to
-    every other, so each link i->j counts one sent and one delivered), and ``final(t, hotspot,
-    metrics)`` at the end. The posterior shown is the lowest-id robot's, as in a fleet.
-    """
+    def __init__(self, view, rid: int):
+        self.view, self.rid = view, int(rid)
 
-    def __init__(self, view):
-        self.view = view
-        self.links: dict[str, dict[str, int]] = {}
+    def pose(self, t: int, lon: float, lat: float, heading: float) -> None:
+        self.view.pose(self.rid, t, lon, lat, heading)
 
-    def start(self, t: int = 0) -> None:
-        self.view.start(t)
+    def surface(self, t: int, epoch: int, robot, links: dict | None = None, live=None) -> None:
+        gens, ids = generators_of(robot)
+        self.view.surface(self.rid, t, epoch, gens, ids, links or {})
+        if live is None or self.rid <= min([int(j) for j in live] + [self.rid]):
+            shape = robot.s.grid.shape
+            self.view.posterior(self.rid, t, epoch, np.asarray(robot.gp.mean, dtype="<f4").reshape(shape),
+                                np.asarray(robot.gp.std, dtype="<f4").reshape(shape))
 
-    def step(self, robot, rec: dict) -> None:
-        self.view.pose(robot.rid, rec["t"], rec["pos"][0], rec["pos"][1], robot.heading)
+    def event(self, t: int, kind: str, peer=None, detail=None) -> None:
+        d = {k: v for k, v in (detail or {}).items() if isinstance(v, (int, float, str, bool)) and k != "payload_b64"}
+        self.view.event(self.rid, t, str(kind), None if peer is None else int(peer), d)
+        if kind == "crash":
+            self.view.robot_lost(self.rid, t)
 
-    def surface(self, robots, t: int, epoch: int) -> None:
-        ids = [r.rid for r in robots]
-        for r in robots:
-            into = {}
-            for i in ids:
-                if i == r.rid:
-                    continue
-                c = self.links.setdefault(f"{i}->{r.rid}", dict.fromkeys(
-                    ("sent", "delivered", "dropped", "late", "repaired"), 0))
-                c["sent"] += 1
-                c["delivered"] += 1
-                into[f"{i}->{r.rid}"] = dict(c)
-            gens, gids = generators_of(r)
-            self.view.surface(r.rid, t, epoch, gens, gids, into)
-        low = min(robots, key=lambda r: r.rid)
-        shape = low.s.grid.shape
-        self.view.posterior(low.rid, t, epoch, np.asarray(low.gp.mean).reshape(shape),
-                            np.asarray(low.gp.std).reshape(shape))
+    def final(self, t: int, hotspot) -> None:
+        pass  # the runner draws the mission's own result
 
-    def final(self, t: int, hotspot, true_hotspot=None, metrics=None) -> None:
-        self.view.final(t, hotspot, true_hotspot, metrics)
+    def close(self) -> None:
+        pass
+
+
+class NoViz:
+    """No live view: every telemetry call does nothing."""
+
+    def pose(self, *a, **kw) -> None:
+        pass
+
+    surface = event = final = close = pose

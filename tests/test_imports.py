@@ -67,7 +67,7 @@ ALLOWED = {
     "brain": {"brain", "field", "numpy", "scipy"},
     "field": {"field", "numpy", "scipy", "matplotlib", "tifffile"},
     "comms": {"comms", "field", "numpy", "zenoh"},
-    "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard"},
+    "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove"},
 }
 
 

@@ -215,62 +215,85 @@ def _wait_until(cond, timeout: float) -> bool:
     return True
 
 
-@needs_node
-def test_live_view_served_to_a_node_client_during_a_mission(tmp_path):
-    """Robots (their own process: tests/live_fleet.py) publish telemetry on Zenoh; this process,
-    in the runner's place, subscribes and serves it with LiveView; a Node client watches."""
-    from agents.programs.config import MissionConfig
-    from comms.session import free_tcp_port, open_session
-    from field.spec import load_field
-    from logs.live import LiveView
-    from logs.view import FieldInfo
-    from logs.viz import VizSubscriber
+def _live_mission(tmp_path, *extra, robots=3, budget=15, epoch=5):
+    """`hotspot run --live` with a Node client (@foxglove/ws-protocol) watching it: the mission
+    waits for the client's subscriptions (--live-wait), so it sees the whole mission."""
+    from comms.session import free_tcp_port
 
-    cfg = MissionConfig(mission="live-test", robots=3, budget=15, epoch_steps=5, seed=2).validated()
-    field = load_field(cfg.field)
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    with LiveView("127.0.0.1", 0, FieldInfo.from_field(field, cfg.grid_n)) as view, open_session([ep]) as runner:
-        view.add_robots(range(cfg.robots))
-        n_channels = len(view.sink.channels)
-        client = _client(view.url, timeout=40)
-        assert view.wait_for_subscriptions(n_channels, 30), "the client never subscribed to every channel"
-        sub = VizSubscriber(runner, cfg.mission, cfg.robots, view, field.grid(cfg.grid_n).shape)
-        handled = runner.declare_queryable(f"hotspot/{cfg.mission}/viz-handled",
-                                           lambda q: q.reply(q.key_expr, str(sub.handled).encode()))
-        view.start(0)
-        # Telemetry is DROP by design (test_viz_publisher_never_blocks_on_a_stuck_viewer); here
-        # the data path is under test, so the fleet may wait up to 2 s (Zenoh: 50 ms) for queue
-        # room for a fragmented posterior on a loaded machine rather than drop it.
-        zcfg = tmp_path / "fleet.json5"
-        zcfg.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
-                                    "transport": {"link": {"tx": {"queue": {"congestion_control": {"drop": {
-                                        "max_wait_before_drop_fragments": 2_000_000}}}}}}}))
-        fleet = subprocess.run([sys.executable, str(ROOT / "tests" / "live_fleet.py"), ep, cfg.mission,
-                                str(cfg.robots), str(cfg.budget), str(cfg.epoch_steps), str(cfg.seed), str(zcfg)],
-                               capture_output=True, text=True, timeout=120, cwd=ROOT)
-        assert fleet.returncode == 0, fleet.stderr[-3000:]
-        sent = json.loads(fleet.stdout.strip().splitlines()[-1])
-        # the last payloads may still be in flight: wait for the subscriber's own count
-        assert _wait_until(lambda: sub.handled >= sent["sent"], 20), (sub.kinds, sent)
-        handled.undeclare()
-        sub.close()
-        view.final(cfg.n_steps, sent["hotspot"], metrics={"terminal_regret_pct": 1.5})
-        r = _result(client)
-    assert sent["failures"] == 0 and sub.dropped == sub.overflow == 0 and sub.accepted == sent["sent"]
+    port = free_tcp_port()
+    # every robot hears nobody at the first surfacing: each robot's log channel has drop events
+    faults = tmp_path / "faults.toml"
+    faults.write_text("[[partitions]]\ngroups = [%s]\nepochs = [1, 1]\n" % ", ".join(f"[{r}]" for r in range(robots)))
+    run = subprocess.Popen(hotspot_cmd("run", "--robots", str(robots), "--budget", str(budget), "--epoch-steps",
+                                       str(epoch), "--seed", "2", "--faults", str(faults), "--live", f"127.0.0.1:{port}",
+                                       "--live-wait", "60", *extra, "--out", str(tmp_path / "run"), "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        # the runner prints its URL once it listens: read stderr up to that line
+        for line in run.stderr:
+            if "live: Foxglove WebSocket at" in line:
+                break
+        else:
+            raise AssertionError("the runner never served the live view")
+        # it leaves once every channel has delivered: the mission's result comes last
+        client = _client(f"ws://127.0.0.1:{port}", timeout=120)
+        out, err = run.communicate(timeout=300)
+        assert run.returncode == 0, err[-3000:]
+        return json.loads(out), _result(client)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+
+
+def _check_live(s, r, robots, budget, epoch):
     assert r["ok"], r["errors"]
     assert r["subprotocol"] == "foxglove.sdk.v1" and "time" in r["server"]["capabilities"]
     ch = r["channels"]
-    assert len(ch) == n_channels == 8 + 3 * cfg.robots
-    assert all(c["count"] >= 1 for c in ch.values()), {t: c["count"] for t, c in ch.items()}
-    # one posterior per surfacing (3), the lowest-id robot's; a pose per step per robot
-    assert ch["/fleet/posterior"]["count"] == cfg.n_steps // cfg.epoch_steps
-    assert ch["/robot/1/location"]["count"] == cfg.n_steps
-    assert {"column_count", "fields", "data"} <= set(ch["/fleet/posterior"]["fields"])
-    assert ch["/fleet/posterior"]["data_bytes"] == cfg.grid_n ** 2 * 2 * 4  # mean and std, float32
+    assert len(ch) == 8 + 3 * robots
+    assert all(c["count"] >= 1 for c in ch.values()), {t: c["count"] for t, c in ch.items() if not c["count"]}
+    # one fleet posterior per surfacing (the lowest-id live robot's; the start's, t = 0, too); a
+    # pose per step per robot
+    assert ch["/fleet/posterior"]["count"] == budget // epoch + 1
+    assert ch["/robot/1/location"]["count"] == budget
+    assert ch["/fleet/posterior"]["data_bytes"] == 130 ** 2 * 2 * 4  # mean and std, float32
     assert ch["/robot/0/scene"]["schema"] == "foxglove.SceneUpdate" and ch["/robot/0/scene"]["encoding"] == "protobuf"
     assert ch["/mission/result"]["encoding"] == "json"
-    # server time is mission time: the last step is t = 15 s
-    assert int(r["time_ns"]) == cfg.n_steps * 10**9 and int(ch["/robot/0/location"]["last_ns"]) == 15 * 10**9
+    # server time is mission time: the last step is t = budget seconds
+    assert int(ch["/robot/0/location"]["last_ns"]) == budget * 10**9
+    # the view's link counts are the mission's own
+    assert s["comms"]["links"]["0->1"]["dropped"] == 1 and s["comms"]["barrier_timeouts"] == 0
+
+
+@needs_node
+def test_a_node_client_watches_hotspot_run_live(tmp_path):
+    """Robots publish telemetry on Zenoh (logs/viz.py), the runner serves it; stdout stays one
+    JSON document (--json)."""
+    s, r = _live_mission(tmp_path)
+    _check_live(s, r, 3, 15, 5)
+    assert s["comms"]["messages_sent"] > 0  # and telemetry is not in the mission's comms: see below
+
+
+@needs_node
+def test_a_node_client_watches_an_in_process_mission_live(tmp_path):
+    """--in-process --live: the robots feed the runner's view directly, same channels and rules."""
+    s, r = _live_mission(tmp_path, "--in-process")
+    _check_live(s, r, 3, 15, 5)
+
+
+def test_telemetry_is_not_counted_in_the_missions_comms(tmp_path):
+    """The same mission with and without a live view: the same science and the same counters."""
+    a = subprocess.run(hotspot_cmd("run", "--robots", "2", "--budget", "10", "--epoch-steps", "5", "--seed", "4",
+                                   "--mission", "m-viz", "--in-process", "--out", str(tmp_path / "a"), "--json"),
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    b = subprocess.run(hotspot_cmd("run", "--robots", "2", "--budget", "10", "--epoch-steps", "5", "--seed", "4",
+                                   "--mission", "m-viz", "--in-process", "--live", "0", "--out", str(tmp_path / "b"),
+                                   "--json"), capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr[-2000:], b.stderr[-2000:])
+    sa, sb = json.loads(a.stdout), json.loads(b.stdout)
+    for s in (sa, sb):
+        del s["comms"]["recorder"]["file"]
+    assert sa["comms"] == sb["comms"] and sa["metrics"] == sb["metrics"]
 
 
 def test_viz_publisher_never_blocks_on_a_stuck_viewer():
@@ -327,42 +350,6 @@ def test_view_rules_one_posterior_per_surfacing_lowest_id():
     assert len(grids) == 3 and grids[0].t_ns == 10 * 10**9
     g = grids[-1].data
     assert g["cell_stride"] == 8 and [f["name"] for f in g["fields"]] == ["mean", "std"] and len(g["data"]) == 4 * 6 * 8
-
-
-def test_in_process_feed_of_a_real_mission():
-    """--in-process: InProcessFeed, called by the loop that steps the robots, feeds the view."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import is_surfacing, make_robots, surface_all
-    from field.spec import load_field
-    from logs.timeline import CaptureSink
-    from logs.view import FieldInfo, MissionView
-    from logs.viz import InProcessFeed
-
-    cfg = MissionConfig(mission="feed", robots=2, budget=8, epoch_steps=4, seed=1).validated()
-    field = load_field(cfg.field)
-    sink = CaptureSink()
-    feed = InProcessFeed(MissionView(sink, FieldInfo.from_field(field, cfg.grid_n)))
-    robots, sensors = make_robots(cfg, field)
-    feed.start(0)
-    epoch = 0
-    for t in range(1, cfg.n_steps + 1):
-        for r, sen in zip(robots, sensors):
-            feed.step(r, r.step(sen))
-        if is_surfacing(t, cfg):
-            epoch += 1
-            surface_all(robots, t)
-            feed.surface(robots, t, epoch)
-    feed.final(cfg.n_steps, robots[0].x_hat())
-    by = {}
-    for it in sink.items:
-        by.setdefault(it.topic, []).append(it)
-    assert len(by["/fleet/posterior"]) == 2 and len(by["/robot/1/location"]) == cfg.n_steps
-    assert [m.data["robot"] for m in by["/fleet/links"]] == [0, 1, 0, 1]
-    assert by["/fleet/links"][-1].data["links"] == {"0->1": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0,
-                                                            "repaired": 0}}
-    cells = by["/fleet/cells"][-1].data["entities"]
-    assert sorted(e["id"] for e in cells) == ["cell0", "cell1"] and all(e["lines"] for e in cells)
-    assert by["/mission/result"][0].data["hotspot"] == [float(v) for v in robots[0].x_hat()]
 
 
 def test_voronoi_polygons_tile_the_box():
@@ -465,7 +452,7 @@ def test_layout_file_is_generated_and_names_view_topics():
 
 
 def test_plot_mission_draws_three_panels(tmp_path, mission):
-    from field.plot import plot_mission
+    from agents.programs.mission_plot import plot_mission
     from field.spec import load_field
 
     s, _ = mission

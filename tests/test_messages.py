@@ -145,7 +145,7 @@ def bodies(draw, type_, t, sender):
                 "dataset_digest": draw(st.text("0123456789abcdef", min_size=1, max_size=64)),
                 "hotspot": draw(pos), "final_t": draw(st.integers(0, t)), "alive": draw(st.booleans()),
                 "samples": draw(samples(t)), "pid": draw(st.integers(0, 2**22)), "inc": draw(st.integers(0, 5)),
-                "fits_not_converged": draw(st.integers(0, 10)),
+                "fits_not_converged": draw(st.integers(0, 10)), "cells": {"generators": None, "ids": [0, 1]},
                 "hyper": {"signal_std": draw(_floats(1e-3, 10)), "lengthscales": [draw(_floats(1e-2, 50)), 5.0],
                           "noise_std": draw(_floats(1e-3, 1))},
                 "comms": {"messages_sent": draw(st.integers(0, 100))}, "timing": {"plan_s": draw(_floats(0, 10))}}
@@ -409,7 +409,8 @@ CASES = [
     ("bad_time", _env(type="report", body={"samples_taken": 1, "dataset_size": 1, "dataset_digest": "ab",
                                            "hotspot": [-140.0, 20.0], "final_t": 21, "alive": True,
                                            "samples": [], "pid": 1, "inc": 0, "comms": {}, "timing": {},
-                                           "fits_not_converged": 0, "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 5.0],
+                                           "fits_not_converged": 0, "cells": {"generators": None, "ids": []},
+                                           "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 5.0],
                                                      "noise_std": 0.01}}), {}),
     ("unsigned", _env(), {"key": KEY, "key_expr": keys.key(MISSION, "data", 1)}),
     ("bad_signature", _env(sig="0" * 64), {"key": KEY, "key_expr": keys.key(MISSION, "data", 1)}),

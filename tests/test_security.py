@@ -361,7 +361,7 @@ class Rogue:
                 body = {"samples_taken": 1, "dataset_size": 1, "dataset_digest": "ab", "hotspot": [-140.0, 20.0],
                         "final_t": 5, "alive": True, "samples": [[2, 0, 1, -140.0, 20.0, 9.0]], "pid": 1,
                         "inc": 0, "comms": {}, "timing": {},
-                        "fits_not_converged": 0,
+                        "fits_not_converged": 0, "cells": {"generators": None, "ids": [2]},
                         "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 5.0], "noise_std": 0.01}}
                 self.put(rk, _raw(_env("report", body, mission=self.m, sender=2, ctr=10**6 + epoch)),
                          counted=False)

@@ -46,6 +46,26 @@ def _prob(text: str) -> float:
     return v
 
 
+def _regex(text: str) -> str:
+    import re
+
+    try:
+        re.compile(text)
+    except re.error as e:
+        raise argparse.ArgumentTypeError(f"bad regular expression {text!r}: {e}") from None
+    return text
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
 def _at(text: str):
     """ID@T, as in --crash 2@60."""
     try:
@@ -155,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the robots in this process over an in-memory network: the same protocol and faults, "
                         "logical round deadlines (fast, deterministic)")
     n.add_argument("--no-record", action="store_true", help="do not start the mission recorder")
+    n.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+                   help="serve the mission to Foxglove while it runs (WebSocket, default 127.0.0.1:8765; docs/live.md)")
+    n.add_argument("--live-wait", type=_positive, default=0.0, metavar="SECONDS",
+                   help="with --live: start the mission once a viewer subscribed to every channel (at most SECONDS)")
     n.add_argument("--out", default=None, help="output directory (default runs/<mission>/)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
 
@@ -169,14 +193,16 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--out", default=None, help="directory for robot-<id>.mcap (default runs/<mission>/)")
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
+    rb.add_argument("--viz", action="store_true", help="publish telemetry for the mission's live view (logs/viz.py)")
 
     rc = command(sub, "record", help="record a mission's traffic to MCAP")
     rc.add_argument("--connect", action="append", default=[], required=True)
     rc.add_argument("--mission", required=True)
     rc.add_argument("--out", required=True)
     rc.add_argument("--zenoh-config", default=None)
-    rc.add_argument("--topics", default=None, metavar="REGEX", help="record only keys matching REGEX (re.search)")
-    rc.add_argument("--exclude", default=None, metavar="REGEX", help="do not record keys matching REGEX")
+    rc.add_argument("--topics", type=_regex, default=None, metavar="REGEX",
+                    help="record only keys matching REGEX (re.search)")
+    rc.add_argument("--exclude", type=_regex, default=None, metavar="REGEX", help="do not record keys matching REGEX")
 
     rp = command(sub, "replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=_Parser)
@@ -191,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     rpl.add_argument("files", nargs="+", help="MCAP files or mission directories (each message served once)")
     rpl.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
                      help="serve to Foxglove with play/pause/seek/speed (default 127.0.0.1:8765) instead of Zenoh")
-    rpl.add_argument("--rate", type=float, default=10.0, help="mission-time units per second (default 10)")
+    rpl.add_argument("--rate", type=_positive, default=10.0, help="mission-time units per second (default 10)")
     rpl.add_argument("--start-offset", type=float, default=0.0)
     rpl.add_argument("--topics", nargs="*", default=None)
     rpl.add_argument("--loop", action="store_true")
@@ -229,9 +255,10 @@ def _user_errors() -> tuple:
     from comms.errors import CommsInputError
     from comms.faults import FaultConfigError
     from field.errors import FieldSpecError
+    from logs.live import LiveError
     from logs.reader import RecordingError
 
-    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError)
+    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError, LiveError)
 
 
 def _one_line(e: BaseException) -> str:

@@ -43,7 +43,7 @@ from logs.robotlog import MemorySink, RobotLog
 class InProcessFleet:
     """One mission's robots in this process (see the module docstring)."""
 
-    def __init__(self, cfg: MissionConfig, field, out: Path | None = None, tap=None):
+    def __init__(self, cfg: MissionConfig, field, out: Path | None = None, tap=None, view=None):
         self.cfg, self.field, self.out = cfg, field, None if out is None else Path(out)
         self.setups = build_setups(cfg, field)
         fc = faults_from_dict(cfg.faults)
@@ -52,6 +52,7 @@ class InProcessFleet:
         self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
         self.restart_when = {r: (surfacing_times(cfg, t2) or [0])[-1] for r, t2 in self.pending_restart.items()}
         self.restarted: dict[int, int] = {}
+        self.view = view  # a live view (logs/live.py) fed directly by the robots
         self.tap = tap  # sees every publication: the mission recording, or an observer's
         if self.out is not None and cfg.record and tap is None:
             from logs.recorder import MissionRecording
@@ -59,6 +60,7 @@ class InProcessFleet:
             self.tap = MissionRecording(self.out / "mission.mcap")
         self.net = MemoryNetwork(cfg.mission, cfg.robots, field.box, cfg.n_steps, tap=self.tap)
         self.sinks: dict[int, list[MemorySink]] = {}  # rid -> one sink per incarnation (no `out`)
+        self.reports: dict[int, dict] = {}  # the survivors' final reports, once they are in
         self.nodes: dict[int, RobotNode] = {}
         self.dead: set[int] = set()
 
@@ -81,6 +83,10 @@ class InProcessFleet:
 
         node = RobotNode(self.cfg, rid, inc, self.field, self.setups, log, connect, lambda a: ep["e"].arm(a),
                          recovered=recovered)
+        if self.view is not None:
+            from logs.viz import DirectViz
+
+            node.viz = DirectViz(self.view, rid)
         node.start()
         return node
 
@@ -167,6 +173,7 @@ class InProcessFleet:
             if isinstance(env, Rejected):  # our own robots' reports: a failure here is a bug
                 raise RuntimeError(f"robot {rid}'s report does not decode: {env.reason}: {env.detail}")
             reports[rid] = env.body
+        self.reports = reports
         return reports
 
     def close(self) -> dict:
@@ -213,6 +220,8 @@ class InProcessFleet:
         summary["curves"] = curves
 
 
-def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None) -> dict:
-    """Run a whole mission in this process; returns its summary.json document."""
-    return InProcessFleet(cfg, field, out).run(progress=progress, curves=curves)
+def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None,
+             view=None) -> dict:
+    """Run a whole mission in this process; returns its summary.json document. `view`: a live
+    view (logs/live.py) to feed."""
+    return InProcessFleet(cfg, field, out, view=view).run(progress=progress, curves=curves)

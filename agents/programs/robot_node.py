@@ -39,6 +39,7 @@ from agents.robot import Robot
 from comms.faults import FaultModel, faults_from_dict
 from comms.messages import EVENT_KINDS
 from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
+from logs.viz import NoViz
 
 #: a stalled robot (faults `[stall]`) begins its surfacing this many barrier timeouts late
 STALL_FACTOR = 1.5
@@ -80,6 +81,7 @@ class RobotNode:
                                           resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
                                           first_epoch=self.epoch + 1, rejoining=recovered is not None)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
+        self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0}
         self.crashed = False
         self.last_surfaced: Surfaced | None = None
@@ -89,6 +91,7 @@ class RobotNode:
     def event(self, kind: str, link=None, epoch=None, detail=None) -> None:
         """Log a comms event and publish it on hotspot/<m>/event/<id> (kinds of the event schema)."""
         self.log.event(kind, link=link, epoch=epoch, detail=detail)
+        self.viz.event(self.robot.t, kind, peer=None if link is None else link[0], detail=detail)
         if kind not in EVENT_KINDS:
             return  # local bookkeeping (e.g. late_delivered): the log has it
         body = {"kind": kind, "link": None if link is None else [int(v) for v in link], "epoch": epoch,
@@ -110,6 +113,7 @@ class RobotNode:
             self.robot.repartition(starts, 0)
             self.log.surface(self.robot, {"epoch": 0, "t": 0, "new_data": 0, "new_repair": 0, "heard": [],
                                           "positions": {}})
+            self.viz.surface(0, 0, self.robot, {}, live=self.endpoint.alive)
         else:
             self._restore()
         self.log.flush()
@@ -129,6 +133,7 @@ class RobotNode:
         self.timing["gp_s"] += time.perf_counter() - tg
         self.protocol.add_own([[self.rid, rec["seq"], rec["t"], rec["pos"][0], rec["pos"][1], rec["measurement"]]])
         self.log.step(rec, self.sensor.last_true, self.robot)
+        self.viz.pose(rec["t"], rec["pos"][0], rec["pos"][1], self.robot.heading)
         if "fit_not_converged" in rec:  # OptGP's per-step fit: counted in the report, recorded here
             self.log.event("fit_not_converged", detail={"t": rec["t"], "message": rec["fit_not_converged"][:160]})
         self.log.flush()  # every step's records are out of the process before anything else
@@ -177,6 +182,7 @@ class RobotNode:
         self.timing["surface_s"] += time.perf_counter() - self._surface_t0
         self.log.surface(self.robot, info)
         self.log.flush()
+        self.viz.surface(s.t, s.epoch, self.robot, info["links"], live=self.endpoint.alive)
         self.last_surfaced = s
 
     def report(self) -> dict:
@@ -192,6 +198,8 @@ class RobotNode:
             "samples_taken": r.own_seq, "dataset_size": len(r.samples), "dataset_digest": r.digest(),
             "hotspot": [float(x_hat[0]), float(x_hat[1])], "final_t": r.t, "alive": True,
             "samples": r.sample_rows(), "hyper": r.hyper.to_dict(), "fits_not_converged": r.fits_not_converged,
+            "cells": {"generators": None if r.generators is None else np.asarray(r.generators, float).tolist(),
+                      "ids": sorted(int(k) for k in r.known_positions)},
             "comms": comms | {"links": p.stats.as_dict(), "barrier_timeouts": p.barrier_timeouts,
                               "event_messages": self.event_messages, "event_bytes": self.event_bytes,
                               "resend_all": p.resend_all},
@@ -199,6 +207,7 @@ class RobotNode:
         }
         self.endpoint.publish("report", body, r.t)
         self.log.final(body)
+        self.viz.final(r.t, x_hat)
         return body
 
     # ------------------------------------------------------------------ restart

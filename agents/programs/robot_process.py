@@ -80,7 +80,7 @@ def robot_main(a) -> int:
     if getattr(a, "recover", False):
         recovered = prepare_recovery(cfg, a.id, a.inc, out)
     return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen], a.zenoh_config, read_key(a.key_file),
-                        recovered=recovered).run()
+                        recovered=recovered, viz=a.viz).run()
 
 
 def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
@@ -107,7 +107,7 @@ class RobotProcess:
     """A RobotNode over Zenoh: waits for the fleet, steps, surfaces, reports."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, out: Path, connect, listen, zenoh_config, key,
-                 recovered: dict | None = None):
+                 recovered: dict | None = None, viz: bool = False):
         self.cfg, self.rid = cfg, rid
         self.field = load_field(cfg.field)
         setups = build_setups(cfg, self.field)
@@ -123,6 +123,10 @@ class RobotProcess:
         try:
             self.node = RobotNode(cfg, rid, inc, self.field, setups, self.log, open_link, self.deadline.arm,
                                   recovered=recovered)
+            if viz:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
+                from logs.viz import VizPublisher
+
+                self.node.viz = VizPublisher(self.link.session, cfg.mission, rid)
         except BaseException:
             if self.link is not None:
                 self.link.close()
@@ -160,5 +164,6 @@ class RobotProcess:
                 log(f"robot {self.rid}: the mission runner did not confirm the report")
             return 0
         finally:
+            node.viz.close()  # after the report is confirmed: closing drops what Zenoh still queues
             self.link.close()
             self.log.close()

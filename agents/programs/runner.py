@@ -39,6 +39,8 @@ from comms.protocol import Schedule
 from field.spec import load_field
 
 REPORT_TIMEOUT_S = 600.0
+#: at the end, the live view waits this long for connected viewers to take the final state
+LIVE_LINGER_S = 2.0
 
 
 def log(msg: str) -> None:
@@ -55,18 +57,31 @@ def out_dir(cfg: MissionConfig, args) -> Path:
 def run_mission(cfg: MissionConfig, args) -> int:
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
-    out = out_dir(cfg, args)
-    (out / "config.json").write_text(cfg.to_json() + "\n")
-    t0 = time.perf_counter()
-    if getattr(args, "in_process", False):
-        from agents.programs.inprocess import simulate
+    view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0))
+    try:
+        out = out_dir(cfg, args)
+        (out / "config.json").write_text(cfg.to_json() + "\n")
+        if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
+            from comms.faults import faults_from_dict, to_toml
 
-        summary = simulate(cfg, field, progress=_progress(cfg), out=out)
-    else:
-        summary = FleetRun(cfg, args, out, field).run()
-    summary["wall_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    _plot(field, cfg, summary, out)
+            (out / "faults.toml").write_text(to_toml(faults_from_dict(cfg.faults)))
+        t0 = time.perf_counter()
+        if getattr(args, "in_process", False):
+            from agents.programs.inprocess import InProcessFleet
+
+            fleet = InProcessFleet(cfg, field, out, view=view)
+            summary = fleet.run(progress=_progress(cfg))
+        else:
+            fleet = FleetRun(cfg, args, out, field, view=view)
+            summary = fleet.run()
+        summary["wall_s"] = time.perf_counter() - t0
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if view is not None:
+            view.final(cfg.n_steps, summary["hotspot"], summary["true_hotspot"], summary["metrics"])
+    finally:
+        if view is not None:
+            view.close(linger=LIVE_LINGER_S)
+    _plot(cfg, field, fleet.reports, summary, out)
     if getattr(args, "json", False):
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:
@@ -81,15 +96,37 @@ def _progress(cfg):
     return cb
 
 
-def _plot(field, cfg, summary, out: Path) -> None:
-    try:
-        from field.plot import plot_field
+def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0):
+    """The Foxglove live view of `hotspot run --live [HOST:]PORT`, serving from this process
+    (logs/live.py); None without --live. A port in use raises LiveError (exit 2). With
+    `--live-wait S`, the mission starts once a viewer has subscribed to every channel (or after
+    S seconds), so it misses nothing."""
+    if not where:
+        return None
+    from logs.live import LiveView, parse_endpoint
+    from logs.view import FieldInfo
 
-        paths = [np.array(p) for p in (summary.get("paths") or []) if p]
-        plot_field(field, out / "mission.png", paths=paths, hotspot=summary["hotspot"],
-                   title=f"{cfg.mission}: {cfg.robots} robot(s), {cfg.planner}, {cfg.partition}")
-    except Exception as e:  # a plot never fails a mission
-        log(f"plot skipped: {e}")
+    host, port = parse_endpoint(where)
+    view = LiveView(host, port, FieldInfo.from_field(field, cfg.grid_n), name=cfg.mission)
+    view.add_robots(range(cfg.robots))
+    log(f"live: Foxglove WebSocket at {view.url} (Foxglove: Open connection, {view.url})")
+    if wait_s > 0:
+        n = len(view.sink.channels)
+        log(f"live: waiting up to {wait_s:g} s for a viewer to subscribe to all {n} channels")
+        if not view.wait_for_subscriptions(n, wait_s):
+            log("live: no viewer on every channel yet; the mission starts anyway")
+    view.start(0)
+    return view
+
+
+def _plot(cfg, field, reports: dict, summary: dict, out: Path) -> None:
+    """mission.png (agents/programs/mission_plot.py), from the lowest-id survivor's report."""
+    from agents.programs.mission_plot import mission_png
+
+    try:
+        mission_png(out / "mission.png", cfg, field, reports[min(reports)], summary)
+    except (OSError, ValueError) as e:  # a picture never fails a mission that ran: say why it is missing
+        log(f"mission.png not written: {type(e).__name__}: {e}")
 
 
 def print_summary(s: dict, out: Path) -> None:
@@ -124,8 +161,8 @@ def print_summary(s: dict, out: Path) -> None:
 class FleetRun:
     """Spawn the recorder and the robots, collect their reports, build the summary."""
 
-    def __init__(self, cfg: MissionConfig, args, out: Path, field):
-        self.cfg, self.args, self.out, self.field = cfg, args, out, field
+    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None):
+        self.cfg, self.args, self.out, self.field, self.view = cfg, args, out, field, view
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
         self.procs: dict[int, subprocess.Popen] = {}
@@ -168,6 +205,11 @@ class FleetRun:
             decls.append(session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack))
             if self.pending_restart:
                 decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair))
+            viz = None
+            if self.view is not None:
+                from logs.viz import VizSubscriber
+
+                viz = VizSubscriber(session, cfg.mission, cfg.robots, self.view, self.field.grid(cfg.grid_n).shape)
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
             log(f"mission {cfg.mission}: listening on {endpoint}; output {self.out}")
             if cfg.record:
@@ -184,6 +226,8 @@ class FleetRun:
                 self.procs[rid] = self._spawn_robot(rid, endpoint, zcfg)
             self._wait_reports()
             self._reap()  # before undeclaring: robots confirm their report through our queryable
+            if viz is not None:
+                viz.close()  # drains what the robots published
             token.undeclare()
         finally:
             self._reap()
@@ -201,6 +245,8 @@ class FleetRun:
             cmd += ["--zenoh-config", zcfg]
         if getattr(self.args, "key_file", None):
             cmd += ["--key-file", self.args.key_file]
+        if self.view is not None:
+            cmd += ["--viz"]
         # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
         return subprocess.Popen(cmd, stdout=sys.stderr, stderr=sys.stderr, stdin=subprocess.DEVNULL)
 

@@ -1,5 +1,6 @@
-"""GP-MCTS planner (agents/planning/mcts.py): region safety, goal seeking, determinism, rollout lengths,
-the boundary rules (turn-around, return)."""
+"""GP-MCTS planner (agents/planning/mcts.py): region safety, goal seeking, determinism, rollout lengths
+(the remaining budget minus the node's depth) and motion, the boundary rules (rollout redraws,
+turn-around, return)."""
 
 import math
 
@@ -58,7 +59,7 @@ def test_never_leaves_the_whole_box_over_random_plans():
         nxt, h, st = planner.plan(pos, rng.uniform(-math.pi, math.pi), rec, region, int(rng.integers(1, 60)), rng)
         assert region.contains(nxt[None, :])[0]
         assert st["mode"] in ("mcts", "turnaround")
-        assert rec.outside == 0  # rollouts are truncated at the boundary
+        assert rec.outside == 0  # rollouts are redrawn at the boundary, never cut
         assert math.isclose(np.hypot(*(nxt - pos)), 1.0, rel_tol=1e-9)
 
 
@@ -109,11 +110,86 @@ def test_rollout_lengths_are_honoured(steps_left, max_rollout, bound):
     assert max(rec.sizes) == bound  # and the full length is actually used away from the edges
 
 
-def test_long_rollouts_are_used_when_the_budget_is_long():
-    region = Region.whole(BOX)
+class Batches(Recorder):
+    """A Recorder that also keeps every batch of points."""
+
+    def __init__(self, region, inner=None):
+        super().__init__(region, inner)
+        self.batches = []
+
+    def __call__(self, pts):
+        self.batches.append(np.array(pts, copy=True))
+        return super().__call__(pts)
+
+
+@pytest.mark.parametrize("owner", [None, 0, 3])
+def test_rollouts_last_the_remaining_budget_inside_the_region(owner):
+    """Section V: a rollout from depth d has steps_left - d steps; boundary redraws keep it inside."""
+    region = Region.whole(BOX) if owner is None else Region(BOX, GENS, owner=owner)
+    start = np.array([-142.0, 22.0]) if owner is None else GENS[owner]
+    rec = Recorder(region, bump([-140.0, 20.0]))
+    steps_left = 350
+    _, _, st = MCTSPlanner().plan(start, 0.7, rec, region, steps_left, np.random.default_rng(owner or 0))
+    assert rec.outside == 0
+    sizes = np.array(rec.sizes)
+    # the first iterations expand the root's children (depth 1): steps_left - 1 steps + the node
+    n_root = int(np.sum(np.cumsum(sizes == steps_left) == np.arange(1, len(sizes) + 1)))
+    assert n_root >= 3
+    # every later one starts at depth 1..max_depth and still runs to the end of the budget
+    assert sizes.min() >= steps_left + 1 - st["max_depth"]
+    assert st["rollout_len_max"] == steps_left - 1
+    assert st["boundary_redraws"] > 0  # 349-step walks in a 26 x 26 box (or a cell) meet its edge
+    assert st["rollout_mean_len"] == pytest.approx(sizes.mean() - 1)
+
+
+def test_rollout_steps_are_motion_primitives():
+    """Each rollout step moves `step` with a turn of one primitive offset, or pi + one after a
+    boundary redraw that found no forward primitive inside (the tree's turn-around rule)."""
+    region = Region(BOX, GENS, owner=1)
+    rec = Batches(region)
+    p = MCTSParams(iterations=30)
+    MCTSPlanner(p).plan(GENS[1] + [3.0, -2.0], 2.0, rec, region, 200, np.random.default_rng(5))
+    offs = p.offsets
+    turns_seen = set()
+    for pts in rec.batches:
+        d = np.diff(pts, axis=0)
+        np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), p.step, rtol=1e-9)
+        h = np.arctan2(d[:, 1], d[:, 0])
+        turn = np.remainder(np.diff(h) + math.pi, 2 * math.pi) - math.pi  # in [-pi, pi)
+        fwd = np.abs(turn[:, None] - offs).min(axis=1) < 1e-7
+        back = np.abs(np.remainder(turn[:, None] - offs, 2 * math.pi) - math.pi).min(axis=1) < 1e-7
+        assert np.all(fwd | back)
+        turns_seen.update(np.round(turn[fwd], 6).tolist())
+    assert len(turns_seen) == len(offs)  # all five primitives appear
+
+
+def test_a_rollout_ends_only_where_nothing_stays_inside():
+    """A diamond |dx| + |dy| <= 1.2 around the start with two primitives at +-pi/2: the root's two
+    children lie inside, but from either every primitive (forward or turned around) leaves it,
+    so each rollout is its node alone (the only case in which a rollout ends early)."""
+    pos = np.array([-140.0, 20.0])
+    A = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+    region = Region(BOX, halfplanes=(A, A @ pos + 1.2))
     rec = Recorder(region)
-    MCTSPlanner().plan(np.array([-142.0, 22.0]), 0.0, rec, region, 350, np.random.default_rng(0))
-    assert max(rec.sizes) > 20  # random walks of up to 349 steps, cut at the box edge
+    p = MCTSParams(n_primitives=2, spread=math.pi / 2, iterations=20)
+    nxt, h, st = MCTSPlanner(p).plan(pos, 0.0, rec, region, 30, np.random.default_rng(0))
+    assert rec.outside == 0
+    assert rec.sizes == [1] * 20
+    assert st["rollout_len_max"] == 0 and st["boundary_redraws"] == 0
+    assert region.contains(nxt[None, :])[0] and st["tree_size"] == 3
+
+
+def test_contains_xy_is_contains():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform([-160.0, 5.0], [-125.0, 40.0], size=(4000, 2))
+    # points exactly on the box's edges and on the bisector between two generators
+    pts[:50, 0] = BOX.lon_min
+    pts[50:100, 1] = BOX.lat_max
+    mid = 0.5 * (GENS[0] + GENS[1])
+    pts[100] = mid
+    for region in [Region.whole(BOX), *(Region(BOX, GENS, owner=o) for o in range(4)),
+                   Region(BOX, halfplanes=(np.array([[1.0, 1.0]]), np.array([-120.0])))]:
+        np.testing.assert_array_equal(region.contains_xy(pts[:, 0].copy(), pts[:, 1].copy()), region.contains(pts))
 
 
 def test_return_mode_when_outside_the_cell():

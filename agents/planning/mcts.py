@@ -4,43 +4,55 @@ One call of :meth:`MCTSPlanner.plan` builds a fresh tree rooted at the robot's p
 the next position (one step of length ``step``).
 
 Tree. A node is a pose (position, heading) at depth d (steps from the root). Its children are the
-motion primitives: headings ``heading + linspace(-spread, spread, n_primitives)`` (section V: 5
-primitives over [-pi/4, pi/4]), each moving ``step``. A node at depth ``steps_left`` is terminal
-(the budget ends there).
+motion primitives: headings ``heading + o_k`` with the offsets ``o_k = (2k - (m - 1)) s / (m - 1)``,
+k = 0..m-1 (``linspace(-s, s, m)``; section V: m = 5 primitives over [-pi/4, pi/4]), each moving
+``step``. A node at depth ``steps_left`` is terminal (the budget ends there).
 
-One build iteration (``iterations`` = 50 in the paper):
+One build iteration (``iterations`` = 50 in the paper), Algorithm 2:
 
 1. Selection: from the root, while the node is fully expanded, go to the child maximising the UCT
    score ``Q/n + c sqrt(log n_v / n_child)`` (Algorithm 2 line 9, c = 2; ties to the first child).
 2. Expansion: a uniformly random not-yet-created valid child of the node reached.
-3. Simulation: a random-policy rollout from the new node of ``min(steps_left - depth, max_rollout)``
-   steps (at least 0; section V: "remaining time budget minus the node's depth"); each step picks
-   a primitive uniformly. The reward is the AVERAGE of ``reward(pts)`` (the GP-UCB map
-   ``mu + beta_t^(1/2) sigma``) over the rollout's positions, the new node's own position included.
+3. Simulation: a random-policy rollout from the new node of ``L = min(steps_left - depth,
+   max_rollout)`` steps (section V: "remaining time budget minus the node's depth"; no cap by
+   default). Each step draws a primitive uniformly; if that step would leave the region, the step
+   is redrawn uniformly among the primitives that stay inside (the turned-around ones
+   ``heading + pi + o_k`` if no forward one does), the tree's own rule below. Drawing first and
+   redrawing only on a rejection is the uniform choice among the valid primitives: with n_v of
+   the m valid, P(k) = 1/m + ((m - n_v)/m)(1/n_v) = 1/n_v. Only if no primitive at all stays
+   inside (a region thinner than a step there) does the rollout end early. The reward is the
+   AVERAGE of ``reward(pts)`` (the GP-UCB map ``mu + beta_t^(1/2) sigma``) over the rollout's
+   L + 1 positions, the new node's own position included.
 4. Backpropagation: the reward and a count are added to ``Q`` and ``n`` of every node from the new
    node up to the root.
 
 Final choice: the root child with the highest mean value ``Q/n`` (``choice="mean"``, the reading of
 "back-propagating average GP-UCB values"); ``choice="visits"`` takes the most-visited child instead.
 
-Boundary rule (the robot never leaves its region):
+Boundary rule of the tree (the robot never leaves its region):
 
 * a tree child whose position is outside the region is invalid and never created;
 * if no primitive of a node stays inside, the node uses the turned-around primitives
-  ``heading + pi + offsets`` instead (only those that stay inside);
+  ``heading + pi + o_k`` instead (only those that stay inside);
 * if the ROOT still has no valid child (the robot is outside its region, e.g. after a repartition,
   or the region is thinner than a step), the robot steps straight toward ``region.anchor`` by at
-  most ``step``, clipped to the box, and ``stats["mode"] == "return"`` (no tree is built);
-* a rollout ends at its first position outside the region: the reward is averaged over the
-  positions before it (the node's own position always counts, so the average is never empty).
+  most ``step``, clipped to the box, and ``stats["mode"] == "return"`` (no tree is built).
 
-Vectorisation: all random numbers of one call are drawn up front — the rollout turns as one
-``(iterations, max_len)`` integer array and one uniform per iteration for the expansion choice —
-and the rollout displacements are prefix sums of ``step (cos, sin)`` of the cumulative turns,
-computed for all iterations at once and rotated to each node's heading:
-``P_j = p + R(h) step [sum_{i<=j} cos c_i, sum_{i<=j} sin c_i]``. Per iteration only a few small
-numpy calls remain: one rotation, one ``region.contains`` (which also checks the new node's own
-primitives, so a node's children cost no extra call) and one ``reward``. Deterministic given ``rng``.
+Vectorisation. All random numbers of one call are drawn up front: one uniform ``u`` per rollout
+step as one ``(iterations, max_len)`` array, and one per iteration for the expansion choice. A
+step's free turn is ``k = floor(m u)``; if it is redrawn, the choice among the n_v valid
+primitives is ``floor(n_v (m u - k))`` (the fractional part of ``m u`` is uniform on [0, 1) and
+independent of k), so a redraw needs no number of its own. A rollout's heading after j
+free steps is ``h + A_j s/(m-1)`` with the integer ``A_j = sum_{i<j} (2 k_i - (m - 1))``, and its
+displacement is the prefix sum ``S_j = step sum_{i<=j} (cos, sin)(A_i s/(m-1))`` read from a table
+of ``step (cos, sin)(a s/(m-1))`` (math.cos, once per planner); both are computed for all
+iterations at once (``A`` exactly, in integers). Between two redraws a rollout is a rigid motion of that free path,
+``P_l = P_b + R(h_b)(S_l - S_b)``, evaluated as one array with one ``region.contains_xy`` call
+that finds its first exit (the first segment also checks the new node's own primitives, so a
+node's children cost no extra call); a redraw costs one small call on the 2m primitives. So a
+rollout costs a few numpy calls per boundary contact, not per step, and one ``reward`` call.
+Rotations are written out as ``x + (dx cos h - dy sin h)`` (no matrix product) so that a compiled
+kernel can repeat them bit for bit. Deterministic given ``rng``.
 """
 
 from __future__ import annotations
@@ -85,11 +97,15 @@ class MCTSParams:
             raise ValueError(f"MCTSParams.choice must be one of {_CHOICES}, got {self.choice!r}")
 
     @property
+    def half_step(self) -> float:
+        """s / (m - 1): half the angle between neighbouring primitives (0 for one primitive)."""
+        return float(self.spread) / (self.n_primitives - 1) if self.n_primitives > 1 else 0.0
+
+    @property
     def offsets(self) -> np.ndarray:
-        """Heading offsets of the motion primitives."""
-        if self.n_primitives == 1:
-            return np.zeros(1)
-        return np.linspace(-self.spread, self.spread, self.n_primitives)
+        """Heading offsets of the motion primitives, o_k = (2k - (m - 1)) s / (m - 1)."""
+        m = self.n_primitives
+        return (2 * np.arange(m) - (m - 1)) * self.half_step
 
 
 class _Node:
@@ -104,50 +120,79 @@ class _Node:
         self.Q = 0.0
         self.n = 0
         self.turned = False
-        self.pending = None  # (candidate points, validity) checked during its rollout, unpacked on demand
+        self.pending = None  # (candidate x, y, validity) checked during its rollout, unpacked on demand
 
 
 def _wrap(h: float) -> float:
     return math.remainder(h, 2 * math.pi)
 
 
+def _first_false(ok: np.ndarray) -> int:
+    """Index of the first False of a bool array, or its length if there is none."""
+    i = int(ok.argmin())
+    return len(ok) if ok[i] else i
+
+
 class MCTSPlanner:
-    """GP-MCTS (Algorithm 2). Stateless between calls apart from its parameters."""
+    """GP-MCTS (Algorithm 2). Stateless between calls apart from its parameters and a cos table."""
 
     def __init__(self, params: MCTSParams | None = None):
-        self.params = params or MCTSParams()
-        self._off = self.params.offsets
-        # forward primitives then turned-around ones, for one vectorised validity check
-        self._all_off = np.concatenate([self._off, self._off + math.pi]).tolist()
-        # unit-heading displacements of the primitives, rotated to a node's heading by one matmul
-        self._all_dirs = self.params.step * np.column_stack([np.cos(self._all_off), np.sin(self._all_off)])
+        self.params = p = params or MCTSParams()
+        self._m = p.n_primitives
+        self._half = p.half_step
+        off = p.offsets
+        # forward primitives then turned-around ones, for one validity check of all 2m
+        self._all_off = np.concatenate([off, off + math.pi])
+        self._all_off_list = self._all_off.tolist()
+        # their unit-heading displacements, rotated to a node's heading elementwise
+        self._dx = p.step * np.cos(self._all_off)
+        self._dy = p.step * np.sin(self._all_off)
+        self._amax = -1  # the rollout table covers |A| <= _amax
+        self._ctab = self._stab = None
+
+    # ------------------------------------------------------------------ tables and draws
+    def _table(self, max_len: int):
+        """step (cos, sin)(a s/(m-1)) for a = -amax..amax (index a + amax), amax >= (m-1) max_len.
+
+        Scalar math.cos/sin, so an entry does not depend on the table's size or on numpy's SIMD
+        kernels; the table only grows, so every call of a planner reads the same values."""
+        need = (self._m - 1) * max_len
+        if need > self._amax:
+            step, half = self.params.step, self._half
+            ang = [a * half for a in range(-need, need + 1)]
+            self._ctab = np.array([step * math.cos(t) for t in ang])
+            self._stab = np.array([step * math.sin(t) for t in ang])
+            self._amax = need
+        return self._ctab, self._stab, self._amax
+
+    def _draw(self, rng: np.random.Generator, n_it: int, max_len: int):
+        """All random numbers of one plan, in a fixed order: one uniform per rollout step
+        (n_it, max_len), then one expansion uniform per iteration (n_it,)."""
+        u_roll = rng.random((n_it, max_len))
+        u_expand = rng.random(n_it)
+        return u_roll, u_expand
 
     # ------------------------------------------------------------------ tree helpers
-    @staticmethod
-    def _rotation(h: float) -> np.ndarray:
-        """Right-multiplying matrix that turns row vectors by h."""
-        co, si = math.cos(h), math.sin(h)
-        return np.array([[co, si], [-si, co]])
-
-    def _set_candidates(self, node: _Node, pts: np.ndarray, ok) -> None:
-        """node.unvisited = its valid primitives (boundary rule); pts/ok: the 2m candidates, forward first."""
-        m = len(self._off)
+    def _set_candidates(self, node: _Node, X, Y, ok) -> None:
+        """node.unvisited = its valid primitives (boundary rule); X, Y, ok: the 2m candidates, forward first."""
+        m = self._m
         ok = ok.tolist()
         idx = [i for i in range(m) if ok[i]]
         if not idx:
             idx = [i for i in range(m, 2 * m) if ok[i]]
             node.turned = bool(idx)
-        h = node.h
+        h, off = node.h, self._all_off_list
         node.children = []
-        node.unvisited = [(float(pts[i, 0]), float(pts[i, 1]), _wrap(h + self._all_off[i])) for i in idx]
+        node.unvisited = [(float(X[i]), float(Y[i]), h + off[i]) for i in idx]
 
     def _candidates(self, node: _Node, region, steps_left: int) -> None:
         if node.depth >= steps_left:  # the budget ends here: terminal
             node.children, node.unvisited = [], []
             return
-        pts = self._all_dirs @ self._rotation(node.h)
-        pts += (node.x, node.y)
-        self._set_candidates(node, pts, region.contains(pts))
+        co, si = math.cos(node.h), math.sin(node.h)
+        X = node.x + (self._dx * co - self._dy * si)
+        Y = node.y + (self._dx * si + self._dy * co)
+        self._set_candidates(node, X, Y, region.contains_xy(X, Y))
 
     def _return_step(self, pos: np.ndarray, heading: float, region):
         step = self.params.step
@@ -169,7 +214,7 @@ class MCTSPlanner:
         ``reward``: callable float[N, 2] -> float[N] (the GP-UCB map); ``region``: a
         :class:`agents.planning.region.Region`. Returns ``(next_pos float[2], next_heading, stats)`` with
         stats keys ``iterations, tree_size, max_depth, best_value, mode ('mcts'|'turnaround'|
-        'return'), rollout_len_max``.
+        'return'), rollout_len_max, rollout_mean_len, boundary_redraws``.
         """
         p = self.params
         pos = np.asarray(pos, dtype=float).reshape(-1)
@@ -187,30 +232,55 @@ class MCTSPlanner:
         if not root.unvisited:
             nxt, h = self._return_step(pos, heading, region)
             stats = {"iterations": 0, "tree_size": 1, "max_depth": 0, "best_value": float("nan"),
-                     "mode": "return", "rollout_len_max": 0}
+                     "mode": "return", "rollout_len_max": 0, "rollout_mean_len": 0.0, "boundary_redraws": 0}
             return nxt, h, stats
 
-        # all random numbers of this call, drawn at once
         n_it = p.iterations
         max_len = steps_left - 1 if p.max_rollout is None else min(steps_left - 1, p.max_rollout)
         max_len = max(max_len, 0)
-        turns = rng.integers(0, len(self._off), size=(n_it, max_len))
-        u_expand = rng.random(n_it).tolist()
-        cum = np.cumsum(self._off[turns], axis=1)
-        # E[i, :m2] = the 2m primitive displacements (candidates of the node simulated in iteration i);
-        # E[i, m2 + j] = step * sum_{l<j} (cos, sin)(cum[i, l]), the rollout's displacement after j steps.
-        # Rotated to the node's heading by one matmul, they are checked by one region.contains call.
-        m2 = len(self._all_off)
-        E = np.zeros((n_it, m2 + max_len + 1, 2))
-        E[:, :m2] = self._all_dirs
-        np.cumsum(p.step * np.cos(cum), axis=1, out=E[:, m2 + 1:, 0])
-        np.cumsum(p.step * np.sin(cum), axis=1, out=E[:, m2 + 1:, 1])
+        draws = self._draw(rng, n_it, max_len)
+        kids, size, max_depth, roll = self._search(root, reward, region, steps_left, max_len, draws)
 
-        c = p.c
-        log = math.log
-        sqrt = math.sqrt
-        size, max_depth, roll_max = 1, 0, 0
-        contains = region.contains
+        means = [ch.Q / ch.n for ch in kids]
+        if p.choice == "mean":
+            i = int(np.argmax(means))
+        else:
+            i = max(range(len(kids)), key=lambda j: (kids[j].n, means[j]))
+        best = kids[i]
+        stats = {"iterations": n_it, "tree_size": size, "max_depth": max_depth, "best_value": float(means[i]),
+                 "mode": "turnaround" if root.turned else "mcts", "rollout_len_max": roll[0],
+                 "rollout_mean_len": roll[1] / n_it, "boundary_redraws": roll[2]}
+        return np.array([best.x, best.y]), _wrap(best.h), stats
+
+    def _search(self, root, reward, region, steps_left, max_len, draws):
+        """The 50 iterations of Algorithm 2 on numpy arrays (the reference implementation).
+
+        Returns (root's children, tree size, max depth, (longest rollout, total rollout steps,
+        boundary redraws))."""
+        u_roll, u_expand = draws
+        n_it, m, m2, half = len(u_expand), self._m, 2 * self._m, self._half
+        mu = u_roll * m
+        turns = mu.astype(np.int64)  # floor(m u): the free turns
+        ctab, stab, amax = self._table(max_len)
+        # A[i, j]: rollout i's heading index after j free steps; EX/EY[i, m2 + j] = S_j, after
+        # the 2m primitive displacements (the candidates of the node simulated in iteration i)
+        A = np.zeros((n_it, max_len + 1), dtype=np.int64)
+        np.cumsum(2 * turns - (m - 1), axis=1, out=A[:, 1:])
+        EX = np.zeros((n_it, m2 + max_len + 1))
+        EY = np.zeros((n_it, m2 + max_len + 1))
+        EX[:, :m2], EY[:, :m2] = self._dx, self._dy
+        idx = A[:, 1:] + amax
+        np.cumsum(ctab[idx], axis=1, out=EX[:, m2 + 1:])
+        np.cumsum(stab[idx], axis=1, out=EY[:, m2 + 1:])
+        A = A.tolist()
+        u_expand = u_expand.tolist()
+        dxc, dyc, all_off = self._dx, self._dy, self._all_off_list
+        buf = np.empty((max_len + 1, 2))
+
+        c = self.params.c
+        log, sqrt, cos, sin = math.log, math.sqrt, math.cos, math.sin
+        size, max_depth, roll_max, roll_sum, redraws = 1, 0, 0, 0, 0
+        contains = region.contains_xy
         for it in range(n_it):
             # 1. selection
             v = root
@@ -240,43 +310,64 @@ class MCTSPlanner:
                 size += 1
                 if ch.depth > max_depth:
                     max_depth = ch.depth
-            # 3. simulation (vectorised rollout; a new node's candidates are checked in the same call)
+            # 3. simulation: a new node's candidates are checked in the first segment's call
             L = min(max(steps_left - v.depth, 0), max_len)
             fresh = v.children is None and v.pending is None and v.depth < steps_left
+            if not fresh and v.children is None:
+                v.children, v.unvisited = [], []  # terminal
             if not fresh and L == 0:
-                if v.children is None:
-                    v.children, v.unvisited = [], []
                 r = float(reward(np.array([[v.x, v.y]]))[0])
+                n = 1
             else:
                 lo = 0 if fresh else m2
-                P = E[it, lo : m2 + L + 1] @ self._rotation(v.h)
-                P += (v.x, v.y)
-                ok = contains(P)
+                co, si = cos(v.h), sin(v.h)
+                ex, ey = EX[it, lo : m2 + L + 1], EY[it, lo : m2 + L + 1]
+                X = v.x + (ex * co - ey * si)
+                Y = v.y + (ex * si + ey * co)
+                ok = contains(X, Y)
                 if fresh:
-                    v.pending = (P[:m2], ok[:m2])
-                elif v.children is None and v.pending is None:
-                    v.children, v.unvisited = [], []
-                P, inside = P[m2 - lo :], ok[m2 - lo :]
-                inside[0] = True  # the node itself is inside by construction
-                n_in = int(inside.argmin())
-                if inside[n_in]:
-                    n_in = L + 1
-                if n_in - 1 > roll_max:
-                    roll_max = n_in - 1
-                r = float(np.asarray(reward(P[:n_in])).sum()) / n_in
+                    v.pending = (X[:m2], Y[:m2], ok[:m2])
+                X, Y, ok = X[m2 - lo :], Y[m2 - lo :], ok[m2 - lo :]
+                ok[0] = True  # the node itself is inside by construction
+                n = _first_false(ok)
+                buf[:n, 0], buf[:n, 1] = X[:n], Y[:n]
+                hb = v.h  # the heading that rotates the free path's S into the current segment
+                Ai = A[it]
+                sx, sy = EX[it, m2:], EY[it, m2:]
+                while n <= L:
+                    # free step n leaves the region: redraw it among the primitives from P_{n-1}
+                    px, py = float(buf[n - 1, 0]), float(buf[n - 1, 1])
+                    h = hb + Ai[n - 1] * half
+                    co, si = cos(h), sin(h)
+                    cx = px + (dxc * co - dyc * si)
+                    cy = py + (dxc * si + dyc * co)
+                    okc = contains(cx, cy).tolist()
+                    valid = [i for i in range(m) if okc[i]] or [i for i in range(m, m2) if okc[i]]
+                    if not valid:
+                        break  # nothing stays inside: the rollout ends at P_{n-1}
+                    redraws += 1
+                    k = valid[int((mu[it, n - 1] - turns[it, n - 1]) * len(valid))]
+                    bx, by = float(cx[k]), float(cy[k])
+                    buf[n] = bx, by
+                    hb = (h + all_off[k]) - Ai[n] * half
+                    b, n = n, n + 1
+                    if n > L:
+                        break
+                    # the free path from P_b on: P_l = P_b + R(hb)(S_l - S_b), l = b+1..L
+                    co, si = cos(hb), sin(hb)
+                    ex, ey = sx[b + 1 : L + 1] - sx[b], sy[b + 1 : L + 1] - sy[b]
+                    X = bx + (ex * co - ey * si)
+                    Y = by + (ex * si + ey * co)
+                    j = _first_false(contains(X, Y))
+                    buf[n : n + j, 0], buf[n : n + j, 1] = X[:j], Y[:j]
+                    n += j
+                r = float(np.asarray(reward(buf[:n])).sum()) / n
+            roll_sum += n - 1
+            if n - 1 > roll_max:
+                roll_max = n - 1
             # 4. backpropagation
             while v is not None:
                 v.Q += r
                 v.n += 1
                 v = v.parent
-
-        kids = root.children
-        means = [ch.Q / ch.n for ch in kids]
-        if p.choice == "mean":
-            i = int(np.argmax(means))
-        else:
-            i = max(range(len(kids)), key=lambda j: (kids[j].n, means[j]))
-        best = kids[i]
-        stats = {"iterations": n_it, "tree_size": size, "max_depth": max_depth, "best_value": float(means[i]),
-                 "mode": "turnaround" if root.turned else "mcts", "rollout_len_max": roll_max}
-        return np.array([best.x, best.y]), best.h, stats
+        return root.children, size, max_depth, (roll_max, roll_sum, redraws)

@@ -104,6 +104,22 @@ class Region:
             inside &= np.all(p @ self._A.T <= self._b, axis=1)
         return inside
 
+    def contains_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`contains` for points given as two coordinate arrays (the MCTS rollouts' form).
+
+        The same comparisons and the same squared distances as :meth:`contains`, so the two agree
+        bit for bit, boundary points included (tests/test_mcts.py checks it)."""
+        bx = self.box
+        inside = (x >= bx.lon_min) & (x <= bx.lon_max) & (y >= bx.lat_min) & (y <= bx.lat_max)
+        g = self.generators
+        if g is not None and len(g) > 1:
+            dx = x[:, None] - g[:, 0]
+            dy = y[:, None] - g[:, 1]
+            inside &= np.argmin(dx * dx + dy * dy, axis=1) == self.owner
+        if self._A is not None:
+            inside &= np.all(np.column_stack((x, y)) @ self._A.T <= self._b, axis=1)
+        return inside
+
     def grid_mask(self, grid_points) -> np.ndarray:
         """bool[G]: which grid points belong to the region."""
         return self.contains(grid_points)

@@ -99,7 +99,9 @@ class Robot:
         self.own_seq = 0
         self.known_positions: dict[int, np.ndarray] = {self.rid: self.pos.copy()}
         self.generators: np.ndarray | None = None
-        self.planner = MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations))
+        # MCTS robots only: building a planner loads the compiled search (numba)
+        self.planner = (MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations))
+                        if setup.planner == "mcts" else None)
         self._bst_path = None
         if setup.planner == "bst":
             region = setup.bst_region or Region.whole(setup.box)

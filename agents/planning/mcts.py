@@ -46,25 +46,84 @@ independent of k), so a redraw needs no number of its own. A rollout's heading a
 free steps is ``h + A_j s/(m-1)`` with the integer ``A_j = sum_{i<j} (2 k_i - (m - 1))``, and its
 displacement is the prefix sum ``S_j = step sum_{i<=j} (cos, sin)(A_i s/(m-1))`` read from a table
 of ``step (cos, sin)(a s/(m-1))`` (math.cos, once per planner); both are computed for all
-iterations at once (``A`` exactly, in integers). Between two redraws a rollout is a rigid motion of that free path,
-``P_l = P_b + R(h_b)(S_l - S_b)``, evaluated as one array with one ``region.contains_xy`` call
-that finds its first exit (the first segment also checks the new node's own primitives, so a
+iterations at once (``A`` exactly, in integers). Between two redraws a rollout is a rigid
+motion of that free path, ``P_l = P_b + R(h_b)(S_l - S_b)``, evaluated as one array with one
+``region.contains_xy`` call that finds its first exit (the first segment also checks the new node's own primitives, so a
 node's children cost no extra call); a redraw costs one small call on the 2m primitives. So a
 rollout costs a few numpy calls per boundary contact, not per step, and one ``reward`` call.
 Rotations are written out as ``x + (dx cos h - dy sin h)`` (no matrix product) so that a compiled
 kernel can repeat them bit for bit. Deterministic given ``rng``.
+
+Two implementations of the search loop: ``_search`` here (numpy, the reference) and
+``agents/planning/mcts_kernel.py`` (numba), which repeats it operation for operation, so both
+return the same tree bit for bit (tests/test_mcts_kernel.py). The planner takes the compiled one
+when numba imports, the reward is a :class:`~agents.planning.ucb.UCBMap` on uniform axes and the
+region has no extra half-planes; ``kernel="numpy"`` (or ``HOTSPOT_MCTS_KERNEL=numpy``) forces
+the reference, ``kernel="numba"`` requires numba. ``stats["kernel"]`` says which one planned.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MCTSParams", "MCTSPlanner"]
+__all__ = ["MCTSParams", "MCTSPlanner", "KERNELS", "warm_kernel"]
 
 _CHOICES = ("mean", "visits")
+#: Search-loop implementations: "auto" (compiled where it applies and numba imports), "numba"
+#: (numba required), "numpy" (the reference). Default: $HOTSPOT_MCTS_KERNEL, else "auto".
+KERNELS = ("auto", "numba", "numpy")
+
+_compiled = None  # agents.planning.mcts_kernel once imported (numba loads only when first needed)
+_compiled_error: Exception | None = None
+
+
+_warm: bool | None = None  # None: not tried yet; then whether the compiled search is ready
+
+
+def warm_kernel() -> bool:
+    """Import the compiled search and compile it (or load it from numba's on-disk cache) now,
+    with one tiny plan, so that no plan pays for it mid-mission. Planners call it when they are
+    built, i.e. before a robot process joins its fleet: with a cold cache (a fresh checkout) the
+    robots then compile before the mission starts instead of at their first step, where one
+    robot's compile made its peers time out at a barrier. Once per process; returns whether
+    the compiled search is available."""
+    global _warm, _compiled, _compiled_error
+    if _warm is None:
+        _warm = False  # the tiny plan below builds a planner too
+        if _load_kernel() is not None:
+            from types import SimpleNamespace
+
+            from agents.planning.region import Region
+            from agents.planning.ucb import UCBMap
+
+            axis = np.linspace(0.0, 4.0, 5)
+            reward = UCBMap(SimpleNamespace(lon=axis, lat=axis), np.zeros(25), np.ones(25), 1.0)
+            box = SimpleNamespace(lon_min=0.0, lon_max=4.0, lat_min=0.0, lat_max=4.0)
+            region = Region(box, np.array([[1.0, 1.0], [3.0, 3.0]]), owner=0)
+            try:
+                MCTSPlanner(MCTSParams(iterations=2), kernel="numba").plan(
+                    (1.0, 1.0), 0.0, reward, region, 3, np.random.default_rng(0))
+            except Exception as e:  # a kernel that does not compile here: the reference plans
+                _compiled, _compiled_error = None, e
+            else:
+                _warm = True
+    return _warm
+
+
+def _load_kernel():
+    global _compiled, _compiled_error
+    if _compiled is None and _compiled_error is None:
+        try:
+            from agents.planning import mcts_kernel
+        except Exception as e:  # numba missing, broken or without a writable cache: the reference plans
+            _compiled_error = e
+        else:
+            _compiled = mcts_kernel
+    return _compiled
 
 
 @dataclass(frozen=True)
@@ -136,7 +195,15 @@ def _first_false(ok: np.ndarray) -> int:
 class MCTSPlanner:
     """GP-MCTS (Algorithm 2). Stateless between calls apart from its parameters and a cos table."""
 
-    def __init__(self, params: MCTSParams | None = None):
+    def __init__(self, params: MCTSParams | None = None, kernel: str | None = None):
+        kernel = kernel or os.environ.get("HOTSPOT_MCTS_KERNEL") or "auto"
+        if kernel not in KERNELS:
+            raise ValueError(f"MCTS kernel must be one of {KERNELS}, got {kernel!r}")
+        if kernel != "numpy":
+            warm_kernel()
+        if kernel == "numba" and _load_kernel() is None:
+            raise RuntimeError(f"MCTS kernel 'numba' requested but it is not available: {_compiled_error}")
+        self.kernel = kernel
         self.params = p = params or MCTSParams()
         self._m = p.n_primitives
         self._half = p.half_step
@@ -239,7 +306,11 @@ class MCTSPlanner:
         max_len = steps_left - 1 if p.max_rollout is None else min(steps_left - 1, p.max_rollout)
         max_len = max(max_len, 0)
         draws = self._draw(rng, n_it, max_len)
-        kids, size, max_depth, roll = self._search(root, reward, region, steps_left, max_len, draws)
+        args = self._kernel_args(reward, region)
+        if args is None:
+            kids, size, max_depth, roll = self._search(root, reward, region, steps_left, max_len, draws)
+        else:
+            kids, size, max_depth, roll = self._search_compiled(root, steps_left, max_len, draws, args)
 
         means = [ch.Q / ch.n for ch in kids]
         if p.choice == "mean":
@@ -249,8 +320,40 @@ class MCTSPlanner:
         best = kids[i]
         stats = {"iterations": n_it, "tree_size": size, "max_depth": max_depth, "best_value": float(means[i]),
                  "mode": "turnaround" if root.turned else "mcts", "rollout_len_max": roll[0],
-                 "rollout_mean_len": roll[1] / n_it, "boundary_redraws": roll[2]}
+                 "rollout_mean_len": roll[1] / n_it, "boundary_redraws": roll[2],
+                 "kernel": "numpy" if args is None else "numba"}
         return np.array([best.x, best.y]), _wrap(best.h), stats
+
+    def _kernel_args(self, reward, region):
+        """(u, lut, box, gx, gy, owner) for the compiled search, or None where the reference plans."""
+        if self.kernel == "numpy" or _load_kernel() is None:
+            return None
+        lut = getattr(reward, "kernel_lut", None)
+        form = getattr(region, "kernel_form", None)
+        lut = lut() if lut is not None else None
+        form = form() if form is not None else None
+        if lut is None or form is None:
+            return None
+        return (*lut, *form)
+
+    def _search_compiled(self, root, steps_left, max_len, draws, args):
+        """``_search`` through agents/planning/mcts_kernel.py (same arguments, same result)."""
+        u_roll, u_expand = draws
+        u, lut, box, gx, gy, owner = args
+        ctab, stab, amax = self._table(max_len)
+        cand = np.array(root.unvisited, dtype=np.float64).reshape(-1, 3)
+        kids, st = _compiled.search(
+            np.array([root.x, root.y, root.h]), cand, steps_left, max_len, u_roll, u_expand,
+            self._m, self._half, float(self.params.c), self._dx, self._dy, self._all_off, ctab, stab, amax,
+            box, gx, gy, owner, u, lut)
+        children = []
+        for x, y, h, q, n in kids.tolist():
+            ch = _Node(x, y, h, 1, root)
+            ch.Q, ch.n = q, int(n)
+            children.append(ch)
+        root.children = children
+        size, max_depth, roll_max, roll_sum, redraws = st.tolist()
+        return children, size, max_depth, (roll_max, roll_sum, redraws)
 
     def _search(self, root, reward, region, steps_left, max_len, draws):
         """The 50 iterations of Algorithm 2 on numpy arrays (the reference implementation).

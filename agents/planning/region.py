@@ -120,6 +120,17 @@ class Region:
             inside &= np.all(np.column_stack((x, y)) @ self._A.T <= self._b, axis=1)
         return inside
 
+    def kernel_form(self):
+        """``(box float[4] = lon_min, lon_max, lat_min, lat_max, gx, gy, owner)`` for the compiled
+        planner's region test (agents/planning/mcts_kernel.py); gx, gy are empty without a Voronoi
+        cut. None with extra half-planes (the kernel does not repeat their matrix product)."""
+        if self._A is not None:
+            return None
+        bx = self.box
+        box = np.array([bx.lon_min, bx.lon_max, bx.lat_min, bx.lat_max], dtype=np.float64)
+        g = self.generators if self.generators is not None and len(self.generators) > 1 else np.zeros((0, 2))
+        return box, np.ascontiguousarray(g[:, 0]), np.ascontiguousarray(g[:, 1]), self.owner
+
     def grid_mask(self, grid_points) -> np.ndarray:
         """bool[G]: which grid points belong to the region."""
         return self.contains(grid_points)

@@ -46,6 +46,39 @@ def _axis(v, name: str) -> np.ndarray:
     return v
 
 
+#: Checked axes and lookup constants of recent grids, keyed by the axes' bytes: a robot builds a map
+#: on the same grid every step, and checking its axes (diff, isclose) was a third of the build.
+_AXES: dict[tuple[bytes, bytes], tuple] = {}
+_AXES_MAX = 16
+
+
+def _is_uniform(a: np.ndarray) -> bool:
+    d = np.diff(a)
+    return bool(np.allclose(d, d[0], rtol=1e-9, atol=0.0))
+
+
+def _grid_axes(grid) -> tuple:
+    """(lon, lat, uniform flags, lo, hi, scale, kmax) of a grid, checked once and cached read-only."""
+    lon = np.asarray(grid.lon, dtype=np.float64)
+    lat = np.asarray(grid.lat, dtype=np.float64)
+    key = (lon.tobytes(), lat.tobytes())
+    hit = _AXES.get(key)
+    if hit is None:
+        lon, lat = _axis(lon, "lon").copy(), _axis(lat, "lat").copy()
+        H, W = lat.size, lon.size
+        uniform = [_is_uniform(lon), _is_uniform(lat)]
+        lo = np.array([lon[0], lat[0]])
+        hi = np.array([lon[-1], lat[-1]])
+        scale = np.array([(W - 1) / (lon[-1] - lon[0]), (H - 1) / (lat[-1] - lat[0])])
+        kmax = np.array([W - 2, H - 2])
+        for a in (lon, lat, lo, hi, scale, kmax):
+            a.flags.writeable = False
+        if len(_AXES) >= _AXES_MAX:
+            _AXES.clear()
+        _AXES[key] = hit = (lon, lat, uniform, lo, hi, scale, kmax)
+    return hit
+
+
 class UCBMap:
     """u = mu + sqrt(beta) std on a (H, W) grid, looked up anywhere by bilinear interpolation.
 
@@ -54,8 +87,7 @@ class UCBMap:
     Points outside the grid are clamped to its edge (the value at the nearest edge point)."""
 
     def __init__(self, grid, mu, std, beta: float):
-        self.lon = _axis(grid.lon, "lon")
-        self.lat = _axis(grid.lat, "lat")
+        self.lon, self.lat, uniform, lo, hi, scale, kmax = _grid_axes(grid)
         H, W = self.lat.size, self.lon.size
         mu = np.asarray(mu, dtype=np.float64).reshape(-1)
         std = np.asarray(std, dtype=np.float64).reshape(-1)
@@ -65,23 +97,17 @@ class UCBMap:
         beta = float(beta)
         if not (math.isfinite(beta) and beta >= 0.0):
             raise ValueError(f"UCBMap: beta must be finite and >= 0, got {beta}")
-        if np.any(std < 0) or not (np.all(np.isfinite(mu)) and np.all(np.isfinite(std))):
+        u = mu + math.sqrt(beta) * std
+        # a NaN or inf in mu or std reaches u (inf - inf and 0 inf are NaN): one check for both
+        if np.any(std < 0) or not np.isfinite(u).all():
             raise ValueError("UCBMap: mu and std must be finite and std >= 0")
         self.beta = beta
-        self._u = (mu + math.sqrt(beta) * std).reshape(H, W)
+        self._u = u.reshape(H, W)
         self._u.flags.writeable = False
         # uniform axes (the usual linspace grid) take an O(1) index; others use searchsorted
-        self._uniform = [self._is_uniform(a) for a in (self.lon, self.lat)]
+        self._uniform = uniform
         # per-axis constants of the uniform lookup in __call__, as (lon, lat) pairs: both axes in one op
-        self._lo = np.array([self.lon[0], self.lat[0]])
-        self._hi = np.array([self.lon[-1], self.lat[-1]])
-        self._scale = np.array([(W - 1) / (self.lon[-1] - self.lon[0]), (H - 1) / (self.lat[-1] - self.lat[0])])
-        self._kmax = np.array([W - 2, H - 2])
-
-    @staticmethod
-    def _is_uniform(a: np.ndarray) -> bool:
-        d = np.diff(a)
-        return bool(np.allclose(d, d[0], rtol=1e-9, atol=0.0))
+        self._lo, self._hi, self._scale, self._kmax = lo, hi, scale, kmax
 
     @property
     def values(self) -> np.ndarray:
@@ -98,6 +124,15 @@ class UCBMap:
         k = int(np.argmax(self._u))
         i, j = divmod(k, self.lon.size)
         return np.array([self.lon[j], self.lat[i]])
+
+    def kernel_lut(self):
+        """``(u (G,), lut float[9])`` for the compiled planner's lookup (agents/planning/mcts_kernel.py),
+        lut = (lon0, lat0, lon1, lat1, scale_lon, scale_lat, W - 2, H - 2, W); None unless both axes
+        are uniform (the kernel repeats only the uniform branch of :meth:`__call__`)."""
+        if not all(self._uniform):
+            return None
+        lut = np.array([*self._lo, *self._hi, *self._scale, *self._kmax, self.lon.size], dtype=np.float64)
+        return self._u.reshape(-1), lut
 
     @staticmethod
     def _searched_cell(x: np.ndarray, axis: np.ndarray):

@@ -104,6 +104,33 @@ class Region:
             inside &= np.all(p @ self._A.T <= self._b, axis=1)
         return inside
 
+    def contains_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`contains` for points given as two coordinate arrays (the MCTS rollouts' form).
+
+        The same comparisons and the same squared distances as :meth:`contains`, so the two agree
+        bit for bit, boundary points included (tests/test_mcts.py checks it)."""
+        bx = self.box
+        inside = (x >= bx.lon_min) & (x <= bx.lon_max) & (y >= bx.lat_min) & (y <= bx.lat_max)
+        g = self.generators
+        if g is not None and len(g) > 1:
+            dx = x[:, None] - g[:, 0]
+            dy = y[:, None] - g[:, 1]
+            inside &= np.argmin(dx * dx + dy * dy, axis=1) == self.owner
+        if self._A is not None:
+            inside &= np.all(np.column_stack((x, y)) @ self._A.T <= self._b, axis=1)
+        return inside
+
+    def kernel_form(self):
+        """``(box float[4] = lon_min, lon_max, lat_min, lat_max, gx, gy, owner)`` for the compiled
+        planner's region test (agents/planning/mcts_kernel.py); gx, gy are empty without a Voronoi
+        cut. None with extra half-planes (the kernel does not repeat their matrix product)."""
+        if self._A is not None:
+            return None
+        bx = self.box
+        box = np.array([bx.lon_min, bx.lon_max, bx.lat_min, bx.lat_max], dtype=np.float64)
+        g = self.generators if self.generators is not None and len(self.generators) > 1 else np.zeros((0, 2))
+        return box, np.ascontiguousarray(g[:, 0]), np.ascontiguousarray(g[:, 1]), self.owner
+
     def grid_mask(self, grid_points) -> np.ndarray:
         """bool[G]: which grid points belong to the region."""
         return self.contains(grid_points)

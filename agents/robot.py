@@ -63,6 +63,7 @@ class RobotSetup:
     delta: float = 0.1
     bst_angle: float = 0.0
     bst_region: Region | None = None  # fleet BST: this robot's strip
+    mcts_kernel: str = "auto"  # the search loop: compiled (numba) where it applies, or the numpy reference
 
 
 def initial_heading(start, box) -> float:
@@ -105,7 +106,7 @@ class Robot:
         self.known_positions: dict[int, np.ndarray] = {self.rid: self.pos.copy()}
         self.generators: np.ndarray | None = None
         # MCTS robots only: building a planner loads the compiled search (numba)
-        self.planner = (MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations))
+        self.planner = (MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations), kernel=setup.mcts_kernel)
                         if setup.planner == "mcts" else None)
         self._bst_path = None
         if setup.planner == "bst":

@@ -13,7 +13,7 @@ loaded machine can be read against the machine's state at the time.
 
 Planner costs: each `robot.plan()` of one TrueGP mission (seed 0) timed alone: median and mean
 per plan, per UCT iteration (a plan / 50), the rollouts' mean length and boundary redraws; with
-`--reference` the same for the numpy reference search (HOTSPOT_MCTS_KERNEL=numpy), slower by an
+`--reference` the same for the numpy reference search (mcts_kernel numpy), slower by an
 order of magnitude. Start-up: in a fresh process, the CPU time to import numba and the kernel
 module and to make the first plan (the compiled search loaded from numba's on-disk cache); it is
 paid once per robot process and is not in the mission figures (the kernel is warmed first).

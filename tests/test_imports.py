@@ -1,7 +1,8 @@
 """The house's rooms import one way (docs/DESIGN.md), every import counted, those inside
 functions too, and no module imports itself back through others.
 
-- the brain (agents/robot.py, agents/gp/, agents/planning/): numpy, scipy, field/ and itself;
+- the brain (agents/robot.py, agents/gp/, agents/planning/): numpy, scipy, field/ and itself (and
+  numba, which compiles the MCTS search written in numpy's terms);
 - field/ (the world): none of agents/, comms/, logs/;
 - comms/ (the wire): nothing of agents/ or logs/;
 - logs/ (the record): comms/ and field/, never agents/;
@@ -64,7 +65,7 @@ def room_of(mod: str) -> str:
 
 
 ALLOWED = {
-    "brain": {"brain", "field", "numpy", "scipy"},
+    "brain": {"brain", "field", "numpy", "scipy", "numba"},  # numba: the compiled MCTS search (issue 14)
     "field": {"field", "numpy", "scipy", "matplotlib", "tifffile"},
     "comms": {"comms", "field", "numpy", "zenoh"},
     "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove"},

@@ -112,9 +112,8 @@ def test_plans_and_missions_agree(monkeypatch):
     for robots, budget in ((1, 40), (3, 30)):
         paths = []
         for kernel in ("numpy", "numba"):
-            monkeypatch.setenv("HOTSPOT_MCTS_KERNEL", kernel)
             cfg = MissionConfig(robots=robots, budget=budget, seed=5, partition="voronoi" if robots > 1 else "none",
-                                epoch_steps=10, mission="k").validated()
+                                epoch_steps=10, mission="k", mcts_kernel=kernel).validated()
             paths.append(simulate(cfg, fld, curves=False)["paths"])
         assert paths[0] == paths[1]
 

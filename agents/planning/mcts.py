@@ -58,14 +58,13 @@ Two implementations of the search loop: ``_search`` here (numpy, the reference) 
 ``agents/planning/mcts_kernel.py`` (numba), which repeats it operation for operation, so both
 return the same tree bit for bit (tests/test_mcts_kernel.py). The planner takes the compiled one
 when numba imports, the reward is a :class:`~agents.planning.ucb.UCBMap` on uniform axes and the
-region has no extra half-planes; ``kernel="numpy"`` (or ``HOTSPOT_MCTS_KERNEL=numpy``) forces
+region has no extra half-planes; ``kernel="numpy"`` (a mission's ``mcts_kernel``) forces
 the reference, ``kernel="numba"`` requires numba. ``stats["kernel"]`` says which one planned.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,7 +73,7 @@ __all__ = ["MCTSParams", "MCTSPlanner", "KERNELS", "warm_kernel"]
 
 _CHOICES = ("mean", "visits")
 #: Search-loop implementations: "auto" (compiled where it applies and numba imports), "numba"
-#: (numba required), "numpy" (the reference). Default: $HOTSPOT_MCTS_KERNEL, else "auto".
+#: (numba required), "numpy" (the reference). Default "auto" (a mission's `mcts_kernel` setting).
 KERNELS = ("auto", "numba", "numpy")
 
 _compiled = None  # agents.planning.mcts_kernel once imported (numba loads only when first needed)
@@ -196,7 +195,7 @@ class MCTSPlanner:
     """GP-MCTS (Algorithm 2). Stateless between calls apart from its parameters and a cos table."""
 
     def __init__(self, params: MCTSParams | None = None, kernel: str | None = None):
-        kernel = kernel or os.environ.get("HOTSPOT_MCTS_KERNEL") or "auto"
+        kernel = kernel or "auto"
         if kernel not in KERNELS:
             raise ValueError(f"MCTS kernel must be one of {KERNELS}, got {kernel!r}")
         if kernel != "numpy":

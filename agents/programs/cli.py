@@ -11,7 +11,8 @@ import argparse
 import json
 import sys
 
-from agents.programs.config import GENERATOR_RULES, GP_MODES, PARTITIONS, PLANNERS, ConfigError, MissionConfig
+from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
+                                    MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
 
@@ -95,6 +96,9 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--step", type=float, default=d.step, help=f"step length (default {d.step:g})")
     g.add_argument("--eta", type=float, default=d.eta, help=f"measurement time (default {d.eta:g})")
     g.add_argument("--iterations", type=int, default=d.iterations, help=f"MCTS build iterations (default {d.iterations})")
+    g.add_argument("--mcts-kernel", choices=MCTS_KERNELS, default=d.mcts_kernel,
+                   help="MCTS search loop: compiled (numba) where it applies, or the numpy reference; "
+                        f"both plan the same paths (default {d.mcts_kernel})")
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
     g.add_argument("--detect-radius", type=float, default=None, help="hotspot detection radius (degrees)")
@@ -112,7 +116,7 @@ def config_from_args(a) -> MissionConfig:
         mission=a.mission, robots=a.robots, field=a.field, planner=a.planner, gp=a.gp, partition=a.partition,
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
-        detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all,
+        detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
         barrier_timeout=MissionConfig.barrier_timeout if a.barrier_timeout is None else a.barrier_timeout,
     )
     if (getattr(a, "faults", None) or getattr(a, "dropout", None) is not None or getattr(a, "crash", None)

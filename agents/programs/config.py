@@ -18,6 +18,7 @@ PLANNERS = ("mcts", "bst")
 GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
 GENERATOR_RULES = ("positions", "centroids", "lloyd")
+MCTS_KERNELS = ("auto", "numba", "numpy")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
 #: chlorophyll; the chlorophyll fleet at the four given points.
@@ -59,6 +60,7 @@ class MissionConfig:
     faults: dict[str, Any] = dataclasses.field(default_factory=dict)
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
+    mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -107,6 +109,7 @@ class MissionConfig:
         _choice(self, "gp", GP_MODES)
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
+        _choice(self, "mcts_kernel", MCTS_KERNELS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)

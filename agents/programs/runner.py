@@ -192,6 +192,12 @@ class FleetRun:
         from comms.session import free_tcp_port, open_session
 
         cfg = self.cfg
+        if cfg.planner == "mcts" and cfg.mcts_kernel != "numpy":
+            # compile the MCTS search once, into numba's on-disk cache, so that the robots load it
+            # instead of each compiling it at once on a fresh checkout (agents/planning/mcts.py)
+            from agents.planning.mcts import warm_kernel
+
+            warm_kernel()
         endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
         zcfg = getattr(self.args, "zenoh_config", None)
         session = open_session([endpoint], None, zcfg)

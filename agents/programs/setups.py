@@ -94,6 +94,7 @@ def build_setups(cfg: MissionConfig, field) -> list[RobotSetup]:
                 delta=cfg.delta,
                 bst_angle=angle,
                 bst_region=None if strips is None else strips[rid],
+                mcts_kernel=cfg.mcts_kernel,
             )
         )
     return setups

@@ -26,7 +26,10 @@ def run(*args, timeout=120):
     (["run", "--mission", "bad/name*"], "mission"),
     (["run", "--crash", "x"], "ID@T"),
     (["experiment", "table9"], "table9"),
-    (["experiment", "table2"], "chlorophyll"),
+    (["experiment", "table2", "--fields", "gp:0-1", "--field", "synthetic"], "--fields and --field"),
+    (["experiment", "table4", "--fields", "gp:0-4", "--trials", "3"], "disagrees"),
+    (["experiment", "table4", "--fields", "gauss:0-4"], "--fields expects"),
+    (["experiment", "table4", "--scheduler", "tcp://127.0.0.1:9", "--jobs", "2"], "--jobs and --scheduler"),
     (["replay", "info", "/no/such.mcap"], "such.mcap"),
     (["field", "show", "bogus", "--out", "/tmp/x.png"], "bogus"),
 ])

@@ -76,6 +76,13 @@ def _at(text: str):
         raise argparse.ArgumentTypeError(f"expected ID@T (e.g. 2@60), got {text!r}") from None
 
 
+#: argparse names of the flags that make up a mission's configuration (and faults)
+MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
+                 "noise_pct", "step", "eta", "iterations", "mcts_kernel", "starts", "bst_angle", "detect_radius",
+                 "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
+                 "faulty_final", "no_record")
+
+
 def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("mission")
     d = MissionConfig  # every default is the configuration's own (agents/programs/config.py)
@@ -112,6 +119,8 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(a) -> MissionConfig:
+    if getattr(a, "config", None):
+        return config_from_file(a)
     cfg = MissionConfig(
         mission=a.mission, robots=a.robots, field=a.field, planner=a.planner, gp=a.gp, partition=a.partition,
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
@@ -125,6 +134,20 @@ def config_from_args(a) -> MissionConfig:
     if getattr(a, "no_record", False):
         cfg.record = False
     return cfg.validated()
+
+
+def config_from_file(a) -> MissionConfig:
+    """`run --config FILE`: the configuration as written; a mission or fault flag beside it would
+    be silently ignored, so it is refused."""
+    defaults = build_parser().parse_args(["run"])
+    for attr, v in vars(a).items():
+        if attr in MISSION_ATTRS and v != getattr(defaults, attr, v):
+            raise BadInput(f"--config {a.config} gives the whole mission: drop --{attr.replace('_', '-')}")
+    try:
+        text = open(a.config).read()
+    except OSError as e:
+        raise ConfigError(f"cannot read config {a.config}: {e.strerror or e}") from None
+    return MissionConfig.from_json(text)
 
 
 #: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
@@ -185,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --live: start the mission once a viewer subscribed to every channel (at most SECONDS)")
     n.add_argument("--out", default=None, help="output directory (default runs/<mission>/)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
+    n.add_argument("--config", default=None, metavar="FILE",
+                   help="the whole mission configuration as JSON (a run's config.json), instead of the mission flags")
 
     rb = command(sub, "robot", help="one robot process (fleets spanning machines)")
     rb.add_argument("--id", type=int, required=True)
@@ -238,8 +263,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
                     help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")
     ex.add_argument("--jobs", type=int, default=1, help="parallel in-process trials (default 1)")
-    ex.add_argument("--seed", type=int, default=0)
-    ex.add_argument("--field", default=None)
+    ex.add_argument("--fields", default=None, metavar="FAMILY:A-B",
+                    help="unseen random fields, one per trial: trial i on FAMILY:(A+i), e.g. gp:0-19 or bumps:0-9")
+    ex.add_argument("--resume", action="store_true", help="run only the trials missing from --out's trials.jsonl")
+    ex.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="run the trials on a Dask distributed cluster (pip install 'hotspot-swarm[cluster]')")
+    ex.add_argument("--seed", type=int, default=0, help="trial i's seed is SEED + i (default 0)")
+    ex.add_argument("--field", default=None, help="one field for every trial (default: the table's)")
     ex.add_argument("--budget", type=int, default=None)
     ex.add_argument("--epoch-steps", type=int, default=None)
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")

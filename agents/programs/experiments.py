@@ -1,29 +1,43 @@
 """`hotspot experiment NAME`: the paper's tables over many seeded trials, beside its numbers.
 
-A trial is one mission with seed = base seed + trial index. Single-robot tables (I-III) run the
-robot in-process (agents/programs/inprocess.py, the same Robot code the processes run); fleet tables (IV-VI) run
-real robot processes over Zenoh unless `--in-process` is given.
+A trial is one mission; trial i has seed `--seed` + i, and with `--fields FAMILY:A-B` it runs on
+field FAMILY:(A + i) (B - A + 1 trials). Every method runs on the same trials (paired). Single-
+robot tables (I-III) run the robot in process; fleet tables (IV-VI, the partition and fault
+studies) run real robot processes over Zenoh unless `--in-process` (the same robots, protocol and
+faults over the in-memory network: the same numbers). Trials run here (`--jobs` at a time in
+process) or on a Dask cluster (`--scheduler`, agents/programs/cluster.py); each one is stored as
+it finishes (agents/programs/trials.py), so `--resume` runs only what is missing, and one that
+fails is recorded (`failures`) while the others go on (exit 1 after writing).
 
-Metric names (BRIEF): `NAME` at the full budget (after the final hyperparameter fit), `NAME@a-b`
-the per-step curve averaged over mission times a..b, `detect_time_k` the time to detect k
-hotspots (a trial that never does counts the budget; `n_censored` says how many).
+The experiment JSON (BRIEF's contract): experiment, trials, seeds, fields (each trial's field
+spec and digest), results {METHOD: {METRIC: {mean, std, n[, n_censored]}}}, paired
+{"A vs B": {METRIC: {mean_diff, ci95, wilcoxon_p, n}}} (agents/programs/stats.py), paper,
+failures [{method, seed, error}]. Timings (wall_s) stay apart from the science.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
-import multiprocessing as mp
+import re
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from agents.programs.config import ConfigError, MissionConfig, fresh_mission_name
+from agents.programs.config import ConfigError, MissionConfig
 from agents.programs.outcome import METRIC_KEYS
 from agents.programs.paper import PAPER
+from agents.programs.stats import aggregate, paired
+from agents.programs.trials import TrialStore, carry_kernel, config_hash, make_task, trial_key
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
+#: single-robot metrics also reported at these mission times (NAME@t)
+POINTS = (100, 200, 350)
+#: the real chlorophyll every chlorophyll table runs on unless --field says otherwise
+BUILTIN_CHLOROPHYLL = "chlorophyll:builtin"
+_FAMILY = re.compile(r"^(gp|bumps):(\d+)-(\d+)((?:,[a-z_]+=[^,]+)*)$")
 
 
 def log(msg: str) -> None:
@@ -39,9 +53,7 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
         base = {"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350}
         return {"BST": dict(base, planner="bst"), "TrueGP-MCTS": dict(base, planner="mcts")}, 10, False
     if name == "table2":
-        if not fld or not fld.startswith("chlorophyll:"):
-            raise ConfigError("table2 needs --field chlorophyll:PATH (a NASA NEO MY1DMW_CHLORA CSV, see docs/fields.md)")
-        base = {"robots": 1, "field": fld, "budget": a.budget or 350}
+        base = {"robots": 1, "field": fld or BUILTIN_CHLOROPHYLL, "budget": a.budget or 350}
         return {"BST": dict(base, planner="bst"), "TrueGP-MCTS": dict(base, planner="mcts")}, 10, False
     if name == "table3":
         base = {"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350, "planner": "mcts"}
@@ -53,9 +65,7 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
             base["epoch_steps"] = a.epoch_steps
         return {"No Partition": dict(base, partition="none"), "Voronoi": dict(base, partition="voronoi")}, 15, True
     if name == "table6":
-        if not fld or not fld.startswith("chlorophyll:"):
-            raise ConfigError("table6 needs --field chlorophyll:PATH (see docs/fields.md)")
-        base = {"robots": 4, "field": fld, "budget": a.budget or 130}
+        base = {"robots": 4, "field": fld or BUILTIN_CHLOROPHYLL, "budget": a.budget or 130}
         if a.epoch_steps:
             base["epoch_steps"] = a.epoch_steps
         return {"BST": dict(base, planner="bst"), "No Partition": dict(base, partition="none"),
@@ -82,64 +92,6 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
         return {k: dict(base, faults=v) for k, v in conds.items()}, 10, True
     raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, partitions, "
                       f"faults")
-
-
-def run_trial(job: tuple) -> dict:
-    """One mission; returns its metrics, curves, detect times and costs (picklable)."""
-    method, overrides, seed, in_process, out, curves = job
-    from agents.programs.inprocess import simulate
-    from field.spec import load_field
-
-    cfg = MissionConfig(**dict(overrides, seed=seed, mission=fresh_mission_name())).validated()
-    fld = load_field(cfg.field)
-    t0 = time.perf_counter()
-    if in_process:
-        res = simulate(cfg, fld, curves=curves)
-    else:
-        from agents.programs.runner import FleetRun
-
-        class _A:  # the flags FleetRun reads
-            listen = zenoh_config = key_file = None
-            external = []
-
-        d = Path(out) / "trials" / f"{method.replace(' ', '_')}-{seed}"
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "config.json").write_text(cfg.to_json())
-        res = FleetRun(cfg, _A(), d, fld).run()
-        (d / "summary.json").write_text(json.dumps(res, indent=2) + "\n")
-    wall = time.perf_counter() - t0
-    return {"method": method, "seed": seed, "metrics": res["metrics"], "curves": res.get("curves"),
-            "detect_times": res["detect_times"], "n_steps": cfg.n_steps, "wall_s": wall,
-            "comms": res.get("comms")}
-
-
-# ---------------------------------------------------------------------- aggregation
-def _stat(values) -> dict:
-    v = np.asarray(values, dtype=float)
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "n": int(v.size)}
-
-
-def aggregate(trials: list[dict], windows=WINDOWS) -> dict:
-    out: dict[str, dict] = {}
-    for method in dict.fromkeys(t["method"] for t in trials):
-        ts = [t for t in trials if t["method"] == method]
-        res = {k: _stat([t["metrics"][k] for t in ts]) for k in METRIC_KEYS}
-        n_steps = ts[0]["n_steps"]
-        if ts[0]["curves"]:
-            for a, b in windows:
-                if b > n_steps:
-                    continue
-                for k in METRIC_KEYS:
-                    res[f"{k}@{a}-{b}"] = _stat([np.mean(t["curves"][k][a - 1:b]) for t in ts])
-        for i in range(len(ts[0]["detect_times"])):
-            vals = [t["detect_times"][i] for t in ts]
-            cens = sum(v is None for v in vals)
-            s = _stat([n_steps if v is None else v for v in vals])
-            s["n_censored"] = cens
-            res[f"detect_time_{i + 1}"] = s
-        res["wall_s"] = _stat([t["wall_s"] for t in ts])
-        out[method] = res
-    return out
 
 
 def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
@@ -230,6 +182,25 @@ def plot_faults(agg: dict, path: Path, trials: int) -> None:
     plt.close(fig)
 
 
+def trial_fields(a, n_trials: int, default_field) -> list[str] | None:
+    """The field of each trial under `--fields FAMILY:A-B` (None without it); exit 2 if it
+    disagrees with `--trials` or comes with `--field`."""
+    if not a.fields:
+        return None
+    m = _FAMILY.match(a.fields)
+    if not m:
+        raise ConfigError(f"--fields expects FAMILY:A-B with FAMILY gp or bumps (e.g. gp:0-19 or "
+                          f"gp:0-19,lengthscale=4), got {a.fields!r}")
+    fam, lo, hi, opts = m.group(1), int(m.group(2)), int(m.group(3)), m.group(4)
+    if hi < lo:
+        raise ConfigError(f"--fields {a.fields}: the range {lo}-{hi} is empty")
+    if a.field:
+        raise ConfigError("--fields and --field together: a family gives every trial its own field")
+    if a.trials is not None and a.trials != hi - lo + 1:
+        raise ConfigError(f"--trials {a.trials} disagrees with --fields {a.fields} ({hi - lo + 1} fields, one per trial)")
+    return [f"{fam}:{lo + i}{opts}" for i in range(hi - lo + 1)]
+
+
 def experiment_main(a) -> int:
     name = a.name
     methods, default_trials, needs_processes = _methods(name, a)
@@ -238,56 +209,125 @@ def experiment_main(a) -> int:
         if unknown:
             raise ConfigError(f"--methods: {unknown[0]!r} is not a method of {name} ({', '.join(methods)})")
         methods = {m: methods[m] for m in a.methods}
-    trials = default_trials if a.trials is None else a.trials
+    fields = trial_fields(a, a.trials, None)
+    trials = len(fields) if fields else (default_trials if a.trials is None else a.trials)
     if trials < 1:
         raise ConfigError(f"--trials must be >= 1, got {trials}")
     if a.jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
+    if a.scheduler and a.jobs != 1:
+        raise ConfigError("--jobs and --scheduler together: the cluster decides how many trials run at once")
     in_process = (not needs_processes) or a.in_process
     if a.jobs > 1 and not in_process:
         raise ConfigError(f"--jobs {a.jobs}: {name}'s trials are fleets of robot processes, run one at a time "
                           f"(their processes already share the cores); add --in-process to run them in parallel")
-    # the fault study reports detect times and end-of-mission metrics: no per-step curves
-    curves = name != "faults"
+    curves = name != "faults"  # the fault study reports detect times and end metrics only
     out = Path(a.out or Path("runs") / f"experiment-{name}")
     out.mkdir(parents=True, exist_ok=True)
     seeds = [a.seed + i for i in range(trials)]
-    jobs = [(m, o, s, in_process, str(out), curves) for m, o in methods.items() for s in seeds]
-    # Validate every configuration before spending any time.
-    for m, o, s, *_ in jobs[:len(methods)]:
-        MissionConfig(**dict(o, seed=s)).validated()
-    log(f"experiment {name}: {len(methods)} methods x {trials} trials "
-        f"({'in-process' if in_process else 'robot processes over Zenoh'}), jobs {a.jobs}")
+    tasks = [make_task(m, i, s, fields[i] if fields else o["field"], o, in_process, curves, str(out))
+             for m, o in methods.items() for i, s in enumerate(seeds)]
+    for t in tasks[::trials]:  # every method's configuration is checked before any time is spent
+        MissionConfig(**dict(t["overrides"], mission="check")).validated()
+    ident = {"experiment": name, "tasks": [t["overrides"] | {"method": t["method"], "in_process": in_process}
+                                           for t in tasks], "curves": curves}
+    store = TrialStore(out, config_hash(ident), resume=a.resume)
+    todo = [t for t in tasks if trial_key(t) not in store.done]
+    where = f"Dask scheduler {a.scheduler}" if a.scheduler else (
+        "in process" if in_process else "robot processes over Zenoh") + (f", {a.jobs} at a time" if a.jobs > 1 else "")
+    log(f"experiment {name}: {len(methods)} methods x {trials} trials ({where})"
+        + (f"; resuming: {len(tasks) - len(todo)} done, {len(todo)} to run" if a.resume else ""))
     t0 = time.perf_counter()
-    results = []
-    if a.jobs > 1 and in_process:
-        with mp.get_context("spawn").Pool(a.jobs) as pool:
-            for i, r in enumerate(pool.imap(run_trial, jobs), 1):
-                results.append(r)
-                log(f"  [{i}/{len(jobs)}] {r['method']} seed {r['seed']}: {_brief(r)}")
-    else:
-        for i, job in enumerate(jobs, 1):
-            r = run_trial(job)
-            results.append(r)
-            log(f"  [{i}/{len(jobs)}] {r['method']} seed {r['seed']}: {_brief(r)}")
-    agg = aggregate(results)
-    doc = {"experiment": name, "trials": trials, "seeds": seeds, "results": agg, "paper": PAPER.get(name, {}),
+    failures = []
+    if todo:
+        from agents.programs import cluster
+
+        unfit = carry_kernel(todo)
+        failed_early = [(t, None, unfit[t["field"]]) for t in todo if t["field"] in unfit]
+        todo = [t for t in todo if t["field"] not in unfit]
+        if a.scheduler:
+            client = cluster.connect(a.scheduler)
+            runner = cluster.run_cluster(todo, client)
+        else:
+            client, runner = None, cluster.run_local(todo, a.jobs)
+        runner = itertools.chain(failed_early, runner)
+        try:
+            with Progress(len(todo) + len(failed_early), json_mode=a.json) as bar:
+                for task, result, error in runner:
+                    key = trial_key(task)
+                    if error is None:
+                        store.add(key, result)
+                        bar.done(f"{task['method']} seed {task['seed']}: {_brief(result)}")
+                    else:
+                        store.add(key, error={"method": task["method"], "seed": task["seed"], "error": error})
+                        failures.append({"method": task["method"], "seed": task["seed"], "error": error})
+                        bar.done(f"{task['method']} seed {task['seed']}: FAILED {error}", failed=True)
+        finally:
+            if client is not None:
+                client.close()
+    order = {m: k for k, m in enumerate(methods)}
+    results = sorted((store.done[trial_key(t)] for t in tasks if trial_key(t) in store.done),
+                     key=lambda r: (order[r["method"]], r["trial"]))
+    failures.sort(key=lambda f: (order[f["method"]], f["seed"]))
+    windows, points = (WINDOWS, POINTS) if methods and next(iter(methods.values())).get("robots", 4) == 1 else ((), ())
+    doc = {"experiment": name, "trials": trials, "seeds": seeds,
+           "fields": [{"trial": i, "field": f, "digest": d} for i, f, d in
+                      sorted({(r["trial"], r["field"], r["field_digest"]) for r in results})],
+           "results": aggregate(results, windows, points) if results else {},
+           "paired": paired(results, seed=a.seed, windows=windows, points=points) if results else {},
+           "paper": PAPER.get(name, {}), "failures": failures,
            "wall_s": time.perf_counter() - t0}
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
-    if name == "faults":
-        plot_faults(agg, out / "faults.png", trials)
-    elif any(r["curves"] for r in results):
-        plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
+    if results:
+        if name == "faults":
+            plot_faults(doc["results"], out / "faults.png", trials)
+        elif any(r["curves"] for r in results):
+            plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
-    else:
-        if name == "faults":
-            print(format_faults(agg))
-        else:
-            print(format_table(name, agg, PAPER.get(name, {}), rows=_rows(name, agg)))
-        print(f"wrote {out}/results.json" + (f" and {out}/faults.png" if name == "faults" else f" and {out}/curves.png" if any(r["curves"] for r in results) else ""))
+    elif results:
+        print(format_faults(doc["results"]) if name == "faults" else
+              format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
+        print(f"wrote {out}/results.json")
+    if failures:
+        log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "
+            f"first: {failures[0]['method']} seed {failures[0]['seed']}: {failures[0]['error']}")
+        return 1
     return 0
+
+
+class Progress:
+    """Trials done, failures, elapsed and estimated time left, on stderr: a tqdm bar on a
+    terminal, plain lines otherwise (and always with --json on a non-terminal stderr)."""
+
+    def __init__(self, total: int, json_mode: bool = False):
+        self.total, self.n, self.failed = total, 0, 0
+        self.t0 = time.perf_counter()
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, file=sys.stderr, unit="trial", dynamic_ncols=True)
+
+    def done(self, what: str, failed: bool = False) -> None:
+        self.n += 1
+        self.failed += failed
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"failed {self.failed}" if self.failed else "", refresh=False)
+            self.bar.update(1)
+            return
+        el = time.perf_counter() - self.t0
+        left = el / self.n * (self.total - self.n)
+        log(f"  [{self.n}/{self.total}] {what}  ({el:.0f} s elapsed, ~{left:.0f} s left"
+            + (f", {self.failed} failed" if self.failed else "") + ")")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _rows(name, agg):

@@ -19,7 +19,7 @@ from pathlib import Path
 from agents.gp.hyper import Hyper
 from agents.gp.truegp import FIT_VERSION, fit_field_hyper
 
-__all__ = ["true_hyper", "cache_path"]
+__all__ = ["true_hyper", "fitted", "prime", "cache_path"]
 
 _MEMO: dict[tuple[str, int], tuple[float, tuple[float, float], float]] = {}
 
@@ -67,6 +67,24 @@ def _write(path: Path, record: dict) -> None:
             raise
     except OSError:
         pass  # a cache we cannot write only costs a refit next time
+
+
+def fitted(field, n: int = 30) -> tuple[float, tuple[float, float], float]:
+    """The fit behind `true_hyper` (signal std, lengthscales, fit noise std), as a task carries it."""
+    true_hyper(field, 1.0, n)
+    return _MEMO[(str(field.digest()), int(n))]
+
+
+def prime(field, fit, n: int = 30, cache_dir=None) -> None:
+    """Take a fit computed elsewhere (an experiment's client, for its workers): this process,
+    and the robot processes it starts (through the disk cache), use it instead of fitting."""
+    digest = str(field.digest())
+    s, ls, w = float(fit[0]), (float(fit[1][0]), float(fit[1][1])), float(fit[2])
+    _MEMO[(digest, int(n))] = (s, ls, w)
+    path = cache_path(digest, n, cache_dir)
+    if _read(path, digest, int(n)) is None:
+        _write(path, {"version": FIT_VERSION, "digest": digest, "n": int(n), "signal_std": s,
+                      "lengthscales": list(ls), "fit_noise_std": w, "lml": None})
 
 
 def true_hyper(field, noise_std: float, n: int = 30, cache_dir=None) -> Hyper:

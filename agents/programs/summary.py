@@ -14,6 +14,10 @@ import json
 import numpy as np
 
 from agents.programs.outcome import empty_comms, mission_outcome, pooled_curve, truth_at
+from field.metrics import detect_times
+
+#: detection radii (degrees) of the sensitivity study: summary.json's `detect_times_at`
+DETECT_RADII = (0.5, 1.0, 2.0)
 from field import samples
 
 
@@ -106,6 +110,10 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         paths.append([list(setups[rid].start)] + sel[:, samples.XY].tolist())
     res["paths"] = paths
     summary = summary_doc(cfg, res, robots, comms)
+    # the same samples, other detection radii (the rule's sensitivity, issue 11)
+    summary["detect_times_at"] = {f"{r:g}": [None if v is None else int(v) for v in detect_times(
+        field, rows[:, samples.XY], rows[:, samples.T].astype(int), radius=r, k=len(res["detect_times"]))]
+        for r in DETECT_RADII}
     digests = {r["dataset_digest"] for r in robots if r["alive"]}
     summary["dataset"] = {"size": int(len(rows)), "agree": len(digests) == 1,
                           "by_origin": {str(k): v for k, v in by_origin.items()}}

@@ -173,7 +173,8 @@ class RobotLog:
         self._w(f"{self.p}/final", {"id": self.rid, "t": body["final_t"], "hotspot": body["hotspot"],
                                     "alive": True, "samples_taken": body["samples_taken"],
                                     "dataset_size": body["dataset_size"],
-                                    "dataset_digest": body["dataset_digest"], "samples": body["samples"]})
+                                    "dataset_digest": body["dataset_digest"], "samples": body["samples"],
+                                    "hyper": body["hyper"]})
 
     def flush(self) -> None:
         with self.lock:

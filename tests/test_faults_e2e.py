@@ -354,3 +354,24 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
         surf = [json.loads(m.data) for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/surface")]
         later = [x["exchange"]["heard"] for x in surf if x["epoch"] > epoch]
         assert later and all(2 in h for h in later[-1:]) and any(2 in h for h in later)
+
+
+# ------------------------------------------------------------------ every GP mode, no oracle
+@pytest.mark.parametrize("gp", ["adapt", "opt"])
+def test_in_process_equals_processes_for_every_gp_mode_and_replay_agrees(tmp, gp):
+    """Issue 11: the final fit starts from what the reporting robot used last and the curves use
+    what it used at each t (from its logs), so both worlds and replay agree for AdaptGP and
+    OptGP too, and no number comes from the TrueGP kernel."""
+    s, out = run_mission(tmp, f"gp-{gp}", "--gp", gp, "--dropout", "0.3")
+    si, _ = run_mission(tmp, f"gp-{gp}", "--gp", gp, "--dropout", "0.3", in_process=True)
+    assert_equal_worlds(s, si)
+    assert s["curves"] == si["curves"] and s["final_fit"] == si["final_fit"]
+    # the final fit did not start from the TrueGP kernel: the reporting robot's last one is not it
+    last = json.loads(next(iter(read_messages(out / "robot-0.mcap", "/robot/0/final"))).data)["hyper"]
+    true_h = json.loads(next(iter(read_messages(out / "robot-0.mcap", "/mission/field"))).data)["true_hyper"]
+    assert last != true_h
+    rep = subprocess.run(hotspot_cmd("replay", "report", str(out), "--out", str(tmp / f"rep-{gp}"), "--json"),
+                         capture_output=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr.decode()[-2000:]
+    r = json.loads(rep.stdout)
+    assert r["metrics"] == s["metrics"] and r["curves"] == s["curves"] and r["detect_times"] == s["detect_times"]

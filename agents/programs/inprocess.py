@@ -24,18 +24,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-
-from agents.gp.hyper import Hyper
 from agents.programs.config import MissionConfig, is_surfacing
-from agents.programs.outcome import METRIC_KEYS, mission_outcome, step_metrics, truth_at
 from agents.programs.robot_node import (STALL_FACTOR, RobotNode, log_paths, log_state, recover_from_file,
                                         recover_from_records, robot_topics, surfacing_times)
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary
 from comms.faults import faults_from_dict
 from comms.memnet import MemoryNetwork
-from field import samples
 from comms.messages import Rejected, decode
 from logs.robotlog import MemorySink, RobotLog
 
@@ -113,14 +108,10 @@ class InProcessFleet:
     # ------------------------------------------------------------------ the mission
     def run(self, progress=None, curves: bool = True) -> dict:
         cfg = self.cfg
-        own_curves = {k: [] for k in METRIC_KEYS}
-        self._truths: list[float] = []  # one robot: the true values along its path, for its curves
         try:
             self.start()
             for t in range(1, cfg.n_steps + 1):
                 self.step(t)
-                if cfg.robots == 1 and curves and 0 in self.nodes:
-                    self._single_curve_point(own_curves)
                 self.surface(t)
                 if progress:
                     progress(t, cfg.n_steps)
@@ -129,10 +120,7 @@ class InProcessFleet:
             rec_info = self.close()
         pid = os.getpid()
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
-                                self.crash, self.restarted, {}, self.log_states, rec_info,
-                                curves=curves and cfg.robots > 1)
-        if cfg.robots == 1:
-            self._single_science(summary, reports[0], own_curves if curves else None)
+                                self.crash, self.restarted, {}, self.log_states, rec_info, curves=curves)
         return summary
 
     def start(self) -> None:
@@ -198,26 +186,6 @@ class InProcessFleet:
                 self.dead.discard(rid)
                 self.nodes[rid] = self._node(rid, 1, recovered=self._recover(rid, 1, t2))
                 self.restarted[rid] = t2
-
-    # ------------------------------------------------------------------ one robot (Tables I-III)
-    def _single_curve_point(self, curves: dict) -> None:
-        """Table I-III curves: the robot's own posterior at every step, its own hyperparameters."""
-        node = self.nodes[0]
-        self._truths.append(node.sensor.last_true)
-        r = node.robot
-        m = step_metrics(self.field, r.x_hat(), r.gp.mean, self._truths, self.cfg.grid_n)
-        for k in METRIC_KEYS:
-            curves[k].append(float(m[k]))
-
-    def _single_science(self, summary: dict, report: dict, curves) -> None:
-        """One robot: the final fit starts from the hyperparameters the robot used last."""
-        rows = samples.as_rows(report["samples"])
-        init = self.setups[0].true_hyper if self.cfg.gp == "true" else Hyper.from_dict(report["hyper"])
-        res = mission_outcome(self.field, rows, truth_at(self.field, rows[:, samples.XY]), init, self.setups[0].noise_std,
-                              self.cfg.grid_n, self.cfg.detect_radius)
-        for k in ("hotspot", "metrics", "detect_times", "final_fit"):
-            summary[k] = res[k]
-        summary["curves"] = curves
 
 
 def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None,

@@ -3,14 +3,14 @@
 `hotspot run` calls this on the survivors' final dataset; `hotspot replay report` calls it on the
 samples read back from MCAP. Same samples, same code, same numbers.
 
-Metric curves (paper's figure after Table I). The estimate at mission time t is the argmax of a
-posterior mean on the grid:
-- one robot: its own GP at t (its own hyperparameters at t: TrueGP, AdaptGP or OptGP);
-  the robot logs these per step (`step_metrics`), so the curve is read back, not recomputed;
-- a fleet: the pooled GP of every sample taken by time t under the TrueGP kernel, i.e. what the
-  fleet would report had it pooled its data at t (`pooled_curve`).
-The value "at the full budget" is always the final estimate, after the final hyperparameter
-optimisation (Algorithm 1, last lines).
+Metric curves (paper's figure after Table I). The estimate at mission time t is the argmax of the
+pooled GP of every sample taken by time t (`pooled_curve`), under the hyperparameters the robot
+whose dataset the mission reports (the lowest-id survivor) used at t: for one robot that is its
+own GP at t, operation for operation; for a fleet, what the fleet would report had it pooled its
+data at t. Nothing in it comes from the true field but the metrics themselves (no oracle
+kernel: an AdaptGP or OptGP mission's curves and final fit use only what the robots had).
+The value "at the full budget" is the final estimate, after one full hyperparameter
+optimisation started from the hyperparameters that robot used last (Algorithm 1, last lines).
 """
 
 from __future__ import annotations
@@ -45,22 +45,31 @@ def step_metrics(field, x_hat, mu_grid, path_true_values, grid_n: int) -> dict:
     return metrics(field, np.asarray(x_hat), mu_grid, np.asarray(path_true_values), grid=field.grid(grid_n))
 
 
-def pooled_curve(field, rows: np.ndarray, true_values: np.ndarray, hyper: Hyper, n_steps: int, grid_n: int) -> dict:
-    """Metrics at t = 1..n_steps of the pooled GP (all samples with time <= t), TrueGP kernel.
+def pooled_curve(field, rows: np.ndarray, true_values: np.ndarray, hyper, n_steps: int, grid_n: int) -> dict:
+    """Metrics at t = 1..n_steps of the pooled GP (all samples with time <= t).
 
-    Incremental: the samples of each mission time are appended as one block (O(n G) each)."""
+    `hyper`: a Hyper (all along), or {t: Hyper} the hyperparameters in use after step t (a time
+    missing keeps the previous ones). Incremental, as a robot's own GP: the samples of each
+    mission time are appended as one block (O(n G) each), then the hyperparameters are set if
+    they changed (a refit), so for one robot this is its own GP, operation for operation."""
     rows = samples.as_rows(rows)
     order = np.lexsort((rows[:, samples.SEQ], rows[:, samples.ORIGIN], rows[:, samples.T]))
     rows, tv = rows[order], np.asarray(true_values, dtype=float)[order]
     grid = field.grid(grid_n)
-    gp = GridGP(hyper, grid.points, capacity=max(len(rows), 1))
+    by_t = hyper if isinstance(hyper, dict) else {}
+    current = hyper if not isinstance(hyper, dict) else by_t[min(by_t)]
+    gp = GridGP(current, grid.points, capacity=max(len(rows), 1))
     curves = {k: [] for k in METRIC_KEYS}
     t_col = rows[:, samples.T].astype(int)
     bounds = np.searchsorted(t_col, np.arange(0, n_steps + 1), side="right")
     for t in range(1, n_steps + 1):
         a, b = bounds[t - 1], bounds[t]
         if b > a:
-            gp.add(rows[a:b, 3:5], rows[a:b, 5])
+            gp.add(rows[a:b, samples.XY], rows[a:b, samples.VALUE])
+        h = by_t.get(t, current)
+        if h != current:
+            gp.set_hyper(h)
+            current = h
         mu = gp.mean
         x_hat = grid.points[int(np.argmax(mu))]
         m = metrics(field, x_hat, mu, tv[:b], grid=grid)

@@ -28,17 +28,21 @@ def rebuild(mr: MissionRecord) -> dict:
     fld = RecordedField(mr.field)
     if not mr.finals:
         raise RecordingError("no robot's final record: the mission did not finish (try the robots' own logs)")
-    base = mr.finals[min(mr.finals)]
+    base_id = min(mr.finals)
+    base = mr.finals[base_id]
     rows = samples.as_rows(base["samples"])
     try:
         tv = np.array([mr.samples[(int(o), int(s))]["true_value"] for o, s in rows[:, :2]])
     except KeyError as e:
         raise RecordingError(f"sample {e} of the final dataset has no sample record (a robot log is missing)") \
             from None
-    th = Hyper.from_dict(mr.field["true_hyper"])
-    noise = th.noise_std
-    res = mission_outcome(fld, rows, tv, th, noise, cfg.grid_n, cfg.detect_radius)
-    res["curves"] = pooled_curve(fld, rows, tv, th, cfg.n_steps, cfg.grid_n)
+    # as the live run (agents/programs/summary.py): what the reporting robot used, no oracle
+    last = Hyper.from_dict(base["hyper"])
+    res = mission_outcome(fld, rows, tv, last, last.noise_std, cfg.grid_n, cfg.detect_radius)
+    used = last
+    if cfg.gp != "true":
+        used = {int(s["t"]): Hyper.from_dict(s["hyper"]) for s in mr.steps.get(base_id, [])} or last
+    res["curves"] = pooled_curve(fld, rows, tv, used, cfg.n_steps, cfg.grid_n)
     res["robots"] = [{"id": rid, "alive": True, "samples_taken": f.get("samples_taken"),
                       "dataset_size": f.get("dataset_size"), "dataset_digest": f.get("dataset_digest"),
                       "hotspot": f.get("hotspot")} for rid, f in sorted(mr.finals.items())]

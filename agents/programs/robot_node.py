@@ -265,15 +265,21 @@ def recover_from_records(records, rid: int) -> dict:
 
 
 def log_state(records, rid: int) -> dict:
-    """From one incarnation's log records: the seqs of its own /sample records and the
-    `exchange` of its last /surface record (its counters at its last surfacing)."""
+    """From one incarnation's log records: the seqs of its own /sample records, the `exchange`
+    of its last /surface record (its counters at its last surfacing) and the hyperparameters it
+    used after each step (`step_hypers`)."""
     seqs, exchange = set(), {}
     for topic, obj in records:
         if topic.endswith("/sample"):
             seqs.add(int(obj["seq"]))
         elif topic.endswith("/surface"):
             exchange = obj.get("exchange") or {}
-    return {"seqs": seqs, "exchange": exchange}
+    return {"seqs": seqs, "exchange": exchange, "hypers": step_hypers(records)}
+
+
+def step_hypers(records) -> dict[int, dict]:
+    """{t: hyperparameters the robot used after step t} from its /step records."""
+    return {int(obj["t"]): obj["hyper"] for topic, obj in records if topic.endswith("/step")}
 
 
 def file_records(path, topics):

@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 
+from agents.gp.hyper import Hyper
 from agents.programs.outcome import empty_comms, mission_outcome, pooled_curve, truth_at
 from field.metrics import detect_times
 
@@ -52,10 +53,18 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
     base = reports[alive[0]]
     rows = samples.as_rows(base["samples"])
     tv = truth_at(field, rows[:, samples.XY])
-    setup0 = setups[0]
-    res = mission_outcome(field, rows, tv, setup0.true_hyper, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+    # no oracle: the final fit starts from what that robot used last, the curves use what it
+    # used at each t (its logs say; a TrueGP robot's never change)
+    last = Hyper.from_dict(base["hyper"])
+    res = mission_outcome(field, rows, tv, last, setups[0].noise_std, cfg.grid_n, cfg.detect_radius)
     if curves:
-        res["curves"] = pooled_curve(field, rows, tv, setup0.true_hyper, cfg.n_steps, cfg.grid_n)
+        used = last
+        if cfg.gp != "true":
+            steps: dict = {}
+            for st in log_states(alive[0]):
+                steps.update(st["hypers"])
+            used = {t: Hyper.from_dict(h) for t, h in steps.items()} or last
+        res["curves"] = pooled_curve(field, rows, tv, used, cfg.n_steps, cfg.grid_n)
     robots = []
     by_origin = {rid: int(np.sum(rows[:, samples.ORIGIN] == rid)) for rid in range(cfg.robots)}
     dead_incs = {}  # rid -> log states of incarnations that never reported

@@ -16,6 +16,16 @@ on top (docs/security.md):
 So one shared file with `listen: ["tls/127.0.0.1:0"]` serves the whole fleet, and the runner,
 given `--listen tls/127.0.0.1:PORT`, listens where the robots are told to connect.
 
+Who dials whom (:data:`AUTOCONNECT_STRATEGY`): when two peers learn of each other by gossip, only
+the one with the greater Zenoh id dials ("greater-zid"), instead of both at once (Zenoh's default,
+"always"). Two simultaneous dials make two transports for one pair, and Zenoh merges the second
+into the first only if their configurations are equal; with `transport.auth.usrpwd` they never
+are (the accepting side knows the peer's user name, the dialling side does not: eclipse-zenoh/zenoh
+issue 2577), so the second is closed as INVALID, and when both sides close the other's link the
+pair never meshes (gossip does not retry). One dial per pair removes the race. This is laid on
+every configuration, a file's included, unless the file sets `scouting.gossip.autoconnect_strategy`
+itself (docs/security.md).
+
 Channels and their quality of service (why):
 - data, ack, repair, report: RELIABLE and CongestionControl.BLOCK. Surfacing data must never be
   dropped by Zenoh itself (its default, DROP, discards messages when a queue is full); the
@@ -34,6 +44,8 @@ import zenoh
 
 #: what a process listens on when nothing else is said: loopback only, any free port
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+#: gossip autoconnect: a peer dials a gossiped peer only if its own Zenoh id is the greater (see above)
+AUTOCONNECT_STRATEGY = '{peer: {to_router: "always", to_peer: "greater-zid"}}'
 
 _logging_ready = False
 
@@ -55,6 +67,17 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+def dialable(endpoint: str) -> str:
+    """The endpoint a process on this host dials to reach a listener on `endpoint`: an unspecified
+    address (tcp/0.0.0.0:7447, tls/[::]:7447: "every interface") becomes loopback, the rest is kept.
+    Dialling 0.0.0.0 happens to reach this host on Linux, but a TLS client then checks the
+    listener's certificate for the name 0.0.0.0, which no certificate lists."""
+    m = re.match(r"^([a-z0-9]+)/(0\.0\.0\.0|\[::\]):(.*)$", endpoint)
+    if not m:
+        return endpoint
+    return f"{m.group(1)}/{'127.0.0.1' if m.group(2) == '0.0.0.0' else '[::1]'}:{m.group(3)}"
+
+
 def make_config(listen: list[str] | None = None, connect: list[str] | None = None,
                 config_file: str | None = None) -> zenoh.Config:
     """A peer configuration with explicit endpoints, or the user's file with our endpoints on top.
@@ -69,6 +92,7 @@ def make_config(listen: list[str] | None = None, connect: list[str] | None = Non
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/autoconnect_strategy", AUTOCONNECT_STRATEGY)
     _insert(c, "listen/endpoints", listen or [DEFAULT_LISTEN])
     if connect:
         _insert(c, "connect/endpoints", connect)
@@ -104,6 +128,8 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
     except Exception as e:  # zenoh.ZError: unreadable file, bad JSON5, unknown key
         raise ValueError(f"cannot load Zenoh config {path}: {_zenoh_message(e)}") from None
     mode = json.loads(c.get_json("mode")) or "peer"
+    if json.loads(c.get_json("scouting/gossip/autoconnect_strategy")) is None:
+        c.insert_json5("scouting/gossip/autoconnect_strategy", AUTOCONNECT_STRATEGY)
     default_listen = json.loads(zenoh.Config().get_json("listen/endpoints"))
     file_listen = [] if json.loads(c.get_json("listen/endpoints")) == default_listen \
         else _endpoints(c, "listen/endpoints", mode)

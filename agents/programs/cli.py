@@ -120,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--faulty-final", action="store_true", help="let faults hit the final surfacing too")
     n = r.add_argument_group("network and output")
     n.add_argument("--listen", default=None, help="the mission's Zenoh endpoint (default: a free loopback port)")
+    n.add_argument("--connect", default=None,
+                   help="join a Zenoh router at this endpoint instead of being the mission's endpoint")
     n.add_argument("--zenoh-config", default=None, help="Zenoh configuration file, passed through unchanged")
     n.add_argument("--key-file", default=None, help="mission key: sign and check every message (HMAC-SHA256)")
     n.add_argument("--external", type=int, nargs="*", default=[], help="robot ids NOT started here (they join)")
@@ -139,6 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--out", default=None, help="directory for robot-<id>.mcap (default runs/<mission>/)")
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
+
+    ro = sub.add_parser("router", help="a Zenoh router (router-mode session) for fleets that meet at one place")
+    ro.add_argument("--listen", action="append", required=True, help="endpoint to listen on (repeatable)")
+    ro.add_argument("--zenoh-config", default=None, help="base Zenoh configuration (TLS, auth); mode is forced")
 
     rc = sub.add_parser("record", help="record a mission's traffic to MCAP")
     rc.add_argument("--connect", action="append", default=[], required=True)
@@ -222,6 +228,10 @@ def _dispatch(a) -> int:
         from agents.programs.robot_process import robot_main
 
         return robot_main(a)
+    if a.cmd == "router":
+        from comms.router import router_main
+
+        return router_main(a)
     if a.cmd == "record":
         from logs.recorder import record_main
 

@@ -170,12 +170,18 @@ class FleetRun:
 
     def run(self) -> dict:
         from comms import keys
-        from comms.session import free_tcp_port, open_session
+        from comms.session import dialable, free_tcp_port, open_session
 
         cfg = self.cfg
-        endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
         zcfg = getattr(self.args, "zenoh_config", None)
-        session = open_session([endpoint], None, zcfg)
+        router = getattr(self.args, "connect", None)
+        if router:  # router topology: every process of the mission connects to the router, we too
+            endpoint = router
+            session = open_session([self.args.listen] if self.args.listen else None, [router], zcfg)
+        else:
+            endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
+            session = open_session([endpoint], None, zcfg)
+        local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
         decls = []
         recorder = None
         try:
@@ -187,19 +193,20 @@ class FleetRun:
             if self.pending_restart:
                 decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data))
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
-            log(f"mission {cfg.mission}: listening on {endpoint}; output {self.out}")
+            log(f"mission {cfg.mission}: {'joined the router at' if router else 'listening on'} {endpoint}; "
+                f"output {self.out}")
             if cfg.record:
-                recorder = self._start_recorder(session, endpoint, zcfg)
+                recorder = self._start_recorder(session, local, zcfg)
             external = set(getattr(self.args, "external", []) or [])
             for rid in external:
                 self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
-            self._spawn_args = (endpoint, zcfg)
+            self._spawn_args = (local, zcfg)
             for rid in range(cfg.robots):
                 if rid in external:
                     log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
                         f"--connect {endpoint}")
                     continue
-                self.procs[rid] = self._spawn_robot(rid, endpoint, zcfg)
+                self.procs[rid] = self._spawn_robot(rid, local, zcfg)
             self._wait_reports()
             self._reap()  # before undeclaring: robots confirm their report through our queryable
             token.undeclare()

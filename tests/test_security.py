@@ -41,6 +41,7 @@ from comms.messages import MAX_BYTES, Rejected, decode, encode
 from comms.session import DEFAULT_LISTEN, free_tcp_port, make_config, open_session, put_reliable
 from field.box import PAPER_BOX
 from tests.conftest import hotspot_cmd
+from tools.certs import make_pki, tls_config as _tls_config, write_users
 
 N = 3
 BUDGET = 20
@@ -638,68 +639,31 @@ def test_two_missions_on_one_network_never_mix(tmp_path, solo):
 
 # ---------------------------------------------------------------------------- TLS
 
-def _openssl(tmp, *args):
-    return subprocess.run(["openssl", *args], cwd=tmp, capture_output=True, timeout=60)
-
-
-def make_certs(d) -> dict[str, str] | None:
-    """A self-signed CA and a certificate for 127.0.0.1/localhost signed by it (openssl CLI)."""
-    from shutil import which
-
-    if which("openssl") is None:
-        return None
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    steps = [
-        ["req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=hotspot test CA",
-         "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign"],
-        ["req", *ec, "-keyout", "key.pem", "-out", "node.csr", "-subj", "/CN=localhost"],
-        ["x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-         "-out", "cert.pem", "-days", "2", "-extfile", "ext.cnf"],
-    ]
-    (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n"
-                               "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n")
-    for s in steps:
-        p = _openssl(d, *s)
-        if p.returncode != 0:
-            return None
-    return {n: str(d / f) for n, f in (("ca", "ca.pem"), ("key", "key.pem"), ("cert", "cert.pem"))}
+def make_certs(d) -> dict[str, str]:
+    """A private CA and one certificate for 127.0.0.1/localhost signed by it (tools/certs.py)."""
+    pki = make_pki(d, {"node": []})
+    return {"ca": pki["ca"], "key": pki["hosts"]["node"]["key"], "cert": pki["hosts"]["node"]["cert"]}
 
 
 def tls_config(d, certs, password="s3cret") -> str:
     """The shared zenoh config of docs/security.md: TLS only, mutual, with user/password."""
-    (d / "users.txt").write_text("fleet:s3cret\n")
-    (d / "users.txt").chmod(0o600)
-    cfg = {
-        "mode": "peer",
-        "scouting": {"multicast": {"enabled": False}},
-        "listen": {"endpoints": ["tls/127.0.0.1:0"]},
-        "transport": {
-            "link": {"protocols": ["tls"],
-                     "tls": {"root_ca_certificate": certs["ca"],
-                             "listen_private_key": certs["key"], "listen_certificate": certs["cert"],
-                             "enable_mtls": True,
-                             "connect_private_key": certs["key"], "connect_certificate": certs["cert"]}},
-            "auth": {"usrpwd": {"user": "fleet", "password": password, "dictionary_file": str(d / "users.txt")}},
-        },
-    }
-    p = d / f"zenoh-tls-{password}.json5"
-    p.write_text(json.dumps(cfg, indent=2))
-    return str(p)
+    return _tls_config(d / f"zenoh-tls-{password}.json5", certs["ca"], certs["cert"], certs["key"],
+                       usrpwd=("fleet", password), users=write_users(d))
 
 
 @pytest.fixture(scope="module")
 def tls(tmp_path_factory):
     d = tmp_path_factory.mktemp("tls")
-    certs = make_certs(d)
-    if certs is None:
-        pytest.skip("cannot generate certificates here: no working openssl CLI (and no cryptography package)")
-    return d, certs
+    return d, make_certs(d)
 
 
-@pytest.mark.skipif(not os.environ.get("HOTSPOT_TLS_MISSION"),
-                    reason="known flaky (a robot pair sometimes never meshes over TLS, so the fleet never "
-                           "completes); run with HOTSPOT_TLS_MISSION=1. The TLS session tests below always run.")
 def test_mission_over_tls_with_user_password(tmp_path, tls, solo, key_file):
+    """A full mission over TLS (mutual), user/password and a mission key: the same science.
+
+    It used to fail in about 1 run of 4 (two robots never meshed): with usrpwd, two peers dialling
+    each other at once had both links closed as INVALID. comms/session.py now makes only the peer
+    with the greater Zenoh id dial (docs/security.md, "Why a TLS mesh used to fail");
+    tools/tls_loop.py runs this mission 20 times in a row."""
     d, certs = tls
     cfg = tls_config(d, certs)
     endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
@@ -734,6 +698,83 @@ def test_tls_listener_refuses_plain_tcp_and_wrong_password(tls):
         assert not try_open(None, f"tcp/127.0.0.1:{port}")
     finally:
         hub.close()
+
+
+def test_a_peer_without_a_certificate_of_the_mission_ca_cannot_join(tmp_path, tls, solo):
+    """Mutual TLS: a mission that demands client certificates signed by its CA. Two rogues try to
+    join for the whole mission, publishing junk on robot 0's data key and listening to everything:
+    one presents a certificate of another CA (it trusts the mission's CA, so only the mission's
+    check of *its* certificate stops it), the other presents none. Neither gets a link, nothing
+    they send arrives (no rejections anywhere), they hear nothing, and the mission ends exactly as
+    without them. A control peer holding the mission's certificate, started the same way, does
+    hear the mission: what keeps the rogues out is their certificates."""
+    d, certs = tls
+    mission_cfg = _tls_config(tmp_path / "mtls.json5", certs["ca"], certs["cert"], certs["key"], mtls=True)
+    foreign = make_pki(tmp_path / "rogue-ca", {"rogue": []}, ca_name="not the mission CA")["hosts"]["rogue"]
+    rogue_cfg = _tls_config(tmp_path / "rogue.json5", certs["ca"], foreign["cert"], foreign["key"], mtls=True)
+    nocert_cfg = _tls_config(tmp_path / "nocert.json5", certs["ca"], None, None, mode="client", mtls=False)
+    name, port = mission_name("mtls"), free_tcp_port()
+    endpoint = f"tls/127.0.0.1:{port}"
+    proc = start(tmp_path / "m", "--seed", str(SEED), "--mission", name, "--zenoh-config", mission_cfg,
+                 "--listen", endpoint)
+    heard = {"rogue": 0, "friend": 0}
+    friend_heard = threading.Event()
+    stop = threading.Event()
+
+    def counter(who):
+        def on(sample):
+            if sample.payload.to_bytes() == b"not json":
+                return  # the rogue's own junk, delivered to its own subscriber locally
+            heard[who] += 1
+            if who == "friend":
+                friend_heard.set()
+        return on
+
+    rogue = open_session(None, [endpoint], rogue_cfg)  # a peer: it keeps dialling in the background
+    friend = open_session(None, [endpoint], mission_cfg)
+    try:
+        subs = [rogue.declare_subscriber(keys.mission_wildcard(name), counter("rogue")),
+                friend.declare_subscriber(keys.mission_wildcard(name), counter("friend"))]
+        rogue_token = rogue.liveliness().declare_token(keys.key(name, "alive", 1))
+
+        def attack():
+            while not stop.wait(0.1):  # a steady stream of junk for as long as the mission runs
+                put_reliable(rogue, keys.key(name, "data", 0), b"not json")
+        t = threading.Thread(target=attack, daemon=True)
+        t.start()
+        assert friend_heard.wait(WAIT_S), "the control peer with the mission's certificate heard nothing"
+        # the mission is live: a client with no certificate makes its one connection attempt
+        with pytest.raises(zenoh.ZError, match="Unable to connect"):
+            zenoh.open(make_config(None, [endpoint], nocert_cfg)).close()
+        s, _ = finish(proc)
+        stop.set()
+        t.join(10)
+        assert rogue.info.peers_zid() == [] and rogue.info.routers_zid() == []
+        rogue_token.undeclare()
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        stop.set()
+        rogue.close()
+        friend.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert heard["rogue"] == 0 and heard["friend"] > 0
+    assert science(s) == science(solo)
+    assert s["comms"]["rejected"] == {} and s["comms"]["barrier_timeouts"] == 0
+
+
+def test_the_dial_rule_is_laid_on_every_config_unless_the_file_sets_one(tmp_path):
+    get = lambda c: json.loads(c.get_json("scouting/gossip/autoconnect_strategy"))  # noqa: E731
+    rule = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+    assert get(make_config(None, None, None)) == rule
+    f = tmp_path / "z.json5"
+    f.write_text(json.dumps({"mode": "peer"}))
+    assert get(make_config(None, None, str(f))) == rule
+    own = {"peer": {"to_router": "always", "to_peer": "always"}}
+    f.write_text(json.dumps({"mode": "peer", "scouting": {"gossip": {"autoconnect_strategy": own}}}))
+    assert get(make_config(None, None, str(f))) == own
 
 
 # ---------------------------------------------------------------------------- files and flags

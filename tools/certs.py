@@ -11,6 +11,8 @@ mode 600. Uses the `cryptography` package (a dev dependency; no openssl CLI need
 writes certs/ca.pem, certs/ca.key and certs/<host>.pem, certs/<host>.key. A host given without
 addresses (`--host rogue`) gets a certificate for loopback only. `--ca-name` names the CA, so a
 second, foreign CA can be made for tests (`--out rogue --ca-name "not the mission CA"`).
+
+`tls_config()` writes the Zenoh configuration that uses them (the layout of docs/security.md).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import ipaddress
+import json
 import os
 import sys
 from pathlib import Path
@@ -115,6 +118,44 @@ def make_pki(directory, hosts: dict, ca_name: str = "hotspot CA") -> dict:
     ca = make_ca(directory, ca_name)
     return {"ca": ca["cert"], "ca_key": ca["key"],
             "hosts": {name: make_cert(directory, ca, name, ips) for name, ips in hosts.items()}}
+
+
+# ---------------------------------------------------------------------- Zenoh configuration
+
+def write_users(d: Path, user="fleet", password="s3cret") -> Path:
+    """The user/password dictionary a usrpwd listener accepts (`user:password` lines), mode 600."""
+    p = Path(d) / "users.txt"
+    p.write_text(f"{user}:{password}\n")
+    p.chmod(0o600)
+    return p
+
+
+def tls_config(path, ca: str, cert: str | None, key: str | None, *, mode="peer", listen=("tls/127.0.0.1:0",),
+               mtls=True, usrpwd: tuple[str, str] | None = None, users: Path | None = None) -> str:
+    """Write a TLS-only Zenoh configuration to `path`; return the path (a string).
+
+    `cert`/`key` are this process's pair, presented when it accepts links (listen_*) and, for
+    mutual TLS, when it opens them (connect_*); None gives a process with no certificate of its own
+    (it can still dial a listener whose certificate it trusts, unless that listener demands mTLS).
+    `usrpwd` = (user, password) it presents; `users` the dictionary it accepts.
+    """
+    tls = {"root_ca_certificate": ca, "enable_mtls": bool(mtls)}
+    if cert and key:
+        tls.update(listen_private_key=key, listen_certificate=cert,
+                   connect_private_key=key, connect_certificate=cert)
+    cfg = {"mode": mode, "scouting": {"multicast": {"enabled": False}},
+           "transport": {"link": {"protocols": ["tls"], "tls": tls}}}
+    if mode != "client" and listen:
+        cfg["listen"] = {"endpoints": list(listen)}
+    if usrpwd:
+        auth = {"user": usrpwd[0], "password": usrpwd[1]}
+        if users is not None:
+            auth["dictionary_file"] = str(users)
+        cfg["transport"]["auth"] = {"usrpwd": auth}
+    p = Path(path)
+    p.write_text(json.dumps(cfg, indent=2))
+    p.chmod(0o600)  # it may hold a password
+    return str(p)
 
 
 def main(argv=None) -> int:

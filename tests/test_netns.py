@@ -1,0 +1,318 @@
+"""Hosts that are really apart (issue 12): network namespaces on this machine (tools/netns.py).
+
+The harness itself (isolation, cuts, cleanup after success, failure, SIGTERM and SIGKILL), then
+missions across namespaces, each compared with the same mission run on one host (loopback):
+- the README's "A fleet across machines" commands as written (a peer mesh over two hosts: the
+  runner, the recorder and robots 0, 1 on A; robots 2, 3 on B), over plain TCP and over TLS with
+  per-host certificates whose subjectAltNames carry the namespaces' addresses;
+- a router topology: `hotspot router` in a namespace of its own at the center of a star, the
+  runner (with the recorder) and each robot in a namespace of its own whose only route is to the
+  router, every process a Zenoh client.
+
+Skipped with a reason when not root; as root (CI), a lab that cannot be built fails the test.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import hotspot_cmd
+from tools.certs import tls_config, write_users
+from tools import netns
+from tools.netns import Lab
+
+pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="network namespaces need root (CI runs as root)")
+
+MISSION = ["--robots", "4", "--budget", "30", "--epoch-steps", "5", "--seed", "11"]
+WAIT_S = 180.0  # upper bound on a mission that takes ~15 s here; never a sleep
+PORT = 7447
+
+# a TCP connect from inside a host: prints ok, or the errno name
+PROBE = ("import errno, socket, sys\ns = socket.socket(); s.settimeout(float(sys.argv[3]))\n"
+         "try:\n    s.connect((sys.argv[1], int(sys.argv[2]))); print('ok')\n"
+         "except socket.timeout:\n    print('timeout')\n"
+         "except OSError as e:\n    print(errno.errorcode.get(e.errno, str(e)))\n")
+SERVER = ("import socket\ns = socket.socket(); s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)\n"
+          "s.bind(('0.0.0.0', 9000)); s.listen(64); print('ready', flush=True)\n"
+          "while True:\n    c, _ = s.accept(); c.close()\n")
+
+
+def probe(lab: Lab, host: str, addr: str, port: int = 9000, timeout: float = 1.0) -> str:
+    p = lab.run(host, [sys.executable, "-c", PROBE, addr, str(port), str(timeout)], text=True)
+    assert p.returncode == 0, p.stderr
+    return p.stdout.strip()
+
+
+def serve(lab: Lab, hosts) -> None:
+    for h in hosts:
+        p = lab.popen(h, [sys.executable, "-c", SERVER], stdout=subprocess.PIPE, text=True)
+        assert p.stdout.readline().strip() == "ready"
+
+
+def our_namespaces() -> set[str]:
+    return {ns for ns in netns._namespaces() if netns.NS_RE.match(ns)}
+
+
+def root_links() -> set[str]:
+    out = subprocess.run(["ip", "-o", "link", "show"], capture_output=True, text=True, check=True).stdout
+    return {line.split(":")[1].strip().split("@")[0] for line in out.splitlines()}
+
+
+# ---------------------------------------------------------------------------- the harness
+
+def test_bridge_hosts_reach_each_other_only_and_a_cut_loses_packets():
+    links_before = root_links()
+    with Lab(["a", "b", "c"]) as lab:
+        assert [lab.addr(h) for h in "abc"] == ["10.77.0.1", "10.77.0.2", "10.77.0.3"]
+        assert root_links() == links_before  # the machine's own namespace holds no end of any link
+        serve(lab, "abc")
+        assert probe(lab, "a", lab.addr("b")) == "ok" and probe(lab, "c", lab.addr("a")) == "ok"
+        # nothing outside the lab: no default route, the machine's addresses unreachable
+        routes = lab.run("a", ["ip", "-4", "route"], text=True).stdout.split("\n")
+        assert [r for r in routes if r.strip()] == [r for r in routes if r.startswith("10.77.0.0/24")]
+        assert probe(lab, "a", "192.0.2.2") == "ENETUNREACH"
+        lab.cut("b")
+        assert probe(lab, "a", lab.addr("b")) == "timeout"  # lost, not refused: a real cut
+        assert probe(lab, "b", lab.addr("c")) == "timeout"
+        assert probe(lab, "a", lab.addr("c")) == "ok"
+        lab.restore("b")
+        assert probe(lab, "a", lab.addr("b"), timeout=5) == "ok"
+        names = {lab.ns(h) for h in "abc"} | {lab.ns("hub")}
+        assert names <= our_namespaces()
+    assert not names & our_namespaces()
+    assert not (netns.STATE_DIR / f"{lab.name}.json").exists()
+
+
+def test_star_leaves_reach_the_center_and_never_each_other():
+    with Lab(["center", "a", "b"], topology="star", center="center") as lab:
+        serve(lab, ["center", "a", "b"])
+        assert lab.addr("center") == netns.SERVICE_ADDR
+        assert probe(lab, "a", lab.addr("center")) == "ok" and probe(lab, "b", lab.addr("center")) == "ok"
+        assert probe(lab, "center", lab.addr("a")) == "ok"
+        assert probe(lab, "a", lab.addr("b")) == "ENETUNREACH"
+        assert probe(lab, "a", "10.77.2.1") == "ENETUNREACH"  # not even the center's side of b's link
+        lab.cut("a")
+        assert probe(lab, "a", lab.addr("center")) == "timeout" and probe(lab, "b", lab.addr("center")) == "ok"
+
+
+HOLDER = """
+import sys, time
+sys.path.insert(0, {root!r})
+from tools.netns import Lab
+lab = Lab([{host!r}])
+with lab:
+    print(lab.name, flush=True)
+    if {fail!r}:
+        raise RuntimeError("a test that fails inside the lab")
+    time.sleep(600)  # held until the test signals this process
+"""
+
+
+def _holder(host: str, fail: bool = False) -> tuple[subprocess.Popen, str]:
+    root = str(Path(__file__).resolve().parents[1])
+    p = subprocess.Popen([sys.executable, "-c", HOLDER.format(root=root, host=host, fail=fail)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    name = p.stdout.readline().strip()
+    assert name, p.stderr.read()
+    return p, name
+
+
+def _lab_namespaces(name: str) -> set[str]:
+    return {ns for ns in our_namespaces() if ns.startswith(f"{netns.PREFIX}{name}-")}
+
+
+def test_cleanup_on_failure_on_sigterm_and_after_a_sigkill_and_live_labs_are_left_alone():
+    failing, name_f = _holder("f", fail=True)
+    assert failing.wait(60) == 1 and "a test that fails" in failing.stderr.read()
+    assert not _lab_namespaces(name_f)  # the exception unwound through the context manager
+    termed, name_t = _holder("t")
+    killed, name_k = _holder("k")
+    live, name_l = _holder("l")
+    try:
+        assert _lab_namespaces(name_t) and _lab_namespaces(name_k) and _lab_namespaces(name_l)
+        termed.send_signal(signal.SIGTERM)
+        assert termed.wait(60) == 128 + signal.SIGTERM
+        assert not _lab_namespaces(name_t)
+        killed.kill()
+        killed.wait(60)
+        assert _lab_namespaces(name_k), "a SIGKILLed creator cannot clean up: its lab stays until the next start"
+        with Lab(["n"]) as lab:  # the next start removes the dead creator's lab, and only that
+            assert not _lab_namespaces(name_k)
+            assert not (netns.STATE_DIR / f"{name_k}.json").exists()
+            assert _lab_namespaces(name_l) and _lab_namespaces(lab.name)
+    finally:
+        for p in (termed, killed, live):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(60)
+    assert not _lab_namespaces(name_l)
+
+
+def test_the_cli_holds_a_lab_runs_in_it_and_rejects_bad_input():
+    tool = [sys.executable, str(Path(netns.__file__))]
+    bad = subprocess.run([*tool, "up", "2", "--topology", "ring"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    bad = subprocess.run([*tool, "up", "--hosts", "A,b"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "bad host name" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    up = subprocess.Popen([*tool, "up", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        hosts = [up.stdout.readline().split() for _ in range(2)]
+        assert [h[0] for h in hosts] == ["h0", "h1"] and hosts[1][2] == "10.77.0.2", hosts
+        lab = netns._lab_of(hosts[0][1])[0]
+        run = subprocess.run([*tool, "run", "--lab", lab, "h1", "--", sys.executable, "-c", PROBE, "10.77.0.1",
+                              "9", "1"], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0 and run.stdout.strip() == "ECONNREFUSED"  # reached h0; nothing listens on 9
+        nohost = subprocess.run([*tool, "cut", "h7", "--lab", lab], capture_output=True, text=True, timeout=60)
+        assert nohost.returncode == 2 and "no host 'h7'" in nohost.stderr
+        down = subprocess.run([*tool, "down", lab], capture_output=True, text=True, timeout=60)
+        assert down.returncode == 0, down.stderr
+        assert up.wait(60) == 0 and not _lab_namespaces(lab)
+    finally:
+        if up.poll() is None:
+            up.terminate()
+            up.wait(60)
+
+
+# ---------------------------------------------------------------------------- missions
+
+def science(s: dict) -> tuple:
+    return (s["hotspot"], s["metrics"], s["detect_times"], [r["dataset_digest"] for r in s["robots"]])
+
+
+@pytest.fixture(scope="module")
+def one_host(tmp_path_factory):
+    """The reference: the same mission, every process on this host over loopback."""
+    out = tmp_path_factory.mktemp("onehost") / "m"
+    p = subprocess.run(hotspot_cmd("run", *MISSION, "--out", str(out), "--json"), capture_output=True,
+                       timeout=WAIT_S)
+    assert p.returncode == 0, p.stderr.decode()[-3000:]
+    return json.loads(p.stdout)
+
+
+class Proc:
+    """A process in a lab host whose stderr is read in the background (lines, and a wait for one)."""
+
+    def __init__(self, lab: Lab, host: str, argv, cwd=None):
+        self.p = lab.popen(host, argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.lines: list[str] = []
+        self.cond = threading.Condition()
+        self.t = threading.Thread(target=self._read, daemon=True)
+        self.t.start()
+
+    def _read(self):
+        for raw in self.p.stderr:
+            with self.cond:
+                self.lines.append(raw.decode(errors="replace"))
+                self.cond.notify_all()
+        with self.cond:
+            self.lines.append("")  # EOF marker
+            self.cond.notify_all()
+
+    def wait_line(self, text: str, timeout=60.0) -> None:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not any(text in line for line in self.lines):
+                left = deadline - time.monotonic()
+                assert left > 0 and (not self.lines or self.lines[-1] != ""), \
+                    f"no {text!r} within {timeout} s: {''.join(self.lines)[-2000:]}"
+                self.cond.wait(left)
+
+    def finish(self, timeout=WAIT_S) -> bytes:
+        out = self.p.stdout.read()
+        assert self.p.wait(timeout) == 0, "".join(self.lines)[-3000:]
+        self.t.join(10)
+        return out
+
+    @property
+    def err(self) -> str:
+        return "".join(self.lines)
+
+
+FLEET_JSON5 = """{ mode: "peer", scouting: { multicast: { enabled: false } },
+  listen: { endpoints: ["tcp/0.0.0.0:0"] } }
+"""
+
+
+def _tls_files(lab: Lab, tmp: Path, hosts) -> dict[str, str]:
+    """Per host: a TLS-only peer config with that host's certificate (mutual TLS, user/password)."""
+    pki = lab.certs(tmp / "pki")
+    users = write_users(tmp / "pki")
+    return {h: tls_config(tmp / h / "fleet.json5", pki["ca"], pki["hosts"][h]["cert"], pki["hosts"][h]["key"],
+                          listen=["tls/0.0.0.0:0"], usrpwd=("fleet", "s3cret"), users=users) for h in hosts}
+
+
+@pytest.mark.parametrize("proto", ["tcp", "tls"])
+def test_readme_two_machine_commands_across_two_namespaces(tmp_path, one_host, proto):
+    """README "A fleet across machines", as written (cwd-relative files, default output dirs)."""
+    with Lab(["a", "b"]) as lab:
+        for h in "ab":
+            (tmp_path / h).mkdir()
+            (tmp_path / h / "fleet.json5").write_text(FLEET_JSON5)
+        if proto == "tls":
+            _tls_files(lab, tmp_path, "ab")
+        run = Proc(lab, "a", hotspot_cmd("run", "--robots", "4", "--external", "2", "3", "--mission", "trial-1",
+                                         "--listen", f"{proto}/0.0.0.0:{PORT}", "--zenoh-config", "fleet.json5",
+                                         *MISSION[2:], "--json"), cwd=tmp_path / "a")
+        run.wait_line("waiting for robot 3 to join")
+        robots = [Proc(lab, "b", hotspot_cmd("robot", "--id", str(i), "--mission", "trial-1", "--connect",
+                                             f"{proto}/{lab.addr('a')}:{PORT}", "--zenoh-config", "fleet.json5"),
+                       cwd=tmp_path / "b") for i in (2, 3)]
+        s = json.loads(run.finish())
+        for r in robots:
+            r.finish()
+    assert science(s) == science(one_host)
+    assert s["comms"]["barrier_timeouts"] == 0 and s["comms"]["rejected"] == {}
+    assert all(r["alive"] for r in s["robots"]) and s["dataset"]["agree"]
+    assert s["comms"]["recorder"]["recorded"] > 0
+    a_runs, b_runs = tmp_path / "a" / "runs" / "trial-1", tmp_path / "b" / "runs" / "trial-1"
+    assert sorted(f.name for f in b_runs.glob("*.mcap")) == ["robot-2.mcap", "robot-3.mcap"]  # written on B
+    assert not (a_runs / "robot-2.mcap").exists()
+    # "copy them next to A's for replay report"
+    for f in b_runs.glob("*.mcap"):
+        shutil.copy(f, a_runs / f.name)
+    rep = subprocess.run(hotspot_cmd("replay", "report", str(a_runs), "--json", "--out", str(tmp_path / "rep")),
+                         capture_output=True, timeout=WAIT_S)
+    assert rep.returncode == 0, rep.stderr.decode()[-2000:]
+    assert json.loads(rep.stdout)["metrics"] == s["metrics"]
+
+
+CLIENT_JSON5 = '{ mode: "client", scouting: { multicast: { enabled: false } } }\n'
+
+
+def test_router_topology_clients_in_namespaces_of_their_own(tmp_path, one_host):
+    """`hotspot router` at the center of a star; runner+recorder and each robot on a leaf."""
+    hosts = ["router", "base", "r0", "r1", "r2", "r3"]
+    (tmp_path / "client.json5").write_text(CLIENT_JSON5)
+    with Lab(hosts, topology="star", center="router") as lab:
+        router = Proc(lab, "router", hotspot_cmd("router", "--listen", f"tcp/0.0.0.0:{PORT}"))
+        router.wait_line("listening on")
+        ep = f"tcp/{lab.addr('router')}:{PORT}"
+        assert probe(lab, "r0", lab.addr("r1")) == "ENETUNREACH"  # no robot-to-robot route
+        assert probe(lab, "r0", lab.addr("base")) == "ENETUNREACH"
+        out = tmp_path / "out"
+        run = Proc(lab, "base", hotspot_cmd("run", *MISSION, "--mission", "via-router", "--external", "0", "1", "2",
+                                            "3", "--connect", ep, "--zenoh-config", str(tmp_path / "client.json5"),
+                                            "--out", str(out), "--json"))
+        run.wait_line("waiting for robot 3 to join")
+        robots = [Proc(lab, f"r{i}", hotspot_cmd("robot", "--id", str(i), "--mission", "via-router", "--connect",
+                                                 ep, "--zenoh-config", str(tmp_path / "client.json5"),
+                                                 "--out", str(out))) for i in range(4)]
+        s = json.loads(run.finish())
+        for r in robots:
+            r.finish()
+        router.p.send_signal(signal.SIGINT)
+        router.finish(60)
+    assert science(s) == science(one_host)
+    assert s["comms"]["barrier_timeouts"] == 0 and s["comms"]["rejected"] == {}
+    assert s["comms"]["recorder"]["recorded"] > 0 and s["dataset"]["agree"]
+    assert "router: stopped" in router.err

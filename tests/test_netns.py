@@ -183,6 +183,56 @@ def test_the_cli_holds_a_lab_runs_in_it_and_rejects_bad_input():
             up.wait(60)
 
 
+LISTENER = """
+import sys, zenoh
+from comms.session import open_session
+s = open_session([sys.argv[2]], None, sys.argv[1])
+print("ready", flush=True)
+sys.stdin.read()  # until the test closes our stdin
+s.close()
+"""
+DIALER = """
+import sys, zenoh
+from comms.session import make_config
+c = make_config(None, [sys.argv[2]], sys.argv[1])
+c.insert_json5("connect/timeout_ms", "3000")
+c.insert_json5("connect/exit_on_failure", "true")
+try:
+    zenoh.open(c).close()
+    print("ok")
+except Exception as e:
+    print("refused", str(e).splitlines()[0][:200])
+"""
+
+
+def test_certificates_carry_the_namespaces_addresses(tmp_path):
+    """A TLS dial from host b to host a's address succeeds with the lab's certificate for a (its
+    subjectAltName lists 10.77.0.1) and fails with one for loopback only: Zenoh checks the name."""
+    from tools.certs import make_ca, make_cert
+
+    with Lab(["a", "b"]) as lab:
+        pki = lab.certs(tmp_path / "pki")
+        assert set(pki["hosts"]["a"]["ips"]) == {"10.77.0.1", "127.0.0.1", "::1"}
+        ca = make_ca(tmp_path / "ca2")
+        local = make_cert(tmp_path / "ca2", ca, "loopback-only")
+        b_cfg = tls_config(tmp_path / "b.json5", pki["ca"], pki["hosts"]["b"]["cert"], pki["hosts"]["b"]["key"])
+        b_cfg2 = tls_config(tmp_path / "b2.json5", ca["cert"], local["cert"], local["key"])
+        results = []
+        for a_cert, b_file in ((pki["hosts"]["a"], b_cfg), (local, b_cfg2)):
+            root = pki["ca"] if b_file == b_cfg else ca["cert"]
+            a_cfg = tls_config(tmp_path / "a.json5", root, a_cert["cert"], a_cert["key"])
+            ep = f"tls/0.0.0.0:{PORT}"
+            srv = lab.popen("a", [sys.executable, "-c", LISTENER, a_cfg, ep], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+            assert srv.stdout.readline().strip() == "ready"
+            out = lab.run("b", [sys.executable, "-c", DIALER, b_file, f"tls/{lab.addr('a')}:{PORT}"], text=True)
+            srv.stdin.close()
+            assert srv.wait(30) == 0
+            results.append(out.stdout.strip())
+    assert results[0] == "ok", results
+    assert results[1].startswith("refused"), results
+
+
 # ---------------------------------------------------------------------------- missions
 
 def science(s: dict) -> tuple:

@@ -243,10 +243,17 @@ def science(s: dict) -> tuple:
 def one_host(tmp_path_factory):
     """The reference: the same mission, every process on this host over loopback."""
     out = tmp_path_factory.mktemp("onehost") / "m"
-    p = subprocess.run(hotspot_cmd("run", *MISSION, "--out", str(out), "--json"), capture_output=True,
-                       timeout=WAIT_S)
-    assert p.returncode == 0, p.stderr.decode()[-3000:]
-    return json.loads(p.stdout)
+    p = subprocess.Popen(hotspot_cmd("run", *MISSION, "--out", str(out), "--json"), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        stdout, stderr = p.communicate(timeout=WAIT_S)
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)  # the recorder and robots never outlive a failed run
+        except ProcessLookupError:
+            pass
+    assert p.wait() == 0, stderr.decode()[-3000:]
+    return json.loads(stdout)
 
 
 class Proc:

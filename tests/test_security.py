@@ -715,8 +715,10 @@ def test_a_peer_without_a_certificate_of_the_mission_ca_cannot_join(tmp_path, tl
     nocert_cfg = _tls_config(tmp_path / "nocert.json5", certs["ca"], None, None, mode="client", mtls=False)
     name, port = mission_name("mtls"), free_tcp_port()
     endpoint = f"tls/127.0.0.1:{port}"
-    proc = start(tmp_path / "m", "--seed", str(SEED), "--mission", name, "--zenoh-config", mission_cfg,
-                 "--listen", endpoint)
+    proc = subprocess.Popen(hotspot_cmd("run", *FLEET, "--seed", str(SEED), "--mission", name, "--zenoh-config",
+                                        mission_cfg, "--listen", endpoint, "--out", str(tmp_path / "m"), "--json"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                            start_new_session=True)  # its recorder and robots die with it if the test fails
     heard = {"rogue": 0, "friend": 0}
     friend_heard = threading.Event()
     stop = threading.Event()
@@ -757,9 +759,11 @@ def test_a_peer_without_a_certificate_of_the_mission_ca_cannot_join(tmp_path, tl
         stop.set()
         rogue.close()
         friend.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # a no-op after a clean finish: the group is gone
+        except ProcessLookupError:
+            pass
+        proc.wait()
     assert heard["rogue"] == 0 and heard["friend"] > 0
     assert science(s) == science(solo)
     assert s["comms"]["rejected"] == {} and s["comms"]["barrier_timeouts"] == 0

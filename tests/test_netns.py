@@ -346,23 +346,37 @@ def test_readme_two_machine_commands_across_two_namespaces(tmp_path, one_host, p
 CLIENT_JSON5 = '{ mode: "client", scouting: { multicast: { enabled: false } } }\n'
 
 
-def test_router_topology_clients_in_namespaces_of_their_own(tmp_path, one_host):
-    """`hotspot router` at the center of a star; runner+recorder and each robot on a leaf."""
+@pytest.mark.parametrize("proto", ["tcp", "tls"])
+def test_router_topology_clients_in_namespaces_of_their_own(tmp_path, one_host, proto):
+    """`hotspot router` at the center of a star; runner+recorder and each robot on a leaf.
+    Over TLS: the router holds the only listening certificate, demands client certificates of
+    the mission's CA (mutual TLS) and a user/password; every client presents its host's pair."""
     hosts = ["router", "base", "r0", "r1", "r2", "r3"]
-    (tmp_path / "client.json5").write_text(CLIENT_JSON5)
     with Lab(hosts, topology="star", center="router") as lab:
-        router = Proc(lab, "router", hotspot_cmd("router", "--listen", f"tcp/0.0.0.0:{PORT}"))
+        client = {h: tmp_path / "client.json5" for h in hosts}
+        router_args = []
+        if proto == "tcp":
+            (tmp_path / "client.json5").write_text(CLIENT_JSON5)
+        else:
+            pki = lab.certs(tmp_path / "pki")
+            users = write_users(tmp_path / "pki")
+            cert = lambda h: (pki["hosts"][h]["cert"], pki["hosts"][h]["key"])  # noqa: E731
+            router_args = ["--zenoh-config", tls_config(tmp_path / "router.json5", pki["ca"], *cert("router"),
+                                                        mode="router", listen=(), users=users)]
+            client = {h: Path(tls_config(tmp_path / f"client-{h}.json5", pki["ca"], *cert(h), mode="client",
+                                         usrpwd=("fleet", "s3cret"))) for h in hosts}
+        router = Proc(lab, "router", hotspot_cmd("router", "--listen", f"{proto}/0.0.0.0:{PORT}", *router_args))
         router.wait_line("listening on")
-        ep = f"tcp/{lab.addr('router')}:{PORT}"
+        ep = f"{proto}/{lab.addr('router')}:{PORT}"
         assert probe(lab, "r0", lab.addr("r1")) == "ENETUNREACH"  # no robot-to-robot route
         assert probe(lab, "r0", lab.addr("base")) == "ENETUNREACH"
         out = tmp_path / "out"
-        run = Proc(lab, "base", hotspot_cmd("run", *MISSION, "--mission", "via-router", "--external", "0", "1", "2",
-                                            "3", "--connect", ep, "--zenoh-config", str(tmp_path / "client.json5"),
+        run = Proc(lab, "base", hotspot_cmd("run", *MISSION, "--mission", "trial-2", "--external", "0", "1", "2",
+                                            "3", "--connect", ep, "--zenoh-config", str(client["base"]),
                                             "--out", str(out), "--json"))
         run.wait_line("waiting for robot 3 to join")
-        robots = [Proc(lab, f"r{i}", hotspot_cmd("robot", "--id", str(i), "--mission", "via-router", "--connect",
-                                                 ep, "--zenoh-config", str(tmp_path / "client.json5"),
+        robots = [Proc(lab, f"r{i}", hotspot_cmd("robot", "--id", str(i), "--mission", "trial-2", "--connect",
+                                                 ep, "--zenoh-config", str(client[f"r{i}"]),
                                                  "--out", str(out))) for i in range(4)]
         s = json.loads(run.finish())
         for r in robots:

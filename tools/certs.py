@@ -147,8 +147,8 @@ def tls_config(path, ca: str, cert: str | None, key: str | None, *, mode="peer",
            "transport": {"link": {"protocols": ["tls"], "tls": tls}}}
     if mode != "client" and listen:
         cfg["listen"] = {"endpoints": list(listen)}
-    if usrpwd:
-        auth = {"user": usrpwd[0], "password": usrpwd[1]}
+    if usrpwd or users is not None:
+        auth = {"user": usrpwd[0], "password": usrpwd[1]} if usrpwd else {}
         if users is not None:
             auth["dictionary_file"] = str(users)
         cfg["transport"]["auth"] = {"usrpwd": auth}

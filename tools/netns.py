@@ -368,7 +368,11 @@ class Lab:
             self._old_term = signal.getsignal(signal.SIGTERM)
             if self._old_term in (signal.SIG_DFL, None):
                 signal.signal(signal.SIGTERM, _raise_on_term)
-        return self.up()
+        try:
+            return self.up()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
 
     def __exit__(self, *exc) -> None:
         try:

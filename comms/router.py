@@ -20,6 +20,7 @@ import signal
 import sys
 import threading
 
+from comms.errors import ZenohConfigError
 from comms.session import make_config
 
 
@@ -34,7 +35,7 @@ def router_main(a) -> int:
     import zenoh
 
     if not a.listen:
-        raise ValueError("hotspot router needs at least one --listen ENDPOINT")
+        raise ZenohConfigError("hotspot router needs at least one --listen ENDPOINT")
     cfg = router_config(a.listen, a.zenoh_config)
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
@@ -44,7 +45,7 @@ def router_main(a) -> int:
     except Exception as e:  # zenoh.ZError: endpoint in use, certificate it cannot load, ...
         from comms.session import _zenoh_message
 
-        raise ValueError(f"cannot open the router on {', '.join(a.listen)}: {_zenoh_message(e)}") from None
+        raise ZenohConfigError(f"cannot open the router on {', '.join(a.listen)}: {_zenoh_message(e)}") from None
     try:
         sys.stderr.write(f"router {session.info.zid()}: listening on {', '.join(a.listen)}\n")
         sys.stderr.flush()

@@ -13,6 +13,13 @@ import numpy as np
 
 
 def baseline_s() -> float:
+    from threadpoolctl import threadpool_limits  # one BLAS thread, whatever loaded numpy first
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _measure()
+
+
+def _measure() -> float:
     rng = np.random.default_rng(0)
     a = rng.standard_normal((350, 350))
     s = a @ a.T + 350 * np.eye(350)

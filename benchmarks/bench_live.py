@@ -117,22 +117,25 @@ def missions(robots: int, budget: int, runs: int, port: int) -> dict:
 # ----------------------------------------------------------------------------- the feed path
 def _in_process_trace(robots: int, budget: int, epoch_steps: int):
     """Run an in-process mission and keep what the robots would publish, per step and surfacing."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import is_surfacing, make_robots, surface_all
+    from agents.programs.config import MissionConfig, is_surfacing
+    from agents.programs.inprocess import InProcessFleet
     from field.spec import load_field
 
     cfg = MissionConfig(mission="bench-live", robots=robots, budget=budget, epoch_steps=epoch_steps).validated()
     field = load_field(cfg.field)
-    fleet, sensors = make_robots(cfg, field)
+    fleet = InProcessFleet(cfg, field)
+    fleet.start()
     steps, surfaces = [], []
     for t in range(1, cfg.n_steps + 1):
-        for r, sen in zip(fleet, sensors):
-            rec = r.step(sen)
-            steps.append((r.rid, rec["t"], rec["pos"][0], rec["pos"][1], r.heading))
+        for node, rec in fleet.step(t):
+            steps.append((node.rid, rec["t"], rec["pos"][0], rec["pos"][1], node.robot.heading))
+        fleet.surface(t)
         if is_surfacing(t, cfg):
-            surface_all(fleet, t)
+            rs = [n.robot for n in fleet.nodes.values()]
             surfaces.append((t, [(r.rid, r.generators.copy() if r.generators is not None else None,
-                                  sorted(r.known_positions), r.gp.mean.copy(), r.gp.std.copy()) for r in fleet]))
+                                  sorted(r.known_positions), r.gp.mean.copy(), r.gp.std.copy()) for r in rs]))
+    fleet.report()
+    fleet.close()
     return cfg, field, steps, surfaces
 
 

@@ -38,7 +38,8 @@ import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
 
 from agents.planning.mcts import MCTSPlanner, warm_kernel  # noqa: E402
 from agents.programs.config import MissionConfig  # noqa: E402
-from agents.programs.inprocess import make_robots, simulate  # noqa: E402
+from agents.programs.inprocess import simulate  # noqa: E402
+from agents.programs.setups import make_robots  # noqa: E402
 from field.spec import load_field  # noqa: E402
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)

@@ -145,3 +145,20 @@ def test_anchor_is_in_the_region():
     r0 = Region(BOX, gens, 0, grid_points=G)
     np.testing.assert_array_equal(r0.anchor, gens[0])  # the generator itself
     assert Region.whole(BOX).contains(Region.whole(BOX).anchor[None, :])[0]
+
+
+def test_the_lloyd_loop_centroids_are_weighted_centroids_exactly():
+    """partition._centroids (the Lloyd loop's fast path) equals weighted_centroids bit for bit,
+    zero-weight and empty cells included."""
+    from agents.planning.partition import _centroids
+
+    rng = np.random.default_rng(4)
+    X = rng.uniform(0, 10, (500, 2))
+    w = rng.normal(0.2, 1.0, 500)
+    lab = rng.integers(0, 5, 500)
+    lab[lab == 3] = 2  # cell 3 empty
+    w[lab == 1] = -1.0  # cell 1 weightless: unweighted centroid
+    fb = rng.uniform(0, 10, (5, 2))
+    wc = np.maximum(w, 0.0)
+    got = _centroids(X, lab, wc, wc * X[:, 0], wc * X[:, 1], 5, fb)
+    assert np.array_equal(got, weighted_centroids(X, lab, w, 5, fallback=fb))

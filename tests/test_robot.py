@@ -5,8 +5,8 @@ import pytest
 
 from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.inprocess import InProcessFleet, simulate
-from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, build_setups, rng_for
-from agents.robot import Robot, digest_of
+from agents.programs.setups import make_robots
+from agents.robot import digest_of
 from field.spec import load_field
 
 
@@ -19,13 +19,6 @@ def small(**kw):
     base = dict(robots=2, budget=12, epoch_steps=4, iterations=10, grid_n=40, mission="unit")
     base.update(kw)
     return MissionConfig(**base).validated()
-
-
-def make_robots(cfg, field):
-    """Bare robots and their sensors (no protocol), as a robot node builds them."""
-    setups = build_setups(cfg, field)
-    return ([Robot(s, rng_for(cfg.seed, STREAM_PLANNER, s.rid)) for s in setups],
-            [Sensor(field, s.noise_std, rng_for(cfg.seed, STREAM_SENSOR, s.rid)) for s in setups])
 
 
 def test_merge_is_idempotent_and_tracks_contiguous_have(field):

@@ -108,14 +108,37 @@ def generators(rule: str, positions, grid_points, ucb_values, iters: int = 50, t
         return pos.copy()
     k = len(pos)
     n = 1 if rule == "centroids" else int(iters)
+    if not np.all(np.isfinite(w)):
+        raise ValueError(f"ucb_values must be finite float[{len(X)}]")
+    # the weights and weighted coordinates do not change between iterations: once
+    wc = np.maximum(w, 0.0)
+    wx, wy = wc * X[:, 0], wc * X[:, 1]
     g = pos.copy()
     for _ in range(n):
-        new = weighted_centroids(X, nearest_generator(X, g), w, k, fallback=g)
+        new = _centroids(X, nearest_generator(X, g), wc, wx, wy, k, g)
         moved = float(np.max(np.hypot(*(new - g).T)))
         g = new
         if moved < tol:
             break
     return g
+
+
+def _centroids(X, lab, wc, wx, wy, k, fallback) -> np.ndarray:
+    """weighted_centroids' arithmetic, exactly (the same bincounts), for the Lloyd loop: clipped
+    weights and weighted coordinates given, no re-validation, unweighted sums only if needed."""
+    sw = np.bincount(lab, weights=wc, minlength=k)
+    out = np.empty((k, 2))
+    heavy = sw > 0
+    out[heavy, 0] = np.bincount(lab, weights=wx, minlength=k)[heavy] / sw[heavy]
+    out[heavy, 1] = np.bincount(lab, weights=wy, minlength=k)[heavy] / sw[heavy]
+    if not heavy.all():
+        count = np.bincount(lab, minlength=k).astype(float)
+        flat = (count > 0) & ~heavy
+        out[flat, 0] = np.bincount(lab, weights=X[:, 0], minlength=k)[flat] / count[flat]
+        out[flat, 1] = np.bincount(lab, weights=X[:, 1], minlength=k)[flat] / count[flat]
+        empty = count == 0
+        out[empty] = fallback[empty]
+    return out
 
 
 def cell_of(robot_id: int, generators, box, grid_points=None) -> Region:

@@ -110,3 +110,13 @@ class Sensor:
     def __call__(self, pos) -> float:
         self.last_true = float(self.field.values(np.asarray(pos, dtype=float).reshape(1, 2))[0])
         return self.last_true + float(self.rng.normal(0.0, self.noise_std))
+
+
+def make_robots(cfg: MissionConfig, field):
+    """Bare robots and their sensors, as a robot node builds them but without a protocol, a log
+    or a network (benchmarks of one robot's step, unit tests of the brain)."""
+    from agents.robot import Robot
+
+    setups = build_setups(cfg, field)
+    return ([Robot(s, rng_for(cfg.seed, STREAM_PLANNER, s.rid)) for s in setups],
+            [Sensor(field, s.noise_std, rng_for(cfg.seed, STREAM_SENSOR, s.rid)) for s in setups])

@@ -1,0 +1,112 @@
+"""How long a mission's processes may be silent before the supervisor acts: every wait of a
+`hotspot run` is one of these, derived from the configuration and this machine's cores.
+
+There is no fixed mission timeout: a mission ends when every robot is accounted for (it
+reported, it crashed as planned, or it was lost), and a robot is lost within one of these
+deadlines of going silent. The formulas (seconds):
+
+- contention  c = max(1, (local processes + load average at start) / cores): how many processes
+  share a core (robots, recorder and runner; other users' load counts too).
+- start_s     = START_FLOOR_S + START_CPU_S * c_start, c_start = max(1, (robots + 2) / cores):
+  every process has spawned, imported, built its setups and declared its liveliness token (the
+  runner's wait for the fleet, a robot's wait for its peers). `--start-timeout S` replaces it.
+- step_s      = STEP_SAFETY * c * (STEP_BASE_CPU_S + plan + gp) with
+  plan = PLAN_CPU_S * iterations * steps (MCTS: each build iteration rolls out at most the budget),
+  gp = GP_CPU_S * n * G (a block update over the grid, n = robots * steps samples at most, G grid
+  points), + FIT_CPU_S * n^3 for AdaptGP and OptGP (a refit per step); at least STEP_FLOOR_S.
+- surfacing_s = 3 * barrier_timeout (data, ack and repair rounds, each waited for at the final
+  surfacing) + 2 * JOIN_TIMEOUT_S where a restart rejoins + STALL_FACTOR * barrier_timeout
+  where a stall is configured.
+- progress_s  = max(PROGRESS_FLOOR_S, step_s + surfacing_s): the longest a running robot's log
+  may stay unchanged (a step or a surfacing writes to it); longer, and the robot is hung. For a
+  robot on another machine (its log is not here) the runner sees its surfacings only:
+  epoch_steps * step_s + progress_s.
+- exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
+  process's exit; longer, and it is killed.
+The constants were measured on a 2-core machine (docs/notes/issue-15-supervision.md) and carry a
+safety factor of 10 on top of the measured CPU time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+START_FLOOR_S = 30.0
+START_CPU_S = 4.0  # one process: interpreter, numpy/scipy/numba imports, field, setups (~2.5 s measured)
+STEP_SAFETY = 10.0
+STEP_BASE_CPU_S = 0.05
+PLAN_CPU_S = 2e-6  # per MCTS build iteration and rollout step (1.9 us measured, numpy path)
+GP_CPU_S = 1e-9  # per sample and grid point (a block update of the posterior on the grid)
+FIT_CPU_S = 1e-9  # per n^3 (a hyperparameter fit or refit)
+STEP_FLOOR_S = 5.0
+PROGRESS_FLOOR_S = 15.0
+REPORT_CONFIRM_S = 10.0  # comms/link.py MissionLink.confirm_report
+CLOSE_S = 10.0  # closing a Zenoh session and an MCAP file
+#: a local robot whose liveliness has been gone this long while its process runs is hung
+LIVELINESS_GRACE_S = 2.0
+
+
+def cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _load() -> float:
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return 0.0
+
+
+class Deadlines:
+    """The deadlines of one mission (see the module docstring). `local` is how many robot
+    processes run on this machine (None: all of them); `load` the load average to count (None:
+    this machine's, now)."""
+
+    def __init__(self, cfg, local: int | None = None, load: float | None = None):
+        from agents.programs.robot_node import STALL_FACTOR
+        from comms.faults import faults_from_dict
+        from comms.protocol import JOIN_TIMEOUT_S
+
+        self.cfg = cfg
+        n_local = cfg.robots if local is None else local
+        self.cores = cores()
+        self.contention = max(1.0, (n_local + 2 + (_load() if load is None else load)) / self.cores)
+        start = START_FLOOR_S + START_CPU_S * max(1.0, (cfg.robots + 2) / self.cores)
+        self.start_s = float(cfg.start_timeout) if getattr(cfg, "start_timeout", None) else start
+        steps, n = cfg.n_steps, cfg.robots * cfg.n_steps
+        grid = cfg.grid_n ** 2
+        cpu = STEP_BASE_CPU_S + GP_CPU_S * n * grid
+        if cfg.planner == "mcts":
+            cpu += PLAN_CPU_S * cfg.iterations * steps
+        if cfg.gp != "true":
+            cpu += FIT_CPU_S * float(n) ** 3
+        self.step_s = max(STEP_FLOOR_S, STEP_SAFETY * self.contention * cpu)
+        fc = faults_from_dict(cfg.faults)
+        bt = cfg.barrier_timeout
+        surf = 3 * bt
+        if any(r in fc.crash and t < steps for r, t in fc.restart.items()):
+            surf += 2 * JOIN_TIMEOUT_S
+        if fc.stall:
+            surf += STALL_FACTOR * bt
+        self.surfacing_s = surf
+        self.progress_s = max(PROGRESS_FLOOR_S, self.step_s + surf)
+        self.remote_progress_s = cfg.epoch_steps * self.step_s + self.progress_s
+        self.exit_s = self.step_s + REPORT_CONFIRM_S + CLOSE_S
+
+    def as_dict(self) -> dict:
+        """What summary.json records (rounded seconds)."""
+        return {k: (round(v, 1) if isinstance(v, float) else v) for k, v in (
+            ("start_s", self.start_s), ("step_s", self.step_s), ("surfacing_s", self.surfacing_s),
+            ("progress_s", self.progress_s), ("exit_s", self.exit_s), ("cores", self.cores),
+            ("contention", self.contention))}
+
+    def __repr__(self) -> str:
+        return "Deadlines(" + ", ".join(f"{k}={v}" for k, v in self.as_dict().items()) + ")"
+
+
+def fmt_s(s: float) -> str:
+    return f"{s:.0f} s" if s >= 10 or math.isclose(s, round(s)) else f"{s:.1f} s"

@@ -88,6 +88,11 @@ class MissionLink:
         self._stop_hellos()
         self.session.close()  # its liveliness token and subscribers go with it
 
+    def wake(self) -> None:
+        """Wake whoever waits on the link (a robot that is stopping looks at its stop flag)."""
+        with self.cond:
+            self.cond.notify_all()
+
     def _stop_hellos(self) -> None:
         with self.cond:
             self._closed = True

@@ -32,10 +32,13 @@ class WallClockDeadline:
         return self.at - time.monotonic()
 
 
-def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadline) -> Surfaced:
+def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadline, stopped=None) -> Surfaced | None:
     """Run one surfacing to its end. `begin()` starts it in the protocol and returns its first
     actions; `execute(actions)` carries out the protocol's actions (and arms `deadline` on
-    ArmDeadline). Returns the Surfaced action."""
+    ArmDeadline). Returns the Surfaced action, or None if `stopped()` became true first (the
+    robot is stopping: the surfacing is abandoned where it is; `link.wake()` makes the wait
+    look again)."""
+    stopped = stopped or (lambda: False)
     with link.cond:
         envs, link.inbox = link.inbox, []
         alive = set(link.alive)
@@ -43,8 +46,10 @@ def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadli
     done = _run(execute, begin()) or done
     while done is None:
         with link.cond:
-            while not link.inbox and link.alive == alive and deadline.left() > 0:
+            while not link.inbox and link.alive == alive and deadline.left() > 0 and not stopped():
                 link.cond.wait(max(deadline.left(), 0.0))
+            if stopped():
+                return None
             envs, link.inbox = link.inbox, []
             changed = link.alive != alive
             alive = set(link.alive)

@@ -142,12 +142,30 @@ class MissionRecording:
 
 
 def record_main(a) -> int:
+    """The recorder process. Supervised by a runner (`--watch-fd`), it also stops when the
+    runner's process goes (agents/programs/children.py), finishing its file first."""
+    from comms.lifeline import quiet_std_streams, watch_parent
+
     keys.validate_mission_name(a.mission)
     stop = threading.Event()
+    gone = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
+    watch = getattr(a, "watch_fd", None)
+    if watch is not None:
+        quiet_std_streams()
+
+    def runner_gone():
+        gone.set()
+        stop.set()
+
+    watch_parent(watch, runner_gone)
     rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None))
-    session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
+    try:
+        session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
+    except BaseException:
+        rec.close()
+        raise
     try:
         sub = session.declare_subscriber(
             keys.mission_wildcard(a.mission), lambda s: rec.message(str(s.key_expr), s.payload.to_bytes()))
@@ -161,12 +179,15 @@ def record_main(a) -> int:
         threading.Thread(target=_field_metadata, args=(rec, session, a.mission), daemon=True).start()
         while not stop.wait(0.5):
             rec.flush()
+        if gone.is_set():
+            sys.stderr.write("recorder: the mission runner has gone; finishing the file\n")
         token.undeclare()
         sub.undeclare()
         live.undeclare()
     finally:
+        rec.flush()
         session.close()
         result = rec.close()
     sys.stdout.write(json.dumps(result) + "\n")
     sys.stdout.flush()
-    return 0
+    return 1 if gone.is_set() else 0

@@ -118,6 +118,7 @@ def config_from_args(a) -> MissionConfig:
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
         barrier_timeout=MissionConfig.barrier_timeout if a.barrier_timeout is None else a.barrier_timeout,
+        start_timeout=getattr(a, "start_timeout", None),
     )
     if (getattr(a, "faults", None) or getattr(a, "dropout", None) is not None or getattr(a, "crash", None)
             or getattr(a, "restart", None) or getattr(a, "faulty_final", False)):
@@ -129,7 +130,8 @@ def config_from_args(a) -> MissionConfig:
 
 #: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
 NETWORK_FLAGS = (("listen", "--listen"), ("zenoh_config", "--zenoh-config"), ("external", "--external"),
-                 ("key_file", "--key-file"), ("barrier_timeout", "--barrier-timeout"))
+                 ("key_file", "--key-file"), ("barrier_timeout", "--barrier-timeout"),
+                 ("start_timeout", "--start-timeout"))
 
 
 def refuse_network_flags(a) -> None:
@@ -183,7 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve the mission to Foxglove while it runs (WebSocket, default 127.0.0.1:8765; docs/live.md)")
     n.add_argument("--live-wait", type=_positive, default=0.0, metavar="SECONDS",
                    help="with --live: start the mission once a viewer subscribed to every channel (at most SECONDS)")
-    n.add_argument("--out", default=None, help="output directory (default runs/<mission>/)")
+    n.add_argument("--start-timeout", type=_positive, default=None, metavar="SECONDS",
+                   help="how long the fleet may take to come up, robots started elsewhere included "
+                        "(default: derived from the mission, docs/errors.md)")
+    n.add_argument("--out", default=None, help="output directory (default runs/<mission>/); must be empty")
+    n.add_argument("--force", action="store_true",
+                   help="use a non-empty --out: first remove the files of the mission there (summary, logs, picture)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
 
     rb = command(sub, "robot", help="one robot process (fleets spanning machines)")
@@ -198,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
     rb.add_argument("--viz", action="store_true", help="publish telemetry for the mission's live view (logs/viz.py)")
+    rb.add_argument("--watch-fd", type=int, default=None, help=argparse.SUPPRESS)  # the runner's pipe
 
     rc = command(sub, "record", help="record a mission's traffic to MCAP")
     rc.add_argument("--connect", action="append", default=[], required=True)
@@ -207,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--topics", type=_regex, default=None, metavar="REGEX",
                     help="record only keys matching REGEX (re.search)")
     rc.add_argument("--exclude", type=_regex, default=None, metavar="REGEX", help="do not record keys matching REGEX")
+    rc.add_argument("--watch-fd", type=int, default=None, help=argparse.SUPPRESS)  # the runner's pipe
 
     rp = command(sub, "replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=_Parser)
@@ -256,13 +265,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _user_errors() -> tuple:
     """Every room's bad-input error types (exit 2)."""
+    from agents.programs.children import NameInUse, StartRefused
+    from agents.programs.outdir import OutputError
     from comms.errors import CommsInputError
     from comms.faults import FaultConfigError
     from field.errors import FieldSpecError
     from logs.live import LiveError
     from logs.reader import RecordingError
 
-    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError, LiveError)
+    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError, LiveError,
+            OutputError, StartRefused, NameInUse)
 
 
 def _one_line(e: BaseException) -> str:
@@ -271,6 +283,10 @@ def _one_line(e: BaseException) -> str:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
+        from comms.lifeline import set_process_name
+
+        set_process_name(f"hotspot-robot{args.id}" if args.cmd == "robot" else "hotspot-record")
     debug = getattr(args, "debug", False)
     try:
         return _dispatch(args) or 0
@@ -287,18 +303,46 @@ def main(argv=None) -> int:
             raise
         from comms.errors import MissionUnreachable
 
-        what = "" if isinstance(e, MissionUnreachable) else f"internal error: {type(e).__name__}: "
-        sys.stderr.write(f"hotspot: {what}{_one_line(e)} (--debug for the traceback)\n")
+        if isinstance(e, MissionUnreachable) or getattr(e, "plain", False):  # known environment failures
+            sys.stderr.write(f"hotspot: {_one_line(e)}\n")
+            return 1
+        sys.stderr.write(f"hotspot: internal error: {type(e).__name__}: {_one_line(e)} (--debug for the traceback)\n")
         return 1
 
 
+def check_outputs(a) -> None:
+    """Every --out is checked before any work (agents/programs/outdir.py): a file where a
+    directory is wanted, a directory where a file is, a missing or unwritable parent: exit 2."""
+    from agents.programs.outdir import OutputError, check_out_file
+
+    out = getattr(a, "out", None)
+    if out is None:
+        return
+    if a.cmd in ("record", "field") or (a.cmd == "replay" and a.replay_cmd == "recover"):
+        check_out_file(out)
+    elif a.cmd in ("run", "experiment") or (a.cmd == "replay" and a.replay_cmd == "report"):
+        from pathlib import Path
+
+        p = Path(out)
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"--out {p}: exists and is not a directory")
+        parent = next((q for q in p.absolute().parents if q.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise OutputError(f"--out {p}: {parent} is not a directory")
+
+
 def _dispatch(a) -> int:
+    check_outputs(a)
     if a.cmd == "run":
         from agents.programs.runner import run_mission
 
         if a.in_process:
             refuse_network_flags(a)
         cfg = config_from_args(a)
+        bad = sorted(r for r in (a.external or []) if not 0 <= r < cfg.robots)
+        if bad:
+            raise BadInput(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
+                           f"(ids 0..{cfg.robots - 1})")
         if a.key_file:  # refuse a missing, exposed or short key before any process starts
             from comms.keyfile import read_key_file
 
@@ -322,6 +366,10 @@ def _dispatch(a) -> int:
         return replay_main(a)
     if a.cmd == "experiment":
         from agents.programs.experiments import experiment_main
+
+        for flag, v in (("--budget", a.budget), ("--epoch-steps", a.epoch_steps), ("--trials", a.trials)):
+            if v is not None and v < 1:  # 0 must not mean "the table's default"
+                raise ConfigError(f"{flag} must be >= 1, got {v}")
 
         return experiment_main(a)
     if a.cmd == "field":

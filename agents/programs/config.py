@@ -57,6 +57,7 @@ class MissionConfig:
     bst_angle: float | None = None
     detect_radius: float | None = None
     barrier_timeout: float = 10.0
+    start_timeout: float | None = None  # None: derived (agents/programs/deadlines.py)
     faults: dict[str, Any] = dataclasses.field(default_factory=dict)
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
@@ -122,6 +123,8 @@ class MissionConfig:
         _num(self, "eta", lo=0.0, hi=1e6)
         _num(self, "delta", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
         _num(self, "barrier_timeout", lo=0.0, hi=86400.0, lo_open=True)
+        if self.start_timeout is not None:
+            _num(self, "start_timeout", lo=0.0, hi=86400.0, lo_open=True)
         if self.detect_radius is not None:
             _num(self, "detect_radius", lo=0.0, hi=1e6, lo_open=True)
         if self.bst_angle is not None:
@@ -150,6 +153,13 @@ class MissionConfig:
             except ValueError as e:
                 raise ConfigError(str(e).splitlines()[0] if str(e) else "bad faults") from None
             self.faults = fc.to_dict()  # one spelling of each configuration
+            for rid, t in sorted(fc.crash.items()):
+                if t > self.n_steps:
+                    raise ConfigError(f"faults: crash.'{rid}' at t = {t} is beyond the budget's {self.n_steps} steps")
+            for rid, t in sorted(fc.restart.items()):
+                if t >= self.n_steps:
+                    raise ConfigError(f"faults: restart.'{rid}' at t = {t} leaves no step of the budget's "
+                                      f"{self.n_steps} (a restart must come before t = {self.n_steps})")
             last = n_surfacings(self)  # surfacings count from 1; the last is the final one
             for rid, epochs in fc.stall.items():
                 if last in epochs:

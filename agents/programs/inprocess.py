@@ -111,13 +111,20 @@ class InProcessFleet:
         return [dict(log_state(s.records, rid), inc=n) for n, s in enumerate(self.sinks.get(rid, []))]
 
     # ------------------------------------------------------------------ the mission
-    def run(self, progress=None, curves: bool = True) -> dict:
+    def run(self, progress=None, curves: bool = True, should_stop=None) -> dict:
+        """The whole mission; `should_stop()` (a signal, in `hotspot run --in-process`) is asked
+        before every step: when true, every robot reports what it holds at the step reached
+        (`t_reached`) and the summary is built from the union of their datasets."""
         cfg = self.cfg
         own_curves = {k: [] for k in METRIC_KEYS}
         self._truths: list[float] = []  # one robot: the true values along its path, for its curves
+        self.t_reached = 0
         try:
             self.start()
             for t in range(1, cfg.n_steps + 1):
+                if should_stop is not None and should_stop():
+                    break
+                self.t_reached = t
                 self.step(t)
                 if cfg.robots == 1 and curves and 0 in self.nodes:
                     self._single_curve_point(own_curves)
@@ -131,7 +138,7 @@ class InProcessFleet:
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
                                 self.crash, self.restarted, {}, self.log_states, rec_info,
                                 curves=curves and cfg.robots > 1)
-        if cfg.robots == 1:
+        if cfg.robots == 1 and 0 in reports:
             self._single_science(summary, reports[0], own_curves if curves else None)
         return summary
 

@@ -185,8 +185,10 @@ class RobotNode:
         self.viz.surface(s.t, s.epoch, self.robot, info["links"], live=self.endpoint.alive)
         self.last_surfaced = s
 
-    def report(self) -> dict:
-        """The final report, published to the mission runner and logged."""
+    def report(self, publish: bool = True) -> dict:
+        """The final report, published to the mission runner (unless not `publish`: nobody is
+        there to hear it) and logged. A robot that stops before its budget is spent reports what
+        it holds then (`final_t` short of the budget)."""
         r = self.robot
         # The robot's own estimate: argmax of its posterior after the final surfacing. The
         # mission's estimate (after the final hyperparameter fit) is the runner's, from the
@@ -205,7 +207,8 @@ class RobotNode:
                               "resend_all": p.resend_all},
             "timing": self.timing, "pid": os.getpid(), "inc": self.inc,
         }
-        self.endpoint.publish("report", body, r.t)
+        if publish:
+            self.endpoint.publish("report", body, r.t)
         self.log.final(body)
         self.viz.final(r.t, x_hat)
         return body

@@ -28,6 +28,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -40,7 +41,12 @@ from comms.zenoh_driver import WallClockDeadline, surface_over_zenoh
 from field.spec import load_field
 from logs.robotlog import RobotLog
 
+#: a robot started by hand waits this long for the mission's configuration
 START_TIMEOUT_S = 120.0
+#: test-only fault injection: HOTSPOT_TEST_HANG="ID@T" makes robot ID stop making progress at
+#: step T (its Python thread blocks for good; its Zenoh session and liveliness stay up): what the
+#: supervisor's progress deadline is for (tests/test_supervision.py)
+HANG_ENV = "HOTSPOT_TEST_HANG"
 
 
 def log(msg: str) -> None:
@@ -68,20 +74,62 @@ def read_key(path: str | None) -> bytes | None:
     return read_key_file(path)
 
 
+class Stop:
+    """Why this robot must stop, once something asked: a signal (SIGINT, SIGTERM: the runner's
+    orderly stop, or an operator's) or the runner's process going (the watch pipe). The first
+    request wins; `wake` (set once the link exists) wakes the driver's waits."""
+
+    def __init__(self):
+        self.reason: str | None = None
+        self.signum: int | None = None
+        self.event = threading.Event()
+        self.wake = None
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        if self.reason is None:
+            self.reason, self.signum = reason, signum
+        self.event.set()
+        if self.wake is not None:
+            # from a signal handler too: the link's condition is taken on another thread
+            threading.Thread(target=self.wake, name="stop-wake", daemon=True).start()
+
+    def __bool__(self) -> bool:
+        return self.reason is not None
+
+    @property
+    def runner_gone(self) -> bool:
+        return self.reason == "runner gone"
+
+
 def robot_main(a) -> int:
+    from comms.lifeline import quiet_std_streams, watch_parent
+
+    stop = Stop()
+    watch = getattr(a, "watch_fd", None)
+    if watch is not None:
+        quiet_std_streams()  # our output is a pipe to the runner: once it has gone, writes are dropped
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda signum, _f: stop.request(signal.Signals(signum).name, signum))
+    watch_parent(watch, lambda: stop.request("runner gone"))
     cfg = load_config(a)
     if cfg.mission != a.mission:
         raise ConfigError(f"config is for mission {cfg.mission!r}, not {a.mission!r}")
     if not 0 <= a.id < cfg.robots:
         raise ConfigError(f"--id {a.id} is not a robot of this {cfg.robots}-robot mission")
+    if watch is None:  # a robot started by hand: does it fit here? (the runner checks its own fleet)
+        from agents.programs.resources import check_memory
+
+        check_memory(cfg, local_robots=1)
     out = Path(a.out or Path("runs") / cfg.mission)
     out.mkdir(parents=True, exist_ok=True)
     recovered = None
     if getattr(a, "recover", False):
         recovered = prepare_recovery(cfg, a.id, a.inc, out)
+    if stop:
+        log(f"robot {a.id}: stopped ({stop.reason}) before it started")
+        return 128 + stop.signum if stop.signum else 1
     return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen], a.zenoh_config, read_key(a.key_file),
-                        recovered=recovered, viz=a.viz).run()
-
+                        recovered=recovered, viz=a.viz, stop=stop).run()
 
 def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
     """Check a restart is scheduled, move the previous log aside and read it back (see module doc)."""
@@ -104,16 +152,29 @@ def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
 
 
 class RobotProcess:
-    """A RobotNode over Zenoh: waits for the fleet, steps, surfaces, reports."""
+    """A RobotNode over Zenoh: waits for the fleet, steps, surfaces, reports.
+
+    Stopping (`stop`, see `Stop`): the step in hand is finished, a surfacing in progress is
+    abandoned (its peers leave this robot behind: its liveliness goes when the session closes),
+    the report of what it holds now (`final_t` short of the budget) goes to the runner, the log
+    is finished, and the process exits 128 + the signal. When the runner has gone there is
+    nobody to report to: the log gets the final record only, and the exit is 1. A stop that
+    does not end within the mission's exit deadline (agents/programs/deadlines.py) ends the
+    process at once (its log is flushed after every step: nothing measured is lost)."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, out: Path, connect, listen, zenoh_config, key,
-                 recovered: dict | None = None, viz: bool = False):
+                 recovered: dict | None = None, viz: bool = False, stop: Stop | None = None):
+        from agents.programs.deadlines import Deadlines
+
         self.cfg, self.rid = cfg, rid
+        self.stop = stop if stop is not None else Stop()
+        self.deadlines = Deadlines(cfg)
         self.field = load_field(cfg.field)
         setups = build_setups(cfg, self.field)
         self.log = RobotLog(out / f"robot-{rid}.mcap", rid, cfg, self.field, setups[rid].true_hyper)
         self.deadline = WallClockDeadline()
         self.link = None
+        self.hang_at = _hang_at(rid)
 
         def open_link(**hooks):
             self.link = MissionLink(cfg.mission, rid, cfg.robots, inc, self.field.box, cfg.n_steps,
@@ -132,33 +193,55 @@ class RobotProcess:
                 self.link.close()
             self.log.close()
             raise
+        self.stop.wake = self.link.wake
+        if self.stop:
+            self.link.wake()
 
-    def wait_for_fleet(self) -> None:
+    def wait_for_fleet(self) -> bool:
+        """Wait for every peer (and the recorder) to be present; False if stopped meanwhile."""
         # Peers scheduled to be down now are not waited for (a restarted robot starts mid-mission).
         n = self.node
         want = {j for j in range(self.cfg.robots) if j != self.rid and not n.schedule.dead(j, n.t0)}
-        ok = self.link.wait_for(lambda: want <= self.link.alive and (self.link.recorder_alive or not self.cfg.record),
-                                START_TIMEOUT_S)
+        limit = self.deadlines.start_s
+        ok = self.link.wait_for(lambda: bool(self.stop) or (want <= self.link.alive
+                                                             and (self.link.recorder_alive or not self.cfg.record)),
+                                limit)
+        if self.stop:
+            return False
         if not ok:
-            raise RuntimeError(f"robot {self.rid}: fleet not complete after {START_TIMEOUT_S:.0f}s "
+            raise RuntimeError(f"robot {self.rid}: fleet not complete after {limit:.0f}s "
                                f"(alive: {sorted(self.link.alive)}, recorder: {self.link.recorder_alive})")
+        return True
 
     def run(self) -> int:
         node = self.node
+        started = False
         try:
-            self.wait_for_fleet()
-            node.start()
-            if node.recovered is not None:
-                log(f"robot {self.rid}: restarted as incarnation {node.inc} at t = {node.t0}: recovered "
-                    f"{len(node.recovered['rows'])} samples from {node.recovered['from']}")
-            while not node.done:
-                node.step()
-                if node.crashed:
-                    os.kill(os.getpid(), signal.SIGKILL)
-                if node.surfacing_due():
-                    if node.stalls_now():
-                        time.sleep(STALL_FACTOR * self.cfg.barrier_timeout)  # the injected fault itself
-                    surface_over_zenoh(self.link, node.protocol, node.execute, node.begin_actions, self.deadline)
+            if self.wait_for_fleet():
+                started = True
+                node.start()
+                if node.recovered is not None:
+                    log(f"robot {self.rid}: restarted as incarnation {node.inc} at t = {node.t0}: recovered "
+                        f"{len(node.recovered['rows'])} samples from {node.recovered['from']}")
+                while not node.done and not self.stop:
+                    node.step()
+                    if node.crashed:
+                        os.kill(os.getpid(), signal.SIGKILL)
+                    if self.hang_at is not None and node.robot.t >= self.hang_at:
+                        threading.Event().wait()  # the injected hang (HOTSPOT_TEST_HANG): never returns
+                    if self.stop:
+                        break
+                    if node.surfacing_due():
+                        if node.stalls_now():  # the injected fault itself (a stop ends it early)
+                            self.stop.event.wait(STALL_FACTOR * self.cfg.barrier_timeout)
+                        if surface_over_zenoh(self.link, node.protocol, node.execute, node.begin_actions,
+                                              self.deadline, stopped=lambda: bool(self.stop)) is None:
+                            break  # stopped in the middle of the surfacing
+            if self.stop and not started:
+                log(f"robot {self.rid}: {self.stop.reason}: stopped before the mission started")
+                return 1 if self.stop.runner_gone else 128 + (self.stop.signum or 0)
+            if self.stop:
+                return self._stopped()
             node.report()
             if not self.link.confirm_report():
                 log(f"robot {self.rid}: the mission runner did not confirm the report")
@@ -167,3 +250,34 @@ class RobotProcess:
             node.viz.close()  # after the report is confirmed: closing drops what Zenoh still queues
             self.link.close()
             self.log.close()
+
+    def _stopped(self) -> int:
+        """The orderly end of a stopped robot (see the class docstring)."""
+        from agents.programs.deadlines import fmt_s
+
+        node, why = self.node, self.stop.reason
+        limit = self.deadlines.exit_s
+        # never outlive a stop by more than the exit deadline, whatever blocks below
+        t = threading.Timer(limit, lambda: os._exit(1 if self.stop.runner_gone else 128 + (self.stop.signum or 0)))
+        t.daemon = True
+        t.start()
+        if self.stop.runner_gone:
+            log(f"robot {self.rid}: the mission runner has gone; stopping at t = {node.robot.t}")
+            node.report(publish=False)
+            return 1
+        log(f"robot {self.rid}: {why}: stopping at t = {node.robot.t} of {self.cfg.n_steps} "
+            f"(reporting what it holds; at most {fmt_s(limit)})")
+        node.report()
+        if not self.link.confirm_report():
+            log(f"robot {self.rid}: the mission runner did not confirm the report")
+        return 128 + (self.stop.signum or 0)
+
+
+def _hang_at(rid: int) -> int | None:
+    """HANG_ENV's step for this robot, if it names this robot (ID@T)."""
+    spec = os.environ.get(HANG_ENV, "")
+    try:
+        who, at = spec.split("@")
+        return int(at) if int(who) == rid else None
+    except ValueError:
+        return None

@@ -1,6 +1,6 @@
-"""`hotspot run`: a whole mission on this machine.
+"""`hotspot run`: a whole mission on this machine, supervised.
 
-    run --> recorder process (subscribes to hotspot/<m>/**, writes mission.mcap; ready first)
+    run --> recorder process (subscribes to hotspot/<m>/**, writes mission.mcap)
         --> N robot processes (spawned with exec, never forked with a live Zenoh session)
         <-- their final reports over Zenoh --> summary.json, plots, printed result
 
@@ -8,6 +8,28 @@ The runner opens its own peer session listening on the mission endpoint (a free 
 default); robots and the recorder connect to it and mesh among themselves. It serves the
 configuration as a queryable (for robots started by hand on other machines with
 `hotspot robot --mission NAME --connect ENDPOINT`) and collects the robots' reports.
+
+Supervision (issue 15; docs/errors.md has the exit codes, docs/notes/issue-15-supervision.md the
+table of what happens when):
+- before anything starts: the output directory is locked and must be empty unless --force
+  (agents/programs/outdir.py); a mission whose name is already live on the Zenoh network
+  (liveliness) is refused; the memory the mission needs must fit (agents/programs/resources.py);
+- the children run in a process group of their own and hold the read end of a pipe whose write
+  end only the runner has (agents/programs/children.py): when the runner goes, SIGKILL
+  included, they see end of file and stop, finishing their files;
+- liveness, not a fixed timeout (agents/programs/deadlines.py): a child's exit is seen within
+  POLL_S, a lapsed Zenoh liveliness within the lease (10 s); a local robot whose log has not
+  changed for `progress_s` (no step, no surfacing), or whose liveliness lapsed while its process
+  runs, is hung: it is killed and reported, and the mission goes on with the survivors (their
+  barriers wait for live members only: membership comes from liveliness). A child that exits
+  before the fleet is complete, or a fleet that is not complete within `start_s`, fails the
+  mission at once with the child's own one-line error;
+- SIGINT or SIGTERM: an orderly stop (robots finish their step, report what they hold and
+  finish their logs; the recorder finishes its file), then summary.json marked incomplete and
+  exit 130 or 143; a second signal kills every child at once (every file stays recoverable: logs
+  are flushed after every step) and the summary is written without science;
+- the summary says who was lost, when and why (`robots[].lost_at`, `lost_reason`,
+  `lost_detail`; `lost` for the recorder too), and the mission exits 1 after writing it.
 
 Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
 for a robot with `restart = T2` (T2 inside the budget) the runner watches the mission time `t` of
@@ -23,24 +45,27 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
-from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
+                                      StartRefused, StopSignals, signal_name)
+from agents.programs.config import MissionConfig
+from agents.programs.deadlines import CLOSE_S, LIVELINESS_GRACE_S, Deadlines, fmt_s
 from agents.programs.robot_node import file_records, log_paths, log_state, robot_topics, surfacing_times
 from agents.programs.setups import build_setups
-from agents.programs.summary import fleet_summary
+from agents.programs.summary import LOSS_REASONS, fleet_summary, stopped_summary
 from comms.protocol import Schedule
 from field.spec import load_field
 
-REPORT_TIMEOUT_S = 600.0
 #: at the end, the live view waits this long for connected viewers to take the final state
 LIVE_LINGER_S = 2.0
+#: how often the supervisor looks at its children (exits, logs, liveliness)
+POLL_S = 0.2
+#: exit codes of a mission stopped by a signal (128 + the signal, as a shell reports it)
+STOP_CODES = {"SIGINT": 130, "SIGTERM": 143}
 
 
 def log(msg: str) -> None:
@@ -49,44 +74,104 @@ def log(msg: str) -> None:
 
 
 def out_dir(cfg: MissionConfig, args) -> Path:
-    p = Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    from agents.programs.outdir import check_out_dir
+
+    return check_out_dir(Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission)
 
 
 def run_mission(cfg: MissionConfig, args) -> int:
+    """`hotspot run`: returns the exit code (0 as configured, 1 degraded, 130/143 stopped)."""
+    from agents.programs.outdir import OutputDir
+    from agents.programs.resources import check_memory
+
+    in_process = getattr(args, "in_process", False)
+    external = set(getattr(args, "external", []) or [])
+    check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process)
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
-    view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0))
+    lock = OutputDir(Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission, cfg.mission,
+                     force=getattr(args, "force", False)).acquire()
+    fleet = None
     try:
-        out = out_dir(cfg, args)
-        (out / "config.json").write_text(cfg.to_json() + "\n")
-        if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
-            from comms.faults import faults_from_dict, to_toml
+        for note in lock.notes:
+            log(note)
+        out = lock.path
+        view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0))
+        try:
+            (out / "config.json").write_text(cfg.to_json() + "\n")
+            if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
+                from comms.faults import faults_from_dict, to_toml
 
-            (out / "faults.toml").write_text(to_toml(faults_from_dict(cfg.faults)))
-        t0 = time.perf_counter()
-        if getattr(args, "in_process", False):
-            from agents.programs.inprocess import InProcessFleet
+                (out / "faults.toml").write_text(to_toml(faults_from_dict(cfg.faults)))
+            t0 = time.perf_counter()
+            if in_process:
+                from agents.programs.inprocess import InProcessFleet
 
-            fleet = InProcessFleet(cfg, field, out, view=view)
-            summary = fleet.run(progress=_progress(cfg))
-        else:
-            fleet = FleetRun(cfg, args, out, field, view=view)
-            summary = fleet.run()
-        summary["wall_s"] = time.perf_counter() - t0
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        if view is not None:
-            view.final(cfg.n_steps, summary["hotspot"], summary["true_hotspot"], summary["metrics"])
+                fleet = InProcessFleet(cfg, field, out, view=view)
+                with StopSignals(on_second=_interrupt) as signals:
+                    summary = fleet.run(progress=_progress(cfg), should_stop=lambda: bool(signals.names))
+                    stopped = signals.names[0] if signals.names else None
+                if stopped:
+                    summary["stopped_by"] = {"signal": stopped, "t": fleet.t_reached, "cut_short": False}
+                    summary["complete"] = False
+            else:
+                fleet = FleetRun(cfg, args, out, field, view=view, outdir=lock)
+                summary = fleet.supervise()
+            summary["wall_s"] = time.perf_counter() - t0
+            code, line = mission_outcome(summary)
+            summary["exit_code"] = code
+            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            if view is not None and summary.get("hotspot") is not None:
+                view.final(cfg.n_steps, summary["hotspot"], summary["true_hotspot"], summary["metrics"])
+        finally:
+            if view is not None:
+                view.close(linger=LIVE_LINGER_S)
+        if summary.get("metrics") is not None and fleet.reports:
+            _plot(cfg, field, fleet.reports, summary, out)
     finally:
-        if view is not None:
-            view.close(linger=LIVE_LINGER_S)
-    _plot(cfg, field, fleet.reports, summary, out)
+        lock.release()
     if getattr(args, "json", False):
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
-    else:
+    elif summary.get("metrics") is not None:
         print_summary(summary, out)
-    return 0
+    else:
+        print(f"mission {summary['mission']}: no science (nobody reported); wrote {out}/summary.json")
+    if line:
+        log(f"hotspot: {line}")
+    return code
+
+
+def _interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+def _stopped(pid: int) -> bool:
+    """Is the process stopped (SIGSTOP: state T in /proc/PID/stat)?"""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("T", "t")
+    except (OSError, IndexError):
+        return False
+
+
+def mission_outcome(summary: dict) -> tuple[int, str]:
+    """(exit code, one line or '') of a mission from its summary: 130/143 stopped by a signal,
+    1 degraded (something unplanned was lost), 0 as configured (docs/errors.md)."""
+    lost = summary.get("lost") or []
+    what = "; lost " + ", ".join(_loss_text(x) for x in lost) if lost else ""
+    stop = summary.get("stopped_by")
+    if stop:
+        cut = ", cut short by a second signal" if stop.get("cut_short") else ""
+        return STOP_CODES.get(stop["signal"], 1), (f"interrupted by {stop['signal']} at t = {stop.get('t')}{cut}: "
+                                                   f"summary.json is marked incomplete{what}")
+    if lost:
+        sci = "the survivors' science" if summary.get("metrics") is not None else "no science (no survivor)"
+        return 1, f"mission degraded{what}; summary.json has {sci}"
+    return 0, ""
+
+
+def _loss_text(x: dict) -> str:
+    at = f" at t = {x['at']}" if x.get("at") is not None else ""
+    return f"{x['who']} ({x['reason']}{at}: {x['detail']})"
 
 
 def _progress(cfg):
@@ -123,8 +208,9 @@ def _plot(cfg, field, reports: dict, summary: dict, out: Path) -> None:
     """mission.png (agents/programs/mission_plot.py), from the lowest-id survivor's report."""
     from agents.programs.mission_plot import mission_png
 
+    alive = [r["id"] for r in summary["robots"] if r["alive"] and r["id"] in reports] or sorted(reports)
     try:
-        mission_png(out / "mission.png", cfg, field, reports[min(reports)], summary)
+        mission_png(out / "mission.png", cfg, field, reports[min(alive)], summary)
     except (OSError, ValueError) as e:  # a picture never fails a mission that ran: say why it is missing
         log(f"mission.png not written: {type(e).__name__}: {e}")
 
@@ -146,26 +232,54 @@ def print_summary(s: dict, out: Path) -> None:
             back = f", restarted at t = {r['restarted_at']}" if "restarted_at" in r else ", not restarted"
             print(f"  robot {r['id']}: crashed at t = {r['crashed_at']}{back}; {r.get('samples_logged')} samples "
                   f"in its logs, {r['samples_in_dataset']} in the survivors' dataset")
+        if "lost_reason" in r:
+            print(f"  robot {r['id']}: LOST at t = {r['lost_at']} ({r['lost_reason']}: {r['lost_detail']}); "
+                  f"{r['samples_in_dataset']} of its samples in the survivors' dataset")
     ff = s.get("final_fit") or {}
     if ff and not ff["converged"]:
         print(f"  warning: the final hyperparameter fit did not converge ({ff['message']}); its best point is used")
     if "dataset" in s:
         d = s["dataset"]
-        print(f"  survivors' datasets {'agree' if d['agree'] else 'DIFFER'}: {d['size']} samples")
+        how = "agree" if d["agree"] else "DIFFER (the science uses their union)"
+        print(f"  survivors' datasets {how}: {d['size']} samples")
     c = s["comms"]
     print(f"  comms: {c['messages_sent']} messages / {c['bytes_sent']} bytes sent, rejected {c['rejected']}, "
           f"barrier timeouts {c['barrier_timeouts']}")
+    if not s.get("complete", True):
+        print(f"  INCOMPLETE: stopped by {s['stopped_by']['signal']} at t = {s['stopped_by'].get('t')}")
     print(f"  wrote {out}/summary.json")
 
 
-class FleetRun:
-    """Spawn the recorder and the robots, collect their reports, build the summary."""
+class _Robot:
+    """What the supervisor knows of one robot (its current incarnation)."""
 
-    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None):
+    def __init__(self, rid: int, external: bool):
+        self.rid, self.external = rid, external
+        self.child: Child | None = None
+        self.inc = 0
+        self.spawned_at = time.monotonic()
+        self.joined = False  # this incarnation's liveliness token was seen
+        self.log_size = -1
+        self.progress_at = time.monotonic()
+        self.seen_t = 0  # mission time of its last data envelope heard
+        self.reported_at: float | None = None
+        self.exit_seen = False
+        self.crashed = False  # its planned crash happened (its process exited at the crash step)
+        self.killed_after_report = False
+
+
+class FleetRun:
+    """Spawn and supervise the recorder and the robots, collect their reports, build the summary.
+
+    `supervise()` returns the summary in every case the mission ran (degraded, stopped);
+    `run()` (experiments) returns it for a mission that ran as configured or lost robots but
+    raises KeyboardInterrupt if a signal stopped it and RuntimeError if nobody reported."""
+
+    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None, outdir=None):
         self.cfg, self.args, self.out, self.field, self.view = cfg, args, out, field, view
+        self.outdir = outdir
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
-        self.procs: dict[int, subprocess.Popen] = {}
         from agents.programs.robot_process import read_key
 
         self.key = read_key(getattr(args, "key_file", None))
@@ -183,11 +297,49 @@ class FleetRun:
         self.restarted: dict[int, int] = {}
         self.repaired_at: dict[int, set[int]] = {}  # surfacing time -> robots whose repair round was heard
         self._spawn_args = None
+        self.external = set(getattr(args, "external", []) or [])
+        bad = sorted(r for r in self.external if not 0 <= r < cfg.robots)
+        if bad:
+            from agents.programs.config import ConfigError
 
-    def _cmd(self, *extra) -> list[str]:
-        return [sys.executable, "-m", "agents.programs.cli", *extra]
+            raise ConfigError(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
+                              f"(ids 0..{cfg.robots - 1})")
+        for rid in self.external:
+            self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
+        self.deadlines = Deadlines(cfg, local=cfg.robots - len(self.external))
+        self.robots = {rid: _Robot(rid, rid in self.external) for rid in range(cfg.robots)}
+        self.group = ProcessGroup()
+        self.pipe: ParentPipe | None = None
+        self.recorder: Child | None = None
+        self.rec_token = False
+        self.rec_gone_at: float | None = None
+        self.rec_stopping = False
+        self.tokens: set[int] = set()
+        self.gone_at: dict[int, float] = {}
+        self.lost: dict[int, dict] = {}  # rid -> {at, reason, detail}
+        self.recorder_lost: dict | None = None
+        self.phase = "starting"  # -> running -> (stopping) -> done
+        self.signals: StopSignals | None = None
+        self.stop_began: float | None = None
+        self.stop_t: int | None = None
+        self.cut_short = False
+        self.in_summary = False
+        self.t_started = time.monotonic()
+
+    # ---------------------------------------------------------------- the API
+    @property
+    def procs(self) -> dict[int, Child]:
+        return {rid: r.child for rid, r in self.robots.items() if r.child is not None}
 
     def run(self) -> dict:
+        summary = self.supervise()
+        if summary.get("stopped_by"):
+            raise KeyboardInterrupt
+        if summary.get("metrics") is None:
+            raise RuntimeError("no robot reported: every robot died")
+        return summary
+
+    def supervise(self) -> dict:
         from comms import keys
         from comms.session import free_tcp_port, open_session
 
@@ -201,105 +353,236 @@ class FleetRun:
         endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
         zcfg = getattr(self.args, "zenoh_config", None)
         session = open_session([endpoint], None, zcfg)
-        decls = []
-        recorder = None
+        rec_info: dict = {}
+        viz = None
         try:
+            self._refuse_live_name(session)
             cfg_bytes = cfg.to_json().encode()
-            decls.append(session.declare_queryable(keys.key(cfg.mission, "config"),
-                                                   lambda q: q.reply(q.key_expr, cfg_bytes)))
-            decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report))
-            decls.append(session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack))
+            session.declare_queryable(keys.key(cfg.mission, "config"), lambda q: q.reply(q.key_expr, cfg_bytes))
+            session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report)
+            session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack)
+            session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data)
             if self.pending_restart:
-                decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair))
-            viz = None
+                session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair)
+            session.liveliness().declare_subscriber(keys.kind_wildcard(cfg.mission, "alive"), self._on_token,
+                                                    history=True)
+            session.liveliness().declare_subscriber(keys.key(cfg.mission, "recorder/alive"), self._on_rec_token,
+                                                    history=True)
             if self.view is not None:
                 from logs.viz import VizSubscriber
 
                 viz = VizSubscriber(session, cfg.mission, cfg.robots, self.view, self.field.grid(cfg.grid_n).shape)
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
             log(f"mission {cfg.mission}: listening on {endpoint}; output {self.out}")
-            if cfg.record:
-                recorder = self._start_recorder(session, endpoint, zcfg)
-            external = set(getattr(self.args, "external", []) or [])
-            for rid in external:
-                self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
             self._spawn_args = (endpoint, zcfg)
-            for rid in range(cfg.robots):
-                if rid in external:
-                    log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
-                        f"--connect {endpoint}")
-                    continue
-                self.procs[rid] = self._spawn_robot(rid, endpoint, zcfg)
-            self._wait_reports()
-            self._reap()  # before undeclaring: robots confirm their report through our queryable
-            if viz is not None:
-                viz.close()  # drains what the robots published
-            token.undeclare()
+            self.pipe = ParentPipe()
+            with StopSignals(on_second=self._cut_short) as self.signals:
+                try:
+                    if cfg.record:
+                        self._start_recorder(endpoint, zcfg)
+                    for rid in range(cfg.robots):
+                        if rid in self.external:
+                            log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
+                                f"--connect {endpoint}")
+                            continue
+                        self._spawn_robot(rid)
+                    d = self.deadlines
+                    log(f"  supervising: children in process group {self.group.pgids[0] if self.group.pgids else '-'}; "
+                        f"deadlines: start {fmt_s(d.start_s)}, progress {fmt_s(d.progress_s)}, "
+                        f"exit {fmt_s(d.exit_s)}")
+                    self._supervise()
+                    self._reap()  # before undeclaring: robots confirm their report through our queryable
+                    if viz is not None:
+                        viz.close()  # drains what the robots published
+                        viz = None
+                    token.undeclare()
+                finally:
+                    self._reap(final=True)
+                    rec_info = self._stop_recorder()
+                    if self.group.alive():  # nothing of the mission outlives the runner's supervision
+                        self.group.signal(signal.SIGKILL)
+                    self.pipe.close()
+                self.in_summary = True
+                try:
+                    if self.cut_short or not self.signals.names and not self._anyone_reported():
+                        return self._minimal_summary(rec_info)
+                    return self._build_summary(rec_info)
+                except CutShort:
+                    return self._minimal_summary(rec_info)
         finally:
-            self._reap()
-            rec_info = self._stop_recorder(recorder)
+            if viz is not None:
+                viz.close()
             session.close()  # undeclares the queryables and subscribers with it
-        return self._build_summary(rec_info)
 
-    # ---------------------------------------------------------------- processes
-    def _spawn_robot(self, rid: int, endpoint: str, zcfg, inc: int = 0) -> subprocess.Popen:
-        cmd = self._cmd("robot", "--id", str(rid), "--mission", self.cfg.mission, "--connect", endpoint,
-                        "--config", str(self.out / "config.json"), "--out", str(self.out))
-        if inc:
-            cmd += ["--inc", str(inc), "--recover"]
-        if zcfg:
-            cmd += ["--zenoh-config", zcfg]
-        if getattr(self.args, "key_file", None):
-            cmd += ["--key-file", self.args.key_file]
-        if self.view is not None:
-            cmd += ["--viz"]
-        # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
-        return subprocess.Popen(cmd, stdout=sys.stderr, stderr=sys.stderr, stdin=subprocess.DEVNULL)
+    def _anyone_reported(self) -> bool:
+        with self.cond:
+            return bool(self.reports)
 
-    def _start_recorder(self, session, endpoint, zcfg):
+    def _refuse_live_name(self, session) -> None:
+        """Two missions of one name on one Zenoh network would destroy each other's data."""
         from comms import keys
 
-        ready = threading.Event()
-        sub = session.liveliness().declare_subscriber(
-            keys.key(self.cfg.mission, "recorder/alive"), lambda s: ready.set(), history=True)
-        cmd = self._cmd("record", "--connect", endpoint, "--mission", self.cfg.mission,
-                        "--out", str(self.out / "mission.mcap"))
-        if zcfg:
-            cmd += ["--zenoh-config", zcfg]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=sys.stderr, stdin=subprocess.DEVNULL)
-        if not ready.wait(60):
-            proc.kill()
-            raise RuntimeError("the mission recorder did not come up within 60 s")
-        sub.undeclare()
-        return proc
+        live = sorted({str(r.ok.key_expr) for r in session.liveliness().get(keys.mission_wildcard(self.cfg.mission),
+                                                                             timeout=2.0) if r.ok is not None})
+        if live:
+            raise NameInUse(f"mission {self.cfg.mission} is already live on this Zenoh network "
+                           f"({', '.join(k.split('/', 2)[2] for k in live[:4])}): choose another --mission")
 
-    def _stop_recorder(self, proc) -> dict:
+    # ---------------------------------------------------------------- processes
+    def _child_fds(self) -> tuple:
+        fds = [self.pipe.read_fd]
+        if self.outdir is not None and self.outdir.fd is not None:
+            fds.append(self.outdir.fd)  # the output directory stays locked while any child lives
+        return tuple(fds)
+
+    def _started(self, child: Child) -> Child:
+        if self.outdir is not None:
+            for g in self.group.pgids:
+                self.outdir.add_group(g)
+        return child
+
+    def _spawn_robot(self, rid: int, inc: int = 0) -> Child:
+        endpoint, zcfg = self._spawn_args
+        args = ["robot", "--id", str(rid), "--mission", self.cfg.mission, "--connect", endpoint,
+                "--config", str(self.out / "config.json"), "--out", str(self.out),
+                "--watch-fd", str(self.pipe.read_fd)]
+        if inc:
+            args += ["--inc", str(inc), "--recover"]
+        if zcfg:
+            args += ["--zenoh-config", zcfg]
+        if getattr(self.args, "key_file", None):
+            args += ["--key-file", self.args.key_file]
+        if self.view is not None:
+            args += ["--viz"]
+        # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
+        child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds()))
+        r = self.robots[rid]
+        r.child, r.inc, r.spawned_at, r.joined, r.exit_seen = child, inc, time.monotonic(), False, False
+        r.log_size, r.progress_at = -1, time.monotonic()
+        return child
+
+    def _start_recorder(self, endpoint, zcfg) -> None:
+        args = ["record", "--connect", endpoint, "--mission", self.cfg.mission,
+                "--out", str(self.out / "mission.mcap"), "--watch-fd", str(self.pipe.read_fd)]
+        if zcfg:
+            args += ["--zenoh-config", zcfg]
+        self.recorder = self._started(Child("the recorder", args, self.group, pass_fds=self._child_fds(),
+                                            capture_stdout=True))
+
+    def _stop_recorder(self) -> dict:
+        """Stop the recorder (it finishes its file) and return what it says it recorded. A
+        recorder that cannot finish (stopped, or hung: no exit within CLOSE_S) is killed and
+        lost; a lost recorder's file is read back instead."""
+        proc = self.recorder
         if proc is None:
             return {}
-        proc.send_signal(signal.SIGINT)
+        now = time.monotonic()
+        if self.recorder_lost is None and proc.running():
+            if not self.rec_token and self.rec_gone_at is not None and now - self.rec_gone_at > LIVELINESS_GRACE_S:
+                self._check_recorder(now)
+            elif _stopped(proc.pid):
+                proc.kill()
+                self._lose_recorder("hung", "it was stopped (SIGSTOP) when asked to finish its file; killed")
+        self.rec_stopping = True
+        proc.send(signal.SIGINT)
+        out = b""
         try:
-            out, _ = proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
+            out, _ = proc.proc.communicate(timeout=CLOSE_S)
+        except Exception:  # TimeoutExpired: it is stuck; its file is flushed every 0.5 s
             proc.kill()
-            out, _ = proc.communicate()
+            if self.recorder_lost is None:
+                self._lose_recorder("hung", f"it did not finish its file within {fmt_s(CLOSE_S)} of being asked; "
+                                            f"killed")
+            try:
+                out, _ = proc.proc.communicate(timeout=CLOSE_S)
+            except Exception:
+                out = b""
+        if self.recorder_lost is not None:
+            return dict(self._recording_info(), lost=True)
         try:
             return json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
-            log(f"  the recorder (exit {proc.returncode}) did not report what it recorded: {out[-200:]!r}")
-            return {}
+            if not self.cut_short and self.phase != "starting":
+                log(f"  the recorder ({proc.status()}) did not report what it recorded: {out[-200:]!r}")
+            return self._recording_info()
 
-    def _reap(self) -> None:
-        for rid, p in self.procs.items():
-            if p.poll() is not None:
+    def _recording_info(self) -> dict:
+        """What mission.mcap holds, read with the tolerant reader (a recorder that was killed)."""
+        from logs.reader import RecordingError, open_recording
+
+        f = self.out / "mission.mcap"
+        try:
+            rec = open_recording(f)
+            n = sum(c for _, c in rec.channels.values())
+            return {"recorded": n, "file": str(f), "complete_file": rec.report.complete}
+        except (RecordingError, OSError) as e:
+            return {"recorded": None, "file": str(f), "error": str(e)}
+
+    def _reap(self, final: bool = False) -> None:
+        """Wait for every robot process to exit; one that outlives the exit deadline is killed."""
+        limit = self.deadlines.exit_s
+        for rid, r in sorted(self.robots.items()):
+            p = r.child
+            if p is None or p.poll() is not None:
                 continue
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                log(f"robot {rid} did not exit; killing it")
+            if p.wait(timeout=POLL_S if final else limit) is None:
+                if not final:
+                    log(f"robot {rid} did not exit within {fmt_s(limit)}; killing it")
                 p.kill()
                 p.wait()
 
-    # ---------------------------------------------------------------- reports
+    # ---------------------------------------------------------------- signals
+    def _cut_short(self) -> None:
+        """The second SIGINT/SIGTERM (from the signal handler): every child dies now."""
+        self.cut_short = True
+        self.group.signal(signal.SIGKILL)
+        if self.in_summary:
+            raise CutShort()
+
+    def _begin_stop(self, now: float) -> None:
+        sig = self.signals.names[0]
+        self.phase_before_stop = self.phase
+        self.phase = "stopping"
+        self.stop_began = now
+        self.stop_t = self._fleet_t()
+        second = "a second Ctrl-C" if sig == "SIGINT" else "a second signal"
+        log(f"hotspot: {sig}: stopping the mission at t = {self.stop_t}: every robot finishes its step and reports "
+            f"what it holds; {second} stops it at once")
+        self.pending_restart.clear()
+        for r in self.robots.values():
+            if r.child is not None and r.child.running():
+                r.child.send(signal.SIGTERM)
+
+    # ---------------------------------------------------------------- liveliness and envelopes
+    def _on_token(self, sample) -> None:
+        import zenoh
+
+        from comms import keys
+
+        parsed = keys.parse_key(str(sample.key_expr))
+        if not parsed or parsed[2] is None or not 0 <= parsed[2] < self.cfg.robots:
+            return
+        rid = parsed[2]
+        with self.cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.tokens.add(rid)
+                self.gone_at.pop(rid, None)
+                r = self.robots[rid]
+                r.joined = True
+                r.progress_at = time.monotonic()
+            else:
+                self.tokens.discard(rid)
+                self.gone_at[rid] = time.monotonic()
+            self.cond.notify_all()
+
+    def _on_rec_token(self, sample) -> None:
+        import zenoh
+
+        with self.cond:
+            self.rec_token = sample.kind == zenoh.SampleKind.PUT
+            self.rec_gone_at = None if self.rec_token else time.monotonic()
+            self.cond.notify_all()
+
     def _decode(self, sample):
         """Check an envelope as a robot would (schema, bounds, mission, signature with a key)."""
         from comms.messages import decode
@@ -316,7 +599,21 @@ class FleetRun:
             return
         with self.cond:
             self.reports[env.sender] = env.body
+            self.robots[env.sender].reported_at = time.monotonic()
             self.cond.notify_all()
+
+    def _on_data(self, sample) -> None:
+        """A robot surfaced (progress, for robots whose logs are elsewhere; the fleet's time)."""
+        from comms.messages import Rejected
+
+        env = self._decode(sample)
+        if isinstance(env, Rejected):
+            return
+        with self.cond:
+            r = self.robots[env.sender]
+            r.seen_t = max(r.seen_t, env.t)
+            if r.external:
+                r.progress_at = time.monotonic()
 
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;
@@ -330,28 +627,6 @@ class FleetRun:
             self.repaired_at.setdefault(env.t, set()).add(env.sender)
             self.cond.notify_all()
 
-    def _surfacing_over(self, t: int) -> bool:
-        """Called under self.cond: every robot that takes part in the surfacing at time t (not
-        scheduled down, process still running) has published its repair round, so nothing of it
-        is left for a newcomer to hear (a restart then joins only at the next surfacing)."""
-        if t == 0:
-            return True
-        live = {r for r, p in self.procs.items() if p.poll() is None and not self.schedule.dead(r, t)}
-        return live <= self.repaired_at.get(t, set())
-
-    def _maybe_restart(self) -> None:
-        """Called under self.cond: start the new incarnation of every robot whose time has come."""
-        for rid, t2 in sorted(self.pending_restart.items()):
-            p = self.procs.get(rid)
-            if p is None or p.poll() is None or not self._surfacing_over(self.restart_when[rid]):
-                continue  # the crashed process has not exited yet, or the fleet is not there yet
-            del self.pending_restart[rid]
-            log(f"  restarting robot {rid} (crashed at t = {self.crash.get(rid)}, exit {p.returncode}) "
-                f"after the fleet's surfacing at t = {self.restart_when[rid]}; it resumes at t = {t2}")
-            self.old_pids.setdefault(rid, []).append(p.pid)
-            self.procs[rid] = self._spawn_robot(rid, *self._spawn_args, inc=1)
-            self.restarted[rid] = t2
-
     def _on_ack(self, query) -> None:
         from comms import keys
 
@@ -360,31 +635,279 @@ class FleetRun:
             ok = parsed is not None and parsed[2] in self.reports
         query.reply(query.key_expr, b"ok" if ok else b"no")
 
-    def _all_done(self) -> bool:
-        """Every robot has reported or its process has exited (crashed robots never report)."""
-        for rid in range(self.cfg.robots):
-            if rid in self.reports:
+    # ---------------------------------------------------------------- restarts
+    def _surfacing_over(self, t: int) -> bool:
+        """Called under self.cond: every robot that takes part in the surfacing at time t (not
+        scheduled down, not lost, process still running) has published its repair round, so
+        nothing of it is left for a newcomer to hear (a restart then joins only at the next
+        surfacing)."""
+        if t == 0:
+            return True
+        live = {rid for rid, r in self.robots.items()
+                if rid not in self.lost and (r.external or (r.child is not None and r.child.running()))
+                and not self.schedule.dead(rid, t)}
+        return live <= self.repaired_at.get(t, set())
+
+    def _maybe_restart(self) -> None:
+        """Called under self.cond: start the new incarnation of every robot whose time has come."""
+        for rid, t2 in sorted(self.pending_restart.items()):
+            r = self.robots[rid]
+            if rid in self.lost:
+                del self.pending_restart[rid]
                 continue
-            if rid in self.pending_restart:
-                return False  # crashed, and coming back
-            p = self.procs.get(rid)
-            if p is None or p.poll() is None:
-                return False
+            if r.child is None or r.child.running() or not r.crashed or not self._surfacing_over(self.restart_when[rid]):
+                continue  # the crashed process has not exited yet, or the fleet is not there yet
+            del self.pending_restart[rid]
+            log(f"  restarting robot {rid} (crashed at t = {self.crash.get(rid)}, {r.child.status()}) "
+                f"after the fleet's surfacing at t = {self.restart_when[rid]}; it resumes at t = {t2}")
+            self.old_pids.setdefault(rid, []).append(r.child.pid)
+            self._spawn_robot(rid, inc=1)
+            r.crashed = False
+            self.restarted[rid] = t2
+
+    # ---------------------------------------------------------------- supervision
+    def _supervise(self) -> None:
+        """Until every robot is accounted for: look at exits, liveliness and progress."""
+        while True:
+            with self.cond:
+                self.cond.wait(POLL_S)
+                now = time.monotonic()
+                if self.signals.names and self.phase != "stopping":
+                    self._begin_stop(now)
+                self._check_exits(now)
+                if self.phase == "starting":
+                    self._check_start(now)
+                if self.phase == "running":
+                    self._check_progress(now)
+                    self._check_recorder(now)
+                    self._maybe_restart()
+                if self.phase == "stopping":
+                    if self._stop_over(now):
+                        return
+                elif self._accounted():
+                    return
+
+    def _check_exits(self, now: float) -> None:
+        for rid, r in sorted(self.robots.items()):
+            if r.child is None or r.exit_seen or r.child.poll() is None:
+                continue
+            r.exit_seen = True
+            code = r.child.returncode
+            rep = self.reports.get(rid)
+            if rid in self.lost or self.phase == "stopping":
+                continue
+            if rep is not None and rep.get("inc", 0) == r.inc:
+                if rep["final_t"] < self.cfg.n_steps:  # it stopped early, and nobody asked it to
+                    self._lose(rid, "stopped", f"{signal_name(code) if code else 'exit 0'}, before its budget "
+                                               f"was spent", at=rep["final_t"])
+                elif code not in (0, None):
+                    log(f"  robot {rid} reported, then ended with {signal_name(code)}: {r.child.last_error()}")
+                continue
+            if self.phase == "starting":
+                self._start_failed(r.child)
+            last_t = self._log_last_t(rid)
+            if (rid in self.crash and r.inc == 0 and code == -signal.SIGKILL and last_t is not None
+                    and last_t >= self.crash[rid]):
+                r.crashed = True  # the planned crash
+                continue
+            why = signal_name(code)
+            if code is not None and code > 0:
+                why += f": {r.child.last_error()}"
+            self._lose(rid, "died", why, at=last_t)
+        rec = self.recorder
+        if rec is not None and not self.rec_stopping and self.recorder_lost is None and rec.poll() is not None:
+            if self.phase == "starting":
+                self._start_failed(rec)
+            if self.phase != "stopping":
+                why = signal_name(rec.returncode)
+                if rec.returncode and rec.returncode > 0:
+                    why += f": {rec.last_error()}"
+                self._lose_recorder("died", why)
+
+    def _start_failed(self, child: Child) -> None:
+        """A child exited before the fleet was complete: the mission fails now, with its line."""
+        code = child.returncode
+        line = child.last_error()
+        self._abort()
+        what = f"{child.name} failed to start: {line}" if code == 2 else \
+            f"{child.name} failed to start ({signal_name(code)}): {line}"
+        raise StartRefused(what) if code == 2 else StartFailed(what)
+
+    def _abort(self) -> None:
+        """Stop every child now: SIGTERM, then SIGKILL for what is left after a short while."""
+        self.group.signal(signal.SIGTERM)
+        deadline = time.monotonic() + min(5.0, self.deadlines.exit_s)
+        for c in [r.child for r in self.robots.values() if r.child is not None] + [self.recorder]:
+            if c is not None and c.wait(timeout=max(0.0, deadline - time.monotonic())) is None:
+                c.kill()
+        self.group.signal(signal.SIGKILL)
+
+    def _check_start(self, now: float) -> None:
+        need = {rid for rid in self.robots if not self.schedule.dead(rid, 0)}
+        if need <= self.tokens and (self.rec_token or not self.cfg.record):
+            self.phase = "running"
+            for r in self.robots.values():
+                r.progress_at = now
+            return
+        waited = now - self.t_started
+        if waited <= self.deadlines.start_s:
+            return
+        missing = sorted(need - self.tokens)
+        parts = []
+        for rid in missing:
+            r = self.robots[rid]
+            if r.external:
+                parts.append(f"robot {rid} (--external) never joined")
+            else:
+                parts.append(f"robot {rid} did not come up ({r.child.last_error() if r.child else 'not started'})")
+        if self.cfg.record and not self.rec_token:
+            parts.append(f"the recorder did not come up ({self.recorder.last_error() if self.recorder else '-'})")
+        self._abort()
+        raise StartFailed(f"the fleet was not complete within {fmt_s(self.deadlines.start_s)} "
+                          f"(see --start-timeout): {'; '.join(parts)}")
+
+    def _check_progress(self, now: float) -> None:
+        d = self.deadlines
+        for rid, r in sorted(self.robots.items()):
+            if rid in self.lost or r.crashed or rid in self.reports and self.reports[rid].get("inc", 0) == r.inc:
+                if r.reported_at is not None and r.child is not None and r.child.running() \
+                        and now - r.reported_at > d.exit_s and not r.killed_after_report:
+                    log(f"  robot {rid} did not exit within {fmt_s(d.exit_s)} of its report; killing it")
+                    r.child.kill()
+                    r.killed_after_report = True
+                continue
+            if r.external:
+                if rid not in self.tokens and rid in self.gone_at and now - self.gone_at[rid] > d.remote_progress_s:
+                    self._lose(rid, "unreachable", f"its Zenoh liveliness has been gone for "
+                                                   f"{fmt_s(now - self.gone_at[rid])}", at=r.seen_t)
+                elif now - r.progress_at > d.remote_progress_s:
+                    self._lose(rid, "hung", f"no surfacing heard for {fmt_s(now - r.progress_at)} "
+                                            f"(deadline {fmt_s(d.remote_progress_s)})", at=r.seen_t)
+                continue
+            if r.child is None or not r.child.running():
+                continue  # its exit is looked at in _check_exits
+            if not r.joined:  # a restarted incarnation that has not declared its token yet
+                if now - r.spawned_at > d.start_s:
+                    self._hung(rid, f"did not rejoin within {fmt_s(d.start_s)} of its restart")
+                continue
+            try:
+                size = (self.out / f"robot-{rid}.mcap").stat().st_size
+            except OSError:
+                size = -1
+            if size != r.log_size:
+                r.log_size, r.progress_at = size, now
+            gone = self.gone_at.get(rid)
+            if rid not in self.tokens and gone is not None and now - gone > LIVELINESS_GRACE_S:
+                self._hung(rid, f"its Zenoh liveliness lapsed {fmt_s(now - gone)} ago while its process kept "
+                                f"running (stopped, or cut off)")
+            elif now - r.progress_at > d.progress_s:
+                self._hung(rid, f"no step or surfacing for {fmt_s(now - r.progress_at)} "
+                                f"(deadline {fmt_s(d.progress_s)})")
+
+    def _check_recorder(self, now: float) -> None:
+        rec = self.recorder
+        if rec is None or self.recorder_lost is not None or self.rec_token or self.rec_gone_at is None:
+            return
+        if rec.running() and now - self.rec_gone_at > LIVELINESS_GRACE_S:
+            rec.kill()
+            self._lose_recorder("hung", f"its Zenoh liveliness lapsed {fmt_s(now - self.rec_gone_at)} ago while "
+                                        f"its process kept running (stopped, or cut off); killed")
+
+    def _hung(self, rid: int, detail: str) -> None:
+        r = self.robots[rid]
+        r.child.kill()
+        self._lose(rid, "hung", detail + "; killed", at=self._log_last_t(rid))
+
+    def _lose(self, rid: int, reason: str, detail: str, at: int | None) -> None:
+        assert reason in LOSS_REASONS, reason
+        self.lost[rid] = {"at": at, "reason": reason, "detail": detail}
+        self.pending_restart.pop(rid, None)
+        log(f"hotspot: lost robot {rid} at t = {at}: {reason}: {detail}; the mission goes on with the others")
+
+    def _lose_recorder(self, reason: str, detail: str) -> None:
+        self.recorder_lost = {"at": self._fleet_t(), "reason": reason, "detail": detail}
+        log(f"hotspot: lost the recorder at t = {self.recorder_lost['at']}: {reason}: {detail}; "
+            f"the mission goes on unrecorded (mission.mcap keeps what it had)")
+
+    def _accounted(self) -> bool:
+        """Every robot has reported, was lost, or crashed as planned (and is not coming back)."""
+        for rid, r in self.robots.items():
+            if rid in self.lost:
+                continue
+            rep = self.reports.get(rid)
+            if rep is not None and rep.get("inc", 0) == r.inc:
+                continue
+            if r.crashed and rid not in self.pending_restart:
+                continue
+            return False
         return True
 
-    def _wait_reports(self) -> None:
-        deadline = time.monotonic() + REPORT_TIMEOUT_S
-        with self.cond:
-            while not self._all_done():
-                self._maybe_restart()
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"mission did not finish within {REPORT_TIMEOUT_S:.0f} s")
-                self.cond.wait(0.2)  # also re-checks child processes that exited without reporting
+    def _stop_over(self, now: float) -> bool:
+        """Stopping: every local robot has exited (after its stopped report); after the exit
+        deadline the rest is killed."""
+        running = [r for r in self.robots.values() if r.child is not None and r.child.running()]
+        if not running:
+            return True
+        if now - self.stop_began > self.deadlines.exit_s:
+            log(f"  {', '.join(f'robot {r.rid}' for r in running)} did not stop within "
+                f"{fmt_s(self.deadlines.exit_s)}; killing")
+            for r in running:
+                r.child.kill()
+            return True
+        return False
+
+    # ---------------------------------------------------------------- mission time
+    def _log_last_t(self, rid: int) -> int | None:
+        """The mission time of robot rid's last step in its current log (read tolerantly)."""
+        from logs.reader import RecordingError
+
+        f = self.out / f"robot-{rid}.mcap"
+        if not f.exists():
+            return None
+        try:
+            records = file_records(f, [f"/robot/{rid}/step"])[0]
+        except (RecordingError, OSError):
+            return None
+        return max((int(o["t"]) for _, o in records), default=self.robots[rid].seen_t)
+
+    def _fleet_t(self) -> int:
+        """The fleet's mission time now: the furthest any robot has come."""
+        ts = [r.seen_t for r in self.robots.values()]
+        for rid, r in self.robots.items():
+            if not r.external:
+                t = self._log_last_t(rid)
+                if t is not None:
+                    ts.append(t)
+        return max(ts, default=0)
+
+    # ---------------------------------------------------------------- summary
+    def _supervision(self) -> dict:
+        last_t = {}
+        for rid, r in self.robots.items():
+            rep = self.reports.get(rid)
+            if rep is not None:
+                last_t[rid] = rep["final_t"]
+            else:
+                last_t[rid] = r.seen_t if r.external else self._log_last_t(rid)
+        stopped = None
+        if self.signals is not None and self.signals.names:
+            stopped = {"signal": self.signals.names[0], "t": self.stop_t if self.stop_t is not None else self._fleet_t(),
+                       "cut_short": self.cut_short or len(self.signals.names) > 1}
+            if self.stop_t is None:
+                stopped["during"] = "the summary"
+        return {"stopped_by": stopped, "lost": dict(self.lost), "recorder_lost": self.recorder_lost,
+                "last_t": last_t, "deadlines": self.deadlines.as_dict(), "pgids": list(self.group.pgids)}
 
     def _build_summary(self, rec_info: dict) -> dict:
-        pids = {rid: p.pid for rid, p in self.procs.items()}
-        return fleet_summary(self.cfg, self.field, build_setups(self.cfg, self.field), self.reports, pids,
-                             self.crash, self.restarted, self.old_pids, self._log_states, rec_info)
+        pids = {rid: (r.child.pid if r.child is not None else None) for rid, r in self.robots.items()}
+        crash = {rid: t for rid, t in self.crash.items() if rid not in self.lost}
+        return fleet_summary(self.cfg, self.field, build_setups(self.cfg, self.field), dict(self.reports), pids,
+                             crash, self.restarted, self.old_pids, self._log_states, rec_info,
+                             supervision=self._supervision())
+
+    def _minimal_summary(self, rec_info: dict) -> dict:
+        pids = {rid: (r.child.pid if r.child is not None else None) for rid, r in self.robots.items()}
+        return stopped_summary(self.cfg, self.field, dict(self.reports), pids, rec_info, self._supervision())
 
     def _log_states(self, rid: int) -> list[dict]:
         """Per log file of robot `rid` (every incarnation): its incarnation, the seqs of its own

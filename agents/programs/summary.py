@@ -1,10 +1,19 @@
 """summary.json of a fleet mission, from the robots' final reports and logs (both worlds).
 
-The mission's science is computed from the lowest-id survivor's dataset (every survivor holds the
-same one after the fault-free final surfacing; `dataset.agree` says whether they do): the final
-estimate after one full hyperparameter fit, the metrics, the detect times and the pooled curves
+The mission's science is computed from the survivors' dataset: every survivor holds the same one
+after the fault-free final surfacing (`dataset.agree` says whether they do); where they differ (a
+mission stopped by a signal between surfacings) the union of what they hold is used, so no
+sample a survivor holds is missing from the science. From it: the final estimate after one full
+hyperparameter fit, the metrics, the detect times and the pooled curves
 (agents/programs/outcome.py). The comms block sums the survivors' counters and, for incarnations
 that died, their counters at their last surfacing, read from their own logs.
+
+Supervision (issue 15; agents/programs/runner.py): `complete` (false when a signal stopped the
+mission), `stopped_by` ({signal, t, cut_short} or null), `degraded` (something unplanned was
+lost), `lost` (who, reason, mission time, detail: robots and the recorder), and per robot
+`last_t` (its last mission time) and, for a robot lost without a planned crash, `lost_at`,
+`lost_reason` (one of LOSS_REASONS) and `lost_detail`. A survivor is a robot that reported and
+was not lost; a robot that stopped early on its own is lost ("stopped") and not a survivor.
 """
 
 from __future__ import annotations
@@ -15,6 +24,50 @@ import numpy as np
 
 from agents.programs.outcome import empty_comms, mission_outcome, pooled_curve, truth_at
 from field import samples
+
+
+#: why a robot (or the recorder) was lost: its process ended without reporting ("died": exit code
+#: or signal), it made no progress or its liveliness lapsed while its process ran and it was
+#: killed ("hung"), its liveliness went and never came back (a robot on another host:
+#: "unreachable"), it stopped early on a signal the runner did not send ("stopped")
+LOSS_REASONS = ("died", "hung", "unreachable", "stopped")
+
+
+def _supervision_keys(summary: dict, sup: dict | None) -> None:
+    sup = sup or {}
+    lost = []
+    for rid, x in sorted((sup.get("lost") or {}).items()):
+        lost.append({"who": f"robot {rid}", "id": rid, "reason": x["reason"], "at": x["at"], "detail": x["detail"]})
+    if sup.get("recorder_lost"):
+        x = sup["recorder_lost"]
+        lost.append({"who": "the recorder", "id": None, "reason": x["reason"], "at": x["at"], "detail": x["detail"]})
+    summary["complete"] = not sup.get("stopped_by")
+    summary["stopped_by"] = sup.get("stopped_by")
+    summary["degraded"] = bool(lost)
+    summary["lost"] = lost
+    if sup.get("deadlines"):
+        summary["deadlines"] = sup["deadlines"]
+
+
+def _robot_supervision(entry: dict, rid: int, sup: dict | None, rep: dict | None = None) -> None:
+    sup = sup or {}
+    if rep is not None:
+        entry["last_t"] = rep["final_t"]
+    if rid in (sup.get("last_t") or {}):
+        entry["last_t"] = sup["last_t"][rid]
+    x = (sup.get("lost") or {}).get(rid)
+    if x is not None:
+        entry["alive"] = False
+        entry["lost_at"], entry["lost_reason"], entry["lost_detail"] = x["at"], x["reason"], x["detail"]
+
+
+def union_rows(reports: list[dict]) -> list:
+    """Every sample any of the reports holds, once, sorted by identity (origin, seq)."""
+    rows = {}
+    for rep in reports:
+        for r in rep["samples"]:
+            rows.setdefault((int(r[0]), int(r[1])), r)
+    return [rows[k] for k in sorted(rows)]
 
 
 def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
@@ -36,27 +89,35 @@ def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
 
 def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, int | None],
                   crash: dict[int, int], restarted: dict[int, int], old_pids: dict[int, list[int]],
-                  log_states, rec_info: dict, curves: bool = True) -> dict:
-    """reports: rid -> final report body (survivors only); pids: rid -> the process id of its
-    last incarnation (None if never started); crash: scheduled crash times; restarted: rid ->
-    restart time of robots that came back; log_states(rid) -> [{'inc', 'seqs', 'exchange'}] per
-    incarnation log of robot rid (agents/programs/robot_node.log_state); rec_info: the
-    recorder's counts."""
-    alive = sorted(reports)
-    if not alive:
-        raise RuntimeError("no robot reported: every robot died")
-    base = reports[alive[0]]
-    rows = samples.as_rows(base["samples"])
-    tv = truth_at(field, rows[:, samples.XY])
+                  log_states, rec_info: dict, curves: bool = True, supervision: dict | None = None) -> dict:
+    """reports: rid -> report body (the survivors', and those of robots lost after reporting);
+    pids: rid -> the process id of its last incarnation (None if never started); crash:
+    scheduled crash times; restarted: rid -> restart time of robots that came back;
+    log_states(rid) -> [{'inc', 'seqs', 'exchange'}] per incarnation log of robot rid
+    (agents/programs/robot_node.log_state); rec_info: the recorder's counts; supervision: what
+    the runner's supervisor saw (see the module docstring; None: a mission that ran as
+    configured, in process)."""
+    lost = (supervision or {}).get("lost") or {}
+    alive = sorted(r for r in reports if r not in lost)
+    digests = {reports[r]["dataset_digest"] for r in alive}
+    if len(digests) == 1:
+        rows = samples.as_rows(reports[alive[0]]["samples"])
+    else:  # none, or survivors that differ (stopped between surfacings): the union of what they hold
+        rows = samples.as_rows(union_rows([reports[r] for r in alive]))
     setup0 = setups[0]
-    res = mission_outcome(field, rows, tv, setup0.true_hyper, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
-    if curves:
-        res["curves"] = pooled_curve(field, rows, tv, setup0.true_hyper, cfg.n_steps, cfg.grid_n)
+    if alive:
+        tv = truth_at(field, rows[:, samples.XY])
+        res = mission_outcome(field, rows, tv, setup0.true_hyper, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+        if curves:
+            res["curves"] = pooled_curve(field, rows, tv, setup0.true_hyper, cfg.n_steps, cfg.grid_n)
+    else:
+        res = {"hotspot": None, "true_hotspot": [float(v) for v in field.argmax], "metrics": None,
+               "detect_times": None, "final_fit": None}
     robots = []
     by_origin = {rid: int(np.sum(rows[:, samples.ORIGIN] == rid)) for rid in range(cfg.robots)}
     dead_incs = {}  # rid -> log states of incarnations that never reported
     for rid in range(cfg.robots):
-        rep = reports.get(rid)
+        rep = reports.get(rid) if rid in alive else None
         if rep:
             entry = {"id": rid, "pid": rep["pid"], "alive": True, "samples_taken": rep["samples_taken"],
                      "dataset_size": rep["dataset_size"], "dataset_digest": rep["dataset_digest"],
@@ -74,9 +135,12 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         if rid in restarted:
             entry["restarted_at"] = restarted[rid]
             entry["previous_pids"] = old_pids.get(rid, [])
+        _robot_supervision(entry, rid, supervision, rep)
+        if rid in lost and rid not in crash:
+            dead_incs[rid] = [st for st in log_states(rid) if not (rep and st["inc"] == rep.get("inc", 0))]
         robots.append(entry)
     comms = empty_comms()
-    for rep in reports.values():
+    for rep in (reports[r] for r in alive):
         c = rep["comms"]
         for k in ("messages_sent", "messages_received", "bytes_sent", "bytes_received", "barrier_timeouts"):
             comms[k] += c.get(k, 0)
@@ -106,7 +170,31 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         paths.append([list(setups[rid].start)] + sel[:, samples.XY].tolist())
     res["paths"] = paths
     summary = summary_doc(cfg, res, robots, comms)
-    digests = {r["dataset_digest"] for r in robots if r["alive"]}
     summary["dataset"] = {"size": int(len(rows)), "agree": len(digests) == 1,
                           "by_origin": {str(k): v for k, v in by_origin.items()}}
+    _supervision_keys(summary, supervision)
+    return summary
+
+
+def stopped_summary(cfg, field, reports: dict[int, dict], pids: dict[int, int | None], rec_info: dict,
+                    supervision: dict) -> dict:
+    """summary.json of a mission cut short by a second signal: who was where, no science (the
+    final fit is the runner's own work, which the second signal stops)."""
+    lost = supervision.get("lost") or {}
+    robots = []
+    for rid in range(cfg.robots):
+        rep = reports.get(rid)
+        entry = {"id": rid, "pid": rep["pid"] if rep else pids.get(rid), "alive": rep is not None and rid not in lost,
+                 "samples_taken": rep["samples_taken"] if rep else None,
+                 "dataset_size": rep["dataset_size"] if rep else None,
+                 "dataset_digest": rep["dataset_digest"] if rep else None,
+                 "hotspot": rep["hotspot"] if rep else None}
+        _robot_supervision(entry, rid, supervision)
+        robots.append(entry)
+    comms = empty_comms()
+    comms["recorder"] = rec_info
+    res = {"hotspot": None, "true_hotspot": [float(v) for v in field.argmax], "metrics": None, "detect_times": None}
+    summary = summary_doc(cfg, res, robots, comms)
+    summary["dataset"] = None
+    _supervision_keys(summary, supervision)
     return summary

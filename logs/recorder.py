@@ -22,6 +22,7 @@ field's source (data file or spec) as an attachment.
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import sys
@@ -37,6 +38,8 @@ from logs import provenance, schemas
 from logs.writer import McapLog
 
 CONFIG_WAIT_S = 10.0
+#: once its runner has gone, the recorder finishes its file and exits within this
+RUNNER_GONE_EXIT_S = 20.0
 
 
 def compile_filter(pattern: str | None, flag: str) -> re.Pattern | None:
@@ -158,6 +161,10 @@ def record_main(a) -> int:
     def runner_gone():
         gone.set()
         stop.set()
+        # finish the file, but never outlive the runner by more than this, whatever blocks
+        t = threading.Timer(RUNNER_GONE_EXIT_S, os._exit, (1,))
+        t.daemon = True
+        t.start()
 
     watch_parent(watch, runner_gone)
     rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None))

@@ -56,6 +56,11 @@ def signal_name(returncode: int | None) -> str:
             return f"killed by {signal.Signals(-returncode).name}"
         except ValueError:
             return f"killed by signal {-returncode}"
+    if returncode > 128:
+        try:
+            return f"exit {returncode} ({signal.Signals(returncode - 128).name})"
+        except ValueError:
+            pass
     return f"exit {returncode}"
 
 

@@ -83,7 +83,7 @@ def check_memory(cfg, local_robots: int | None = None, in_process: bool = False,
     avail = available_bytes() if available is None else available
     if avail is not None and need.total_b > avail:
         if in_process:
-            how = f"{need.n_local} robots in this process x {gib(need.gp_b)} of GP buffers"
+            how = f"{need.n_local} robot(s) in this process x {gib(need.gp_b)} of GP buffers"
         else:
             how = f"{need.n_local} robot processes x {gib(PROCESS_BASE_B + need.gp_b)}"
         raise ConfigError(

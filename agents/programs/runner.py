@@ -378,6 +378,7 @@ class FleetRun:
             self.pipe = ParentPipe()
             with StopSignals(on_second=self._cut_short) as self.signals:
                 try:
+                    self.t_started = time.monotonic()  # the start deadline counts from the first spawn
                     if cfg.record:
                         self._start_recorder(endpoint, zcfg)
                     for rid in range(cfg.robots):
@@ -703,13 +704,13 @@ class FleetRun:
                 elif code not in (0, None):
                     log(f"  robot {rid} reported, then ended with {signal_name(code)}: {r.child.last_error()}")
                 continue
-            if self.phase == "starting":
-                self._start_failed(r.child)
             last_t = self._log_last_t(rid)
             if (rid in self.crash and r.inc == 0 and code == -signal.SIGKILL and last_t is not None
                     and last_t >= self.crash[rid]):
                 r.crashed = True  # the planned crash
                 continue
+            if self.phase == "starting" and not last_t:  # it never took a step: a failure to start
+                self._start_failed(r.child)
             why = signal_name(code)
             if code is not None and code > 0:
                 why += f": {r.child.last_error()}"
@@ -769,7 +770,11 @@ class FleetRun:
     def _check_progress(self, now: float) -> None:
         d = self.deadlines
         for rid, r in sorted(self.robots.items()):
-            if rid in self.lost or r.crashed or rid in self.reports and self.reports[rid].get("inc", 0) == r.inc:
+            rep = self.reports.get(rid)
+            if r.external and rep is not None and rep["final_t"] < self.cfg.n_steps and rid not in self.lost:
+                self._lose(rid, "stopped", "it reported before its budget was spent (stopped where it runs)",
+                           at=rep["final_t"])
+            if rid in self.lost or r.crashed or rep is not None and rep.get("inc", 0) == r.inc:
                 if r.reported_at is not None and r.child is not None and r.child.running() \
                         and now - r.reported_at > d.exit_s and not r.killed_after_report:
                     log(f"  robot {rid} did not exit within {fmt_s(d.exit_s)} of its report; killing it")
@@ -843,13 +848,25 @@ class FleetRun:
         return True
 
     def _stop_over(self, now: float) -> bool:
-        """Stopping: every local robot has exited (after its stopped report); after the exit
-        deadline the rest is killed."""
+        """Stopping: every local robot has exited (after its stopped report). One that cannot
+        stop (stopped by SIGSTOP, its liveliness lapsed, or still running after the exit
+        deadline) is killed and lost as hung."""
         running = [r for r in self.robots.values() if r.child is not None and r.child.running()]
+        for r in running:
+            gone = self.gone_at.get(r.rid)
+            if r.rid in self.lost or r.rid in self.reports:
+                continue
+            if _stopped(r.child.pid):
+                self._hung(r.rid, "it was stopped (SIGSTOP) and could not stop in order")
+            elif r.rid not in self.tokens and r.joined and gone is not None and now - gone > LIVELINESS_GRACE_S:
+                self._hung(r.rid, f"its Zenoh liveliness lapsed {fmt_s(now - gone)} ago while it was stopping")
+            elif now - self.stop_began > self.deadlines.exit_s:
+                self._hung(r.rid, f"it did not stop within {fmt_s(self.deadlines.exit_s)} of SIGTERM")
+        running = [r for r in running if r.child.running()]
         if not running:
             return True
         if now - self.stop_began > self.deadlines.exit_s:
-            log(f"  {', '.join(f'robot {r.rid}' for r in running)} did not stop within "
+            log(f"  {', '.join(f'robot {r.rid}' for r in running)} did not exit within "
                 f"{fmt_s(self.deadlines.exit_s)}; killing")
             for r in running:
                 r.child.kill()

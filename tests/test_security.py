@@ -62,10 +62,11 @@ def start(out, *args) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
 
 
-def finish(proc: subprocess.Popen) -> tuple[dict, str]:
+def finish(proc: subprocess.Popen, code: int = 0) -> tuple[dict, str]:
+    """The mission's summary and stderr; it exits `code` (1: a robot was killed, an unplanned loss)."""
     out, err = proc.communicate(timeout=300)
     err = err.decode(errors="replace")
-    assert proc.returncode == 0, err[-3000:]
+    assert proc.returncode == code, err[-3000:]
     return json.loads(out), err
 
 
@@ -440,12 +441,15 @@ def run_with_rogue(out, name, *args, key=None, **rogue_kw):
     rogue = Rogue(name, endpoint, key=key, **rogue_kw)
     try:
         rogue.wait_fleet(proc)
-        summary, err = finish(proc)
+        summary, err = finish(proc, 0 if rogue.kill is None else 1)
     finally:
         if proc.poll() is None:
             proc.kill()
         rogue.close()
     assert not rogue.errors, rogue.errors
+    if rogue.kill is not None:  # the killed robot is reported lost, whatever the rogue did with its token
+        assert [(x["id"], x["reason"], x["detail"]) for x in summary["lost"]] == [(rogue.kill, "died",
+                                                                                   "killed by SIGKILL")]
     return summary, err, rogue
 
 

@@ -105,7 +105,7 @@ class Mission:
     def look(self) -> dict:
         ps = {pid: v for pid, v in mission_procs(self.name).items() if pid != self.proc.pid}
         self.seen.update(ps)
-        self.pgids.update(v[0] for v in ps.values())
+        self.pgids.update(v[0] for v in ps.values() if v[0] != os.getpgrp())  # never our own group
         return ps
 
     def pid(self, role: str, rid: int | None = None) -> int | None:

@@ -91,3 +91,16 @@ def check_memory(cfg, local_robots: int | None = None, in_process: bool = False,
             f"each GP sized for {need.capacity} samples; the final fit {gib(need.fit_b)}), but this machine has "
             f"{gib(avail)} available: lower --budget or --robots")
     return need
+
+
+def check_robot_memory(cfg, available: int | None = None) -> None:
+    """One robot process (`hotspot robot` started by hand): its own share only."""
+    from agents.programs.config import ConfigError
+
+    need = MemoryNeed(cfg, local_robots=1)
+    one = PROCESS_BASE_B + need.gp_b
+    avail = available_bytes() if available is None else available
+    if avail is not None and one > avail:
+        raise ConfigError(f"this robot of a {cfg.robots}-robot mission with --budget {cfg.budget} needs about {gib(one)} "
+                          f"of memory (its GP sized for {need.capacity} samples), but this machine has {gib(avail)} "
+                          f"available")

@@ -117,9 +117,9 @@ def robot_main(a) -> int:
     if not 0 <= a.id < cfg.robots:
         raise ConfigError(f"--id {a.id} is not a robot of this {cfg.robots}-robot mission")
     if watch is None:  # a robot started by hand: does it fit here? (the runner checks its own fleet)
-        from agents.programs.resources import check_memory
+        from agents.programs.resources import check_robot_memory
 
-        check_memory(cfg, local_robots=1)
+        check_robot_memory(cfg)
     out = Path(a.out or Path("runs") / cfg.mission)
     out.mkdir(parents=True, exist_ok=True)
     recovered = None

@@ -358,16 +358,17 @@ class FleetRun:
         try:
             self._refuse_live_name(session)
             cfg_bytes = cfg.to_json().encode()
-            session.declare_queryable(keys.key(cfg.mission, "config"), lambda q: q.reply(q.key_expr, cfg_bytes))
-            session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report)
-            session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack)
-            session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data)
+            live = session.liveliness()
+            self._decls = [  # kept for the session's life (it undeclares them when it closes)
+                session.declare_queryable(keys.key(cfg.mission, "config"), lambda q: q.reply(q.key_expr, cfg_bytes)),
+                session.declare_subscriber(keys.kind_wildcard(cfg.mission, "report"), self._on_report),
+                session.declare_queryable(keys.kind_wildcard(cfg.mission, "report_ack"), self._on_ack),
+                session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data),
+                live.declare_subscriber(keys.kind_wildcard(cfg.mission, "alive"), self._on_token, history=True),
+                live.declare_subscriber(keys.key(cfg.mission, "recorder/alive"), self._on_rec_token, history=True)]
             if self.pending_restart:
-                session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair)
-            session.liveliness().declare_subscriber(keys.kind_wildcard(cfg.mission, "alive"), self._on_token,
-                                                    history=True)
-            session.liveliness().declare_subscriber(keys.key(cfg.mission, "recorder/alive"), self._on_rec_token,
-                                                    history=True)
+                self._decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"),
+                                                              self._on_repair))
             if self.view is not None:
                 from logs.viz import VizSubscriber
 

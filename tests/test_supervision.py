@@ -221,7 +221,7 @@ def assert_lock_free(out: Path) -> None:
 KINDS = [("runner", "SIGINT"), ("runner", "SIGTERM"), ("runner", "SIGKILL"),
          ("robot", "SIGKILL"), ("robot", "SIGSTOP"), ("recorder", "SIGKILL"), ("recorder", "SIGSTOP")]
 #: the seeds the suite runs (together they draw every kind: test_chaos_seeds_cover_every_kind)
-SEEDS = [2, 4, 6, 7, 9, 23]
+SEEDS = [2, 4, 5, 6, 7, 9, 23]
 CLOCK = 0  # the robot whose log is the mission clock: never a victim
 
 
@@ -294,6 +294,8 @@ def test_chaos(tmp_path, seed):
             assert s["degraded"] is bool(lost_robots or recorder_lost)
             assert {x["id"] for x in s["lost"] if x["id"] is not None} == lost_robots
             assert any(x["who"] == "the recorder" for x in s["lost"]) is recorder_lost
+            rec = s["comms"]["recorder"]  # what mission.mcap holds, also when the recorder was lost
+            assert rec.get("lost", False) is recorder_lost and isinstance(rec["recorded"], int) and rec["recorded"] > 0
             for r in s["robots"]:
                 assert isinstance(r["last_t"], int) and 0 <= r["last_t"] <= BUDGET
                 if r["id"] in lost_robots:
@@ -411,13 +413,13 @@ def test_a_robot_stopped_by_someone_else_is_lost_as_stopped(tmp_path):
 # ---------------------------------------------------------------------------- failures to start
 def test_an_external_robot_that_never_joins_fails_the_start(tmp_path):
     """Issue: the runner was silent for 600 to 635 s, then exited 1."""
-    m = Mission(tmp_path, "ext", "--external", "2", "--start-timeout", "4")
+    m = Mission(tmp_path, "ext", "--external", "2", "--start-timeout", "6")
     try:
         s = m.finish(1, limit=60)
         assert s is None
         last = [l for l in m.stderr().splitlines() if l.strip()][-1]
-        assert last == "hotspot: the fleet was not complete within 4 s (see --start-timeout): robot 2 (--external) " \
-                       "never joined"
+        assert last.startswith("hotspot: the fleet was not complete within 6 s (see --start-timeout): ")
+        assert last.endswith("robot 2 (--external) never joined")  # (a slow robot 0 or 1 may be named first)
         assert not (m.out / "hotspot.lock").exists()
     finally:
         m.kill()

@@ -82,6 +82,7 @@ class Stop:
     def __init__(self):
         self.reason: str | None = None
         self.signum: int | None = None
+        self.armed = False  # robot_main arms it once the robot is built
         self.event = threading.Event()
         self.wake = None
 
@@ -108,8 +109,16 @@ def robot_main(a) -> int:
     watch = getattr(a, "watch_fd", None)
     if watch is not None:
         quiet_std_streams()  # our output is a pipe to the runner: once it has gone, writes are dropped
+
+    def on_signal(signum, _frame):
+        if not stop.armed:  # still loading (a hand-started robot may wait for its configuration)
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise SystemExit(128 + signum)
+        stop.request(signal.Signals(signum).name, signum)
+
     for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda signum, _f: stop.request(signal.Signals(signum).name, signum))
+        signal.signal(s, on_signal)
     watch_parent(watch, lambda: stop.request("runner gone"))
     cfg = load_config(a)
     if cfg.mission != a.mission:
@@ -128,8 +137,10 @@ def robot_main(a) -> int:
     if stop:
         log(f"robot {a.id}: stopped ({stop.reason}) before it started")
         return 128 + stop.signum if stop.signum else 1
+    stop.armed = True  # from here a signal is an orderly stop
     return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen], a.zenoh_config, read_key(a.key_file),
                         recovered=recovered, viz=a.viz, stop=stop).run()
+
 
 def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
     """Check a restart is scheduled, move the previous log aside and read it back (see module doc)."""

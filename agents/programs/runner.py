@@ -145,6 +145,14 @@ def _interrupt() -> None:
     raise KeyboardInterrupt
 
 
+def _starting(child: Child | None) -> str:
+    if child is None:
+        return "not started"
+    if child.running():
+        return "still starting: a loaded machine may need a longer --start-timeout"
+    return f"{child.status()}: {child.last_error()}"
+
+
 def _stopped(pid: int) -> bool:
     """Is the process stopped (SIGSTOP: state T in /proc/PID/stat)?"""
     try:
@@ -761,9 +769,9 @@ class FleetRun:
             if r.external:
                 parts.append(f"robot {rid} (--external) never joined")
             else:
-                parts.append(f"robot {rid} did not come up ({r.child.last_error() if r.child else 'not started'})")
+                parts.append(f"robot {rid} did not come up ({_starting(r.child)})")
         if self.cfg.record and not self.rec_token:
-            parts.append(f"the recorder did not come up ({self.recorder.last_error() if self.recorder else '-'})")
+            parts.append(f"the recorder did not come up ({_starting(self.recorder)})")
         self._abort()
         raise StartFailed(f"the fleet was not complete within {fmt_s(self.deadlines.start_s)} "
                           f"(see --start-timeout): {'; '.join(parts)}")

@@ -295,7 +295,8 @@ def test_chaos(tmp_path, seed):
             assert {x["id"] for x in s["lost"] if x["id"] is not None} == lost_robots
             assert any(x["who"] == "the recorder" for x in s["lost"]) is recorder_lost
             rec = s["comms"]["recorder"]  # what mission.mcap holds, also when the recorder was lost
-            assert rec.get("lost", False) is recorder_lost and isinstance(rec["recorded"], int) and rec["recorded"] > 0
+            assert rec.get("lost", False) is recorder_lost and isinstance(rec["recorded"], int)
+            assert rec["recorded"] > 0 or recorder_lost  # (a recorder stopped early may have flushed nothing yet)
             for r in s["robots"]:
                 assert isinstance(r["last_t"], int) and 0 <= r["last_t"] <= BUDGET
                 if r["id"] in lost_robots:

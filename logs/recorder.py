@@ -22,6 +22,7 @@ field's source (data file or spec) as an attachment.
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import sys
@@ -37,6 +38,8 @@ from logs import provenance, schemas
 from logs.writer import McapLog
 
 CONFIG_WAIT_S = 10.0
+#: once its runner has gone, the recorder finishes its file and exits within this
+RUNNER_GONE_EXIT_S = 20.0
 
 
 def compile_filter(pattern: str | None, flag: str) -> re.Pattern | None:
@@ -142,12 +145,34 @@ class MissionRecording:
 
 
 def record_main(a) -> int:
+    """The recorder process. Supervised by a runner (`--watch-fd`), it also stops when the
+    runner's process goes (agents/programs/children.py), finishing its file first."""
+    from comms.lifeline import quiet_std_streams, watch_parent
+
     keys.validate_mission_name(a.mission)
     stop = threading.Event()
+    gone = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
+    watch = getattr(a, "watch_fd", None)
+    if watch is not None:
+        quiet_std_streams()
+
+    def runner_gone():
+        gone.set()
+        stop.set()
+        # finish the file, but never outlive the runner by more than this, whatever blocks
+        t = threading.Timer(RUNNER_GONE_EXIT_S, os._exit, (1,))
+        t.daemon = True
+        t.start()
+
+    watch_parent(watch, runner_gone)
     rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None))
-    session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
+    try:
+        session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
+    except BaseException:
+        rec.close()
+        raise
     try:
         sub = session.declare_subscriber(
             keys.mission_wildcard(a.mission), lambda s: rec.message(str(s.key_expr), s.payload.to_bytes()))
@@ -161,12 +186,15 @@ def record_main(a) -> int:
         threading.Thread(target=_field_metadata, args=(rec, session, a.mission), daemon=True).start()
         while not stop.wait(0.5):
             rec.flush()
+        if gone.is_set():
+            sys.stderr.write("recorder: the mission runner has gone; finishing the file\n")
         token.undeclare()
         sub.undeclare()
         live.undeclare()
     finally:
+        rec.flush()
         session.close()
         result = rec.close()
     sys.stdout.write(json.dumps(result) + "\n")
     sys.stdout.flush()
-    return 0
+    return 1 if gone.is_set() else 0

@@ -106,11 +106,18 @@ class InProcessFleet:
         return [dict(log_state(s.records, rid), inc=n) for n, s in enumerate(self.sinks.get(rid, []))]
 
     # ------------------------------------------------------------------ the mission
-    def run(self, progress=None, curves: bool = True) -> dict:
+    def run(self, progress=None, curves: bool = True, should_stop=None) -> dict:
+        """The whole mission; `should_stop()` (a signal, in `hotspot run --in-process`) is asked
+        before every step: when true, every robot reports what it holds at the step reached
+        (`t_reached`) and the summary is built from the union of their datasets."""
         cfg = self.cfg
+        self.t_reached = 0
         try:
             self.start()
             for t in range(1, cfg.n_steps + 1):
+                if should_stop is not None and should_stop():
+                    break
+                self.t_reached = t
                 self.step(t)
                 self.surface(t)
                 if progress:

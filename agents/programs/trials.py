@@ -111,12 +111,13 @@ def _die_with_parent() -> None:
 
 def _fleet(cfg: MissionConfig, out: Path) -> dict:
     """A fleet of robot processes: `hotspot run` with this configuration, in a process group of
-    its own that dies with us. Returns its summary.json."""
+    its own that dies with us. Returns its summary.json. The configuration goes beside the trial's
+    folder; --force because a retried trial (its worker lost) finds its own partial files there."""
     out.mkdir(parents=True, exist_ok=True)
-    cfg_file = out / "config-in.json"
+    cfg_file = out.with_name(out.name + ".config.json")
     cfg_file.write_text(cfg.to_json())
     cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--config", str(cfg_file), "--out", str(out),
-           "--json"]
+           "--json", "--force"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
                          preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     try:

@@ -48,6 +48,7 @@ class MissionLink:
         self.cond = threading.Condition()
         self.inbox: list[Envelope] = []
         self.alive: set[int] = set()  # members: what barriers wait for (see module docstring)
+        self.departed: set[int] = set()  # members gone since the driver last looked (back or not)
         self.recorder_alive = False
         self.guard = ReplayGuard()
         self.traffic = Traffic()
@@ -147,7 +148,10 @@ class MissionLink:
                     # Whatever it said before going counts for nothing when it comes back.
                     floor = (inc, self._top.get((rid, inc), -1))
                     self._floor[rid] = max(self._floor.get(rid, _NEVER), floor)
+            was = rid in self.alive
             self._refresh(rid)
+            if was and rid not in self.alive:
+                self.departed.add(rid)
         if appeared and self.key is not None:
             self._hellos.put(rid)  # tell the newcomer (and everyone) who we are, signed
 

@@ -41,6 +41,11 @@ class MemoryEndpoint:
         self.traffic = Traffic()
         self.pending: list[tuple[str, bytes]] = []  # delivered to us, not yet handed to the protocol
         self.deadline: tuple[float, int] | None = None  # (logical time, token)
+        self.departed: set[int] = set()  # peers gone since the protocol last looked
+
+    def take_departed(self) -> set[int]:
+        out, self.departed = self.departed, set()
+        return out
 
     @property
     def alive(self) -> set[int]:
@@ -113,6 +118,9 @@ class MemoryNetwork:
         """Robot `rid` is gone (crashed or finished): its liveliness goes, nothing reaches it."""
         if rid in self.present:
             self.present.discard(rid)
+            for ep in self.endpoints.values():
+                if ep.rid != rid:
+                    ep.departed.add(rid)
             if self.tap:
                 self.tap.alive(keys.key(self.mission, "alive", rid), False)
 
@@ -148,7 +156,7 @@ class MemoryNetwork:
         def start(rid):
             p = parts[rid]
             ep = self.endpoints[rid]
-            run(p, p.protocol.handle(ep.receive(), alive=ep.alive))
+            run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed()))
             run(p, p.begin_actions())
             started.add(rid)
 
@@ -164,7 +172,7 @@ class MemoryNetwork:
             if busy:
                 for rid in busy:
                     p, ep = parts[rid], self.endpoints[rid]
-                    run(p, p.protocol.handle(ep.receive(), alive=ep.alive))
+                    run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed()))
                 continue
             # Quiescent: the earliest timer fires (a round deadline, or a stalled robot waking up).
             timers = [(ep.deadline[0], 0, rid) for rid, ep in self.endpoints.items()
@@ -182,6 +190,7 @@ class MemoryNetwork:
                 p, ep = parts[rid], self.endpoints[rid]
                 token = ep.deadline[1]
                 ep.deadline = None
-                run(p, p.protocol.handle(ep.receive(), alive=ep.alive, deadline=token))
+                run(p, p.protocol.handle(ep.receive(), alive=ep.alive, deadline=token,
+                                         departed=ep.take_departed()))
         return done
 

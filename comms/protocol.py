@@ -39,9 +39,22 @@ makes a round end at its deadline (`ROUND_DEADLINE`): the missing peers become s
 waited for) until a message from them arrives, except at the final surfacing, where every live
 peer is waited for once more. Every deadline that fires is counted and recorded.
 
+Partitions heal (`returned_suspects`). A link cut longer than Zenoh's lease is a partition: both
+sides time out once, mark the other suspect, lose its liveliness and carry on apart (what was
+published meanwhile is lost: Zenoh does not buffer across a closed transport). A suspect whose
+liveliness lapsed and is back is expected again from the next surfacing on, and is *reconciling*
+until its ack of a surfacing is heard: the ordinary rounds then repair both ways (my data carries
+every own sample above what it was last known to hold, its ack shows what it lacks of everyone
+else's, the elected relays send that). At the final surfacing the data round waits longer for a
+reconciling or suspect peer (`round_deadline`: `final_wait_s`, from the configuration), since the
+halves ran apart and one may be a few steps behind (a peer whose transport stalled too: Zenoh
+holds a session's publications while it gives up a dead link); a peer whose liveliness stays gone
+is never waited for.
+
 The machine. Inputs: `add_own(rows)` (the robot's own new samples), `begin(...)` (a surfacing
-starts), `handle(envelopes, alive, deadline)` (checked envelopes that arrived, the current
-membership, a fired deadline's token). Outputs: a list of actions, executed in order by a driver
+starts), `handle(envelopes, alive, deadline, departed)` (checked envelopes that arrived, the
+current membership, a fired deadline's token, the peers whose liveliness went away since the last
+call even if it is back now). Outputs: a list of actions, executed in order by a driver
 (comms/zenoh_driver.py over Zenoh, comms/memnet.py in memory): `Publish`, `Merge` (rows for the
 robot's GP, one block each), `Record` (an event for the log and the event channel), `ArmDeadline`
 (the round just entered ends at its deadline unless it completes first) and `Surfaced` (the
@@ -170,6 +183,27 @@ def expected_peers(me: int, alive: set, joining: set, schedule: Schedule, t: int
     return exp if final else exp - suspect
 
 
+def returned_suspects(suspect: set, lapsed: set, alive: set) -> set:
+    """Reconciliation: the suspects whose liveliness lapsed since they became suspect and is back
+    (a healed partition). They are expected again from the next surfacing on; a suspect that
+    never lapsed (a stalled peer, or a cut shorter than the lease) stays suspect until heard."""
+    return suspect & lapsed & alive
+
+
+def round_deadline(rnd: str, barrier_timeout: float, slow_start: bool, final: bool, behind: bool,
+                   final_wait_s: float) -> float:
+    """The round deadline: `barrier_timeout`; a scheduled restart's join round, and the first data
+    round after it, JOIN_TIMEOUT_S (a process start is slow: `slow_start`); the final data round,
+    when it expects a live peer that is suspect or reconciling (`behind`: the halves of a healed
+    partition ran apart, a peer's link stalled), `final_wait_s`: its last chance to catch up.
+    Never shorter than `barrier_timeout`."""
+    if rnd == "join" or (rnd == "data" and slow_start):
+        return max(JOIN_TIMEOUT_S, barrier_timeout)
+    if rnd == "data" and final and behind:
+        return max(final_wait_s, barrier_timeout)
+    return barrier_timeout
+
+
 def send_floor(peer_have: dict[int, dict[int, int]], me: int, peers, resend_all: bool = False) -> int:
     """Send floor: my samples above it go in my data message. The lowest, over `peers`, of the
     highest contiguous sequence of mine each is known to hold (-1: none known, or
@@ -239,16 +273,19 @@ class SurfacingProtocol:
     baseline; last_t: mission time of the fleet's previous surfacing (a restart starts
     mid-mission); first_epoch: this incarnation's first surfacing (envelopes of earlier ones
     were not meant for it and are ignored); rejoining: a restarted robot whose first data round
-    waits as long as its peers wait for it to join.
+    waits as long as its peers wait for it to join; final_wait_s: how long the final data round
+    waits for a reconciling peer (None: barrier_timeout).
     """
 
     def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
-                 resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False):
+                 resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False,
+                 final_wait_s: float | None = None):
         self.me, self.n = me, n_robots
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
         self.first_epoch = first_epoch
         self.rejoining = rejoining
+        self.final_wait_s = self.barrier_timeout if final_wait_s is None else float(final_wait_s)
         # what this robot holds: (origin, seq) -> (t, lon, lat, value), and per origin the
         # highest contiguous seq (-1: none)
         self.rows: dict[tuple[int, int], tuple] = {}
@@ -260,6 +297,8 @@ class SurfacingProtocol:
         self.stats = LinkStats()
         self.barrier_timeouts = 0
         self.suspect: set[int] = set()
+        self.lapsed: set[int] = set()  # suspects whose liveliness went away since
+        self.reconciling: set[int] = set()  # back after a lapse, not yet heard in a full exchange
         self.late: list[LateExchange] = []
         self.alive: set[int] = set()
         self.inbox: list = []
@@ -314,6 +353,12 @@ class SurfacingProtocol:
             self._forget_restarted(j)
         self.heard: dict[int, dict[int, int]] = {}
         out: list = []
+        back = returned_suspects(self.suspect, self.lapsed, self.alive)
+        if back:
+            self.suspect -= back
+            self.lapsed -= back
+            self.reconciling |= back
+            out.append(Record("reconcile", None, epoch, {"peers": sorted(back)}))
         # Late exchanges due now.
         due, self.late = late_due(self.late, epoch, final)
         self.late_rows: list = []
@@ -334,15 +379,18 @@ class SurfacingProtocol:
             out += self._start_data()
         return out + self._advance()
 
-    def handle(self, envelopes=(), alive=None, deadline: int | None = None) -> list:
+    def handle(self, envelopes=(), alive=None, deadline: int | None = None, departed=()) -> list:
         """Feed what happened since the last call, then run as far as the barriers allow:
         `envelopes` (decoded, checked data/ack/repair envelopes), `alive` (the peers whose
-        liveliness is present now), `deadline` (the token of a deadline that fired)."""
+        liveliness is present now), `deadline` (the token of a deadline that fired), `departed`
+        (peers whose liveliness went away since the last call, even if it is back now)."""
         for e in envelopes:
             if e.type in ROUND_KINDS and e.body.get("epoch", -1) >= self.first_epoch:
                 self.inbox.append(e)
+        self.lapsed |= self.suspect & {int(j) for j in departed}
         if alive is not None:
             self.alive = {int(j) for j in alive if j != self.me}
+            self.lapsed |= self.suspect - self.alive
         if deadline is not None and self.round is not None and deadline == self._token:
             self._timed_out = True
         return self._advance() if self.round is not None else []
@@ -352,12 +400,11 @@ class SurfacingProtocol:
         self.round = rnd
         self._token += 1
         self._timed_out = False
-        if rnd == "join" or (rnd == "data" and (self.rejoining or self.joined)):
-            # a restart is a process start: its first data is as slow to come as its liveliness
-            secs = max(JOIN_TIMEOUT_S, self.barrier_timeout)
+        slow = rnd == "data" and (self.rejoining or self.joined)
+        if rnd == "data":
             self.rejoining = False
-        else:
-            secs = self.barrier_timeout
+        secs = round_deadline(rnd, self.barrier_timeout, slow, self.final,
+                              bool((self.reconciling | self.suspect) & self.expected()), self.final_wait_s)
         return [ArmDeadline(rnd, secs, self._token)]
 
     def expected(self) -> set:
@@ -482,6 +529,7 @@ class SurfacingProtocol:
                 if e.body["epoch"] == self.epoch:
                     self.heard[src] = have
                     self.positions.setdefault(src, e.body["pos"])
+                    self.reconciling.discard(src)  # a full exchange with it: repaired both ways now
         # Round 3: what a heard peer still lacks.
         send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
         self.sent_repair = len(send)
@@ -517,7 +565,8 @@ class SurfacingProtocol:
         info = {"epoch": self.epoch, "t": self.t, "new_data": self.new_data, "new_repair": new_repair,
                 "heard": sorted(self.heard), "positions": {str(k): list(v) for k, v in self.positions.items()},
                 "sent_own": len(self.sent_own), "sent_repair": self.sent_repair, "late_pending": len(self.late),
-                "suspect": sorted(self.suspect), "links": self.stats.as_dict(),
+                "suspect": sorted(self.suspect), "reconciling": sorted(self.reconciling),
+                "lapsed": sorted(self.lapsed), "alive": sorted(self.alive), "links": self.stats.as_dict(),
                 "barrier_timeouts": self.barrier_timeouts}
         done = Surfaced(self.epoch, self.t, self.final, positions | {self.me: list(self.pos)}, info)
         self.last_t = self.t

@@ -42,19 +42,23 @@ def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadli
     with link.cond:
         envs, link.inbox = link.inbox, []
         alive = set(link.alive)
-    done = _run(execute, protocol.handle(envs, alive=alive))
+        departed, link.departed = link.departed, set()
+    done = _run(execute, protocol.handle(envs, alive=alive, departed=departed))
     done = _run(execute, begin()) or done
     while done is None:
         with link.cond:
-            while not link.inbox and link.alive == alive and deadline.left() > 0 and not stopped():
+            while (not link.inbox and link.alive == alive and not link.departed and deadline.left() > 0
+                   and not stopped()):
                 link.cond.wait(max(deadline.left(), 0.0))
             if stopped():
                 return None
             envs, link.inbox = link.inbox, []
             changed = link.alive != alive
             alive = set(link.alive)
+            departed, link.departed = link.departed, set()
         fired = deadline.token if deadline.left() <= 0 else None
-        done = _run(execute, protocol.handle(envs, alive=alive if changed else None, deadline=fired))
+        done = _run(execute, protocol.handle(envs, alive=alive if changed else None, deadline=fired,
+                                             departed=departed))
     return done
 
 

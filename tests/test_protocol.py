@@ -5,9 +5,10 @@ import pytest
 
 from comms.faults import FaultModel, faults_from_dict
 from comms.memnet import MemoryNetwork
-from comms.protocol import (ArmDeadline, LateExchange, Merge, Publish, Record, Schedule, Surfaced,
-                            SurfacingProtocol, expected_peers, incarnation_reset, late_due, relay_elected,
-                            repairs, send_floor)
+from comms.memnet import MemoryEndpoint
+from comms.protocol import (JOIN_TIMEOUT_S, ROUND_KINDS, ArmDeadline, LateExchange, Merge, Publish, Record,
+                            Schedule, Surfaced, SurfacingProtocol, expected_peers, incarnation_reset, late_due,
+                            relay_elected, repairs, returned_suspects, round_deadline, send_floor)
 from field.box import PAPER_BOX
 
 
@@ -72,6 +73,22 @@ def test_membership_live_or_joining_not_dead_not_suspect_except_at_the_final():
     assert expected_peers(0, alive, set(), sched, 25, set(), False) == {1, 2, 3}  # 3 is back
     assert expected_peers(0, alive, set(), sched, 5, {2}, False) == {1, 3}
     assert expected_peers(0, alive, set(), sched, 5, {2}, True) == {1, 2, 3}  # one more chance
+
+
+def test_a_suspect_is_expected_again_only_once_its_liveliness_lapsed_and_came_back():
+    assert returned_suspects({2, 3, 4}, {2, 3}, {1, 2, 4}) == {2}  # 3 is still gone; 4 never lapsed
+    assert returned_suspects(set(), {2}, {2}) == set()  # not suspect: nothing to reconcile
+    assert returned_suspects({2}, set(), {2}) == set()  # stalled, never lapsed: waits to be heard
+
+
+def test_round_deadlines_a_restart_waits_for_a_process_start_the_final_for_a_reconciling_peer():
+    assert round_deadline("ack", 2.0, False, True, True, 30.0) == 2.0
+    assert round_deadline("join", 2.0, False, False, False, 30.0) == JOIN_TIMEOUT_S
+    assert round_deadline("data", 2.0, True, False, False, 30.0) == JOIN_TIMEOUT_S
+    assert round_deadline("data", 2.0, False, True, True, 30.0) == 30.0  # a healed partition meets
+    assert round_deadline("data", 2.0, False, False, True, 30.0) == 2.0  # not at an inner surfacing
+    assert round_deadline("data", 2.0, False, True, False, 30.0) == 2.0
+    assert round_deadline("data", 5.0, False, True, True, 1.0) == 5.0  # never below the barrier timeout
 
 
 # ------------------------------------------------------------------ the machine
@@ -203,3 +220,80 @@ def test_stale_deadlines_and_a_second_begin_are_harmless():
     acts = p0.begin_actions()
     assert any(isinstance(a, Surfaced) for a in acts)  # alone: every barrier holds at once
     assert p0.protocol.handle(deadline=1) == []  # a deadline after the surfacing: nothing
+
+
+class CutEndpoint(MemoryEndpoint):
+    @property
+    def alive(self):
+        return {j for j in self.net.present - {self.rid} if self.net.sees(self.rid, j, lease=True)}
+
+
+class CutNetwork(MemoryNetwork):
+    """The in-memory network with a link cut between `side` and the rest: messages across it are
+    lost at once (`lost`), liveliness goes only when the lease expires (`expire`)."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.side, self.lost, self.expired = set(), False, False
+
+    def sees(self, a, b, lease=False):
+        return (a in self.side) == (b in self.side) or not (self.expired if lease else self.lost)
+
+    def join(self, rid, inc=0, **hooks):
+        ep = CutEndpoint(self, rid, inc, **hooks)
+        self.endpoints[rid] = ep
+        self.present.add(rid)
+        return ep
+
+    def carry(self, src, kind, key_expr, raw):
+        if kind in ROUND_KINDS:
+            for rid in sorted(self.present - {src}):
+                if self.sees(src, rid):
+                    self.endpoints[rid].pending.append((key_expr, raw))
+
+    def expire(self):
+        self.expired = True
+        for ep in self.endpoints.values():
+            ep.departed |= {j for j in self.present if not self.sees(ep.rid, j, lease=True)}
+
+
+def test_a_partition_longer_than_the_lease_heals_at_the_next_surfacing_and_nothing_is_lost():
+    net = CutNetwork("unit", 4, PAPER_BOX, 1000)
+    peers = [Peer(net, r, 4, barrier_timeout=2.0) for r in range(4)]
+
+    def surface():
+        for p in peers:
+            p.take_samples(2)
+        return net.run_surfacing(peers)
+
+    surface()
+    net.side, net.lost = {2, 3}, True  # the link is cut: both halves time out once, apart
+    surface()
+    assert all(p.protocol.suspect == ({2, 3} if p.rid < 2 else {0, 1}) for p in peers)
+    assert all(p.protocol.barrier_timeouts == 1 for p in peers)
+    net.expire()  # the lease: the other half's liveliness goes; each half carries on alone
+    surface()
+    assert all(p.protocol.lapsed == p.protocol.suspect for p in peers)
+    net.lost = net.expired = False  # restored: liveliness back, nothing of the cut was buffered
+    surface()
+    for p in peers:
+        (ev,) = [a for a in p.log if isinstance(a, Record) and a.kind == "reconcile"]
+        assert ev.detail == {"peers": [0, 1] if p.rid >= 2 else [2, 3]}
+        assert p.protocol.suspect == p.protocol.lapsed == p.protocol.reconciling == set()
+        assert p.protocol.barrier_timeouts == 1
+    # every sample of all four surfacings, everywhere
+    assert all(p.protocol.have == {0: 7, 1: 7, 2: 7, 3: 7} for p in peers)
+    assert len({tuple(sorted(p.protocol.rows.items())) for p in peers}) == 1
+
+
+def test_the_final_surfacing_waits_longer_for_a_reconciling_peer_only():
+    net, peers = fleet(2, barrier_timeout=2.0)
+    p0 = peers[0]
+    p0.protocol.final_wait_s = 30.0
+    p0.protocol.handle(alive={1})
+    p0.protocol.reconciling = {1}
+    p0.take_samples(1)
+    arm = [a for a in p0.protocol.begin(1, 1, True, (-150.0, 20.0), 0.0, {}) if isinstance(a, ArmDeadline)]
+    assert [(a.round, a.seconds) for a in arm] == [("data", 30.0)]
+    p0.protocol.handle(alive=set(), deadline=arm[0].token)  # it went away: not waited for again
+    assert p0.protocol.round is None

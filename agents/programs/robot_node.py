@@ -58,7 +58,7 @@ class RobotNode:
     log: a logs.robotlog.RobotLog (an MCAP file, or an in-memory sink)."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, field, setups, log, connect, arm,
-                 recovered: dict | None = None):
+                 recovered: dict | None = None, final_wait_s: float | None = None):
         self.t_created = time.perf_counter()
         self.cfg, self.rid, self.inc, self.field = cfg, rid, inc, field
         self.setups = setups
@@ -79,7 +79,8 @@ class RobotNode:
         self.epoch = len(done)  # surfacings the fleet held before this incarnation's mission time
         self.protocol = SurfacingProtocol(rid, cfg.robots, self.faults, self.schedule, cfg.barrier_timeout,
                                           resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
-                                          first_epoch=self.epoch + 1, rejoining=recovered is not None)
+                                          first_epoch=self.epoch + 1, rejoining=recovered is not None,
+                                          final_wait_s=final_wait_s)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0}

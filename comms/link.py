@@ -34,6 +34,9 @@ from comms.session import DEFAULT_LISTEN, open_session, put_reliable
 from comms.traffic import Traffic
 #: (incarnation, counter) below every real one
 _NEVER = (-1, -1)
+#: an unconfirmed report goes out again after this long, then twice as long, up to the maximum
+REPUBLISH_S = 1.0
+REPUBLISH_MAX_S = 8.0
 
 
 class MissionLink:
@@ -222,17 +225,29 @@ class MissionLink:
             self.on_sent(key_expr, raw)
         return key_expr, raw
 
-    def confirm_report(self, timeout: float = 10.0) -> bool:
+    def confirm_report(self, timeout: float = 10.0, republish=None) -> int | None:
         """Ask the mission runner whether it holds our report (a query, answered in order after
-        the report itself on the same link), so we never close before it has been delivered."""
-        deadline = time.monotonic() + timeout
+        the report itself on the same link), so we never close before it has been delivered.
+        Its "no" means "not received yet", never "go away": while unconfirmed, `republish()` sends
+        the report again every REPUBLISH_S (doubling up to REPUBLISH_MAX_S: a report published
+        while the link was cut is gone for good). Returns how many times the report went out
+        when the runner confirmed it, None if it had not within `timeout` seconds."""
+        now = time.monotonic()
+        deadline, tries = now + timeout, 1
+        every, again = REPUBLISH_S, now + REPUBLISH_S
         while time.monotonic() < deadline:
             for reply in self.session.get(keys.key(self.mission, "report_ack", self.rid),
-                                          timeout=max(0.1, deadline - time.monotonic())):
+                                          timeout=max(0.1, min(every, deadline - time.monotonic()))):
                 if reply.ok is not None and reply.ok.payload.to_bytes() == b"ok":
-                    return True
+                    return tries
+            now = time.monotonic()
+            if republish is not None and now >= again and now < deadline:
+                republish()
+                tries += 1
+                every = min(2 * every, REPUBLISH_MAX_S)
+                again = now + every
             time.sleep(0.05)  # retry backoff: the runner had not processed the report yet
-        return False
+        return None
 
     # ------------------------------------------------------------------ waiting
     def wait_for(self, predicate, timeout: float) -> bool:

@@ -23,6 +23,10 @@ deadlines of going silent. The formulas (seconds):
   epoch_steps * step_s + progress_s.
 - exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
   process's exit; longer, and it is killed.
+- report_s    = max(REPORT_CONFIRM_S, remote_progress_s): how long a robot that has finished its
+  mission republishes its report until the runner confirms it (its link may be cut: the runner
+  waits that long for a robot on another machine before it declares it unreachable), then
+  exits 1. A robot that is stopping confirms within REPORT_CONFIRM_S (its exit deadline).
 The constants were measured on a 2-core machine (docs/notes/issue-15-supervision.md) and carry a
 safety factor of 10 on top of the measured CPU time.
 """
@@ -96,12 +100,13 @@ class Deadlines:
         self.progress_s = max(PROGRESS_FLOOR_S, self.step_s + surf)
         self.remote_progress_s = cfg.epoch_steps * self.step_s + self.progress_s
         self.exit_s = self.step_s + REPORT_CONFIRM_S + CLOSE_S
+        self.report_s = max(REPORT_CONFIRM_S, self.remote_progress_s)
 
     def as_dict(self) -> dict:
         """What summary.json records (rounded seconds)."""
         return {k: (round(v, 1) if isinstance(v, float) else v) for k, v in (
             ("start_s", self.start_s), ("step_s", self.step_s), ("surfacing_s", self.surfacing_s),
-            ("progress_s", self.progress_s), ("exit_s", self.exit_s), ("cores", self.cores),
+            ("progress_s", self.progress_s), ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
             ("contention", self.contention))}
 
     def __repr__(self) -> str:

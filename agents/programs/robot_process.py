@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 from agents.programs.config import ConfigError, MissionConfig
+from agents.programs.deadlines import REPORT_CONFIRM_S
 from agents.programs.robot_node import STALL_FACTOR, RobotNode, recover_from_file
 from agents.programs.setups import build_setups
 from comms.faults import faults_from_dict
@@ -255,9 +256,8 @@ class RobotProcess:
                 return 1 if self.stop.runner_gone else 128 + (self.stop.signum or 0)
             if self.stop:
                 return self._stopped()
-            node.report()
-            if not self.link.confirm_report():
-                log(f"robot {self.rid}: the mission runner did not confirm the report")
+            if not self._deliver_report(self.deadlines.report_s):
+                return 1
             return 0
         finally:
             node.viz.close()  # after the report is confirmed: closing drops what Zenoh still queues
@@ -280,10 +280,23 @@ class RobotProcess:
             return 1
         log(f"robot {self.rid}: {why}: stopping at t = {node.robot.t} of {self.cfg.n_steps} "
             f"(reporting what it holds; at most {fmt_s(limit)})")
-        node.report()
-        if not self.link.confirm_report():
-            log(f"robot {self.rid}: the mission runner did not confirm the report")
+        self._deliver_report(REPORT_CONFIRM_S)
         return 128 + (self.stop.signum or 0)
+
+    def _deliver_report(self, limit: float) -> bool:
+        """Publish the final report, and publish it again until the runner confirms it holds it
+        (its "no" means "not received": the report may have gone out while the link was cut), for
+        at most `limit` seconds. False, said on stderr, if it never did."""
+        from agents.programs.deadlines import fmt_s
+
+        body = self.node.report()
+        tries = self.link.confirm_report(limit, republish=lambda: self.link.publish("report", body, body["final_t"]))
+        if tries is None:
+            log(f"robot {self.rid}: the mission runner did not confirm the report within {fmt_s(limit)}")
+            return False
+        if tries > 1:
+            log(f"robot {self.rid}: the mission runner confirmed the report (published {tries} times)")
+        return True
 
 
 def _hang_at(rid: int) -> int | None:

@@ -798,9 +798,12 @@ class FleetRun:
                     r.killed_after_report = True
                 continue
             if r.external:
-                if rid not in self.tokens and rid in self.gone_at and now - self.gone_at[rid] > d.remote_progress_s:
-                    self._lose(rid, "unreachable", f"its Zenoh liveliness has been gone for "
-                                                   f"{fmt_s(now - self.gone_at[rid])}", at=r.seen_t)
+                if rid not in self.tokens and rid in self.gone_at:
+                    # cut off (its host, or the link to it): it may come back and report, so only
+                    # a liveliness gone for the whole remote deadline makes it lost
+                    if now - self.gone_at[rid] > d.remote_progress_s:
+                        self._lose(rid, "unreachable", f"its Zenoh liveliness has been gone for "
+                                                       f"{fmt_s(now - self.gone_at[rid])}", at=r.seen_t)
                 elif now - r.progress_at > d.remote_progress_s:
                     self._lose(rid, "hung", f"no surfacing heard for {fmt_s(now - r.progress_at)} "
                                             f"(deadline {fmt_s(d.remote_progress_s)})", at=r.seen_t)

@@ -194,8 +194,8 @@ class RobotProcess:
             return self.link
 
         try:
-            # the final surfacing waits for a peer back from a partition as long as the supervisor
-            # lets a robot go without a step or a surfacing
+            # the final surfacing waits for a live peer that is behind (back from a partition, its
+            # link stalled) as long as the supervisor lets a robot go without a step or a surfacing
             self.node = RobotNode(cfg, rid, inc, self.field, setups, self.log, open_link, self.deadline.arm,
                                   recovered=recovered, final_wait_s=self.deadlines.progress_s)
             if viz:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)

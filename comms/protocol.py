@@ -274,7 +274,7 @@ class SurfacingProtocol:
     mid-mission); first_epoch: this incarnation's first surfacing (envelopes of earlier ones
     were not meant for it and are ignored); rejoining: a restarted robot whose first data round
     waits as long as its peers wait for it to join; final_wait_s: how long the final data round
-    waits for a reconciling peer (None: barrier_timeout).
+    waits for a live peer that is suspect or reconciling (None: barrier_timeout).
     """
 
     def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
@@ -428,6 +428,7 @@ class SurfacingProtocol:
             if missing:  # round deadline: count it, leave the missing behind
                 self.barrier_timeouts += 1
                 self.suspect.update(missing)
+                self.lapsed -= missing  # suspect anew, liveliness present: no lapse yet
                 if self.round == "join":
                     self.joining -= missing
                 out.append(Record("barrier_timeout", None, self.epoch,
@@ -448,6 +449,7 @@ class SurfacingProtocol:
             incarnation_reset(self.peer_inc, self.peer_have, e.sender, e.inc)
             by_sender[e.sender].append(e)
             self.suspect.discard(e.sender)
+            self.lapsed.discard(e.sender)
         return by_sender
 
     def _decide(self, src: int, src_epoch: int, src_pos):

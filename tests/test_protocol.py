@@ -297,3 +297,18 @@ def test_the_final_surfacing_waits_longer_for_a_reconciling_peer_only():
     assert [(a.round, a.seconds) for a in arm] == [("data", 30.0)]
     p0.protocol.handle(alive=set(), deadline=arm[0].token)  # it went away: not waited for again
     assert p0.protocol.round is None
+
+
+def test_a_lapse_counts_only_while_suspect():
+    net, peers = fleet(2, barrier_timeout=2.0)
+    p0 = peers[0].protocol
+    p0.handle(alive={1})
+    p0.suspect = {1}
+    p0.handle(departed={1})  # its liveliness went (and came back) between two surfacings
+    assert p0.lapsed == {1}
+    peers[1].take_samples(1)
+    peers[0].take_samples(1)
+    net.run_surfacing(peers)  # reconciled, heard
+    assert p0.suspect == p0.lapsed == p0.reconciling == set()
+    p0.handle(departed={1})  # not suspect: a lapse of a peer we wait for anyway is no lapse
+    assert p0.lapsed == set()

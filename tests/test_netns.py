@@ -8,6 +8,9 @@ missions across namespaces, each compared with the same mission run on one host 
 - a router topology: `hotspot router` in a namespace of its own at the center of a star, the
   runner (with the recorder) and each robot in a namespace of its own whose only route is to the
   router, every process a Zenoh client.
+- real link cuts in the two-host layout: a cut longer than Zenoh's lease, then restored (the
+  halves reconcile: nothing lost, one dataset, exit 0), and a host cut for good (its robots
+  lost as unreachable, the others finish, exit 1).
 
 Skipped with a reason when not root; as root (CI), a lab that cannot be built fails the test.
 """
@@ -36,6 +39,7 @@ pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="network namespaces ne
 MISSION = ["--robots", "4", "--budget", "30", "--epoch-steps", "5", "--seed", "11"]
 WAIT_S = 180.0  # upper bound on a mission that takes ~15 s here; never a sleep
 PORT = 7447
+ROOT = Path(__file__).resolve().parents[1]
 
 # a TCP connect from inside a host: prints ok, or the errno name
 PROBE = ("import errno, socket, sys\ns = socket.socket(); s.settimeout(float(sys.argv[3]))\n"
@@ -260,7 +264,9 @@ class Proc:
     """A process in a lab host whose stderr is read in the background (lines, and a wait for one)."""
 
     def __init__(self, lab: Lab, host: str, argv, cwd=None):
-        self.p = lab.popen(host, argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        # started in a host's own directory: import this checkout, not whatever is installed
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.p = lab.popen(host, argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         self.lines: list[str] = []
         self.cond = threading.Condition()
         self.t = threading.Thread(target=self._read, daemon=True)
@@ -387,3 +393,125 @@ def test_router_topology_clients_in_namespaces_of_their_own(tmp_path, one_host, 
     assert s["comms"]["barrier_timeouts"] == 0 and s["comms"]["rejected"] == {}
     assert s["comms"]["recorder"]["recorded"] > 0 and s["dataset"]["agree"]
     assert "router: stopped" in router.err
+
+
+# ---------------------------------------------------------------------------- real link cuts
+# Zenoh's lease (10 s by default) shortened to 3 s to keep the tests short: longer than the
+# barrier timeout (2 s), so a surfacing that meets the cut times out before the liveliness goes
+# (a real partition, not a late delivery); a cut dialler retries every 0.25-0.5 s.
+LEASE_MS = 3000
+CUT_JSON5 = """{ mode: "peer", scouting: { multicast: { enabled: false } },
+  listen: { endpoints: ["tcp/0.0.0.0:0"] },
+  connect: { retry: { period_init_ms: 250, period_max_ms: 500 } },
+  transport: { link: { tx: { lease: %d } } } }
+""" % LEASE_MS
+CUT_MISSION = ["--budget", "60", "--epoch-steps", "5", "--barrier-timeout", "2", "--seed", "11"]
+
+
+def _records(log: Path, rid: int, kind: str) -> list[dict]:
+    """robot rid's /surface or /event records so far (its log is being written: a torn tail is
+    no record yet)."""
+    from logs.reader import RecordingError, read_messages
+
+    if not log.exists():
+        return []
+    try:
+        return [json.loads(m.data) for m in read_messages(log, [f"/robot/{rid}/{kind}"])]
+    except (RecordingError, ValueError):
+        return []
+
+
+def _wait_log(log: Path, rid: int, kind: str, pred, what: str, procs, timeout=WAIT_S) -> dict:
+    """Wait until robot rid's log holds a `kind` record satisfying pred (polled: the log is a
+    file on another host's disk); fail at once if a process of the mission ended meanwhile."""
+    deadline = time.monotonic() + timeout
+    while True:
+        hit = next((r for r in _records(log, rid, kind) if pred(r)), None)
+        if hit is not None:
+            return hit
+        ended = [p for p in procs if p.p.poll() is not None]
+        assert not ended and time.monotonic() < deadline, \
+            f"robot {rid}'s log never showed {what}: " + "".join(ended[0].err if ended else procs[0].err)[-3000:]
+        time.sleep(0.1)  # the poll period of a file another host writes
+
+
+def _two_hosts(lab: Lab, tmp: Path, mission: str, extra=()):
+    for h in "ab":
+        (tmp / h).mkdir()
+        (tmp / h / "fleet.json5").write_text(CUT_JSON5)
+    run = Proc(lab, "a", hotspot_cmd("run", "--robots", "4", "--external", "2", "3", "--mission", mission,
+                                     "--listen", f"tcp/0.0.0.0:{PORT}", "--zenoh-config", "fleet.json5",
+                                     *CUT_MISSION, *extra, "--json"), cwd=tmp / "a")
+    run.wait_line("waiting for robot 3 to join")
+    robots = [Proc(lab, "b", hotspot_cmd("robot", "--id", str(i), "--mission", mission, "--connect",
+                                         f"tcp/{lab.addr('a')}:{PORT}", "--zenoh-config", "fleet.json5"),
+                   cwd=tmp / "b") for i in (2, 3)]
+    return run, robots, tmp / "a" / "runs" / mission, tmp / "b" / "runs" / mission
+
+
+def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
+    """b's link is cut once robot 2 has stepped past surfacing 2 and restored once robot 0's
+    protocol has seen b's liveliness lapse (the lease): both halves time out once and run apart,
+    then reconcile at the next surfacing after b is back. Nothing lost, one dataset, exit 0."""
+    with Lab(["a", "b"]) as lab:
+        # budget 120, MCTS at 2000 iterations: the mission outlasts the cut and the reconnection
+        run, robots, a_out, b_out = _two_hosts(lab, tmp_path, "cut-1", ["--budget", "120", "--iterations", "2000"])
+        procs = [run, *robots]
+        _wait_log(b_out / "robot-2.mcap", 2, "step", lambda r: r["t"] >= 11, "t = 11", procs)
+        lab.cut("b")
+        t_cut = time.monotonic()
+        lapsed = _wait_log(a_out / "robot-0.mcap", 0, "surface",
+                           lambda r: r["epoch"] and not {2, 3} & set(r["exchange"]["alive"]), "b's liveliness gone",
+                           procs)
+        lab.restore("b")
+        cut_s = time.monotonic() - t_cut
+        s = json.loads(run.finish())
+        for r in robots:
+            r.finish()
+    assert cut_s > LEASE_MS / 1000
+    recon = [e for e in _records(a_out / "robot-0.mcap", 0, "event") if e["kind"] == "reconcile"]
+    assert recon and set(recon[0]["detail"]["peers"]) <= {2, 3} and recon[0]["epoch"] > lapsed["epoch"]
+    surf = _records(a_out / "robot-0.mcap", 0, "surface")
+    missed = [r["epoch"] for r in surf if r["epoch"] and not {2, 3} & set(r["exchange"]["heard"])]
+    assert len(missed) >= 2  # b's robots missed at least two surfacings
+    assert s["exit_code"] == 0 and s["complete"] and not s["degraded"] and s["lost"] == []
+    assert s["comms"]["barrier_timeouts"] >= 2  # a robot on each side, at the cut, at least
+    assert s["dataset"]["agree"] and s["dataset"]["size"] == 4 * 120
+    assert len({r["dataset_digest"] for r in s["robots"]}) == 1 and all(r["alive"] for r in s["robots"])
+    print(f"cut {cut_s:.1f} s (lease {LEASE_MS} ms), surfacings missed by b: {missed}, "
+          f"barrier timeouts {s['comms']['barrier_timeouts']}, reconciled at surfacing {recon[0]['epoch']}")
+
+
+def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_path):
+    """b's link is cut once robot 2 has stepped past surfacing 3, never restored: a's robots
+    finish without waiting for b (its liveliness is gone), the runner declares robots 2 and 3
+    unreachable after the remote deadline, writes summary.json with the survivors' science and
+    exits 1; b's robots finish alone and, never confirmed, exit 1."""
+    with Lab(["a", "b"]) as lab:
+        run, robots, a_out, b_out = _two_hosts(lab, tmp_path, "cut-2")
+        procs = [run, *robots]
+        _wait_log(b_out / "robot-2.mcap", 2, "step", lambda r: r["t"] >= 16, "t = 16", procs)
+        lab.cut("b")
+        t_cut = time.monotonic()
+        out = run.p.stdout.read()
+        assert run.p.wait(WAIT_S) == 1, run.err[-3000:]
+        run_s = time.monotonic() - t_cut
+        codes = [r.p.wait(WAIT_S) for r in robots]
+        robots_s = time.monotonic() - t_cut
+    s = json.loads(out)
+    assert s["exit_code"] == 1 and s["degraded"]
+    lost = {r["id"]: r for r in s["robots"] if not r["alive"]}
+    assert sorted(lost) == [2, 3]
+    for r in lost.values():
+        assert r["lost_reason"] == "unreachable" and 15 <= r["lost_at"] < 60
+    # the survivors' science holds every sample they took (the union of what they hold: under
+    # load Zenoh may hold a's own traffic for ~10 s after b goes, so that the survivors' final
+    # surfacing misses a message: docs/notes/issue-12-cuts.md)
+    assert s["dataset"]["by_origin"]["0"] == 60 and s["dataset"]["by_origin"]["1"] == 60
+    assert s["metrics"] is not None and s["hotspot"] is not None
+    assert "lost robot 2" in run.err and "unreachable" in run.err
+    assert codes == [1, 1]
+    assert all("did not confirm the report" in r.err for r in robots)
+    print(f"survivors agree: {s['dataset']['agree']}; runner exit 1 {run_s:.1f} s after the cut "
+          f"(deadlines {s['deadlines']}); "
+          f"b's robots exit 1 {robots_s:.1f} s after it; lost at {[r['lost_at'] for r in lost.values()]}")

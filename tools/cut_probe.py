@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -30,7 +31,13 @@ sys.path.insert(0, str(ROOT))
 
 from tools.netns import Lab  # noqa: E402
 
-FLEET_JSON5 = '{ mode: "peer", scouting: { multicast: { enabled: false } }, listen: { endpoints: ["tcp/0.0.0.0:0"] } }\n'
+FLEET_JSON5 = '{ mode: "peer", scouting: { multicast: { enabled: false } }, listen: { endpoints: ["tcp/0.0.0.0:0"] }%s }\n'
+#: Zenoh's lease is 10 s unless --lease-ms sets it (keep-alives go 4 times per lease)
+LEASE_JSON5 = ', transport: { link: { tx: { lease: %d } } }'
+
+
+#: the processes start in per-host directories: they import this checkout, not an installed one
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
 def hotspot(*args) -> list[str]:
@@ -69,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cut-for", type=float, default=12.0, help="seconds; 0 = never restored")
     ap.add_argument("--deadline", type=float, default=180.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--lease-ms", type=int, default=None, help="Zenoh's transport lease (default Zenoh's 10000)")
     ap.add_argument("mission", nargs="*", help="extra `hotspot run` flags, after --")
     a = ap.parse_args(argv)
     tmp = Path(a.out or tempfile.mkdtemp(prefix="cut-probe-"))
@@ -76,11 +84,11 @@ def main(argv=None) -> int:
     with Lab(["a", "b"]) as lab:
         for h in "ab":
             (tmp / h).mkdir(parents=True, exist_ok=True)
-            (tmp / h / "fleet.json5").write_text(FLEET_JSON5)
+            (tmp / h / "fleet.json5").write_text(FLEET_JSON5 % (LEASE_JSON5 % a.lease_ms if a.lease_ms else ""))
         t0 = time.monotonic()
         run = lab.popen("a", hotspot("run", "--robots", "4", "--external", "2", "3", "--mission", "cut",
                                      "--listen", "tcp/0.0.0.0:7447", "--zenoh-config", "fleet.json5", *a.mission,
-                                     "--json"), cwd=tmp / "a", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                     "--json"), cwd=tmp / "a", stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
         procs = {"run": Tail(run, "run")}
         stdout: list[bytes] = []
         reader = threading.Thread(target=lambda: stdout.append(run.stdout.read()), daemon=True)
@@ -88,7 +96,7 @@ def main(argv=None) -> int:
         for i in (2, 3):
             p = lab.popen("b", hotspot("robot", "--id", str(i), "--mission", "cut", "--connect",
                                        f"tcp/{lab.addr('a')}:7447", "--zenoh-config", "fleet.json5"),
-                          cwd=tmp / "b", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                          cwd=tmp / "b", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
             procs[f"robot{i}"] = Tail(p, f"robot{i}")
         started = time.monotonic()
         log = tmp / "b" / "runs" / "cut" / "robot-2.mcap"

@@ -403,7 +403,7 @@ LEASE_MS = 3000
 CUT_JSON5 = """{ mode: "peer", scouting: { multicast: { enabled: false } },
   listen: { endpoints: ["tcp/0.0.0.0:0"] },
   connect: { retry: { period_init_ms: 250, period_max_ms: 500 } },
-  transport: { link: { tx: { lease: %d } } } }
+  transport: { link: { tx: { lease: %d } }, unicast: { open_timeout: 1000 } } }
 """ % LEASE_MS
 CUT_MISSION = ["--budget", "60", "--epoch-steps", "5", "--barrier-timeout", "2", "--seed", "11"]
 

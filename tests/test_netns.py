@@ -398,14 +398,12 @@ def test_router_topology_clients_in_namespaces_of_their_own(tmp_path, one_host, 
 # ---------------------------------------------------------------------------- real link cuts
 # Zenoh's lease (10 s by default) shortened to 3 s to keep the tests short: longer than the
 # barrier timeout (2 s), so a surfacing that meets the cut times out before the liveliness goes
-# (a real partition, not a late delivery); a cut dialler retries every 0.25-0.5 s; a dial to the
-# cut host gives up after 1 s, not 10 (measured: it shortened one of two ~10 s stalls of a's own
-# traffic after b's transports close; docs/notes/issue-12-cuts.md).
+# (a real partition, not a late delivery); a cut dialler retries every 0.25-0.5 s.
 LEASE_MS = 3000
 CUT_JSON5 = """{ mode: "peer", scouting: { multicast: { enabled: false } },
   listen: { endpoints: ["tcp/0.0.0.0:0"] },
   connect: { retry: { period_init_ms: 250, period_max_ms: 500 } },
-  transport: { link: { tx: { lease: %d } }, unicast: { open_timeout: 1000 } } }
+  transport: { link: { tx: { lease: %d } } } }
 """ % LEASE_MS
 CUT_MISSION = ["--budget", "60", "--epoch-steps", "5", "--barrier-timeout", "2", "--seed", "11"]
 

@@ -192,6 +192,12 @@ class ServerSink:
             self.channels[topic] = ch
         return ch
 
+    def wants(self, topic: str) -> bool:
+        """Does any client subscribe to ``topic`` now? (A topic without a channel yet: True, so
+        the message is built and `publish` creates and advertises its channel.)"""
+        ch = self.channels.get(topic)
+        return ch is None or ch.has_sinks()
+
     def publish(self, topic: str, schema_name: str, msg: dict, log_time_ns: int) -> None:
         ch = self.channel(topic, schema_name)
         if not ch.has_sinks():  # nobody watches this channel: skip the conversion

@@ -84,7 +84,10 @@ VIEW_SCHEMAS = {
 
 class Sink(Protocol):
     """Where a view's messages go: ``publish(topic, schema_name, msg, log_time_ns)`` and
-    ``time(t_ns)`` (the viewer's clock: the live server broadcasts it, others may ignore it)."""
+    ``time(t_ns)`` (the viewer's clock: the live server broadcasts it, others may ignore it).
+    Optionally ``wants(topic) -> bool``: False when nobody would receive a message on ``topic``
+    now (the live server: no client subscribed), so the view does not even build it; a sink
+    without the method receives everything."""
 
     def publish(self, topic: str, schema_name: str, msg: dict, log_time_ns: int) -> None: ...
 
@@ -263,6 +266,7 @@ class MissionView:
 
     def __init__(self, sink: Sink, field_info: FieldInfo, stamp_ns=None):
         self.sink = sink
+        self._wants = getattr(sink, "wants", None)
         self.field = field_info
         self.stamp_ns = stamp_ns or (lambda t: int(round(float(t) * 1e9)))
         self.paths: dict[int, list[tuple[float, float]]] = {}
@@ -275,8 +279,14 @@ class MissionView:
         self._epoch_seen = -1
         self.reported: tuple[float, float] | None = None
         self.t = 0
+        self._truth: dict | None = None  # the truth Grid, built once
 
     # ------------------------------------------------------------------ helpers
+    def wants(self, topic: str) -> bool:
+        """Would a message on ``topic`` reach anyone now? (Lazy building: a live server nobody
+        watches costs the view's bookkeeping only, not the messages.)"""
+        return self._wants is None or self._wants(topic)
+
     def _pub(self, topic: str, schema: str, msg: dict, t) -> None:
         self.sink.publish(topic, schema, msg, self.stamp_ns(t))
 
@@ -300,6 +310,12 @@ class MissionView:
 
     def _field(self, t) -> None:
         ts = self.stamp_ns(t)
+        if self.wants("/mission/scene"):
+            self._field_scene(t, ts)
+        if self.field.truth is not None and self.wants("/mission/truth"):
+            self._pub("/mission/truth", "foxglove.Grid", self._truth_grid(ts), t)
+
+    def _field_scene(self, t, ts) -> None:
         b = self.field.box
         corners = [(b["lon_min"], b["lat_min"]), (b["lon_max"], b["lat_min"]), (b["lon_max"], b["lat_max"]),
                    (b["lon_min"], b["lat_max"])]
@@ -313,9 +329,12 @@ class MissionView:
         if self.reported is not None:
             ents.append(self._reported_entity(ts))
         self._pub("/mission/scene", "foxglove.SceneUpdate", scene(ents), t)
-        if self.field.truth is not None:
-            self._pub("/mission/truth", "foxglove.Grid", grid(self.field.lon, self.field.lat,
-                                                              {"truth": self.field.truth}, ts), t)
+
+    def _truth_grid(self, ts) -> dict:
+        """The truth Grid: its bytes are built once (the field does not change), the stamp per call."""
+        if self._truth is None:
+            self._truth = grid(self.field.lon, self.field.lat, {"truth": self.field.truth}, 0)
+        return dict(self._truth, timestamp=stamp(ts))
 
     def _reported_entity(self, ts) -> dict:
         x, y = self.reported
@@ -326,7 +345,7 @@ class MissionView:
     def pose(self, rid: int, t: int, lon: float, lat: float, heading: float) -> None:
         """A robot's position and heading after step t (also extends its path)."""
         rid = int(rid)
-        if rid not in self.paths:  # a robot's first step: say so on its log (every robot's log speaks)
+        if rid not in self.paths and self.wants(f"/robot/{rid}/log"):  # a robot's first step: say so on its log
             self.sink.publish(f"/robot/{rid}/log", "foxglove.Log", log_msg(
                 f"robot {rid} t={t}: first step, at ({float(lon):.2f}, {float(lat):.2f})", self.stamp_ns(t), "INFO",
                 f"robot{rid}"), self.stamp_ns(t))
@@ -335,9 +354,12 @@ class MissionView:
         self.poses[rid] = (float(lon), float(lat), float(heading))
         self._advance(t)
         ts = self.stamp_ns(t)
-        self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate",
-                  robot_scene(rid, lon, lat, heading, path[self.trail_from.get(rid, 0):], ts), t)
-        self._pub(f"/robot/{rid}/location", "foxglove.LocationFix", location(lon, lat, heading, ts, f"robot{rid}"), t)
+        if self.wants(f"/robot/{rid}/scene"):
+            self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate",
+                      robot_scene(rid, lon, lat, heading, path[self.trail_from.get(rid, 0):], ts), t)
+        if self.wants(f"/robot/{rid}/location"):
+            self._pub(f"/robot/{rid}/location", "foxglove.LocationFix",
+                      location(lon, lat, heading, ts, f"robot{rid}"), t)
 
     def surface(self, rid: int, t: int, epoch: int, generators=None, ids=None, links=None) -> None:
         """Robot ``rid`` surfaced: consolidate its path; show its cells (``generators`` (k, 2) with
@@ -351,7 +373,8 @@ class MissionView:
             self._field(t)
         path = self.paths.get(rid, [])
         if len(path) >= 2:
-            self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate", path_scene(rid, path, ts), t)
+            if self.wants(f"/robot/{rid}/scene"):
+                self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate", path_scene(rid, path, ts), t)
             self.trail_from[rid] = len(path) - 1
         if generators is not None and len(generators) and self._newer(self._cells_at, epoch, rid):
             self._cells_at = (epoch, rid)
@@ -362,6 +385,9 @@ class MissionView:
 
     def _cells(self, t, epoch, rid, gens, ids) -> None:
         ts = self.stamp_ns(t)
+        if not self.wants("/fleet/cells"):
+            self.log(t, f"surfacing {epoch}: cells from robot {rid}'s view, generators of robots {ids}")
+            return
         ents = []
         for poly, g, owner in zip(voronoi_polygons(gens, self.field.box), gens, ids):
             c = robot_colour(owner)
@@ -382,8 +408,11 @@ class MissionView:
             now[name] = cur
             delta[name] = {k: cur[k] - prev[k] for k in LINK_FIELDS}
             self.links[name] = cur
-        self._pub("/fleet/links", "hotspot.LinkDelivery",
-                  {"t": int(t), "epoch": epoch, "robot": rid, "links": now, "surfacing": delta}, t)
+        if self.wants("/fleet/links"):
+            self._pub("/fleet/links", "hotspot.LinkDelivery",
+                      {"t": int(t), "epoch": epoch, "robot": rid, "links": now, "surfacing": delta}, t)
+        if not self.wants("/fleet/comms"):
+            return
         ents = []
         for name, d in delta.items():
             try:
@@ -408,6 +437,8 @@ class MissionView:
             return False
         self._posterior_at = (epoch, rid)
         self._advance(t)
+        if not self.wants("/fleet/posterior"):
+            return True  # shown to nobody: the rule's bookkeeping only
         self._pub("/fleet/posterior", "foxglove.Grid", grid(self.field.lon, self.field.lat,
                                                             {"mean": mean, "std": std}, self.stamp_ns(t)), t)
         return True
@@ -416,10 +447,14 @@ class MissionView:
     def event(self, rid: int, t: int, kind: str, peer=None, detail=None) -> None:
         """A robot's comms, fault or lifecycle event (the kinds of hotspot.Event)."""
         self._advance(t)
+        if not self.wants(f"/robot/{int(rid)}/log"):
+            return
         self._pub(f"/robot/{int(rid)}/log", "foxglove.Log",
                   log_msg(event_text(rid, t, kind, peer, detail), self.stamp_ns(t), level_of(kind), f"robot{rid}"), t)
 
     def log(self, t: int, message: str, level: str = "INFO") -> None:
+        if not self.wants("/mission/log"):
+            return
         self._pub("/mission/log", "foxglove.Log", log_msg(message, self.stamp_ns(t), level, "mission"), t)
 
     def robot_lost(self, rid: int, t: int) -> None:
@@ -439,7 +474,8 @@ class MissionView:
                "true_hotspot": [] if th is None else [float(th[0]), float(th[1])]}
         if metrics:
             res["metrics"] = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float))}
-        self._pub("/mission/result", "hotspot.MissionResult", res, t)
+        if self.wants("/mission/result"):
+            self._pub("/mission/result", "hotspot.MissionResult", res, t)
         extra = "".join(f", {k} {v:.2f}" for k, v in (res.get("metrics") or {}).items())
         self.log(t, f"mission finished at t={t}: reported hotspot ({self.reported[0]:.2f}, {self.reported[1]:.2f})"
                     + extra)

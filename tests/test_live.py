@@ -468,3 +468,70 @@ def test_plot_mission_draws_three_panels(tmp_path, mission):
     assert img.shape[1] > 2.5 * img.shape[0]  # three panels side by side
     with pytest.raises(ValueError, match="mu must have"):
         plot_mission(tmp_path / "bad.png", g.lon, g.lat, f.truth(130), np.zeros(10))
+
+
+def test_the_runners_mission_png_shows_the_final_posterior_cells_and_curves(tmp_path, mission, monkeypatch):
+    """`hotspot run` writes mission.png with the three panels, and what its middle panel draws is
+    the fleet's final posterior mean (its argmax is the reported hotspot) with the last cells."""
+    import matplotlib.image as mpimg
+
+    import agents.programs.mission_plot as mp
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import InProcessFleet
+    from field.spec import load_field
+
+    s, out = mission
+    img = mpimg.imread(out / "mission.png")
+    assert img.shape[1] > 2.5 * img.shape[0]  # the runner's own picture: three panels side by side
+
+    cfg = MissionConfig(mission="m-png", robots=3, budget=10, epoch_steps=5, seed=1).validated()
+    f = load_field(cfg.field)
+    fleet = InProcessFleet(cfg, f)
+    summary = fleet.run(curves=True)
+    seen = {}
+    monkeypatch.setattr(mp, "plot_mission", lambda path, lon, lat, truth, mu, **kw: seen.update(mu=mu, **kw) or path)
+    mp.mission_png(tmp_path / "m.png", cfg, f, fleet.reports[0], summary)
+    g = f.grid(cfg.grid_n)
+    assert g.points[int(np.argmax(seen["mu"]))].tolist() == summary["hotspot"]
+    assert seen["generators"] == fleet.reports[0]["cells"]["generators"] and seen["cell_ids"] == [0, 1, 2]
+    assert set(seen["curves"]) == {"terminal_regret_pct", "avg_cumulative_regret_pct"}
+    assert len(seen["paths"]) == 3
+
+
+def test_a_view_nobody_watches_builds_no_message():
+    """Lazy view: with a sink that wants nothing, the view keeps its bookkeeping (paths, the
+    one-posterior rule) but builds and publishes nothing; a sink without `wants` gets everything."""
+    from logs.view import FieldInfo, MissionView
+
+    class Sink:
+        def __init__(self, want):
+            self.want, self.got = want, []
+
+        def wants(self, topic):
+            return self.want
+
+        def publish(self, topic, schema, msg, log_time_ns):
+            self.got.append(topic)
+
+        def time(self, t_ns):
+            pass
+
+    info = FieldInfo("f", {"lon_min": 0.0, "lon_max": 4.0, "lat_min": 0.0, "lat_max": 3.0}, np.arange(5.0),
+                     np.arange(4.0), np.zeros((4, 5)), np.array([[1.0, 1.0], [3.0, 2.0]]))
+    for want in (False, True):
+        sink = Sink(want)
+        v = MissionView(sink, info)
+        v.start(0)
+        v.pose(0, 1, 1.0, 1.0, 0.0)
+        v.pose(0, 2, 2.0, 1.0, 0.0)
+        v.surface(0, 2, 1, [[1.0, 1.0], [3.0, 2.0]], [0, 1], {"1->0": {"sent": 1, "delivered": 1}})
+        assert v.posterior(0, 2, 1, np.zeros((4, 5)), np.ones((4, 5)))
+        assert not v.posterior(1, 2, 1, np.zeros((4, 5)), np.ones((4, 5)))  # the rule holds either way
+        v.final(2, [1.0, 1.0])
+        assert v.paths[0] == [(1.0, 1.0), (2.0, 1.0)] and v.links["1->0"]["sent"] == 1
+        if want:
+            assert {"/mission/scene", "/mission/truth", "/mission/log", "/robot/0/scene", "/robot/0/location",
+                    "/robot/0/log", "/fleet/cells", "/fleet/links", "/fleet/posterior",
+                    "/mission/result"} <= set(sink.got)
+        else:
+            assert sink.got == []

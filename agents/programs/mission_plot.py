@@ -104,7 +104,7 @@ def plot_mission(out_png, lon, lat, truth, mu, paths=None, generators=None, cell
         ax.set_ylabel("latitude")
         ax.set_title(label)
         if k == 0 and (paths or hotspot is not None):
-            ax.legend(loc="best", fontsize=7, framealpha=0.6)
+            ax.legend(loc="upper right", fontsize=7, framealpha=0.6)  # a fixed place: "best" searches
     ax = fig.add_subplot(1, 3, 3)
     for name, c in curves.items():
         c = np.asarray(c, dtype=np.float64).ravel()
@@ -117,8 +117,10 @@ def plot_mission(out_png, lon, lat, truth, mu, paths=None, generators=None, cell
     ax.grid(alpha=0.3)
     if title is not None:
         fig.suptitle(title)
-    fig.tight_layout()
+    # fixed margins rather than tight_layout (which draws the whole figure once more to measure
+    # it); fast PNG compression: the picture costs a mission as little as it can
+    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.11, top=0.87 if title is not None else 0.93, wspace=0.18)
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    fig.savefig(out, pil_kwargs={"compress_level": 1})
     return out

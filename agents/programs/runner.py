@@ -60,8 +60,10 @@ from agents.programs.summary import LOSS_REASONS, fleet_summary, stopped_summary
 from comms.protocol import Schedule
 from field.spec import load_field
 
-#: at the end, the live view waits this long for connected viewers to take the final state
-LIVE_LINGER_S = 2.0
+#: at the end, connected viewers get this long (counted from the final state's publication, the
+#: mission PNG being drawn meanwhile) to take what the server still queues for them; a viewer that
+#: unsubscribes ends it sooner. Local viewers take the final messages (a few kB) in milliseconds.
+LIVE_LINGER_S = 0.5
 #: how often the supervisor looks at its children (exits, logs, liveliness)
 POLL_S = 0.2
 #: exit codes of a mission stopped by a signal (128 + the signal, as a shell reports it)
@@ -121,13 +123,15 @@ def run_mission(cfg: MissionConfig, args) -> int:
             code, line = mission_outcome(summary)
             summary["exit_code"] = code
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            final_at = None
             if view is not None and summary.get("hotspot") is not None:
                 view.final(cfg.n_steps, summary["hotspot"], summary["true_hotspot"], summary["metrics"])
+                final_at = time.monotonic()
+            if summary.get("metrics") is not None and fleet.reports:
+                _plot(cfg, field, fleet.reports, summary, out)  # viewers take the final state meanwhile
         finally:
             if view is not None:
-                view.close(linger=LIVE_LINGER_S)
-        if summary.get("metrics") is not None and fleet.reports:
-            _plot(cfg, field, fleet.reports, summary, out)
+                view.close(linger=0.0 if final_at is None else max(0.0, LIVE_LINGER_S - (time.monotonic() - final_at)))
     finally:
         lock.release()
     if getattr(args, "json", False):

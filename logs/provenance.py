@@ -30,6 +30,7 @@ import os
 import socket
 import sys
 import time
+from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
@@ -45,6 +46,14 @@ def _version(dist: str) -> str:
 
 
 def versions() -> dict[str, str]:
+    """The versions a recording names (a copy: callers may change it)."""
+    return dict(_versions())
+
+
+@lru_cache(maxsize=1)
+def _versions() -> dict[str, str]:
+    # looked up once per process: reading the installed packages' metadata costs ~12 ms a time,
+    # paid by every robot log of every in-process trial otherwise
     return {"hotspot-swarm": _version("hotspot-swarm"), "eclipse-zenoh": _version("eclipse-zenoh"),
             "mcap": _version("mcap"), "numpy": _version("numpy"), "python": sys.version.split()[0]}
 

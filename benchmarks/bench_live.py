@@ -1,6 +1,7 @@
 """What watching a mission live costs: the live server's share of a 4-robot mission's wall time.
 
     python benchmarks/bench_live.py [--robots 4] [--budget 130] [--runs 5] [--port 18765] [--json]
+        [--tree NAME=DIR ...]
     python benchmarks/bench_live.py --feed-only [--json]
 
 Whole missions (needs `hotspot run --live [HOST:]PORT`; skipped with a note until the runner has
@@ -12,7 +13,14 @@ slow minute of a shared machine hits every variant alike),
                  --until-close) subscribed to every channel from the start to the end.
 Reported: median wall time of each, the overhead of live and of live + viewer against off (s
 and %), against the target max(5 %, 0.3 s), and the viewer's own CPU time (its user + sys,
-from wait4), which is not the mission's cost but runs on the same cores.
+from wait4), which is not the mission's cost but runs on the same cores. Beside the wall time,
+the mission's CPU time (user + sys of `hotspot run` and every process it reaped: robots and
+recorder, from wait4): on a shared machine the wall time moves by seconds with the neighbours'
+load, the CPU time much less, so the CPU overhead is the sharper figure of what --live costs.
+``--tree NAME=DIR`` (repeatable) runs the same variants from other source trees too (e.g. the
+code before a change, unpacked with `git archive REV | tar -x -C DIR`), interleaved in the same
+rounds, so a before/after comparison shares the machine's state; variants are then named
+``NAME:off`` etc. The same-run baseline (benchmarks/baseline.py) is measured before and after.
 
 The feed path (always measured; it is what a live mission adds to each robot and to the
 runner, measured on real data of an in-process mission of the same size):
@@ -66,50 +74,69 @@ def _wait_port(port: int, timeout: float = 60.0) -> bool:
     return False
 
 
-def one_mission(variant: str, robots: int, budget: int, port: int, seed: int) -> dict:
-    out = Path(tempfile.mkdtemp(prefix=f"bench-live-{variant}-"))
+def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tree: Path = ROOT) -> dict:
+    import shutil
+
+    out = Path(tempfile.mkdtemp(prefix=f"bench-live-{variant.replace(':', '-')}-"))
     cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
            "--seed", str(seed), "--out", str(out), "--json"]
-    if variant != "off":
+    if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
+    env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=ROOT)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=tree, env=env)
     viewer_cpu = None
-    if variant == "viewer":
+    if variant.endswith("viewer"):
         if not _wait_port(port):
             p.kill()
             raise RuntimeError("the live server never came up")
         v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600"],
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=CLIENT.parent)
-    p.communicate()
+    p.stdout.read()
+    _, status, ru_run = os.wait4(p.pid, 0)  # the runner's CPU with every child it reaped (robots, recorder)
+    p.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - t0
+    shutil.rmtree(out, ignore_errors=True)
     if p.returncode != 0:
         raise RuntimeError(f"{variant} mission failed (exit {p.returncode})")
-    if variant == "viewer":
+    if variant.endswith("viewer"):
         _, status, ru = os.wait4(v.pid, 0)
         v.returncode = os.waitstatus_to_exitcode(status)
         viewer_cpu = ru.ru_utime + ru.ru_stime
         v.stdout.read()
-    return {"wall_s": wall, "viewer_cpu_s": viewer_cpu}
+    return {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu}
 
 
-def missions(robots: int, budget: int, runs: int, port: int) -> dict:
-    variants = ["off", "live", "viewer"]
+def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None) -> dict:
+    trees = trees or {"": ROOT}
+    variants = [f"{n}:{v}" if n else v for n in trees for v in ("off", "live", "viewer")]
     res: dict[str, list] = {v: [] for v in variants}
+    for name, tree in trees.items():  # untimed: numba's on-disk cache of each tree is filled first
+        one_mission(f"{name}:off" if name else "off", robots, 5, port, seed=0, tree=tree)
     for k in range(runs):
-        order = variants[k % 3:] + variants[:k % 3]
-        for v in order:
-            res[v].append(one_mission(v, robots, budget, port, seed=k))
-            sys.stderr.write(f"  run {k + 1}/{runs} {v:6s} {res[v][-1]['wall_s']:.2f} s\n")
+        shift = k % len(variants)
+        for v in variants[shift:] + variants[:shift]:
+            name = v.split(":")[0] if ":" in v else ""
+            res[v].append(one_mission(v, robots, budget, port, seed=k, tree=trees[name]))
+            sys.stderr.write(f"  run {k + 1}/{runs} {v:14s} {res[v][-1]['wall_s']:6.2f} s wall "
+                             f"{res[v][-1]['cpu_s']:6.2f} s cpu  load {os.getloadavg()[0]:.2f}\n")
     med = {v: statistics.median(r["wall_s"] for r in res[v]) for v in variants}
-    target = max(TARGET_PCT / 100 * med["off"], TARGET_S)
-    out = {"runs": runs, "robots": robots, "budget": budget, "median_wall_s": med, "target_s": target}
-    for v in ("live", "viewer"):
-        d = med[v] - med["off"]
-        out[f"{v}_overhead_s"] = d
-        out[f"{v}_overhead_pct"] = 100 * d / med["off"]
-        out[f"{v}_within_target"] = d <= target
-    out["viewer_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res["viewer"])
+    cpu = {v: statistics.median(r["cpu_s"] for r in res[v]) for v in variants}
+    out = {"runs": runs, "robots": robots, "budget": budget, "median_wall_s": med, "median_cpu_s": cpu}
+    for n in trees:
+        pre = f"{n}:" if n else ""
+        off = med[pre + "off"]
+        target = max(TARGET_PCT / 100 * off, TARGET_S)
+        out[pre + "target_s"] = target
+        for v in ("live", "viewer"):
+            d = med[pre + v] - off
+            out[f"{pre}{v}_overhead_s"] = d
+            out[f"{pre}{v}_overhead_pct"] = 100 * d / off
+            out[f"{pre}{v}_within_target"] = d <= target
+            dc = cpu[pre + v] - cpu[pre + "off"]
+            out[f"{pre}{v}_cpu_overhead_s"] = dc
+            out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
+        out[f"{pre}viewer_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + "viewer"])
     out["raw"] = res
     return out
 
@@ -223,6 +250,54 @@ def feed_path(robots: int, budget: int, epoch_steps: int) -> dict:
     return res
 
 
+def ledger(robots: int, budget: int, epoch_steps: int, repeat: int = 5) -> dict:
+    """CPU seconds (process time: every thread of this process, the SDK's and Zenoh's included) of
+    the runner's view over a whole mission's telemetry, medians of ``repeat``: with no client, and
+    with every channel subscribed (an MCAP sink on the server's context stands in for a viewer:
+    every message is then built, converted and encoded as for a client). Machine-load-robust
+    where whole-mission wall times on a shared machine are not."""
+    import foxglove
+
+    from logs.live import LiveView
+    from logs.view import FieldInfo
+
+    cfg, field, steps, surfaces = _in_process_trace(robots, budget, epoch_steps)
+    shape = field.grid(cfg.grid_n).shape
+    info = FieldInfo.from_field(field, cfg.grid_n)
+    res = {}
+    for watched in (False, True):
+        runs = []
+        for k in range(repeat):
+            view = LiveView("127.0.0.1", 0, info)
+            view.add_robots(range(robots))
+            sink = None
+            if watched:
+                sink = foxglove.open_mcap(Path(tempfile.gettempdir()) / f"bench-live-ledger-{os.getpid()}.mcap",
+                                          allow_overwrite=True, context=view.context)
+            t0 = time.process_time()
+            view.start(0)
+            by_t: dict = {}
+            for rid, t, lon, lat, h in steps:
+                by_t.setdefault(t, []).append((rid, lon, lat, h))
+            surf = dict(surfaces)
+            for t in sorted(by_t):
+                for rid, lon, lat, h in by_t[t]:
+                    view.pose(rid, t, lon, lat, h)
+                if t in surf:
+                    k_epoch = sorted(surf).index(t) + 1
+                    for rid, gens, ids, mean, std in surf[t]:
+                        view.surface(rid, t, k_epoch, gens, ids, {})
+                    low = min(surf[t], key=lambda x: x[0])
+                    view.posterior(low[0], t, k_epoch, low[3].reshape(shape), low[4].reshape(shape))
+            view.final(cfg.n_steps, [0.0, 0.0], None, {"terminal_regret_pct": 0.0})
+            runs.append(time.process_time() - t0)
+            if sink is not None:
+                sink.close()
+            view.close()
+        res["view_cpu_s_" + ("subscribed" if watched else "no_client")] = statistics.median(runs)
+    return res
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=4)
@@ -231,6 +306,13 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--port", type=int, default=18765)
     ap.add_argument("--feed-only", action="store_true", help="measure the feed path only")
+    ap.add_argument("--missions-only", action="store_true", help="skip the feed path")
+    ap.add_argument("--ledger", action="store_true",
+                    help="only the runner view's CPU over a mission's telemetry (no client / subscribed)")
+    ap.add_argument("--src", default=None, metavar="DIR",
+                    help="with --ledger: import the view from this source tree (e.g. the code before a change)")
+    ap.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
+                    help="also run the variants from the source tree DIR, interleaved (repeatable)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     for name in ("robots", "budget", "runs", "epoch_steps"):
@@ -238,30 +320,65 @@ def main(argv=None) -> int:
             _bad(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(a, name)}")
     if not 0 < a.port < 65536:
         _bad(f"--port must be in 1..65535, got {a.port}")
-    out = {"feed": feed_path(a.robots, a.budget, a.epoch_steps)}
+    if a.ledger:
+        if a.src:
+            sys.path.insert(0, str(Path(a.src).resolve()))
+        sys.path.insert(1, str(ROOT / "benchmarks"))
+        from baseline import baseline_s
+
+        b0 = baseline_s()
+        led = ledger(a.robots, a.budget, a.epoch_steps)
+        led.update(baseline_s=[round(b0, 3), round(baseline_s(), 3)],
+                   loadavg=os.getloadavg(), src=a.src or str(ROOT))
+        print(json.dumps(led, indent=2) if a.json else "\n".join(f"{k:28s} {v}" for k, v in led.items()))
+        return 0
+    trees = None
+    if a.tree:
+        trees = {"": ROOT}
+        for item in a.tree:
+            name, _, d = item.partition("=")
+            if not name or not d or not Path(d, "agents").is_dir():
+                _bad(f"--tree wants NAME=DIR with DIR a source tree, got {item!r}")
+            trees[name] = Path(d).resolve()
+        trees["now"] = trees.pop("")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from baseline import baseline_s
+
+    out = {"baseline_s": [round(baseline_s(), 3)], "loadavg": [os.getloadavg()]}
+    if not a.missions_only:
+        out["feed"] = feed_path(a.robots, a.budget, a.epoch_steps)
     if not a.feed_only:
         if has_live_flag():
-            out["missions"] = missions(a.robots, a.budget, a.runs, a.port)
+            out["missions"] = missions(a.robots, a.budget, a.runs, a.port,
+                                       None if trees is None else {k: (ROOT if k == "now" else v)
+                                                                   for k, v in trees.items()})
         else:
             out["missions"] = None
             out["note"] = "`hotspot run --live` does not exist yet: whole-mission runs skipped"
+    out["baseline_s"].append(round(baseline_s(), 3))
+    out["loadavg"].append(os.getloadavg())
     if a.json:
         print(json.dumps(out, indent=2, default=float))
         return 0
-    f = out["feed"]
-    print(f"feed path ({a.robots} robots, {f['steps']} robot steps, {f['surfacings']} surfacings):")
-    for k, v in f.items():
-        if k not in ("steps", "surfacings"):
-            print(f"  {k:44s} {v:10.3f}")
+    print(f"same-run baseline {out['baseline_s'][0]:.3f} / {out['baseline_s'][1]:.3f} s; load average "
+          f"{out['loadavg'][0][0]:.2f} / {out['loadavg'][1][0]:.2f}")
+    f = out.get("feed")
+    if f:
+        print(f"feed path ({a.robots} robots, {f['steps']} robot steps, {f['surfacings']} surfacings):")
+        for k, v in f.items():
+            if k not in ("steps", "surfacings"):
+                print(f"  {k:44s} {v:10.3f}")
     m = out.get("missions")
     if m:
-        print(f"whole missions, medians of {m['runs']} interleaved runs (target {m['target_s']:.2f} s):")
+        print(f"whole missions, medians of {m['runs']} interleaved runs:")
         for v, w in m["median_wall_s"].items():
-            print(f"  {v:8s} {w:8.2f} s")
-        for v in ("live", "viewer"):
-            print(f"  {v} overhead {m[f'{v}_overhead_s']:+.2f} s ({m[f'{v}_overhead_pct']:+.1f} %), "
-                  f"{'within' if m[f'{v}_within_target'] else 'OVER'} target")
-        print(f"  viewer CPU (its own process) {m['viewer_cpu_s_median']:.2f} s")
+            print(f"  {v:14s} {w:8.2f} s wall {m['median_cpu_s'][v]:8.2f} s cpu")
+        for pre in sorted({v.rsplit(":", 1)[0] + ":" if ":" in v else "" for v in m["median_wall_s"]}):
+            for v in ("live", "viewer"):
+                print(f"  {pre}{v} overhead {m[f'{pre}{v}_overhead_s']:+.2f} s ({m[f'{pre}{v}_overhead_pct']:+.1f} %), "
+                      f"{'within' if m[f'{pre}{v}_within_target'] else 'OVER'} target {m[pre + 'target_s']:.2f} s; "
+                      f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
+            print(f"  {pre}viewer CPU (its own process) {m[pre + 'viewer_cpu_s_median']:.2f} s")
     elif "note" in out:
         print(out["note"])
     return 0

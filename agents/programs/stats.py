@@ -111,9 +111,33 @@ def compare(d: np.ndarray, rng: np.random.Generator, resamples: int = BOOTSTRAP_
     if np.all(d == 0):
         p = None  # the signed-rank test is undefined when every difference is zero
     else:
-        p = float(sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
+        p = wilcoxon_p(d)
         p = None if math.isnan(p) else p
     return {"mean_diff": float(d.mean()), "ci95": [float(lo), float(hi)], "wilcoxon_p": p, "n": int(n)}
+
+
+def wilcoxon_p(d: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of the paired differences ``d`` (zeros dropped), exactly
+    ``scipy.stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue``.
+
+    With ties or zeros and n <= 13 scipy runs an exact permutation test over the 2**n sign
+    flips, evaluating its statistic one flip at a time (~0.3 s a call: the fault study's 45
+    pairs x 20 metrics spent minutes there). Here the same test is run with the same statistic
+    (scipy's own), the same flips and the same p-value rule, but vectorised over the flips;
+    anything else goes to scipy as before. tests/test_experiments.py checks the equality."""
+    d = np.asarray(d, dtype=float)
+    try:
+        from scipy.stats._wilcoxon import _wilcoxon_statistic
+    except ImportError:  # another scipy layout: its own path, slower, same answer
+        _wilcoxon_statistic = None
+    if _wilcoxon_statistic is not None and d.ndim == 1 and 0 < d.size <= 13:
+        r_plus, _, _, _, _, has_ties = _wilcoxon_statistic(d, "auto", "wilcox", xp=np)
+        if has_ties or np.any(d == 0):
+            res = sps.permutation_test(
+                (d,), lambda x, axis: _wilcoxon_statistic(x, "auto", "wilcox", xp=np)[0], vectorized=True,
+                permutation_type="samples", n_resamples=9999, alternative="two-sided", axis=-1)
+            return float(res.pvalue)
+    return float(sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
 
 
 def win(cmp: dict) -> bool:

@@ -21,7 +21,6 @@ import hashlib
 from abc import ABC, abstractmethod
 
 import numpy as np
-from scipy import ndimage, optimize
 
 from field import cache
 from field.box import Box, as_points
@@ -108,6 +107,8 @@ class Field(ABC):
 
         step = np.where(x0 + h / 2 <= hi, h / 2, -h / 2)  # start the simplex inside the bounds
         simplex = np.array([x0, x0 + [step[0], 0.0], x0 + [0.0, step[1]]])
+        from scipy import optimize  # imported where used: robot processes never refine a maximum
+
         res = optimize.minimize(neg, x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
                                 options={"initial_simplex": simplex, "xatol": 1e-9,
                                          "fatol": 1e-15, "maxiter": 400})
@@ -224,6 +225,8 @@ class Field(ABC):
         holds a candidate of better rank (higher, or equal and earlier), which is equivalent to
         holding a higher cell because the maximum of every component is a candidate.
         """
+        from scipy import ndimage
+
         flat = img.ravel()
         is_max = img >= ndimage.maximum_filter(img, size=3, mode="nearest")
         plateaus, n_plat = ndimage.label(is_max, structure=_EIGHT)

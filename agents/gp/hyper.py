@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
-from scipy.optimize import minimize
 
 from agents.gp.kernel import as_points, se_from_sq_diff, sq_diff
 from agents.gp.linalg import JITTER, chol_jitter
@@ -167,6 +166,8 @@ def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray, ftol: float = 2.220446
     def scaled(th):
         v, g = memo.pop(th.tobytes(), None) or f(th)
         return v / c, g / c
+
+    from scipy.optimize import minimize  # here: a robot process never fits (0.2 s of import)
 
     res = minimize(scaled, th0, jac=True, method="L-BFGS-B", bounds=logb,
                    options={"ftol": ftol, "gtol": gtol})

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
@@ -424,5 +425,26 @@ def _dispatch(a) -> int:
 
 
 
+#: commands whose process ends with os._exit once main() has returned (see _exit_now)
+FAST_EXIT = ("robot", "record", "run")
+
+
+def _exit_now(code: int) -> None:
+    """End a robot, recorder or runner process without the interpreter's teardown: by the time
+    main() returns, every file is closed and every Zenoh session closed, and what remains is
+    finalising modules, which with numba loaded costs about 0.5 s of CPU per process (measured:
+    docs/notes/issue-14-12-scale.md), paid by every robot of a fleet at once, on the fleet's
+    critical path (the runner reaps the robots before it writes the summary)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a pipe whose reader has gone
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    if len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
+        _exit_now(int(rc or 0))
+    sys.exit(rc)

@@ -354,10 +354,14 @@ class FleetRun:
         cfg = self.cfg
         if cfg.planner == "mcts" and cfg.mcts_kernel != "numpy":
             # compile the MCTS search once, into numba's on-disk cache, so that the robots load it
-            # instead of each compiling it at once on a fresh checkout (agents/planning/mcts.py)
-            from agents.planning.mcts import warm_kernel
+            # instead of each compiling it at once on a fresh checkout (agents/planning/mcts.py);
+            # a warm cache is read from its index files, without importing numba here
+            from agents.programs.numba_cache import cached
 
-            warm_kernel()
+            if not cached():
+                from agents.planning.mcts import warm_kernel
+
+                warm_kernel()
         zcfg = getattr(self.args, "zenoh_config", None)
         router = getattr(self.args, "connect", None)
         if router:  # router topology: every process of the mission connects to the router, we too

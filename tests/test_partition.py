@@ -162,3 +162,33 @@ def test_the_lloyd_loop_centroids_are_weighted_centroids_exactly():
     wc = np.maximum(w, 0.0)
     got = _centroids(X, lab, wc, wc * X[:, 0], wc * X[:, 1], 5, fb)
     assert np.array_equal(got, weighted_centroids(X, lab, w, 5, fallback=fb))
+
+
+def test_nearest_generator_equals_the_argmin_of_the_distance_matrix():
+    """The running-minimum form (agents/planning/region.py) against the matrix argmin it replaced:
+    the same labels bit for bit, ties (generators on grid points, duplicated generators, rounded
+    positions) included, for 1 to 40 generators."""
+    from agents.planning.region import nearest_generator
+
+    def reference(pts, g):
+        dx = pts[:, 0:1] - g[:, 0]
+        dy = pts[:, 1:2] - g[:, 1]
+        return np.argmin(dx * dx + dy * dy, axis=1)
+
+    rng = np.random.default_rng(12)
+    lon, lat = np.linspace(-155.5, -129.5, 130), np.linspace(9, 35, 130)
+    grid = np.array(np.meshgrid(lon, lat)).reshape(2, -1).T.copy()
+    for trial in range(300):
+        k = int(rng.integers(1, 41))
+        if trial % 3 == 0:
+            g = grid[rng.integers(0, len(grid), k)]
+        elif trial % 3 == 1:
+            g = np.round(rng.uniform([-155.5, 9], [-129.5, 35], (k, 2)), 1)
+        else:
+            g = rng.uniform([-155.5, 9], [-129.5, 35], (k, 2))
+        if k > 1 and trial % 5 == 0:
+            g[k - 1] = g[0]
+        got = nearest_generator(grid, g)
+        assert got.dtype == reference(grid, g).dtype or np.issubdtype(got.dtype, np.integer)
+        assert np.array_equal(got, reference(grid, g))
+    assert len(nearest_generator(grid[:0], g)) == 0

@@ -37,9 +37,33 @@ def nearest_generator(pts: np.ndarray, generators: np.ndarray) -> np.ndarray:
     The one definition of the Voronoi assignment shared by :class:`Region` and
     ``agents.planning.partition.voronoi_labels`` so that the two never disagree on a boundary point.
     """
-    dx = pts[:, 0:1] - generators[:, 0]  # per axis: avoids a slow reduction over a length-2 axis
-    dy = pts[:, 1:2] - generators[:, 1]
-    return np.argmin(dx * dx + dy * dy, axis=1)
+    if len(generators) < 2 or len(pts) == 0:
+        dx = pts[:, 0:1] - generators[:, 0]  # per axis: avoids a slow reduction over a length-2 axis
+        dy = pts[:, 1:2] - generators[:, 1]
+        return np.argmin(dx * dx + dy * dy, axis=1)
+    # A running minimum over the generators, one pass over the points each: the same distances
+    # (dx * dx + dy * dy, elementwise, in the same float64 operations) and the same ties (a later
+    # generator wins only if strictly nearer, as argmin's first occurrence), so the same labels as
+    # the argmin over the (points x generators) matrix, bit for bit (tests/test_partition.py), without
+    # building that matrix: 2.2x faster at 16 generators on the 130 x 130 grid, 4.3x at 32, where
+    # Lloyd's loop (partition.generators, up to 50 calls per repartition) dominated a fleet's
+    # surfacings (docs/notes/issue-14-12-scale.md).
+    x, y = pts[:, 0], pts[:, 1]
+    dx = x - generators[0, 0]
+    dy = y - generators[0, 1]
+    best = dx * dx + dy * dy
+    lab = np.zeros(len(pts), dtype=np.intp)
+    closer = np.empty(len(pts), dtype=bool)
+    for j in range(1, len(generators)):
+        np.subtract(x, generators[j, 0], out=dx)
+        np.multiply(dx, dx, out=dx)
+        np.subtract(y, generators[j, 1], out=dy)
+        np.multiply(dy, dy, out=dy)
+        np.add(dx, dy, out=dx)
+        np.less(dx, best, out=closer)
+        np.copyto(best, dx, where=closer)
+        lab[closer] = j
+    return lab
 
 
 class Region:

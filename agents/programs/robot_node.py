@@ -82,7 +82,14 @@ class RobotNode:
                                           first_epoch=self.epoch + 1, rejoining=recovered is not None)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
-        self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0}
+        # wall seconds (perf_counter) and, as *_cpu_s, this process's CPU seconds (process_time:
+        # all its threads, Zenoh's included); surface_cpu_s holds merge_cpu_s (the GP update with
+        # the received rows) and partition_cpu_s (the Voronoi cells); startup_cpu_s is the CPU the
+        # process spent before its first step (interpreter, imports, numba's cache, setups)
+        self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0, "startup_cpu_s": 0.0,
+                       "plan_cpu_s": 0.0, "gp_cpu_s": 0.0, "surface_cpu_s": 0.0, "merge_cpu_s": 0.0,
+                       "partition_cpu_s": 0.0}
+        self._surface_c0 = 0.0
         self.crashed = False
         self.last_surfaced: Surfaced | None = None
         self._surface_t0 = self._arrive_ns = 0
@@ -108,6 +115,7 @@ class RobotNode:
     def start(self) -> None:
         """Before the first step: the initial cells (or, for a restart, the recovered state)."""
         self.timing["startup_s"] = time.perf_counter() - self.t_created
+        self.timing["startup_cpu_s"] = time.process_time()
         if self.recovered is None:
             starts = {s.rid: np.array(s.start) for s in self.setups}
             self.robot.repartition(starts, 0)
@@ -125,12 +133,14 @@ class RobotNode:
     def step(self) -> dict:
         """One step; afterwards `crashed` tells whether the scheduled crash struck (the driver
         then ends this node: SIGKILL for a process)."""
-        ts = time.perf_counter()
+        ts, cs = time.perf_counter(), time.process_time()
         planned = self.robot.plan()
-        tg = time.perf_counter()
+        tg, cg = time.perf_counter(), time.process_time()
         rec = self.robot.apply(planned, self.sensor)
         self.timing["plan_s"] += tg - ts
         self.timing["gp_s"] += time.perf_counter() - tg
+        self.timing["plan_cpu_s"] += cg - cs
+        self.timing["gp_cpu_s"] += time.process_time() - cg
         self.protocol.add_own([[self.rid, rec["seq"], rec["t"], rec["pos"][0], rec["pos"][1], rec["measurement"]]])
         self.log.step(rec, self.sensor.last_true, self.robot)
         self.viz.pose(rec["t"], rec["pos"][0], rec["pos"][1], self.robot.heading)
@@ -154,6 +164,7 @@ class RobotNode:
         """Start the surfacing due now (its actions are for `execute`)."""
         self.epoch += 1
         self._surface_t0 = time.perf_counter()
+        self._surface_c0 = time.process_time()
         self._arrive_ns = time.time_ns()
         r = self.robot
         return self.protocol.begin(self.epoch, r.t, r.done, r.pos, r.heading, r.known_positions)
@@ -164,7 +175,9 @@ class RobotNode:
             if isinstance(a, Publish):
                 self.endpoint.publish(a.kind, a.body, self.robot.t)
             elif isinstance(a, Merge):
+                c = time.process_time()
                 self.robot.merge(a.rows)
+                self.timing["merge_cpu_s"] += time.process_time() - c
             elif isinstance(a, Record):
                 self.event(a.kind, link=a.link, epoch=a.epoch, detail=a.detail)
             elif isinstance(a, ArmDeadline):
@@ -176,10 +189,13 @@ class RobotNode:
         info = dict(s.info, delivered_ns=time.time_ns(), arrive_ns=self._arrive_ns)
         # Partition from the positions this robot knows (stale where it heard nothing).
         if not s.final:
+            c = time.process_time()
             self.robot.repartition(s.positions, s.t)
+            self.timing["partition_cpu_s"] += time.process_time() - c
         info["comms"] = self.endpoint.comms_counters(upto=s.epoch)
         info["done_ns"] = time.time_ns()
         self.timing["surface_s"] += time.perf_counter() - self._surface_t0
+        self.timing["surface_cpu_s"] += time.process_time() - self._surface_c0
         self.log.surface(self.robot, info)
         self.log.flush()
         self.viz.surface(s.t, s.epoch, self.robot, info["links"], live=self.endpoint.alive)

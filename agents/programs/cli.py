@@ -113,10 +113,23 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--grid", type=int, default=d.grid_n, dest="grid_n",
                    help=f"prediction grid points per axis (default the paper's {d.grid_n})")
     g.add_argument("--barrier-timeout", type=float, default=None,
-                   help=f"seconds to wait for a live peer (default {d.barrier_timeout:g})")
+                   help=f"seconds to wait for a live peer (default {d.barrier_timeout:g}; a fleet of processes: "
+                        f"{d.barrier_timeout:g} s x max(1, (robots + 2) / (3 x cores)), "
+                        f"agents/programs/deadlines.py)")
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
+
+
+def _default_barrier(a) -> float:
+    """A fleet of robot processes (`hotspot run` without --in-process) waits longer at its barriers
+    the more processes share a core (agents/programs/deadlines.py barrier_timeout_for); in process
+    (logical time), and for any other command, the configuration's default."""
+    if getattr(a, "cmd", None) == "run" and not getattr(a, "in_process", False):
+        from agents.programs.deadlines import barrier_timeout_for
+
+        return barrier_timeout_for(a.robots)
+    return MissionConfig.barrier_timeout
 
 
 def config_from_args(a) -> MissionConfig:
@@ -127,7 +140,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
-        barrier_timeout=MissionConfig.barrier_timeout if a.barrier_timeout is None else a.barrier_timeout,
+        barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )
     if (getattr(a, "faults", None) or getattr(a, "dropout", None) is not None or getattr(a, "crash", None)

@@ -23,6 +23,14 @@ deadlines of going silent. The formulas (seconds):
   epoch_steps * step_s + progress_s.
 - exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
   process's exit; longer, and it is killed.
+- barrier_timeout (the default of a fleet of processes, `barrier_timeout_for`; `--barrier-timeout S`
+  replaces it): BARRIER_BASE_S * max(1, (robots + 2) / (BARRIER_PROCS_PER_CORE * cores)). A robot
+  waits at a barrier for the slowest live peer; with more processes than cores the peers arrive
+  spread over about one epoch of the fleet's wall time, which grows with the processes per core
+  (measured at 16 and 32 robots on 2 cores: docs/notes/issue-14-12-scale.md). So 10 s up to 4
+  robots on 2 cores (6 processes), 17 s at 8, 30 s at 16, 57 s at 32. It never changes the science
+  of a mission whose peers all arrive; it only decides when a peer that is merely slow is taken for
+  gone. In-process fleets (logical time) and experiments keep the configuration's 10 s.
 The constants were measured on a 2-core machine (docs/notes/issue-15-supervision.md) and carry a
 safety factor of 10 on top of the measured CPU time.
 """
@@ -43,6 +51,8 @@ STEP_FLOOR_S = 5.0
 PROGRESS_FLOOR_S = 15.0
 REPORT_CONFIRM_S = 10.0  # comms/link.py MissionLink.confirm_report
 CLOSE_S = 10.0  # closing a Zenoh session and an MCAP file
+BARRIER_BASE_S = 10.0  # MissionConfig.barrier_timeout: the default up to BARRIER_PROCS_PER_CORE processes a core
+BARRIER_PROCS_PER_CORE = 3.0
 #: a local robot whose liveliness has been gone this long while its process runs is hung
 LIVELINESS_GRACE_S = 2.0
 
@@ -52,6 +62,12 @@ def cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
         return max(1, os.cpu_count() or 1)
+
+
+def barrier_timeout_for(robots: int, n_cores: int | None = None) -> float:
+    """The default barrier timeout of a fleet of `robots` processes on this machine (module doc)."""
+    c = cores() if n_cores is None else max(1, int(n_cores))
+    return round(BARRIER_BASE_S * max(1.0, (robots + 2) / (BARRIER_PROCS_PER_CORE * c)), 1)
 
 
 def _load() -> float:

@@ -13,6 +13,25 @@ from field import samples
 from logs.cells import voronoi_polygons
 
 
+def preload():
+    """Import matplotlib's figure and Agg canvas on a daemon thread (about 0.5 s of CPU), so that a
+    runner which calls this while its robots fly does not pay it serially after the mission, when
+    the other core is idle (docs/notes/issue-14-12-scale.md). Returns the thread; `plot_mission`
+    imports the same modules (an import in progress is waited for, never run twice)."""
+    import threading
+
+    def load():
+        try:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+            from matplotlib.figure import Figure  # noqa: F401
+        except Exception:  # plot_mission reports it where it matters
+            pass
+
+    t = threading.Thread(target=load, name="preload-matplotlib", daemon=True)
+    t.start()
+    return t
+
+
 def mission_png(out_png, cfg, field, report: dict, summary: dict) -> Path:
     """The mission PNG from its summary and the lowest-id survivor's report: the paths over the
     true field; the posterior mean of that robot's final dataset under the final fit's

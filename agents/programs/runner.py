@@ -769,6 +769,9 @@ class FleetRun:
             self.phase = "running"
             for r in self.robots.values():
                 r.progress_at = now
+            from agents.programs.mission_plot import preload
+
+            preload()  # mission.png's imports while the robots fly, not after them
             return
         waited = now - self.t_started
         if waited <= self.deadlines.start_s:

@@ -52,13 +52,20 @@ class SyntheticField(Field):
     def __init__(self, box: Box = PAPER_BOX):
         super().__init__("synthetic", box)
         self._scale = (0.0, 1.0)
-        # extrema of the raw sum g, found while _scale is the identity
-        x_max, g_max = self._extremum(+1.0)
-        x_min, g_min = self._extremum(-1.0)
-        self._scale = (g_min, g_max - g_min)
-        # the fine image was of g: rescale it to f rather than recompute; nothing else of g stays
-        grid, img = self._fine_cache
-        self._fine_cache = (grid, (img - g_min) / (g_max - g_min))
+        raw = _raw_extrema_cached(box)
+        if raw is not None:  # the same numbers, read back (every process of a mission builds this field)
+            x_max, g_max, x_min, g_min = raw
+            self._scale = (g_min, g_max - g_min)
+        else:
+            # extrema of the raw sum g, found while _scale is the identity
+            x_max, g_max = self._extremum(+1.0)
+            x_min, g_min = self._extremum(-1.0)
+            self._scale = (g_min, g_max - g_min)
+            # the fine image was of g: rescale it to f rather than recompute; nothing else of g stays
+            # ((g - g_min) / span is what _values gives once scaled: the same bits either way)
+            grid, img = self._fine_cache
+            self._fine_cache = (grid, (img - g_min) / (g_max - g_min))
+            _raw_extrema_store(box, x_max, g_max, x_min, g_min)
         self._max_cache = (x_max, 1.0)
         self._min_cache = (x_min, 0.0)
         self._truths.clear()
@@ -73,3 +80,47 @@ class SyntheticField(Field):
             g += a * np.exp((dx * dx + dy * dy) * (-0.5 / BUMP_WIDTH ** 2))
         lo, span = self._scale
         return (g - lo) / span
+
+
+def _raw_key(box: Box) -> str:
+    """The cache entry of the raw sum's extrema over `box`: keyed by this module's and field/base.py's
+    source (the bumps and the search that finds the extrema) and the box."""
+    import hashlib
+    from pathlib import Path
+
+    import field.base as base
+
+    h = hashlib.sha256()
+    for f in (Path(__file__), Path(base.__file__)):
+        h.update(f.read_bytes())
+    h.update(repr((box.lon_min, box.lon_max, box.lat_min, box.lat_max, Field.FINE_N)).encode())
+    return f"synthetic-raw-{h.hexdigest()[:24]}.json"
+
+
+def _raw_extrema_cached(box: Box):
+    """(x_max, g_max, x_min, g_min) from field/cache.py, or None. The fine 520 x 520 evaluation and the
+    two Nelder-Mead refinements (with scipy.optimize's import, about 0.3 s of CPU) are then skipped
+    in every process but the first that builds the field; JSON floats read back bit for bit."""
+    from field import cache
+
+    try:
+        d = cache.read(_raw_key(box))
+        if d is None:
+            return None
+        x_max, x_min = np.array(d["x_max"], dtype=float), np.array(d["x_min"], dtype=float)
+        g_max, g_min = float(d["g_max"]), float(d["g_min"])
+        if x_max.shape != (2,) or x_min.shape != (2,) or not g_max > g_min:
+            return None
+        return x_max, g_max, x_min, g_min
+    except (OSError, TypeError, KeyError, ValueError):
+        return None
+
+
+def _raw_extrema_store(box: Box, x_max, g_max, x_min, g_min) -> None:
+    from field import cache
+
+    try:
+        cache.write(_raw_key(box), {"x_max": [float(v) for v in x_max], "g_max": float(g_max),
+                                    "x_min": [float(v) for v in x_min], "g_min": float(g_min)})
+    except OSError:
+        pass

@@ -399,3 +399,28 @@ def test_science_modules_do_not_import_matplotlib():
             "field.geotiff; assert 'matplotlib' not in sys.modules; "
             "assert 'tifffile' not in sys.modules  # only loading a GeoTIFF imports it")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_synthetic_field_from_the_extrema_cache_is_bit_identical(tmp_path, monkeypatch):
+    """The second process to build the synthetic field reads the raw sum's extrema back from
+    field/cache.py instead of searching for them: every value, extremum and hotspot the same bits."""
+    import numpy as np
+
+    from field import synthetic
+
+    monkeypatch.setenv("HOTSPOT_CACHE", str(tmp_path))
+    first = synthetic.SyntheticField()
+    assert synthetic._raw_extrema_cached(first.box) is not None
+    second = synthetic.SyntheticField()
+    assert second._fine_cache is None  # the fine search was skipped
+    pts = np.random.default_rng(3).uniform([-155.5, 9], [-129.5, 35], (500, 2))
+    assert np.array_equal(first.values(pts), second.values(pts))
+    assert second._scale == first._scale
+    assert np.array_equal(first.argmax, second.argmax) and first.f_max == second.f_max
+    assert np.array_equal(first.argmin, second.argmin) and first.f_min == second.f_min
+    assert np.array_equal(first.hotspots(4), second.hotspots(4))
+    assert np.array_equal(first.truth(30), second.truth(30))
+    assert first.digest() == second.digest()
+    g1, img1 = first._fine()
+    g2, img2 = second._fine()
+    assert np.array_equal(img1, img2)

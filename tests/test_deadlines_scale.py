@@ -32,3 +32,12 @@ def test_surfacing_deadline_follows_the_barrier():
     _, big = _cfg("--robots", "32")
     assert Deadlines(big, load=0).surfacing_s == 3 * big.barrier_timeout
     assert Deadlines(big, load=0).progress_s > Deadlines(small, load=0).progress_s
+
+
+def test_start_deadline_counts_the_load():
+    _, cfg = _cfg("--robots", "4")
+    quiet, loaded = Deadlines(cfg, load=0).start_s, Deadlines(cfg, load=20).start_s
+    from agents.programs.deadlines import cores
+
+    c = cores()
+    assert quiet == 30 + 4 * max(1, 6 / c) and loaded == 30 + 4 * max(1, 26 / c)

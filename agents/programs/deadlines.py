@@ -7,7 +7,8 @@ deadlines of going silent. The formulas (seconds):
 
 - contention  c = max(1, (local processes + load average at start) / cores): how many processes
   share a core (robots, recorder and runner; other users' load counts too).
-- start_s     = START_FLOOR_S + START_CPU_S * c_start, c_start = max(1, (robots + 2) / cores):
+- start_s     = START_FLOOR_S + START_CPU_S * c_start, c_start = max(1, (robots + 2 + load) / cores)
+  (the load average at start counts, as in c: other users' processes slow the start as much):
   every process has spawned, imported, built its setups and declared its liveliness token (the
   runner's wait for the fleet, a robot's wait for its peers). `--start-timeout S` replaces it.
 - step_s      = STEP_SAFETY * c * (STEP_BASE_CPU_S + plan + gp) with
@@ -90,8 +91,9 @@ class Deadlines:
         self.cfg = cfg
         n_local = cfg.robots if local is None else local
         self.cores = cores()
-        self.contention = max(1.0, (n_local + 2 + (_load() if load is None else load)) / self.cores)
-        start = START_FLOOR_S + START_CPU_S * max(1.0, (cfg.robots + 2) / self.cores)
+        load_now = _load() if load is None else load
+        self.contention = max(1.0, (n_local + 2 + load_now) / self.cores)
+        start = START_FLOOR_S + START_CPU_S * max(1.0, (cfg.robots + 2 + load_now) / self.cores)
         self.start_s = float(cfg.start_timeout) if getattr(cfg, "start_timeout", None) else start
         steps, n = cfg.n_steps, cfg.robots * cfg.n_steps
         grid = cfg.grid_n ** 2

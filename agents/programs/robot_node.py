@@ -84,7 +84,7 @@ class RobotNode:
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         # wall seconds (perf_counter) and, as *_cpu_s, this process's CPU seconds (process_time:
         # all its threads, Zenoh's included); surface_cpu_s holds merge_cpu_s (the GP update with
-        # the received rows) and partition_cpu_s (the Voronoi cells); startup_cpu_s is the CPU the
+        # the received rows, deferred by the GP to its next read) and partition_cpu_s (the Voronoi cells); startup_cpu_s is the CPU the
         # process spent before its first step (interpreter, imports, numba's cache, setups)
         self.timing = {"startup_s": 0.0, "plan_s": 0.0, "gp_s": 0.0, "surface_s": 0.0, "startup_cpu_s": 0.0,
                        "plan_cpu_s": 0.0, "gp_cpu_s": 0.0, "surface_cpu_s": 0.0, "merge_cpu_s": 0.0,
@@ -190,8 +190,15 @@ class RobotNode:
         # Partition from the positions this robot knows (stale where it heard nothing).
         if not s.final:
             c = time.process_time()
+            # the GP's update with the merged rows is deferred to its next read (the first thing
+            # repartition does): read it here, the same computation, to time it as the merge's
+            r = self.robot
+            if r.s.partition == "voronoi" and r.s.n_robots > 1:  # as repartition: only where it reads
+                r.gp.mean, r.gp.std
+            c2 = time.process_time()
+            self.timing["merge_cpu_s"] += c2 - c
             self.robot.repartition(s.positions, s.t)
-            self.timing["partition_cpu_s"] += time.process_time() - c
+            self.timing["partition_cpu_s"] += time.process_time() - c2
         info["comms"] = self.endpoint.comms_counters(upto=s.epoch)
         info["done_ns"] = time.time_ns()
         self.timing["surface_s"] += time.perf_counter() - self._surface_t0

@@ -92,6 +92,24 @@ def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
     }
 
 
+def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std) -> dict:
+    """The final fit and estimate, and the metric curves, at once on two threads: they are
+    independent (the curves use the hyperparameters the robots used, not the final fit), each is
+    the same sequence of single-threaded BLAS/LAPACK calls as when run alone (numpy releases the
+    GIL in them), so the results are the same bits, and at n = N x budget samples each costs
+    seconds (docs/notes/issue-14-12-scale.md). The field's lazily filled caches (extrema,
+    hotspots, truth, grid) are filled first, here, so that the threads only read them."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    field.argmax, field.f_max, field.f_min, field.hotspots(4)  # noqa: B018 - fills the caches
+    field.truth(cfg.grid_n), field.grid(cfg.grid_n)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="curves") as pool:
+        fut = pool.submit(pooled_curve, field, rows, tv, used, cfg.n_steps, cfg.grid_n)
+        res = mission_outcome(field, rows, tv, last, noise_std, cfg.grid_n, cfg.detect_radius)
+        res["curves"] = fut.result()
+    return res
+
+
 def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, int | None],
                   crash: dict[int, int], restarted: dict[int, int], old_pids: dict[int, list[int]],
                   log_states, rec_info: dict, curves: bool = True, supervision: dict | None = None) -> dict:
@@ -115,15 +133,16 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         # no oracle: the final fit starts from what the lowest-id survivor used last, the curves
         # use what it used at each t (its logs say; a TrueGP robot's never change)
         last = Hyper.from_dict(reports[alive[0]]["hyper"])
-        res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
-        if curves:
+        if not curves:
+            res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+        else:
             used = last
             if cfg.gp != "true":
                 steps: dict = {}
                 for st in log_states(alive[0]):
                     steps.update(st["hypers"])
                 used = {t: Hyper.from_dict(h) for t, h in steps.items()} or last
-            res["curves"] = pooled_curve(field, rows, tv, used, cfg.n_steps, cfg.grid_n)
+            res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std)
     else:
         res = {"hotspot": None, "true_hotspot": [float(v) for v in field.argmax], "metrics": None,
                "detect_times": None, "final_fit": None}

@@ -420,7 +420,10 @@ def test_an_external_robot_that_never_joins_fails_the_start(tmp_path):
         assert s is None
         last = [l for l in m.stderr().splitlines() if l.strip()][-1]
         assert last.startswith("hotspot: the fleet was not complete within 6 s (see --start-timeout): ")
-        assert last.endswith("robot 2 (--external) never joined")  # (a slow robot 0 or 1 may be named first)
+        # a slow robot 0 or 1 may be named first, and a recorder still starting after it (load ~40 here)
+        assert "robot 2 (--external) never joined" in last
+        assert last.endswith("robot 2 (--external) never joined") or last.endswith(
+            "the recorder did not come up (still starting: a loaded machine may need a longer --start-timeout)")
         assert not (m.out / "hotspot.lock").exists()
     finally:
         m.kill()

@@ -332,6 +332,15 @@ def _one_line(e: BaseException) -> str:
 
 
 def main(argv=None) -> int:
+    """The `hotspot` command. Called with argv None (the console script, `python -m`) for a
+    robot, a recorder or a mission runner, the process ends here with os._exit (`_exit_now`)."""
+    code = _main(argv)
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
+        _exit_now(int(code or 0))
+    return code
+
+
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
         from comms.lifeline import set_process_name
@@ -438,7 +447,8 @@ def _dispatch(a) -> int:
 
 
 
-#: commands whose process ends with os._exit once main() has returned (see _exit_now)
+#: commands whose process ends with os._exit once main() has done its work (see _exit_now); the
+#: runner starts its children through the `hotspot` console script, which calls main() with no argv
 FAST_EXIT = ("robot", "record", "run")
 
 
@@ -457,7 +467,4 @@ def _exit_now(code: int) -> None:
 
 
 if __name__ == "__main__":
-    rc = main()
-    if len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
-        _exit_now(int(rc or 0))
-    sys.exit(rc)
+    sys.exit(main())

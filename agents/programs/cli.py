@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
@@ -112,10 +113,23 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--grid", type=int, default=d.grid_n, dest="grid_n",
                    help=f"prediction grid points per axis (default the paper's {d.grid_n})")
     g.add_argument("--barrier-timeout", type=float, default=None,
-                   help=f"seconds to wait for a live peer (default {d.barrier_timeout:g})")
+                   help=f"seconds to wait for a live peer (default {d.barrier_timeout:g}; a fleet of processes: "
+                        f"{d.barrier_timeout:g} s x max(1, (robots + 2) / (3 x cores)), "
+                        f"agents/programs/deadlines.py)")
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
+
+
+def _default_barrier(a) -> float:
+    """A fleet of robot processes (`hotspot run` without --in-process) waits longer at its barriers
+    the more processes share a core (agents/programs/deadlines.py barrier_timeout_for); in process
+    (logical time), and for any other command, the configuration's default."""
+    if getattr(a, "cmd", None) == "run" and not getattr(a, "in_process", False):
+        from agents.programs.deadlines import barrier_timeout_for
+
+        return barrier_timeout_for(a.robots)
+    return MissionConfig.barrier_timeout
 
 
 def config_from_args(a) -> MissionConfig:
@@ -126,7 +140,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
-        barrier_timeout=MissionConfig.barrier_timeout if a.barrier_timeout is None else a.barrier_timeout,
+        barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )
     if (getattr(a, "faults", None) or getattr(a, "dropout", None) is not None or getattr(a, "crash", None)
@@ -318,6 +332,15 @@ def _one_line(e: BaseException) -> str:
 
 
 def main(argv=None) -> int:
+    """The `hotspot` command. Called with argv None (the console script, `python -m`) for a
+    robot, a recorder or a mission runner, the process ends here with os._exit (`_exit_now`)."""
+    code = _main(argv)
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
+        _exit_now(int(code or 0))
+    return code
+
+
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
         from comms.lifeline import set_process_name
@@ -422,6 +445,25 @@ def _dispatch(a) -> int:
         return 0
     return 1
 
+
+
+#: commands whose process ends with os._exit once main() has done its work (see _exit_now); the
+#: runner starts its children through the `hotspot` console script, which calls main() with no argv
+FAST_EXIT = ("robot", "record", "run")
+
+
+def _exit_now(code: int) -> None:
+    """End a robot, recorder or runner process without the interpreter's teardown: by the time
+    main() returns, every file is closed and every Zenoh session closed, and what remains is
+    finalising modules, which with numba loaded costs about 0.5 s of CPU per process (measured:
+    docs/notes/issue-14-12-scale.md), paid by every robot of a fleet at once, on the fleet's
+    critical path (the runner reaps the robots before it writes the summary)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a pipe whose reader has gone
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,6 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 
 from comms.keys import RUNNER_ID, parse_key, validate_mission_name
 from field import samples

@@ -8,9 +8,8 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
-from logs.reader import RecordingError, open_recording
+from logs.reader import RecordingError
 
 
 # ---------------------------------------------------------------------- play

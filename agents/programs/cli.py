@@ -8,7 +8,6 @@ naming what failed (`--debug` shows the traceback).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 

@@ -29,7 +29,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from agents.programs.config import ConfigError, MissionConfig

@@ -43,7 +43,6 @@ samples its own logs hold, and how many of them are in the survivors' (identical
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 import threading
@@ -871,6 +870,8 @@ class FleetRun:
                 continue
             rep = self.reports.get(rid)
             if rep is not None and rep.get("inc", 0) == r.inc:
+                if rep["final_t"] < self.cfg.n_steps and r.child is not None and not r.exit_seen:
+                    return False  # it stopped early: wait for its exit to say why (_check_exits)
                 continue
             if r.crashed and rid not in self.pending_restart:
                 continue

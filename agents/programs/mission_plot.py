@@ -88,7 +88,7 @@ def plot_mission(out_png, lon, lat, truth, mu, paths=None, generators=None, cell
         raise ValueError(f"cell_ids has {len(ids)} ids for {len(gens)} generators")
     curves = dict(curves or {})
 
-    fig = Figure(figsize=(17, 4.9), dpi=100)
+    fig = Figure(figsize=(17, 5.4), dpi=100)
     FigureCanvasAgg(fig)
     vmin, vmax = float(imgs["truth"].min()), float(imgs["truth"].max())
     colours = [f"C{r % 10}" for r in range(max(len(paths), (max(ids) + 1) if ids else 0, 1))]
@@ -123,7 +123,8 @@ def plot_mission(out_png, lon, lat, truth, mu, paths=None, generators=None, cell
         ax.set_ylabel("latitude")
         ax.set_title(label)
         if k == 0 and (paths or hotspot is not None):
-            ax.legend(loc="upper right", fontsize=7, framealpha=0.6)  # a fixed place: "best" searches
+            # below the map, so it never hides a hotspot; a fixed place ("best" searches)
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=7, frameon=False)
     ax = fig.add_subplot(1, 3, 3)
     for name, c in curves.items():
         c = np.asarray(c, dtype=np.float64).ravel()
@@ -138,7 +139,7 @@ def plot_mission(out_png, lon, lat, truth, mu, paths=None, generators=None, cell
         fig.suptitle(title)
     # fixed margins rather than tight_layout (which draws the whole figure once more to measure
     # it); fast PNG compression: the picture costs a mission as little as it can
-    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.11, top=0.87 if title is not None else 0.93, wspace=0.18)
+    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.22, top=0.88 if title is not None else 0.93, wspace=0.18)
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, pil_kwargs={"compress_level": 1})

@@ -41,3 +41,18 @@ def test_start_deadline_counts_the_load():
 
     c = cores()
     assert quiet == 30 + 4 * max(1, 6 / c) and loaded == 30 + 4 * max(1, 26 / c)
+
+
+def test_the_final_wait_ends_well_inside_the_progress_deadline():
+    """A robot whose final data round waits the whole final wait for a suspect peer (then the ack
+    and repair rounds) writes its log again before the supervisor's progress deadline: it is
+    never killed as hung for waiting (a forged liveliness token made exactly that happen)."""
+    for bt in (0.5, 1.0, 2.0, 10.0, 30.0):
+        for robots in (2, 4, 16):
+            for load in (0.0, 8.0, 40.0):
+                _, cfg = _cfg(*["--robots", str(robots), "--barrier-timeout", str(bt)])
+                d = Deadlines(cfg, load=load)
+                longest_silence = max(d.final_wait_s, bt) + 2 * bt
+                margin = min(2 * bt, d.step_s)
+                assert longest_silence <= d.progress_s - margin + 1e-9, (bt, robots, load, d)
+                assert d.final_wait_s >= bt

@@ -22,6 +22,11 @@ deadlines of going silent. The formulas (seconds):
   may stay unchanged (a step or a surfacing writes to it); longer, and the robot is hung. For a
   robot on another machine (its log is not here) the runner sees its surfacings only:
   epoch_steps * step_s + progress_s.
+- final_wait_s = max(barrier_timeout, progress_s - surfacing_s - barrier_timeout): how long a
+  robot's final data round waits for a live peer that is suspect or reconciling
+  (comms/protocol.py `round_deadline`); the ack and repair rounds after it take at most
+  2 * barrier_timeout more, so a robot that waits the whole of it still writes its log at least
+  min(2 * barrier_timeout, step_s) before progress_s has passed, and is never taken for hung.
 - exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
   process's exit; longer, and it is killed.
 - report_s    = max(REPORT_CONFIRM_S, remote_progress_s): how long a robot that has finished its
@@ -116,6 +121,7 @@ class Deadlines:
             surf += STALL_FACTOR * bt
         self.surfacing_s = surf
         self.progress_s = max(PROGRESS_FLOOR_S, self.step_s + surf)
+        self.final_wait_s = max(bt, self.progress_s - surf - bt)
         self.remote_progress_s = cfg.epoch_steps * self.step_s + self.progress_s
         self.exit_s = self.step_s + REPORT_CONFIRM_S + CLOSE_S
         self.report_s = max(REPORT_CONFIRM_S, self.remote_progress_s)
@@ -124,7 +130,7 @@ class Deadlines:
         """What summary.json records (rounded seconds)."""
         return {k: (round(v, 1) if isinstance(v, float) else v) for k, v in (
             ("start_s", self.start_s), ("step_s", self.step_s), ("surfacing_s", self.surfacing_s),
-            ("progress_s", self.progress_s), ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
+            ("progress_s", self.progress_s), ("final_wait_s", self.final_wait_s), ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
             ("contention", self.contention))}
 
     def __repr__(self) -> str:

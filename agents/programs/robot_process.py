@@ -196,7 +196,7 @@ class RobotProcess:
             # the final surfacing waits for a live peer that is behind (back from a partition, its
             # link stalled) as long as the supervisor lets a robot go without a step or a surfacing
             self.node = RobotNode(cfg, rid, inc, self.field, setups, self.log, open_link, self.deadline.arm,
-                                  recovered=recovered, final_wait_s=self.deadlines.progress_s)
+                                  recovered=recovered, final_wait_s=self.deadlines.final_wait_s)
             if viz:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
                 from logs.viz import VizPublisher
 

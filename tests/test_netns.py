@@ -468,7 +468,9 @@ def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
         s = json.loads(run.finish())
         for r in robots:
             r.finish()
-    assert cut_s > LEASE_MS / 1000
+    # a real loss, not a late delivery: b's liveliness lapsed (its transports closed). The lease
+    # runs from the last message heard, up to one keep-alive period (lease / 4) before the cut
+    assert cut_s > LEASE_MS / 1000 * 3 / 4
     recon = [e for e in _records(a_out / "robot-0.mcap", 0, "event") if e["kind"] == "reconcile"]
     assert recon and set(recon[0]["detail"]["peers"]) <= {2, 3} and recon[0]["epoch"] > lapsed["epoch"]
     surf = _records(a_out / "robot-0.mcap", 0, "surface")

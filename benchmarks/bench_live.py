@@ -10,7 +10,10 @@ slow minute of a shared machine hits every variant alike),
   * ``off``:     `hotspot run` without --live;
   * ``live``:    `hotspot run --live 127.0.0.1:PORT`, nobody watching;
   * ``viewer``:  the same with one viewer: the Node client (tools/mcap-check/ws-client.mjs
-                 --until-close) subscribed to every channel from the start to the end.
+                 --until-close) subscribed to every channel from the start to the end. It is
+                 started, and has loaded its modules (0.4 s of CPU), before the mission starts,
+                 then connects as soon as the server is up (``--wait-server``): a viewer is a
+                 Foxglove app that is already open, not a program launched with the mission.
 Reported: median wall time of each, the overhead of live and of live + viewer against off (s
 and %), against the target max(5 %, 0.3 s), and the viewer's own CPU time (its user + sys,
 from wait4), which is not the mission's cost but runs on the same cores. Beside the wall time,
@@ -60,20 +63,6 @@ def has_live_flag() -> bool:
     return "--live" in p.stdout
 
 
-def _wait_port(port: int, timeout: float = 60.0) -> bool:
-    """Until something accepts TCP connections on 127.0.0.1:port (the live server is up)."""
-    import socket
-
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        threading.Event().wait(0.05)
-    return False
-
-
 def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tree: Path = ROOT) -> dict:
     import shutil
 
@@ -83,15 +72,16 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    viewer_cpu = viewer_msgs = None
+    if variant.endswith("viewer"):  # open before the mission, connected once the server is up
+        v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600",
+                              "--wait-server", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             cwd=CLIENT.parent)
+        if v.stderr.readline().strip() != b"waiting":
+            v.kill()
+            raise RuntimeError("the viewer did not start")
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=tree, env=env)
-    viewer_cpu = None
-    if variant.endswith("viewer"):
-        if not _wait_port(port):
-            p.kill()
-            raise RuntimeError("the live server never came up")
-        v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600"],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=CLIENT.parent)
     p.stdout.read()
     _, status, ru_run = os.wait4(p.pid, 0)  # the runner's CPU with every child it reaped (robots, recorder)
     p.returncode = os.waitstatus_to_exitcode(status)
@@ -103,8 +93,14 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         _, status, ru = os.wait4(v.pid, 0)
         v.returncode = os.waitstatus_to_exitcode(status)
         viewer_cpu = ru.ru_utime + ru.ru_stime
-        v.stdout.read()
-    return {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu}
+        try:  # what the viewer received (every channel's messages, decoded)
+            rep = json.loads(v.stdout.read().decode().strip().splitlines()[-1])
+            viewer_msgs = sum(int(c.get("count", 0)) for c in rep.get("channels", {}).values())
+        except (ValueError, IndexError):
+            viewer_msgs = None
+        v.stderr.close()
+    return {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu,
+            "viewer_messages": viewer_msgs}
 
 
 def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None) -> dict:
@@ -137,6 +133,8 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
             out[f"{pre}{v}_cpu_overhead_s"] = dc
             out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
         out[f"{pre}viewer_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + "viewer"])
+        got = [r["viewer_messages"] for r in res[pre + "viewer"] if r["viewer_messages"] is not None]
+        out[f"{pre}viewer_messages_median"] = statistics.median(got) if got else None
     out["raw"] = res
     return out
 
@@ -378,7 +376,8 @@ def main(argv=None) -> int:
                 print(f"  {pre}{v} overhead {m[f'{pre}{v}_overhead_s']:+.2f} s ({m[f'{pre}{v}_overhead_pct']:+.1f} %), "
                       f"{'within' if m[f'{pre}{v}_within_target'] else 'OVER'} target {m[pre + 'target_s']:.2f} s; "
                       f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
-            print(f"  {pre}viewer CPU (its own process) {m[pre + 'viewer_cpu_s_median']:.2f} s")
+            print(f"  {pre}viewer CPU (its own process, start-up included) {m[pre + 'viewer_cpu_s_median']:.2f} s, "
+                  f"messages received {m[pre + 'viewer_messages_median']}")
     elif "note" in out:
         print(out["note"])
     return 0

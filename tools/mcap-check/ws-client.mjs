@@ -25,6 +25,7 @@ import wsProtocol from "@foxglove/ws-protocol";
 import protobuf from "protobufjs";
 import descriptor from "protobufjs/ext/descriptor/index.js";
 import WebSocket from "ws";
+import net from "node:net";
 
 const { FoxgloveClient } = wsProtocol;
 const SUBPROTOCOL = "foxglove.sdk.v1";
@@ -73,6 +74,29 @@ function finish(ok, why) {
     ws.close();
     setTimeout(() => process.exit(code), 2000).unref();
   });
+}
+
+// --wait-server S: a viewer that is running before the mission (as a Foxglove app is): print
+// "waiting" on stderr, then poll the server's TCP port until it accepts (at most S s)
+const waitServerS = Number(opt("--wait-server", "0"));
+if (waitServerS > 0) {
+  const { hostname, port } = new URL(url);
+  const host = hostname.replace(/^\[|\]$/g, "");
+  const until = Date.now() + waitServerS * 1000;
+  process.stderr.write("waiting\n");
+  for (;;) {
+    const up = await new Promise((resolve) => {
+      const s = net.connect({ host, port: Number(port) });
+      s.once("connect", () => { s.destroy(); resolve(true); });
+      s.once("error", () => resolve(false));
+    });
+    if (up) break;
+    if (Date.now() > until) {
+      process.stdout.write(JSON.stringify({ ...report, ok: false, errors: [`no server at ${url} within ${waitServerS} s`] }) + "\n");
+      process.exit(1);
+    }
+    await new Promise((r) => setTimeout(r, 20));
+  }
 }
 
 const timer = setTimeout(() => {

@@ -61,6 +61,101 @@ def test_combine_equals_the_explicit_product(kind):
     np.testing.assert_allclose(c.combine(C), C.T @ K, rtol=1e-10, atol=1e-13)
 
 
+@pytest.mark.parametrize("l", [1.0, 5.0, 30.0])
+def test_combine_low_rank_equals_direct(l, monkeypatch):
+    """On a GP past _LOWRANK_MIN_N samples (a big fleet) ``combine`` goes through the axes' bases
+    and agrees with the direct product to rounding, for blocks and single columns; below it the
+    direct path is taken exactly (bit for bit: small fleets' GPs are unchanged)."""
+    n = crosscov._LOWRANK_MIN_N + 100
+    X = np.vstack([walk(n // 4, s) for s in range(4)])
+    h = Hyper(0.25, (l, 1.1 * l), 0.05)
+    c = TensorCross(LON, LAT, 64)
+    c.set(0, X[:64], h)
+    c.grow(2 * n, 64)
+    c.set(64, X[64:], h)
+    K = se_kernel(X, GRID, h)
+    rng = np.random.default_rng(3)
+    for r in (1, 3, 40):
+        C = rng.standard_normal((n, r))
+        f = c._lowrank_factors(n, r)
+        if l > 1.0:  # (at l = 1 the ranks, ~75, make the direct product cheaper: no low rank)
+            assert f is not None and f[0].shape[1] < 40
+        direct = C.T @ K
+        scale = np.abs(C).sum(axis=0)[:, None] * h.signal_std ** 2  # bound of |C^T K| per row
+        assert np.max(np.abs(c.combine(C) - direct) / scale) < 1e-13
+        Lt = np.tril(rng.uniform(0.5, 1.0, (r, r))) + 2 * np.eye(r)
+        ref = np.linalg.solve(Lt, direct)
+        np.testing.assert_allclose(c.combine_solved(C, Lt), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    small = c.combine(C[:n - 200])  # below the threshold
+    monkeypatch.setattr(crosscov, "_LOWRANK_MIN_N", 10 ** 9)  # the direct path only
+    assert np.array_equal(small, c.combine(C[:n - 200]))
+    if l > 1.0:
+        assert not np.array_equal(c.combine(C), direct)  # (the threshold did switch paths above)
+
+
+def test_whitened_appends_equal_the_direct_path(monkeypatch):
+    """Past the threshold GridGP appends through the whitened low-rank rows (one sample at a time
+    and in blocks, as a big fleet's robot does); its posterior equals the direct path's."""
+    h = Hyper(0.25, (5.0, 5.5), 0.05)
+    X = np.vstack([walk(200, s) for s in range(5)])
+    y = np.sin(X[:, 0] / 3) * np.cos(X[:, 1] / 4)
+    n0 = crosscov._LOWRANK_MIN_N
+
+    def run():
+        gp = GridGP(h, GRID, capacity=len(X))
+        gp.add(X[:n0 - 5], y[:n0 - 5])
+        _ = gp.mean
+        for i in range(n0 - 5, n0 + 20):  # rank-1 appends across the threshold
+            gp.add(X[i:i + 1], y[i:i + 1])
+            _ = gp.mean
+        for a in range(n0 + 20, len(X), 120):  # blocks
+            gp.add(X[a:a + 120], y[a:a + 120])
+            _ = gp.std
+        return gp
+
+    low = run()
+    assert low._cross._wz_n == len(X)  # the whitened rows were used and kept in step
+    monkeypatch.setattr(crosscov, "_LOWRANK_MIN_N", 10 ** 9)
+    ref = run()
+    assert ref._cross._wz_n == 0
+    np.testing.assert_allclose(low.mean, ref.mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(low.var, ref.var, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(low.predict(GRID[::97])[0], ref.predict(GRID[::97])[0], rtol=0, atol=1e-10)
+
+
+def test_a_sample_off_the_grid_falls_back_to_the_direct_product():
+    """A sample whose factor row the axis basis cannot represent (far outside the grid) switches
+    that GP to the direct product, which stays exact; new hyperparameters start afresh."""
+    n = crosscov._LOWRANK_MIN_N + 10
+    X = np.vstack([walk(n // 2, s) for s in range(2)])[:n]
+    X[-1] = (BOX[1] + 3.0, BOX[3] + 4.0)  # outside the box: its row is not in the grid's span
+    h = Hyper(0.25, (5.0, 5.0), 0.05)
+    c = TensorCross(LON, LAT, n)
+    c.set(0, X, h)
+    assert c._lowrank_factors(n - 1, 16) is not None
+    assert c._lowrank_factors(n, 16) is None and c._lr_bad
+    C = np.random.default_rng(4).standard_normal((n, 16))
+    np.testing.assert_allclose(c.combine(C), C.T @ se_kernel(X, GRID, h), rtol=1e-10, atol=1e-13)
+    c.set(0, X[:-1], Hyper(0.25, (5.5, 5.0), 0.05))
+    assert not c._lr_bad and c._lowrank_factors(n - 1, 16) is not None
+
+
+def test_large_fleet_merge_matches_refit():
+    """GridGP's block append on a GP past the low-rank threshold (a 16-robot surfacing: 150 rows
+    into 1100) gives the posterior of a refit from scratch."""
+    h = Hyper(0.4, (3.0, 3.3), 0.05)
+    X = np.vstack([walk(325, s) for s in range(4)])
+    y = np.sin(X[:, 0] / 3) + np.cos(X[:, 1] / 4)
+    gp = GridGP(h, GRID, capacity=64)
+    gp.add(X[:1150], y[:1150])
+    _ = gp.mean
+    gp.add(X[1150:], y[1150:])
+    ref = GridGP(h, GRID, capacity=64)
+    ref.add(X, y)
+    np.testing.assert_allclose(gp.mean, ref.mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(gp.var, ref.var, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("l", [2.0, 5.0, 30.0])
 def test_quad_low_rank_equals_direct(l):
     """The low-rank path is the direct sum to rounding, for short, the paper's and long lengthscales."""

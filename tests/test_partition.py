@@ -168,7 +168,7 @@ def test_nearest_generator_equals_the_argmin_of_the_distance_matrix():
     """The running-minimum form (agents/planning/region.py) against the matrix argmin it replaced:
     the same labels bit for bit, ties (generators on grid points, duplicated generators, rounded
     positions) included, for 1 to 40 generators."""
-    from agents.planning.region import nearest_generator
+    from agents.planning.region import nearest_generator, nearest_generator_tensor
 
     def reference(pts, g):
         dx = pts[:, 0:1] - g[:, 0]
@@ -191,4 +191,5 @@ def test_nearest_generator_equals_the_argmin_of_the_distance_matrix():
         got = nearest_generator(grid, g)
         assert got.dtype == reference(grid, g).dtype or np.issubdtype(got.dtype, np.integer)
         assert np.array_equal(got, reference(grid, g))
+        assert np.array_equal(nearest_generator_tensor(lon, lat, g), got)  # the per-axis form too
     assert len(nearest_generator(grid[:0], g)) == 0

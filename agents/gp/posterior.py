@@ -29,7 +29,7 @@ from scipy.linalg import solve_triangular
 from agents.gp.crosscov import TensorCross, make_cross
 from agents.gp.hyper import Hyper
 from agents.gp.kernel import as_points, se_kernel
-from agents.gp.linalg import JITTER, chol_jitter, solve_wide_inplace, tri_inverse
+from agents.gp.linalg import JITTER, chol_jitter, tri_inverse
 
 __all__ = ["GridGP"]
 
@@ -200,12 +200,14 @@ class GridGP:
         l = solve_triangular(L, k, lower=True, check_finite=False)
         d2 = s2 + h.noise_std ** 2 - float(l @ l)
         d = math.sqrt(d2 if d2 > tiny else tiny)  # jitter, see JITTER
-        coef = np.empty((n + 1, 1))  # d v = K(grid, X[:n+1]) [-c; 1]
-        coef[:n, 0] = -solve_triangular(L, l, lower=True, trans="T", check_finite=False)
-        coef[n, 0] = 1.0
         self._cross.set(n, x, h)
-        v = self._cross.combine(coef)[0]
-        v /= d
+        v = self._cross.whitened_row(n, L, l, d)  # a large GP on a tensor grid: low rank
+        if v is None:
+            coef = np.empty((n + 1, 1))  # d v = K(grid, X[:n+1]) [-c; 1]
+            coef[:n, 0] = -solve_triangular(L, l, lower=True, trans="T", check_finite=False)
+            coef[n, 0] = 1.0
+            v = self._cross.combine(coef)[0]
+            v /= d
         w = (y - float(l @ self._w[:n])) / d
         self._L[n, :n], self._L[n, n], self._w[n] = l, d, w
         self._mean += w * v
@@ -219,13 +221,14 @@ class GridGP:
         L21 = solve_triangular(L11, se_kernel(self._X[:n], Xn, h), lower=True, check_finite=False).T
         S -= L21 @ L21.T
         r = yn - L21 @ self._w[:n]
-        coef = np.empty((n + m, m))  # V2 before L22^{-1}: K(grid, X[:n+m]) [-C; I]
-        coef[:n] = -solve_triangular(L11, L21.T, lower=True, trans="T", check_finite=False)
-        coef[n:] = np.eye(m)
         self._cross.set(n, Xn, h)
-        V2 = self._cross.combine(coef)
         L22 = chol_jitter(S, JITTER * h.signal_std ** 2)
-        solve_wide_inplace(L22, V2)
+        V2 = self._cross.whitened_block(n, L11, L21, L22)  # a large GP on a tensor grid: low rank
+        if V2 is None:
+            coef = np.empty((n + m, m))  # V2 before L22^{-1}: K(grid, X[:n+m]) [-C; I]
+            coef[:n] = -solve_triangular(L11, L21.T, lower=True, trans="T", check_finite=False)
+            coef[n:] = np.eye(m)
+            V2 = self._cross.combine_solved(coef, L22)
         w2 = solve_triangular(L22, r, lower=True, check_finite=False)
         self._L[n:n + m, :n] = L21
         self._L[n:n + m, n:n + m] = L22

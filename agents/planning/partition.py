@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.planning.region import Region, nearest_generator
+from agents.gp.crosscov import tensor_axes
+from agents.planning.region import Region, nearest_generator, nearest_generator_tensor
 
 __all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of"]
 
@@ -114,8 +115,10 @@ def generators(rule: str, positions, grid_points, ucb_values, iters: int = 50, t
     wc = np.maximum(w, 0.0)
     wx, wy = wc * X[:, 0], wc * X[:, 1]
     g = pos.copy()
+    axes = tensor_axes(X) if n > 1 and k > 1 else None  # the prediction grid: labels per axis
     for _ in range(n):
-        new = _centroids(X, nearest_generator(X, g), wc, wx, wy, k, g)
+        lab = nearest_generator(X, g) if axes is None else nearest_generator_tensor(*axes, g)
+        new = _centroids(X, lab, wc, wx, wy, k, g)
         moved = float(np.max(np.hypot(*(new - g).T)))
         g = new
         if moved < tol:

@@ -13,7 +13,12 @@ slow minute of a shared machine hits every variant alike),
                  --until-close) subscribed to every channel from the start to the end. It is
                  started, and has loaded its modules (0.4 s of CPU), before the mission starts,
                  then connects as soon as the server is up (``--wait-server``): a viewer is a
-                 Foxglove app that is already open, not a program launched with the mission.
+                 Foxglove app that is already open, not a program launched with the mission;
+  * ``viewer-raw``: the same client with ``--no-decode``: it receives every message of every
+                 channel over the WebSocket but does not decode them. The server's work is the
+                 same as for ``viewer``; the client's own CPU is then the socket's, so on these
+                 two shared cores the difference to ``viewer`` is the decoding a real viewer
+                 (usually on another machine) does.
 Reported: median wall time of each, the overhead of live and of live + viewer against off (s
 and %), against the target max(5 %, 0.3 s), and the viewer's own CPU time (its user + sys,
 from wait4), which is not the mission's cost but runs on the same cores. Beside the wall time,
@@ -73,9 +78,10 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         cmd += ["--live", f"127.0.0.1:{port}"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     viewer_cpu = viewer_msgs = None
-    if variant.endswith("viewer"):  # open before the mission, connected once the server is up
+    if "viewer" in variant:  # open before the mission, connected once the server is up
+        raw = ["--no-decode"] if variant.endswith("viewer-raw") else []
         v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600",
-                              "--wait-server", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              "--wait-server", "120", *raw], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              cwd=CLIENT.parent)
         if v.stderr.readline().strip() != b"waiting":
             v.kill()
@@ -89,7 +95,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     shutil.rmtree(out, ignore_errors=True)
     if p.returncode != 0:
         raise RuntimeError(f"{variant} mission failed (exit {p.returncode})")
-    if variant.endswith("viewer"):
+    if "viewer" in variant:
         _, status, ru = os.wait4(v.pid, 0)
         v.returncode = os.waitstatus_to_exitcode(status)
         viewer_cpu = ru.ru_utime + ru.ru_stime
@@ -105,7 +111,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
 
 def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None) -> dict:
     trees = trees or {"": ROOT}
-    variants = [f"{n}:{v}" if n else v for n in trees for v in ("off", "live", "viewer")]
+    variants = [f"{n}:{v}" if n else v for n in trees for v in ("off", "live", "viewer", "viewer-raw")]
     res: dict[str, list] = {v: [] for v in variants}
     for name, tree in trees.items():  # untimed: numba's on-disk cache of each tree is filled first
         one_mission(f"{name}:off" if name else "off", robots, 5, port, seed=0, tree=tree)
@@ -124,7 +130,7 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
         off = med[pre + "off"]
         target = max(TARGET_PCT / 100 * off, TARGET_S)
         out[pre + "target_s"] = target
-        for v in ("live", "viewer"):
+        for v in ("live", "viewer", "viewer-raw"):
             d = med[pre + v] - off
             out[f"{pre}{v}_overhead_s"] = d
             out[f"{pre}{v}_overhead_pct"] = 100 * d / off
@@ -132,9 +138,10 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
             dc = cpu[pre + v] - cpu[pre + "off"]
             out[f"{pre}{v}_cpu_overhead_s"] = dc
             out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
-        out[f"{pre}viewer_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + "viewer"])
-        got = [r["viewer_messages"] for r in res[pre + "viewer"] if r["viewer_messages"] is not None]
-        out[f"{pre}viewer_messages_median"] = statistics.median(got) if got else None
+        for v in ("viewer", "viewer-raw"):
+            out[f"{pre}{v}_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + v])
+            got = [r["viewer_messages"] for r in res[pre + v] if r["viewer_messages"] is not None]
+            out[f"{pre}{v}_messages_median"] = statistics.median(got) if got else None
     out["raw"] = res
     return out
 
@@ -372,12 +379,13 @@ def main(argv=None) -> int:
         for v, w in m["median_wall_s"].items():
             print(f"  {v:14s} {w:8.2f} s wall {m['median_cpu_s'][v]:8.2f} s cpu")
         for pre in sorted({v.rsplit(":", 1)[0] + ":" if ":" in v else "" for v in m["median_wall_s"]}):
-            for v in ("live", "viewer"):
+            for v in ("live", "viewer", "viewer-raw"):
                 print(f"  {pre}{v} overhead {m[f'{pre}{v}_overhead_s']:+.2f} s ({m[f'{pre}{v}_overhead_pct']:+.1f} %), "
                       f"{'within' if m[f'{pre}{v}_within_target'] else 'OVER'} target {m[pre + 'target_s']:.2f} s; "
                       f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
-            print(f"  {pre}viewer CPU (its own process, start-up included) {m[pre + 'viewer_cpu_s_median']:.2f} s, "
-                  f"messages received {m[pre + 'viewer_messages_median']}")
+            for v in ("viewer", "viewer-raw"):
+                print(f"  {pre}{v} CPU (its own process, start-up included) {m[pre + v + '_cpu_s_median']:.2f} s, "
+                      f"messages received {m[pre + v + '_messages_median']}")
     elif "note" in out:
         print(out["note"])
     return 0

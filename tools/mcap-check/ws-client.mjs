@@ -50,7 +50,11 @@ const channels = new Map(); // channel id -> {topic, decode}
 const bySub = new Map(); // subscription id -> channel id
 const textDecoder = new TextDecoder();
 
+// --no-decode: receive every message but do not decode it (a benchmark's stand-in for a viewer
+// whose decoding runs elsewhere: the server's work is the same, the client's CPU is the socket's)
+const noDecode = args.includes("--no-decode");
 function decoderFor(ch) {
+  if (noDecode) return (bytes) => ({ bytes: bytes.length });
   if (ch.encoding === "json") return (bytes) => JSON.parse(textDecoder.decode(bytes));
   if (ch.encoding === "protobuf") {
     const fds = descriptor.FileDescriptorSet.decode(Buffer.from(ch.schema, "base64"));

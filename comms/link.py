@@ -65,7 +65,8 @@ class MissionLink:
         self._hellos: queue.SimpleQueue = queue.SimpleQueue()
         self._closed = False
         self.listen = [e for e in (listen or []) if e] or ([] if zenoh_config else [DEFAULT_LISTEN])
-        self.session = open_session(self.listen, connect, zenoh_config)
+        # peers: the other robots, the runner and the recorder
+        self.session = open_session(self.listen, connect, zenoh_config, peers=n_robots + 1)
         self._decl = []
         self._hello_thread = None
         try:

@@ -506,14 +506,16 @@ def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_pa
     assert sorted(lost) == [2, 3]
     for r in lost.values():
         assert r["lost_reason"] == "unreachable" and 15 <= r["lost_at"] < 60
-    # the survivors' science holds every sample they took (the union of what they hold: under
-    # load Zenoh may hold a's own traffic for ~10 s after b goes, so that the survivors' final
-    # surfacing misses a message: docs/notes/issue-12-cuts.md)
+    # the survivors agree: b's dead links' lingering closes no longer hold every Zenoh RX worker
+    # of a's processes (comms/session.py size_rx_runtime; docs/notes/issue-12-cuts.md)
     assert s["dataset"]["by_origin"]["0"] == 60 and s["dataset"]["by_origin"]["1"] == 60
+    assert s["dataset"]["agree"], s["dataset"]
+    digests = {r["id"]: r["dataset_digest"] for r in s["robots"]}
+    assert digests[0] == digests[1] and digests[0] is not None, digests
     assert s["metrics"] is not None and s["hotspot"] is not None
     assert "lost robot 2" in run.err and "unreachable" in run.err
     assert codes == [1, 1]
     assert all("did not confirm the report" in r.err for r in robots)
-    print(f"survivors agree: {s['dataset']['agree']}; runner exit 1 {run_s:.1f} s after the cut "
+    print(f"survivors agree; runner exit 1 {run_s:.1f} s after the cut "
           f"(deadlines {s['deadlines']}); "
           f"b's robots exit 1 {robots_s:.1f} s after it; lost at {[r['lost_at'] for r in lost.values()]}")

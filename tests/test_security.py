@@ -26,9 +26,11 @@ import os
 import queue
 import signal
 import subprocess
+import sys
 import threading
 import uuid
 from collections import Counter
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -785,6 +787,52 @@ def test_the_dial_rule_is_laid_on_every_config_unless_the_file_sets_one(tmp_path
     own = {"peer": {"to_router": "always", "to_peer": "always"}}
     f.write_text(json.dumps({"mode": "peer", "scouting": {"gossip": {"autoconnect_strategy": own}}}))
     assert get(make_config(None, None, str(f))) == own
+
+
+RX_THREADS = """
+import os, time
+from comms.session import open_session, free_tcp_port
+p = free_tcp_port()
+a = open_session([f"tcp/127.0.0.1:{p}"], peers=12)
+b = open_session(None, [f"tcp/127.0.0.1:{p}"])
+deadline = time.monotonic() + 30
+while True:  # Zenoh's RX runtime starts with the first transport: wait for its threads
+    names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+    rx = [n for n in names if n.startswith("rx-")]
+    if rx or time.monotonic() > deadline:
+        break
+    time.sleep(0.05)
+print(len(rx))
+a.close(); b.close()
+"""
+
+
+def test_zenohs_rx_runtime_gets_a_worker_per_peer_unless_the_user_sized_it(monkeypatch):
+    """A dead peer's lingering TCP close holds one RX worker for 10 s (comms/session.py): every
+    process asks for one per possible peer, at least RX_WORKERS_MIN, and leaves a user's own
+    ZENOH_RUNTIME alone; ours, inherited by a child process, is replaced by the child's own."""
+    from comms import session
+
+    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    monkeypatch.delenv("HOTSPOT_ZENOH_RUNTIME", raising=False)
+    monkeypatch.setattr(session, "_rx_workers", 0)
+    session.size_rx_runtime(None)
+    assert os.environ["ZENOH_RUNTIME"] == f"(rx: (worker_threads: {session.RX_WORKERS_MIN}))"
+    session.size_rx_runtime(33)
+    session.size_rx_runtime(5)  # never shrinks: Zenoh reads it once, at its first transport
+    assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 33))"
+    monkeypatch.setattr(session, "_rx_workers", 0)  # a child process that inherited ours
+    session.size_rx_runtime(10)
+    assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 10))"
+    monkeypatch.setenv("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")  # the user's own
+    session.size_rx_runtime(40)
+    assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 3))"
+    # Zenoh honours it: a process whose first session says 12 peers runs 12 RX workers
+    env = {k: v for k, v in os.environ.items() if k not in ("ZENOH_RUNTIME", "HOTSPOT_ZENOH_RUNTIME")}
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    p = subprocess.run([sys.executable, "-c", RX_THREADS], capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert int(p.stdout) >= 12
 
 
 # ---------------------------------------------------------------------------- files and flags

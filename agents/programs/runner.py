@@ -369,10 +369,11 @@ class FleetRun:
         router = getattr(self.args, "connect", None)
         if router:  # router topology: every process of the mission connects to the router, we too
             endpoint = router
-            session = open_session([self.args.listen] if self.args.listen else None, [router], zcfg)
+            session = open_session([self.args.listen] if self.args.listen else None, [router], zcfg,
+                                   peers=cfg.robots + 1)
         else:
             endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
-            session = open_session([endpoint], None, zcfg)
+            session = open_session([endpoint], None, zcfg, peers=cfg.robots + 1)  # the robots, the recorder
         local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
         rec_info: dict = {}
         viz = None

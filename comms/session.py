@@ -38,7 +38,9 @@ processes for 10 s after the lease, long enough for their own leases to expire
 RX worker per possible peer (at least :data:`RX_WORKERS_MIN`) through the `ZENOH_RUNTIME`
 environment variable, which Zenoh reads once, when its RX runtime starts (at the first
 transport). A `ZENOH_RUNTIME` the user set is left alone; ours, inherited by a child process, is
-replaced by the child's own.
+replaced by the child's own. (An external robot without `--config` first asks the mission for its
+configuration over a session that starts the runtime before the fleet's size is known: it gets
+:data:`RX_WORKERS_MIN`.)
 
 Channels and their quality of service (why):
 - data, ack, repair, report: RELIABLE and CongestionControl.BLOCK. Surfacing data must never be

@@ -320,6 +320,8 @@ def test_viz_publisher_never_blocks_on_a_stuck_viewer():
         def publish():
             for t in range(60):
                 pub.posterior(t, t, grid, grid, (130, 130))
+                if t == 0:  # the other 59 go out while the viewer is stuck in its callback
+                    entered.wait(20)
             done.set()
         th = threading.Thread(target=publish, daemon=True)
         th.start()

@@ -796,10 +796,10 @@ p = free_tcp_port()
 a = open_session([f"tcp/127.0.0.1:{p}"], peers=12)
 b = open_session(None, [f"tcp/127.0.0.1:{p}"])
 deadline = time.monotonic() + 30
-while True:  # Zenoh's RX runtime starts with the first transport: wait for its threads
+while True:  # Zenoh's RX runtime starts with the first transport; its threads come up one by one
     names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
     rx = [n for n in names if n.startswith("rx-")]
-    if rx or time.monotonic() > deadline:
+    if len(rx) >= 12 or time.monotonic() > deadline:
         break
     time.sleep(0.05)
 print(len(rx))

@@ -278,7 +278,7 @@ def robot_pid(mission: str, rid: int) -> int | None:
         if not d.name.isdigit():
             continue
         try:
-            args = (d / "cmdline").read_bytes().decode(errors="replace").split("\0")
+            args = (d / "cmdline").read_bytes().decode(errors="replace").replace("\0", " ").split()  # forked: one string
         except OSError:
             continue
         if any(args[i:i + len(want)] == want for i in range(len(args))):

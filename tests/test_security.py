@@ -119,7 +119,7 @@ def child_pid(parent: int, rid: int) -> int:
             if ppid != parent:
                 continue
             with open(f"/proc/{d}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
+                argv = f.read().replace(b"\0", b" ").split()  # a forked robot's: one string
         except (OSError, ValueError, IndexError):
             continue
         if b"robot" in argv and argv[argv.index(b"--id") + 1] == str(rid).encode():

@@ -49,7 +49,7 @@ def proc_table() -> dict[int, tuple[int, str, list[str]]]:
         if not d.name.isdigit():
             continue
         try:
-            argv = (d / "cmdline").read_bytes().decode(errors="replace").split("\0")
+            argv = (d / "cmdline").read_bytes().decode(errors="replace").replace("\0", " ").split()  # forked robots: one string
             fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
         except (OSError, IndexError):
             continue

@@ -122,13 +122,23 @@ class Child:
     'the recorder'). stdout is a pipe for the caller if `capture_stdout`, else it goes with
     stderr to our stderr, line by line, through a thread that keeps the last lines."""
 
-    def __init__(self, name: str, args: list[str], group: ProcessGroup, pass_fds=(), capture_stdout=False):
+    def __init__(self, name: str, args: list[str], group: ProcessGroup, pass_fds=(), capture_stdout=False,
+                 launcher=None):
         self.name = name
-        argv, env = hotspot_command(*args)
         r, w = os.pipe()
         try:
-            self.proc = group.popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE if capture_stdout else w,
-                                    stderr=w, pass_fds=tuple(pass_fds), env=env)
+            self.proc = None
+            if launcher is not None and not capture_stdout:  # forked by the launcher (launcher.py)
+                try:
+                    self.proc = launcher.spawn(args, w, w, tuple(pass_fds))
+                except LauncherGone as e:
+                    sys.stderr.write(f"hotspot: {e}; starting {name} with exec\n")
+            self.forked = self.proc is not None
+            if self.proc is None:
+                argv, env = hotspot_command(*args)
+                self.proc = group.popen(argv, stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.PIPE if capture_stdout else w,
+                                        stderr=w, pass_fds=tuple(pass_fds), env=env)
         except BaseException:
             os.close(r)
             raise
@@ -195,6 +205,11 @@ class Child:
 
 
 # ---------------------------------------------------------------------------- failures and signals
+class LauncherGone(RuntimeError):
+    """The launcher (agents/programs/launcher.py) could not fork a child (it failed, hung or has
+    gone): the child is spawned with exec instead."""
+
+
 class StartFailed(RuntimeError):
     """A child failed to start, or the fleet was not complete in time (exit 1, one plain line)."""
 

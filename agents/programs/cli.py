@@ -392,8 +392,6 @@ def check_outputs(a) -> None:
 def _dispatch(a) -> int:
     check_outputs(a)
     if a.cmd == "run":
-        from agents.programs.runner import run_mission
-
         if a.in_process:
             refuse_network_flags(a)
         cfg = config_from_args(a)
@@ -405,7 +403,17 @@ def _dispatch(a) -> int:
             from comms.keyfile import read_key_file
 
             read_key_file(a.key_file)
-        return run_mission(cfg, a)
+        from agents.programs.launcher import start_for_mission
+
+        # the robots' launcher first: its imports (0.7 s of CPU) overlap the runner's own
+        group, launcher = started = start_for_mission(cfg, a.in_process, a.external or ())
+        try:
+            from agents.programs.runner import run_mission
+        except BaseException:
+            if launcher is not None:
+                launcher.close()
+            raise
+        return run_mission(cfg, a, started)
     if a.cmd == "robot":
         from agents.programs.robot_process import robot_main
 

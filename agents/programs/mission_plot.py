@@ -13,15 +13,20 @@ from field import samples
 from logs.cells import voronoi_polygons
 
 
-def preload():
-    """Import matplotlib's figure and Agg canvas on a daemon thread (about 0.5 s of CPU), so that a
-    runner which calls this while its robots fly does not pay it serially after the mission, when
-    the other core is idle (docs/notes/issue-14-12-scale.md). Returns the thread; `plot_mission`
-    imports the same modules (an import in progress is waited for, never run twice)."""
+def preload(first=()):
+    """Import the modules `first` (names), then matplotlib's figure and Agg canvas, on a daemon
+    thread (about 0.5 s of CPU for matplotlib, 0.3-0.6 s for scipy.optimize, which the final fit
+    needs), so that a runner which calls this while its robots fly does not pay it serially after
+    the mission, when the other core is idle (docs/notes/issue-14-12-scale.md). Returns the
+    thread; `plot_mission` imports the same modules (an import in progress is waited for, never
+    run twice)."""
+    import importlib
     import threading
 
     def load():
         try:
+            for name in first:
+                importlib.import_module(name)
             from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
             from matplotlib.figure import Figure  # noqa: F401
         except Exception:  # plot_mission reports it where it matters

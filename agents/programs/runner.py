@@ -1,7 +1,8 @@
 """`hotspot run`: a whole mission on this machine, supervised.
 
     run --> recorder process (subscribes to hotspot/<m>/**, writes mission.mcap)
-        --> N robot processes (spawned with exec, never forked with a live Zenoh session)
+        --> N robot processes (forked by the launcher, which never opens a Zenoh session, or exec'd:
+            agents/programs/launcher.py)
         <-- their final reports over Zenoh --> summary.json, plots, printed result
 
 The runner opens its own peer session listening on the mission endpoint (a free loopback port by
@@ -80,13 +81,26 @@ def out_dir(cfg: MissionConfig, args) -> Path:
     return check_out_dir(Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission)
 
 
-def run_mission(cfg: MissionConfig, args) -> int:
-    """`hotspot run`: returns the exit code (0 as configured, 1 degraded, 130/143 stopped)."""
-    from agents.programs.outdir import OutputDir
-    from agents.programs.resources import check_memory
+def run_mission(cfg: MissionConfig, args, started=None) -> int:
+    """`hotspot run`: returns the exit code (0 as configured, 1 degraded, 130/143 stopped).
+    `started`: (process group, launcher or None) from `launcher.start_for_mission`, which the CLI
+    calls before importing this module, so that the launcher's imports overlap ours."""
+    from agents.programs.launcher import start_for_mission
 
     in_process = getattr(args, "in_process", False)
     external = set(getattr(args, "external", []) or [])
+    group, launcher = started if started is not None else start_for_mission(cfg, in_process, external)
+    try:
+        return _run_mission(cfg, args, in_process, external, group, launcher)
+    finally:
+        if launcher is not None:
+            launcher.close()
+
+
+def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, group, launcher) -> int:
+    from agents.programs.outdir import OutputDir
+    from agents.programs.resources import check_memory
+
     check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process)
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
@@ -116,7 +130,7 @@ def run_mission(cfg: MissionConfig, args) -> int:
                     summary["stopped_by"] = {"signal": stopped, "t": fleet.t_reached, "cut_short": False}
                     summary["complete"] = False
             else:
-                fleet = FleetRun(cfg, args, out, field, view=view, outdir=lock)
+                fleet = FleetRun(cfg, args, out, field, view=view, outdir=lock, group=group, launcher=launcher)
                 summary = fleet.supervise()
             summary["wall_s"] = time.perf_counter() - t0
             code, line = mission_outcome(summary)
@@ -286,8 +300,10 @@ class FleetRun:
     `run()` (experiments) returns it for a mission that ran as configured or lost robots but
     raises KeyboardInterrupt if a signal stopped it and RuntimeError if nobody reported."""
 
-    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None, outdir=None):
+    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None, outdir=None, group=None,
+                 launcher=None):
         self.cfg, self.args, self.out, self.field, self.view = cfg, args, out, field, view
+        self.launcher = launcher  # forks the robots (launcher.py); None: each robot is exec'd
         self.outdir = outdir
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
@@ -319,7 +335,7 @@ class FleetRun:
             self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
         self.deadlines = Deadlines(cfg, local=cfg.robots - len(self.external))
         self.robots = {rid: _Robot(rid, rid in self.external) for rid in range(cfg.robots)}
-        self.group = ProcessGroup()
+        self.group = group if group is not None else ProcessGroup()
         self.pipe: ParentPipe | None = None
         self.recorder: Child | None = None
         self.rec_token = False
@@ -355,7 +371,7 @@ class FleetRun:
         from comms.session import dialable, free_tcp_port, open_session
 
         cfg = self.cfg
-        if cfg.planner == "mcts" and cfg.mcts_kernel != "numpy":
+        if cfg.planner == "mcts" and cfg.mcts_kernel != "numpy" and self.launcher is None:
             # compile the MCTS search once, into numba's on-disk cache, so that the robots load it
             # instead of each compiling it at once on a fresh checkout (agents/planning/mcts.py);
             # a warm cache is read from its index files, without importing numba here
@@ -480,7 +496,8 @@ class FleetRun:
         if self.view is not None:
             args += ["--viz"]
         # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
-        child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds()))
+        child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds(),
+                                    launcher=self.launcher))
         r = self.robots[rid]
         r.child, r.inc, r.spawned_at, r.joined, r.exit_seen = child, inc, time.monotonic(), False, False
         r.log_size, r.progress_at = -1, time.monotonic()
@@ -775,7 +792,7 @@ class FleetRun:
                 r.progress_at = now
             from agents.programs.mission_plot import preload
 
-            preload()  # mission.png's imports while the robots fly, not after them
+            preload(("scipy.optimize",))  # the final fit's and mission.png's imports while the robots fly
             return
         waited = now - self.t_started
         if waited <= self.deadlines.start_s:
@@ -944,8 +961,11 @@ class FleetRun:
                        "cut_short": self.cut_short or len(self.signals.names) > 1}
             if self.stop_t is None:
                 stopped["during"] = "the summary"
+        started = {rid: "external" if r.external else None if r.child is None else
+                   "forked" if r.child.forked else "exec" for rid, r in self.robots.items()}
         return {"stopped_by": stopped, "lost": dict(self.lost), "recorder_lost": self.recorder_lost,
-                "last_t": last_t, "deadlines": self.deadlines.as_dict(), "pgids": list(self.group.pgids)}
+                "last_t": last_t, "deadlines": self.deadlines.as_dict(), "pgids": list(self.group.pgids),
+                "started": started}
 
     def _build_summary(self, rec_info: dict) -> dict:
         pids = {rid: (r.child.pid if r.child is not None else None) for rid, r in self.robots.items()}

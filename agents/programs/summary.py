@@ -60,6 +60,8 @@ def _robot_supervision(entry: dict, rid: int, sup: dict | None, rep: dict | None
         entry["last_t"] = rep["final_t"]
     if rid in (sup.get("last_t") or {}):
         entry["last_t"] = sup["last_t"][rid]
+    if (sup.get("started") or {}).get(rid):  # its (last) process: forked by the launcher, exec'd, external
+        entry["started"] = sup["started"][rid]
     x = (sup.get("lost") or {}).get(rid)
     if x is not None:
         entry["alive"] = False

@@ -65,6 +65,10 @@ from comms.errors import ZenohConfigError
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 #: gossip autoconnect: a peer dials a gossiped peer only if its own Zenoh id is the greater (see above)
 AUTOCONNECT_STRATEGY = '{peer: {to_router: "always", to_peer: "greater-zid"}}'
+#: how often a process dials an endpoint that is not up yet (the mission's, a router's): from
+#: 0.1 s, doubling to 1 s (Zenoh's default, 1 s doubling to 4 s, let a process that started
+#: before the runner listened join up to 4 s late, longer than a short mission's first surfacings)
+CONNECT_RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
 
 #: the fewest RX runtime workers a process asks Zenoh for (Zenoh's own default is 2); enough for a
 #: process that does not know the fleet's size (recorder, router) to lose up to 7 peers at once
@@ -139,6 +143,7 @@ def make_config(listen: list[str] | None = None, connect: list[str] | None = Non
         _insert(c, "connect/endpoints", connect)
         # Keep retrying the mission endpoint rather than failing at once if it is not up yet.
         c.insert_json5("connect/timeout_ms", "-1")
+        c.insert_json5("connect/retry", CONNECT_RETRY)
     return c
 
 
@@ -182,6 +187,8 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
     if connect:
         have = _endpoints(c, "connect/endpoints", mode)
         _insert(c, "connect/endpoints", have + [e for e in connect if e not in have])
+        if json.loads(c.get_json("connect/retry")) is None:
+            c.insert_json5("connect/retry", CONNECT_RETRY)
     return c
 
 

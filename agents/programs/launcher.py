@@ -58,7 +58,7 @@ PRELOAD = ("agents.programs.cli", "agents.programs.robot_process", "setproctitle
 WARM = "agents.planning.mcts:warm_kernel"
 #: how long the runner waits for a fork (the launcher's imports, or numba compiling the search on
 #: a fresh checkout, come before its first reply)
-REPLY_S = 120.0
+REPLY_S = 60.0
 _MAX_FDS = 16
 
 
@@ -206,11 +206,13 @@ class Launcher:
             self.proc.kill()
 
     def close(self) -> None:
-        """End the launcher (end of file on its socket) and reap it."""
+        """End the launcher (end of file on its socket) and reap it; again: nothing."""
         import subprocess
 
         self.gone = True
         self.sock.close()
+        if self.proc.returncode is not None:
+            return
         try:
             self.proc.wait(timeout=5.0)
         except subprocess.TimeoutExpired:

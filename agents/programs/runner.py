@@ -440,6 +440,8 @@ class FleetRun:
                 finally:
                     self._reap(final=True)
                     rec_info = self._stop_recorder()
+                    if self.launcher is not None:
+                        self.launcher.close()  # before the sweep below, which is for what did not end
                     if self.group.alive():  # nothing of the mission outlives the runner's supervision
                         self.group.signal(signal.SIGKILL)
                     self.pipe.close()

@@ -24,9 +24,10 @@ topic                     schema                  content
 /fleet/cells              foxglove.SceneUpdate    * the Voronoi cells and generators (same robot)
 /fleet/links              hotspot.LinkDelivery    * per robot j: links i->j, cumulative and this surfacing
 /fleet/comms              foxglove.SceneUpdate    * a line per link i->j coloured by this surfacing's outcome
-/robot/<id>/scene         foxglove.SceneUpdate    every step: arrow (position, heading), label and the
-                                                  path since the last surfacing; * the whole path
-/robot/<id>/location      foxglove.LocationFix    every step (Map panel)
+/robot/<id>/scene         foxglove.SceneUpdate    every step (live: at most --live-rate per second, and
+                                                  every surfacing's): arrow (position, heading), label
+                                                  and the path since the last surfacing; * the whole path
+/robot/<id>/location      foxglove.LocationFix    every step, as the scene (Map panel)
 /robot/<id>/log           foxglove.Log            the robot's events and faults
 ========================  ======================  ==============================================
 
@@ -264,8 +265,16 @@ class MissionView:
     caller serialises calls (logs/live.py holds a lock).
     """
 
-    def __init__(self, sink: Sink, field_info: FieldInfo, stamp_ns=None):
+    def __init__(self, sink: Sink, field_info: FieldInfo, stamp_ns=None, pose_hz: float = 0.0, keep_pose=None,
+                 clock=None):
         self.sink = sink
+        # a live view's rate limit on the per-step messages (/robot/<id>/scene and /location):
+        # at most `pose_hz` per robot per second of `clock` (wall) time, the steps `keep_pose(t)`
+        # always (surfacings, the last step); 0: every step (replay, recordings)
+        self.pose_hz = float(pose_hz)
+        self.keep_pose = keep_pose
+        self.clock = clock
+        self._pose_sent: dict[int, float] = {}
         self._wants = getattr(sink, "wants", None)
         self.field = field_info
         self.stamp_ns = stamp_ns or (lambda t: int(round(float(t) * 1e9)))
@@ -353,6 +362,12 @@ class MissionView:
         path.append((float(lon), float(lat)))
         self.poses[rid] = (float(lon), float(lat), float(heading))
         self._advance(t)
+        if self.pose_hz > 0:
+            now = self.clock()
+            if not (self.keep_pose is not None and self.keep_pose(t)) \
+                    and now - self._pose_sent.get(rid, -math.inf) < 1.0 / self.pose_hz:
+                return  # its path keeps the point: the next scene's trail and the surfacing's path show it
+            self._pose_sent[rid] = now
         ts = self.stamp_ns(t)
         if self.wants(f"/robot/{rid}/scene"):
             self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate",

@@ -246,16 +246,20 @@ def _live_mission(tmp_path, *extra, robots=3, budget=15, epoch=5):
             run.communicate()
 
 
-def _check_live(s, r, robots, budget, epoch):
+def _check_live(s, r, robots, budget, epoch, every_step=False):
     assert r["ok"], r["errors"]
     assert r["subprotocol"] == "foxglove.sdk.v1" and "time" in r["server"]["capabilities"]
     ch = r["channels"]
     assert len(ch) == 8 + 3 * robots
     assert all(c["count"] >= 1 for c in ch.values()), {t: c["count"] for t, c in ch.items() if not c["count"]}
     # one fleet posterior per surfacing (the lowest-id live robot's; the start's, t = 0, too); a
-    # pose per step per robot
+    # pose per step per robot with --live-rate 0, else at most --live-rate a second and every
+    # surfacing's
     assert ch["/fleet/posterior"]["count"] == budget // epoch + 1
-    assert ch["/robot/1/location"]["count"] == budget
+    if every_step:
+        assert ch["/robot/1/location"]["count"] == budget
+    else:
+        assert budget // epoch <= ch["/robot/1/location"]["count"] <= budget
     assert ch["/fleet/posterior"]["data_bytes"] == 130 ** 2 * 2 * 4  # mean and std, float32
     assert ch["/robot/0/scene"]["schema"] == "foxglove.SceneUpdate" and ch["/robot/0/scene"]["encoding"] == "protobuf"
     assert ch["/mission/result"]["encoding"] == "json"
@@ -277,8 +281,8 @@ def test_a_node_client_watches_hotspot_run_live(tmp_path):
 @needs_node
 def test_a_node_client_watches_an_in_process_mission_live(tmp_path):
     """--in-process --live: the robots feed the runner's view directly, same channels and rules."""
-    s, r = _live_mission(tmp_path, "--in-process")
-    _check_live(s, r, 3, 15, 5)
+    s, r = _live_mission(tmp_path, "--in-process", "--live-rate", "0")
+    _check_live(s, r, 3, 15, 5, every_step=True)
 
 
 def test_telemetry_is_not_counted_in_the_missions_comms(tmp_path):
@@ -352,6 +356,35 @@ def test_view_rules_one_posterior_per_surfacing_lowest_id():
     assert len(grids) == 3 and grids[0].t_ns == 10 * 10**9
     g = grids[-1].data
     assert g["cell_stride"] == 8 and [f["name"] for f in g["fields"]] == ["mean", "std"] and len(g["data"]) == 4 * 6 * 8
+
+
+def test_the_live_views_pose_rate_limit_keeps_surfacings_and_drops_nothing_from_paths():
+    """--live-rate: a robot's per-step scene and location at most `pose_hz` per second of the
+    view's clock, every surfacing's always; the path in the scenes still has every step."""
+    from logs.timeline import CaptureSink
+    from logs.view import FieldInfo, MissionView
+
+    lon, lat = np.linspace(0, 10, 6), np.linspace(0, 5, 4)
+    info = FieldInfo("f", {"lon_min": 0, "lon_max": 10, "lat_min": 0, "lat_max": 5}, lon, lat,
+                     np.zeros((4, 6)), np.array([[5.0, 2.5]]))
+    now = [0.0]
+    sink = CaptureSink()
+    v = MissionView(sink, info, pose_hz=10.0, keep_pose=lambda t: t % 5 == 0, clock=lambda: now[0])
+    for t in range(1, 21):  # 20 steps 30 ms apart, 10 Hz: a pose 120 ms after the last one shown, and t = 5, 10, ...
+        now[0] = 0.03 * t
+        v.pose(0, t, 0.1 * t, 1.0, 0.0)
+    shown = [it.t_ns // 10**9 for it in sink.items if it.topic == "/robot/0/location"]
+    assert shown == [1, 5, 9, 10, 14, 15, 19, 20], shown
+    scenes = [it.data for it in sink.items if it.topic == "/robot/0/scene"]
+    assert len(scenes) == len(shown)
+    # the scene at t = 9 carries the trail t = 1..9 (nothing since the last surfacing at 5 is lost)
+    trail = [e for e in scenes[2]["entities"] if e.get("lines")][0]["lines"][0]["points"]
+    assert len(trail) == 9
+    every = CaptureSink()
+    w = MissionView(every, info)
+    for t in range(1, 21):
+        w.pose(0, t, 0.1 * t, 1.0, 0.0)
+    assert len([it for it in every.items if it.topic == "/robot/0/location"]) == 20
 
 
 def test_voronoi_polygons_tile_the_box():

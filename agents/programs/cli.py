@@ -67,6 +67,21 @@ def _positive(text: str) -> float:
     return v
 
 
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+#: `hotspot run --live`: each robot's pose at most this often a second (a viewer draws at <= 60
+#: frames a second; a 4-robot mission steps ~60 times a second per robot on this machine)
+LIVE_RATE_HZ = 10.0
+
+
 def _at(text: str):
     """ID@T, as in --crash 2@60."""
     try:
@@ -223,6 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve the mission to Foxglove while it runs (WebSocket, default 127.0.0.1:8765; docs/live.md)")
     n.add_argument("--live-wait", type=_positive, default=0.0, metavar="SECONDS",
                    help="with --live: start the mission once a viewer subscribed to every channel (at most SECONDS)")
+    n.add_argument("--live-rate", type=_non_negative, default=LIVE_RATE_HZ, metavar="HZ",
+                   help=f"with --live: each robot's pose at most HZ times a second (default {LIVE_RATE_HZ:g}; every "
+                        f"surfacing's pose always; 0: every step; the recordings keep every step)")
     n.add_argument("--start-timeout", type=_positive, default=None, metavar="SECONDS",
                    help="how long the fleet may take to come up, robots started elsewhere included "
                         "(default: derived from the mission, docs/errors.md)")

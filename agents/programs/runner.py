@@ -111,7 +111,8 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
         for note in lock.notes:
             log(note)
         out = lock.path
-        view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0))
+        view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0),
+                          getattr(args, "live_rate", 0.0))
         try:
             (out / "config.json").write_text(cfg.to_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
@@ -206,7 +207,7 @@ def _progress(cfg):
     return cb
 
 
-def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0):
+def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0, pose_hz: float = 0.0):
     """The Foxglove live view of `hotspot run --live [HOST:]PORT`, serving from this process
     (logs/live.py); None without --live. A port in use raises LiveError (exit 2). With
     `--live-wait S`, the mission starts once a viewer has subscribed to every channel (or after
@@ -217,7 +218,10 @@ def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0
     from logs.view import FieldInfo
 
     host, port = parse_endpoint(where)
-    view = LiveView(host, port, FieldInfo.from_field(field, cfg.grid_n), name=cfg.mission)
+    from agents.programs.config import is_surfacing
+
+    view = LiveView(host, port, FieldInfo.from_field(field, cfg.grid_n), name=cfg.mission, pose_hz=pose_hz,
+                    keep_pose=lambda t: is_surfacing(t, cfg))
     view.add_robots(range(cfg.robots))
     log(f"live: Foxglove WebSocket at {view.url} (Foxglove: Open connection, {view.url})")
     if wait_s > 0:

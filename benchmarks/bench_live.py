@@ -3,6 +3,7 @@
     python benchmarks/bench_live.py [--robots 4] [--budget 130] [--runs 5] [--port 18765] [--json]
         [--tree NAME=DIR ...]
     python benchmarks/bench_live.py --feed-only [--json]
+    python benchmarks/bench_live.py --per-process [--runs 5] [--json]
 
 Whole missions (needs `hotspot run --live [HOST:]PORT`; skipped with a note until the runner has
 the flag): ``--runs`` rounds, each running, in an order rotated every round (interleaved, so a
@@ -29,6 +30,9 @@ load, the CPU time much less, so the CPU overhead is the sharper figure of what 
 code before a change, unpacked with `git archive REV | tar -x -C DIR`), interleaved in the same
 rounds, so a before/after comparison shares the machine's state; variants are then named
 ``NAME:off`` etc. The same-run baseline (benchmarks/baseline.py) is measured before and after.
+
+``--per-process``: only where `--live` with nobody watching spends its CPU, per kind of process
+(runner, robots, recorder, launcher; read from /proc while the missions run), off against live.
 
 The feed path (always measured; it is what a live mission adds to each robot and to the
 runner, measured on real data of an in-process mission of the same size):
@@ -303,6 +307,65 @@ def ledger(robots: int, budget: int, epoch_steps: int, repeat: int = 5) -> dict:
     return res
 
 
+def _proc_kind(pid: int, runner: int) -> str | None:
+    """'runner', 'hotspot-robot', 'hotspot-record', 'hotspot-launch' (the kernel's process name)."""
+    if pid == runner:
+        return "runner"
+    try:
+        with open(f"/proc/{pid}/comm") as f:
+            comm = f.read().strip()
+    except OSError:
+        return None
+    return comm.rstrip("0123456789") if comm.startswith("hotspot") else None
+
+
+def per_process(robots: int, budget: int, runs: int, port: int) -> dict:
+    """CPU (user + sys) per kind of process of a mission, off against `--live` with nobody
+    watching, ``runs`` interleaved rounds, medians: where the live view's cost lands. Read from
+    /proc/PID/stat every 10 ms while the mission runs (the last reading before each exit: a
+    process's last <= 10 ms are missed, alike in both variants)."""
+    import shutil
+
+    tck = os.sysconf("SC_CLK_TCK")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    res: dict[str, list[dict]] = {"off": [], "live": []}
+    for i in range(runs):
+        for variant in (("off", "live") if i % 2 == 0 else ("live", "off")):
+            out = Path(tempfile.mkdtemp(prefix="bench-live-cpu-"))
+            cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
+                   "--seed", str(i), "--out", str(out), "--json"]
+            if variant == "live":
+                cmd += ["--live", f"127.0.0.1:{port}"]
+            p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT, env=env)
+            last: dict[int, tuple[str, float]] = {}
+            while p.poll() is None:
+                for d in os.listdir("/proc"):
+                    if not d.isdigit():
+                        continue
+                    kind = _proc_kind(int(d), p.pid)
+                    if kind is None:
+                        continue
+                    try:
+                        with open(f"/proc/{d}/stat") as f:
+                            fields = f.read().rsplit(")", 1)[1].split()
+                    except OSError:
+                        continue
+                    last[int(d)] = (kind, (int(fields[11]) + int(fields[12])) / tck)
+                time.sleep(0.01)
+            shutil.rmtree(out, ignore_errors=True)
+            agg: dict[str, float] = {}
+            for kind, cpu in last.values():
+                agg[kind] = agg.get(kind, 0.0) + cpu
+            agg["all"] = sum(v for k, v in agg.items())
+            res[variant].append(agg)
+            print(f"  run {i + 1}/{runs} {variant:5s} " + " ".join(f"{k} {v:.2f}" for k, v in sorted(agg.items())),
+                  file=sys.stderr)
+    kinds = sorted(set().union(*(r for rs in res.values() for r in rs)))
+    med = {v: {k: statistics.median(r.get(k, 0.0) for r in rs) for k in kinds} for v, rs in res.items()}
+    return {"runs": runs, "median_cpu_s": med,
+            "live_minus_off_s": {k: med["live"][k] - med["off"][k] for k in kinds}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=4)
@@ -318,6 +381,9 @@ def main(argv=None) -> int:
                     help="with --ledger: import the view from this source tree (e.g. the code before a change)")
     ap.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
                     help="also run the variants from the source tree DIR, interleaved (repeatable)")
+    ap.add_argument("--per-process", action="store_true",
+                    help="only: CPU per kind of process (runner, robots, recorder, launcher), off against --live "
+                         "with nobody watching, --runs interleaved rounds")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     for name in ("robots", "budget", "runs", "epoch_steps"):
@@ -336,6 +402,22 @@ def main(argv=None) -> int:
         led.update(baseline_s=[round(b0, 3), round(baseline_s(), 3)],
                    loadavg=os.getloadavg(), src=a.src or str(ROOT))
         print(json.dumps(led, indent=2) if a.json else "\n".join(f"{k:28s} {v}" for k, v in led.items()))
+        return 0
+    if a.per_process:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from baseline import baseline_s
+
+        b0 = baseline_s()
+        pp = per_process(a.robots, a.budget, a.runs, a.port)
+        pp.update(baseline_s=[round(b0, 3), round(baseline_s(), 3)], loadavg=os.getloadavg())
+        if a.json:
+            print(json.dumps(pp, indent=2))
+        else:
+            print(f"CPU per kind of process, medians of {a.runs} interleaved rounds (baseline "
+                  f"{pp['baseline_s'][0]:.3f} / {pp['baseline_s'][1]:.3f} s):")
+            for k, d in pp["live_minus_off_s"].items():
+                print(f"  {k:16s} off {pp['median_cpu_s']['off'][k]:6.2f} s  live {pp['median_cpu_s']['live'][k]:6.2f} s"
+                      f"  ({d:+.2f} s)")
         return 0
     trees = None
     if a.tree:

@@ -107,3 +107,19 @@ def test_forked_and_execd_fleets_have_the_same_science(tmp_path):
     assert a["hotspot"] == b["hotspot"] and a["metrics"] == b["metrics"] and a["curves"] == b["curves"]
     assert [r["dataset_digest"] for r in a["robots"]] == [r["dataset_digest"] for r in b["robots"]]
     assert a["comms"]["barrier_timeouts"] == b["comms"]["barrier_timeouts"] == 0
+
+
+def test_a_launcher_that_fails_says_so_in_one_line():
+    import socket
+
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    try:
+        p = subprocess.run([sys.executable, "-m", "agents.programs.launcher", "--sock-fd", str(theirs.fileno()),
+                            "--init", "agents.no_such_module:f"], pass_fds=(theirs.fileno(),), capture_output=True,
+                           timeout=60, text=True)
+    finally:
+        ours.close()
+        theirs.close()
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines() == ["hotspot: the launcher failed: ModuleNotFoundError: "
+                                             "No module named 'agents.no_such_module'"], p.stderr

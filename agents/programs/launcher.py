@@ -385,7 +385,11 @@ def main(argv=None) -> int:
     p.add_argument("--init", action="append", default=[], metavar="MODULE:FUNCTION",
                    help="call before the first fork (after --preload)")
     a = p.parse_args(argv)
-    return serve(a.sock_fd, a.preload, a.init)
+    try:
+        return serve(a.sock_fd, a.preload, a.init)
+    except Exception as e:  # one line (the runner then starts its robots with exec)
+        sys.stderr.write(f"hotspot: the launcher failed: {type(e).__name__}: {' '.join(str(e).split())}\n")
+        return 1
 
 
 if __name__ == "__main__":

@@ -37,14 +37,23 @@ def _starts(text: str):
     return pts
 
 
-def _prob(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
-    return v
+def _float_in(ok, what: str):
+    """An argparse type: a float for which ok(v) holds, else "expected WHAT, got 'TEXT'"."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+
+    return parse
+
+
+_prob = _float_in(lambda v: 0.0 <= v <= 1.0, "a probability in [0, 1]")
+_positive = _float_in(lambda v: 0 < v < float("inf"), "a positive number")
+_non_negative = _float_in(lambda v: 0 <= v < float("inf"), "a number >= 0")
 
 
 def _regex(text: str) -> str:
@@ -55,26 +64,6 @@ def _regex(text: str) -> str:
     except re.error as e:
         raise argparse.ArgumentTypeError(f"bad regular expression {text!r}: {e}") from None
     return text
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _non_negative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (v >= 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
 
 
 #: `hotspot run --live`: each robot's pose at most this often a second (a viewer draws at <= 60

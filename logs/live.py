@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import re
 import threading
-import time
 
 import foxglove
 from foxglove import Schema
@@ -214,10 +213,10 @@ class LiveView:
     """The live Foxglove server of one mission (see the module docstring).
 
     ``LiveView(host, port, field_info, name=None, pose_hz=0, keep_pose=None)``; ``field_info`` a
-    `logs.view.FieldInfo`; ``pose_hz``: the robots' per-step messages at most that often per robot
-    (wall time), the steps ``keep_pose(t)`` always (logs/view.py `MissionView`);
-    (``FieldInfo.from_field(field, grid_n)``). ``port`` 0 picks a free port (``.port`` says
-    which). `close()` stops the server; usable as a context manager.
+    `logs.view.FieldInfo` (``FieldInfo.from_field(field, grid_n)``); ``pose_hz``: the robots'
+    per-step messages at most that often per robot (wall time), the steps ``keep_pose(t)`` always
+    (logs/view.py `MissionView`). ``port`` 0 picks a free port (``.port`` says which). `close()`
+    stops the server; usable as a context manager.
     """
 
     def __init__(self, host: str, port: int, field_info: FieldInfo, name: str | None = None, pose_hz: float = 0.0,
@@ -229,7 +228,7 @@ class LiveView:
                                    listener=self.subs, capabilities=[Capability.Time])
         self.port = self.server.port
         self.sink = ServerSink(self.context, self.server)
-        self.view = MissionView(self.sink, field_info, pose_hz=pose_hz, keep_pose=keep_pose, clock=time.monotonic)
+        self.view = MissionView(self.sink, field_info, pose_hz=pose_hz, keep_pose=keep_pose)
         self.lock = threading.Lock()
         self.closed = False
         # the channels exist from the start, so a viewer sees (and can subscribe to) them at once

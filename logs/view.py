@@ -40,6 +40,7 @@ report for a surfacing older than the newest one shown is dropped.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -273,7 +274,7 @@ class MissionView:
         # always (surfacings, the last step); 0: every step (replay, recordings)
         self.pose_hz = float(pose_hz)
         self.keep_pose = keep_pose
-        self.clock = clock
+        self.clock = clock or time.monotonic
         self._pose_sent: dict[int, float] = {}
         self._wants = getattr(sink, "wants", None)
         self.field = field_info

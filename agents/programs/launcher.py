@@ -221,12 +221,13 @@ class Launcher:
 
 
 def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
-    """(process group, launcher or None) for a mission: a launcher where robots are spawned here
-    (not in process, not all external). The MCTS search is compiled into numba's on-disk cache
-    first if it is not there (a fresh checkout), so that no robot compiles it; a warm cache is read
-    from its index files, without importing numba here."""
+    """(process group, launcher or None) for a mission of robot processes; the launcher where
+    robots are spawned here (not in process, not all external). The MCTS search is compiled into
+    numba's on-disk cache first if it is not there (a fresh checkout), the one place a mission of
+    processes does it, so that no robot compiles it; a warm cache is read from its index files,
+    without importing numba here."""
     group = ProcessGroup()
-    if in_process or cfg.robots <= len(set(external)):
+    if in_process:
         return group, None
     warm = cfg.planner == "mcts" and cfg.mcts_kernel != "numpy"
     if warm:
@@ -236,6 +237,8 @@ def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
             from agents.planning.mcts import warm_kernel
 
             warm_kernel()
+    if cfg.robots <= len(set(external)):
+        return group, None
     return group, Launcher.start(group, warm)
 
 

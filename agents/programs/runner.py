@@ -375,16 +375,7 @@ class FleetRun:
         from comms.session import dialable, free_tcp_port, open_session
 
         cfg = self.cfg
-        if cfg.planner == "mcts" and cfg.mcts_kernel != "numpy" and self.launcher is None:
-            # compile the MCTS search once, into numba's on-disk cache, so that the robots load it
-            # instead of each compiling it at once on a fresh checkout (agents/planning/mcts.py);
-            # a warm cache is read from its index files, without importing numba here
-            from agents.programs.numba_cache import cached
-
-            if not cached():
-                from agents.planning.mcts import warm_kernel
-
-                warm_kernel()
+        # (numba's cache of the MCTS search is warm: launcher.start_for_mission saw to it)
         zcfg = getattr(self.args, "zenoh_config", None)
         router = getattr(self.args, "connect", None)
         if router:  # router topology: every process of the mission connects to the router, we too

@@ -2,6 +2,7 @@
 
 import os
 import sys
+from pathlib import Path
 
 # One BLAS thread, as every hotspot process asks for (agents/__init__.py), even in a test file
 # that imports numpy before agents.
@@ -25,3 +26,10 @@ def _cache_dir(tmp_path_factory):
 def hotspot_cmd(*args):
     """The CLI as a real subprocess (python -m agents.programs.cli), as users run it."""
     return [sys.executable, "-m", "agents.programs.cli", *args]
+
+
+def proc_argv(pid) -> list[str]:
+    """A process's command line as words: /proc/PID/cmdline is NUL-separated for an exec'd
+    process and one string for a robot the launcher forked (it sets its title with
+    setproctitle). OSError if the process has gone."""
+    return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").replace("\0", " ").split()

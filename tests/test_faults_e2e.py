@@ -23,7 +23,7 @@ import pytest
 
 from logs.info import info
 from logs.reader import open_recording, read_messages
-from tests.conftest import hotspot_cmd
+from tests.conftest import hotspot_cmd, proc_argv
 
 N, BUDGET, EPOCH = 4, 25, 5
 FLEET = ["--robots", str(N), "--budget", str(BUDGET), "--epoch-steps", str(EPOCH), "--iterations", "10"]
@@ -278,7 +278,7 @@ def robot_pid(mission: str, rid: int) -> int | None:
         if not d.name.isdigit():
             continue
         try:
-            args = (d / "cmdline").read_bytes().decode(errors="replace").replace("\0", " ").split()  # forked: one string
+            args = proc_argv(d.name)
         except OSError:
             continue
         if any(args[i:i + len(want)] == want for i in range(len(args))):

@@ -42,7 +42,7 @@ from comms.link import MissionLink
 from comms.messages import MAX_BYTES, Rejected, decode, encode
 from comms.session import DEFAULT_LISTEN, free_tcp_port, make_config, open_session, put_reliable
 from field.box import PAPER_BOX
-from tests.conftest import hotspot_cmd
+from tests.conftest import hotspot_cmd, proc_argv
 from tools.certs import make_pki, tls_config as _tls_config, write_users
 
 N = 3
@@ -118,11 +118,10 @@ def child_pid(parent: int, rid: int) -> int:
                 ppid = int(f.read().rsplit(")", 1)[1].split()[1])
             if ppid != parent:
                 continue
-            with open(f"/proc/{d}/cmdline", "rb") as f:
-                argv = f.read().replace(b"\0", b" ").split()  # a forked robot's: one string
+            argv = proc_argv(d)
         except (OSError, ValueError, IndexError):
             continue
-        if b"robot" in argv and argv[argv.index(b"--id") + 1] == str(rid).encode():
+        if "robot" in argv and argv[argv.index("--id") + 1] == str(rid):
             return int(d)
     raise AssertionError(f"no robot {rid} among the children of {parent}")
 

@@ -32,7 +32,7 @@ import pytest
 
 from logs.reader import RecordingError, open_recording
 from logs.salvage import recover
-from tests.conftest import hotspot_cmd
+from tests.conftest import hotspot_cmd, proc_argv
 
 N, BUDGET, EPOCH = 3, 150, 5
 FLEET = ["--robots", str(N), "--budget", str(BUDGET), "--epoch-steps", str(EPOCH), "--iterations", "10",
@@ -49,7 +49,7 @@ def proc_table() -> dict[int, tuple[int, str, list[str]]]:
         if not d.name.isdigit():
             continue
         try:
-            argv = (d / "cmdline").read_bytes().decode(errors="replace").replace("\0", " ").split()  # forked robots: one string
+            argv = proc_argv(d.name)
             fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
         except (OSError, IndexError):
             continue

@@ -1,9 +1,9 @@
 """What watching a mission live costs: the live server's share of a 4-robot mission's wall time.
 
     python benchmarks/bench_live.py [--robots 4] [--budget 130] [--runs 5] [--port 18765] [--json]
-        [--tree NAME=DIR ...]
+        [--tree NAME=DIR ...] [--variants off,live,viewer,viewer-raw] [--missions-only]
     python benchmarks/bench_live.py --feed-only [--json]
-    python benchmarks/bench_live.py --per-process [--runs 5] [--json]
+    python benchmarks/bench_live.py --per-process [--runs 5] [--variants live,viewer] [--json]
 
 Whole missions (needs `hotspot run --live [HOST:]PORT`; skipped with a note until the runner has
 the flag): ``--runs`` rounds, each running, in an order rotated every round (interleaved, so a
@@ -31,8 +31,13 @@ code before a change, unpacked with `git archive REV | tar -x -C DIR`), interlea
 rounds, so a before/after comparison shares the machine's state; variants are then named
 ``NAME:off`` etc. The same-run baseline (benchmarks/baseline.py) is measured before and after.
 
-``--per-process``: only where `--live` with nobody watching spends its CPU, per kind of process
-(runner, robots, recorder, launcher; read from /proc while the missions run), off against live.
+Beside each median, the paired median: the median over rounds of (variant - off) of the same
+round, which cancels a slow round's drift that hits both. The viewer's CPU is reported whole and
+from the moment it had loaded its modules (what it spends during the mission).
+
+``--per-process``: only where `--live` spends its CPU, per kind of process (runner, robots,
+recorder, launcher, and the viewer with ``--variants live,viewer``; read from /proc while the
+missions run), each variant against off.
 
 The feed path (always measured; it is what a live mission adds to each robot and to the
 runner, measured on real data of an in-process mission of the same size):
@@ -72,7 +77,45 @@ def has_live_flag() -> bool:
     return "--live" in p.stdout
 
 
-def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tree: Path = ROOT) -> dict:
+def _cpu_s(pid: int) -> float | None:
+    """user + sys of a running process so far (/proc/PID/stat), None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _proc_kind(pid: int, runner: int) -> str | None:
+    """'runner', 'hotspot-robot', 'hotspot-record', 'hotspot-launch' (the kernel's process name)."""
+    if pid == runner:
+        return "runner"
+    try:
+        with open(f"/proc/{pid}/comm") as f:
+            comm = f.read().strip()
+    except OSError:
+        return None
+    return comm.rstrip("0123456789") if comm.startswith("hotspot") else None
+
+
+def _sample_kinds(runner: int, last: dict[int, tuple[str, float]]) -> None:
+    """One reading of every mission process's CPU so far, by kind, into ``last``."""
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            kind = _proc_kind(int(d), runner)
+            cpu = None if kind is None else _cpu_s(int(d))
+            if cpu is not None:
+                last[int(d)] = (kind, cpu)
+
+
+def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tree: Path = ROOT,
+                per_kind: bool = False) -> dict:
+    """One mission of ``variant`` (off, live, viewer, viewer-raw; ``NAME:`` prefixed for another
+    tree): wall time, the mission's CPU (wait4 of `hotspot run`, its reaped children included),
+    the viewer's CPU (start-up apart) and messages. ``per_kind``: also the CPU per kind of process,
+    read from /proc every 10 ms while the mission runs (the last reading before each exit: a
+    process's last <= 10 ms are missed, alike in every variant)."""
     import shutil
 
     out = Path(tempfile.mkdtemp(prefix=f"bench-live-{variant.replace(':', '-')}-"))
@@ -81,7 +124,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    viewer_cpu = viewer_msgs = None
+    viewer_cpu = viewer_start_cpu = viewer_msgs = None
     if "viewer" in variant:  # open before the mission, connected once the server is up
         raw = ["--no-decode"] if variant.endswith("viewer-raw") else []
         v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600",
@@ -90,10 +133,23 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         if v.stderr.readline().strip() != b"waiting":
             v.kill()
             raise RuntimeError("the viewer did not start")
+        viewer_start_cpu = _cpu_s(v.pid)  # its modules are loaded: what it spends from here is the mission's
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=tree, env=env)
-    p.stdout.read()
-    _, status, ru_run = os.wait4(p.pid, 0)  # the runner's CPU with every child it reaped (robots, recorder)
+    last: dict[int, tuple[str, float]] = {}
+    if per_kind:
+        reader = threading.Thread(target=p.stdout.read, daemon=True)  # stdout never fills while we poll
+        reader.start()
+        while True:  # wait4 reaps it (and its CPU with every child it reaped: robots, recorder)
+            pid, status, ru_run = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                break
+            _sample_kinds(p.pid, last)
+            time.sleep(0.01)
+        reader.join()
+    else:
+        p.stdout.read()
+        _, status, ru_run = os.wait4(p.pid, 0)
     p.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - t0
     shutil.rmtree(out, ignore_errors=True)
@@ -109,13 +165,29 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         except (ValueError, IndexError):
             viewer_msgs = None
         v.stderr.close()
-    return {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu,
-            "viewer_messages": viewer_msgs}
+    r = {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu,
+         "viewer_mission_cpu_s": None if viewer_cpu is None else viewer_cpu - (viewer_start_cpu or 0.0),
+         "viewer_messages": viewer_msgs}
+    if per_kind:
+        kinds: dict[str, float] = {}
+        for kind, cpu in last.values():
+            kinds[kind] = kinds.get(kind, 0.0) + cpu
+        if viewer_cpu is not None:
+            kinds["viewer"] = r["viewer_mission_cpu_s"]
+        kinds["all"] = sum(kinds.values())
+        r["kinds"] = kinds
+    return r
 
 
-def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None) -> dict:
+VARIANTS = ("off", "live", "viewer", "viewer-raw")
+
+
+def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None,
+             kinds: tuple[str, ...] = VARIANTS) -> dict:
+    """``runs`` rounds of every variant (and tree), the order rotated every round; medians, and
+    paired medians (each round's variant minus the same round's off)."""
     trees = trees or {"": ROOT}
-    variants = [f"{n}:{v}" if n else v for n in trees for v in ("off", "live", "viewer", "viewer-raw")]
+    variants = [f"{n}:{v}" if n else v for n in trees for v in kinds]
     res: dict[str, list] = {v: [] for v in variants}
     for name, tree in trees.items():  # untimed: numba's on-disk cache of each tree is filled first
         one_mission(f"{name}:off" if name else "off", robots, 5, port, seed=0, tree=tree)
@@ -134,18 +206,22 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
         off = med[pre + "off"]
         target = max(TARGET_PCT / 100 * off, TARGET_S)
         out[pre + "target_s"] = target
-        for v in ("live", "viewer", "viewer-raw"):
+        for v in kinds[1:]:
             d = med[pre + v] - off
             out[f"{pre}{v}_overhead_s"] = d
             out[f"{pre}{v}_overhead_pct"] = 100 * d / off
             out[f"{pre}{v}_within_target"] = d <= target
+            out[f"{pre}{v}_paired_overhead_s"] = statistics.median(
+                a["wall_s"] - b["wall_s"] for a, b in zip(res[pre + v], res[pre + "off"]))
             dc = cpu[pre + v] - cpu[pre + "off"]
             out[f"{pre}{v}_cpu_overhead_s"] = dc
             out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
-        for v in ("viewer", "viewer-raw"):
+        for v in (k for k in kinds if "viewer" in k):
             out[f"{pre}{v}_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + v])
+            out[f"{pre}{v}_mission_cpu_s_median"] = statistics.median(r["viewer_mission_cpu_s"] for r in res[pre + v])
             got = [r["viewer_messages"] for r in res[pre + v] if r["viewer_messages"] is not None]
             out[f"{pre}{v}_messages_median"] = statistics.median(got) if got else None
+    out["variants"] = list(kinds)
     out["raw"] = res
     return out
 
@@ -307,63 +383,22 @@ def ledger(robots: int, budget: int, epoch_steps: int, repeat: int = 5) -> dict:
     return res
 
 
-def _proc_kind(pid: int, runner: int) -> str | None:
-    """'runner', 'hotspot-robot', 'hotspot-record', 'hotspot-launch' (the kernel's process name)."""
-    if pid == runner:
-        return "runner"
-    try:
-        with open(f"/proc/{pid}/comm") as f:
-            comm = f.read().strip()
-    except OSError:
-        return None
-    return comm.rstrip("0123456789") if comm.startswith("hotspot") else None
-
-
-def per_process(robots: int, budget: int, runs: int, port: int) -> dict:
-    """CPU (user + sys) per kind of process of a mission, off against `--live` with nobody
-    watching, ``runs`` interleaved rounds, medians: where the live view's cost lands. Read from
-    /proc/PID/stat every 10 ms while the mission runs (the last reading before each exit: a
-    process's last <= 10 ms are missed, alike in both variants)."""
-    import shutil
-
-    tck = os.sysconf("SC_CLK_TCK")
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    res: dict[str, list[dict]] = {"off": [], "live": []}
+def per_process(robots: int, budget: int, runs: int, port: int, kinds: tuple[str, ...] = ("off", "live")) -> dict:
+    """CPU (user + sys) per kind of process of a mission, variants ``kinds`` (off, live, viewer:
+    the viewer's CPU from its start-up on), ``runs`` interleaved rounds, medians: where the live
+    view's cost lands."""
+    res: dict[str, list[dict]] = {v: [] for v in kinds}
     for i in range(runs):
-        for variant in (("off", "live") if i % 2 == 0 else ("live", "off")):
-            out = Path(tempfile.mkdtemp(prefix="bench-live-cpu-"))
-            cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
-                   "--seed", str(i), "--out", str(out), "--json"]
-            if variant == "live":
-                cmd += ["--live", f"127.0.0.1:{port}"]
-            p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT, env=env)
-            last: dict[int, tuple[str, float]] = {}
-            while p.poll() is None:
-                for d in os.listdir("/proc"):
-                    if not d.isdigit():
-                        continue
-                    kind = _proc_kind(int(d), p.pid)
-                    if kind is None:
-                        continue
-                    try:
-                        with open(f"/proc/{d}/stat") as f:
-                            fields = f.read().rsplit(")", 1)[1].split()
-                    except OSError:
-                        continue
-                    last[int(d)] = (kind, (int(fields[11]) + int(fields[12])) / tck)
-                time.sleep(0.01)
-            shutil.rmtree(out, ignore_errors=True)
-            agg: dict[str, float] = {}
-            for kind, cpu in last.values():
-                agg[kind] = agg.get(kind, 0.0) + cpu
-            agg["all"] = sum(v for k, v in agg.items())
+        shift = i % len(kinds)
+        for variant in kinds[shift:] + kinds[:shift]:
+            agg = one_mission(variant, robots, budget, port, seed=i, per_kind=True)["kinds"]
             res[variant].append(agg)
-            print(f"  run {i + 1}/{runs} {variant:5s} " + " ".join(f"{k} {v:.2f}" for k, v in sorted(agg.items())),
+            print(f"  run {i + 1}/{runs} {variant:6s} " + " ".join(f"{k} {v:.2f}" for k, v in sorted(agg.items())),
                   file=sys.stderr)
-    kinds = sorted(set().union(*(r for rs in res.values() for r in rs)))
-    med = {v: {k: statistics.median(r.get(k, 0.0) for r in rs) for k in kinds} for v, rs in res.items()}
-    return {"runs": runs, "median_cpu_s": med,
-            "live_minus_off_s": {k: med["live"][k] - med["off"][k] for k in kinds}}
+    names = sorted(set().union(*(r for rs in res.values() for r in rs)))
+    med = {v: {k: statistics.median(r.get(k, 0.0) for r in rs) for k in names} for v, rs in res.items()}
+    return {"runs": runs, "variants": list(kinds), "median_cpu_s": med,
+            "minus_off_s": {v: {k: med[v][k] - med["off"][k] for k in names} for v in kinds if v != "off"}}
 
 
 def main(argv=None) -> int:
@@ -384,8 +419,18 @@ def main(argv=None) -> int:
     ap.add_argument("--per-process", action="store_true",
                     help="only: CPU per kind of process (runner, robots, recorder, launcher), off against --live "
                          "with nobody watching, --runs interleaved rounds")
+    ap.add_argument("--variants", default=None, metavar="V,V,...",
+                    help=f"which of {','.join(VARIANTS)} to run (off always; default all, with --per-process off,live)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
+    kinds = VARIANTS if not a.per_process else ("off", "live")
+    if a.variants is not None:
+        asked = [v.strip() for v in a.variants.split(",") if v.strip()]
+        if not asked or any(v not in VARIANTS for v in asked):
+            _bad(f"--variants wants a comma-separated subset of {','.join(VARIANTS)}, got {a.variants!r}")
+        kinds = ("off", *[v for v in VARIANTS[1:] if v in asked])
+        if len(kinds) < 2:
+            _bad("--variants needs at least one variant besides off")
     for name in ("robots", "budget", "runs", "epoch_steps"):
         if getattr(a, name) < 1:
             _bad(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(a, name)}")
@@ -408,16 +453,17 @@ def main(argv=None) -> int:
         from baseline import baseline_s
 
         b0 = baseline_s()
-        pp = per_process(a.robots, a.budget, a.runs, a.port)
+        pp = per_process(a.robots, a.budget, a.runs, a.port, kinds)
         pp.update(baseline_s=[round(b0, 3), round(baseline_s(), 3)], loadavg=os.getloadavg())
         if a.json:
             print(json.dumps(pp, indent=2))
         else:
             print(f"CPU per kind of process, medians of {a.runs} interleaved rounds (baseline "
                   f"{pp['baseline_s'][0]:.3f} / {pp['baseline_s'][1]:.3f} s):")
-            for k, d in pp["live_minus_off_s"].items():
-                print(f"  {k:16s} off {pp['median_cpu_s']['off'][k]:6.2f} s  live {pp['median_cpu_s']['live'][k]:6.2f} s"
-                      f"  ({d:+.2f} s)")
+            med, diff = pp["median_cpu_s"], pp["minus_off_s"]
+            for k in med["off"]:
+                print(f"  {k:16s} off {med['off'][k]:6.2f} s" + "".join(
+                    f"  {v} {med[v][k]:6.2f} s ({diff[v][k]:+.2f})" for v in pp["variants"][1:]))
         return 0
     trees = None
     if a.tree:
@@ -438,7 +484,7 @@ def main(argv=None) -> int:
         if has_live_flag():
             out["missions"] = missions(a.robots, a.budget, a.runs, a.port,
                                        None if trees is None else {k: (ROOT if k == "now" else v)
-                                                                   for k, v in trees.items()})
+                                                                   for k, v in trees.items()}, kinds)
         else:
             out["missions"] = None
             out["note"] = "`hotspot run --live` does not exist yet: whole-mission runs skipped"
@@ -461,13 +507,15 @@ def main(argv=None) -> int:
         for v, w in m["median_wall_s"].items():
             print(f"  {v:14s} {w:8.2f} s wall {m['median_cpu_s'][v]:8.2f} s cpu")
         for pre in sorted({v.rsplit(":", 1)[0] + ":" if ":" in v else "" for v in m["median_wall_s"]}):
-            for v in ("live", "viewer", "viewer-raw"):
+            for v in m["variants"][1:]:
                 print(f"  {pre}{v} overhead {m[f'{pre}{v}_overhead_s']:+.2f} s ({m[f'{pre}{v}_overhead_pct']:+.1f} %), "
                       f"{'within' if m[f'{pre}{v}_within_target'] else 'OVER'} target {m[pre + 'target_s']:.2f} s; "
+                      f"paired median {m[f'{pre}{v}_paired_overhead_s']:+.2f} s; "
                       f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
-            for v in ("viewer", "viewer-raw"):
-                print(f"  {pre}{v} CPU (its own process, start-up included) {m[pre + v + '_cpu_s_median']:.2f} s, "
-                      f"messages received {m[pre + v + '_messages_median']}")
+            for v in (k for k in m["variants"] if "viewer" in k):
+                print(f"  {pre}{v} CPU (its own process) {m[pre + v + '_cpu_s_median']:.2f} s, of which during the "
+                      f"mission {m[pre + v + '_mission_cpu_s_median']:.2f} s; messages received "
+                      f"{m[pre + v + '_messages_median']}")
     elif "note" in out:
         print(out["note"])
     return 0

@@ -264,8 +264,8 @@ class LiveView:
     def start(self, t: int = 0) -> None:
         self._call("start", t)
 
-    def pose(self, rid, t, lon, lat, heading) -> None:
-        self._call("pose", rid, t, lon, lat, heading)
+    def pose(self, rid, t, lon, lat, heading, trail=()) -> None:
+        self._call("pose", rid, t, lon, lat, heading, trail)
 
     def surface(self, rid, t, epoch, generators=None, ids=None, links=None) -> None:
         self._call("surface", rid, t, epoch, generators, ids, links)

@@ -352,14 +352,16 @@ class MissionView:
                       texts=[text(x, y - 1.2, "reported", (1, 0.3, 0.3))])
 
     # ------------------------------------------------------------------ robots
-    def pose(self, rid: int, t: int, lon: float, lat: float, heading: float) -> None:
-        """A robot's position and heading after step t (also extends its path)."""
+    def pose(self, rid: int, t: int, lon: float, lat: float, heading: float, trail=()) -> None:
+        """A robot's position and heading after step t (also extends its path); ``trail``: the
+        (lon, lat) of its steps since its previous pose that were not sent (logs/viz.py)."""
         rid = int(rid)
         if rid not in self.paths and self.wants(f"/robot/{rid}/log"):  # a robot's first step: say so on its log
             self.sink.publish(f"/robot/{rid}/log", "foxglove.Log", log_msg(
                 f"robot {rid} t={t}: first step, at ({float(lon):.2f}, {float(lat):.2f})", self.stamp_ns(t), "INFO",
                 f"robot{rid}"), self.stamp_ns(t))
         path = self.paths.setdefault(rid, [])
+        path.extend((float(x), float(y)) for x, y in trail)
         path.append((float(lon), float(lat)))
         self.poses[rid] = (float(lon), float(lat), float(heading))
         self._advance(t)

@@ -11,7 +11,10 @@ robots' exchange. The rules that keep it harmless:
   reliability, through this module's own publisher, never through the mission link, so it is
   not counted in the mission's ``comms`` counters and a slow or absent viewer never blocks a
   robot (Zenoh drops instead; with no subscriber at all Zenoh sends nothing);
-* bounded: a pose (~120 bytes) per step, a surfacing summary per surfacing, and one posterior
+* bounded: a pose (~120 bytes) at most ``pose_hz`` times a second of wall time (default 10,
+  ``hotspot run --live-rate``; 0: every step) and at every surfacing step, carrying the points
+  of the steps it skipped (``trail``), so the view's path is complete with a fraction of the
+  messages; a surfacing summary per surfacing, and one posterior
   (mean and std, float32, 2 x 4 x 130 x 130 = 135 kB) per surfacing from the lowest-id live
   robot only (each robot knows the live set from the liveliness tokens). The posterior is raw
   bytes (no base64) on its own key ``viz/<id>/posterior`` at priority DATA_LOW: Zenoh queues
@@ -22,7 +25,8 @@ robots' exchange. The rules that keep it harmless:
   forger can fake what a viewer sees, never what a robot does.
 
 Payload: one compact JSON object ``{"v": 1, "kind": K, "id": ROBOT, "t": T, ...}`` with kinds
-``pose`` (lon, lat, heading), ``surface`` (epoch, generators, ids, links), ``event`` (event,
+``pose`` (lon, lat, heading; ``trail``: the [lon, lat] of the steps since the pose before,
+oldest first, absent when empty), ``surface`` (epoch, generators, ids, links), ``event`` (event,
 peer, detail), ``final`` (hotspot); ``posterior``: that JSON header (epoch, shape [H, W]) as the
 Zenoh attachment, and the payload the little-endian float32 mean then std, row-major.
 
@@ -35,12 +39,15 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 
 import numpy as np
 
 ROOT = "hotspot"
 VERSION = 1
 KINDS = ("pose", "surface", "posterior", "event", "final")
+#: the most trail points one pose may carry (a mission's steps between two sent poses)
+MAX_TRAIL = 100_000
 
 
 def viz_key(mission: str, rid: int, root: str = ROOT) -> str:
@@ -77,16 +84,25 @@ def generators_of(robot) -> tuple[list | None, list[int]]:
 
 # ----------------------------------------------------------------------------- robot side
 class VizPublisher:
-    """A robot's telemetry publisher (robot side). ``VizPublisher(session, mission, rid)``.
+    """A robot's telemetry publisher (robot side).
+    ``VizPublisher(session, mission, rid, pose_hz=0, clock=time.monotonic)``.
 
     Every method takes plain values and returns at once; nothing here raises into the robot's
     step (a failed put is counted in ``failures``). Calls come from the robot's own thread.
+    ``pose_hz`` > 0: a pose is put at most that often per second of ``clock`` time, and always
+    when the caller says ``keep`` (a surfacing step); the points of the poses not put go with the
+    next one (``trail``). ``skipped`` counts them.
     """
 
-    def __init__(self, session, mission: str, rid: int, root: str = ROOT):
+    def __init__(self, session, mission: str, rid: int, root: str = ROOT, pose_hz: float = 0.0, clock=None):
         import zenoh
 
         self.rid = int(rid)
+        self.pose_hz = float(pose_hz)
+        self.clock = clock or time.monotonic
+        self._pose_at = -math.inf
+        self._trail: list[list[float]] = []  # [lon, lat] of the steps not yet put
+        self.skipped = 0
         self.key = viz_key(mission, self.rid, root)
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP,
                                              reliability=zenoh.Reliability.BEST_EFFORT)
@@ -108,8 +124,21 @@ class VizPublisher:
         self.bytes += len(raw)
         self.kinds[kind] = self.kinds.get(kind, 0) + 1
 
-    def pose(self, t: int, lon: float, lat: float, heading: float) -> None:
-        self._put("pose", t, {"lon": float(lon), "lat": float(lat), "heading": float(heading)})
+    def pose(self, t: int, lon: float, lat: float, heading: float, keep: bool = False) -> None:
+        """The robot's position and heading after step t (rate-limited, see the class)."""
+        if self.pose_hz > 0 and not keep:
+            now = self.clock()
+            if now - self._pose_at < 1.0 / self.pose_hz:
+                self._trail.append([float(lon), float(lat)])
+                self.skipped += 1
+                return
+            self._pose_at = now
+        elif self.pose_hz > 0:
+            self._pose_at = self.clock()
+        body = {"lon": float(lon), "lat": float(lat), "heading": float(heading)}
+        if self._trail:
+            body["trail"], self._trail = self._trail, []
+        self._put("pose", t, body)
 
     def surface(self, t: int, epoch: int, robot, links: dict | None = None, live=None) -> None:
         """After a surfacing: cells and incoming link counts; the posterior too when this robot
@@ -238,9 +267,11 @@ class VizSubscriber:
 
     def _feed(self, kind: str, m: dict, rid: int, t: int, raw: bytes) -> bool:
         if kind == "pose":
-            if not all(_num(m.get(k)) for k in ("lon", "lat", "heading")):
+            trail = m.get("trail", [])
+            if not all(_num(m.get(k)) for k in ("lon", "lat", "heading")) or not (
+                    isinstance(trail, list) and len(trail) <= MAX_TRAIL and all(_point(p) for p in trail)):
                 return False
-            self.view.pose(rid, t, m["lon"], m["lat"], m["heading"])
+            self.view.pose(rid, t, m["lon"], m["lat"], m["heading"], trail)
         elif kind == "surface":
             gens, ids, links = m.get("generators"), m.get("ids"), m.get("links")
             if type(m.get("epoch")) is not int:
@@ -288,14 +319,14 @@ class VizSubscriber:
 class DirectViz:
     """A robot's telemetry for an in-process mission: the `VizPublisher` interface, feeding the
     runner's `LiveView` directly (the robots run in the runner's own process), with the same
-    rules: a pose per step, cells and incoming link counts per surfacing, and the posterior from
+    rules: a pose per step (the view's own ``pose_hz`` limits what it shows), cells and incoming link counts per surfacing, and the posterior from
     the lowest-id live robot only."""
 
     def __init__(self, view, rid: int):
         self.view, self.rid = view, int(rid)
 
-    def pose(self, t: int, lon: float, lat: float, heading: float) -> None:
-        self.view.pose(self.rid, t, lon, lat, heading)
+    def pose(self, t: int, lon: float, lat: float, heading: float, keep: bool = False) -> None:
+        self.view.pose(self.rid, t, lon, lat, heading)  # the view's own rate limit applies
 
     def surface(self, t: int, epoch: int, robot, links: dict | None = None, live=None) -> None:
         gens, ids = generators_of(robot)

@@ -387,6 +387,46 @@ def test_the_live_views_pose_rate_limit_keeps_surfacings_and_drops_nothing_from_
     assert len([it for it in every.items if it.topic == "/robot/0/location"]) == 20
 
 
+def test_a_robots_rate_limited_poses_carry_every_step_to_the_runners_view():
+    """`hotspot robot --viz-rate`: the robot puts a pose at most `pose_hz` per second of its
+    clock and at every surfacing step; the points it skipped ride on the next one, so the
+    runner's view (real Zenoh sessions, the real subscriber) has the robot's whole path."""
+    from comms.session import free_tcp_port, open_session
+    from logs.timeline import CaptureSink
+    from logs.view import FieldInfo, MissionView
+    from logs.viz import VizPublisher, VizSubscriber
+
+    lon, lat = np.linspace(0, 10, 6), np.linspace(0, 5, 4)
+    info = FieldInfo("f", {"lon_min": 0, "lon_max": 10, "lat_min": 0, "lat_max": 5}, lon, lat,
+                     np.zeros((4, 6)), np.array([[5.0, 2.5]]))
+    last = threading.Event()
+
+    class View(MissionView):
+        def pose(self, rid, t, *a):
+            super().pose(rid, t, *a)
+            if t == 20:
+                last.set()
+    view = View(CaptureSink(), info)
+    now = [0.0]
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with open_session([ep]) as runner, open_session(None, [ep]) as robot:
+        sub = VizSubscriber(runner, "rl", 1, view, (4, 6))
+        pub = VizPublisher(robot, "rl", 0, pose_hz=10.0, clock=lambda: now[0])
+        seen = threading.Event()
+        lst = pub.pub.declare_matching_listener(lambda st: st.matching and seen.set())
+        assert pub.pub.matching_status.matching or seen.wait(20)
+        for t in range(1, 21):  # 30 ms apart at 10 Hz: t = 1, 5, 9, 13, 17 by the clock; 10, 20 surface
+            now[0] = 0.03 * t
+            pub.pose(t, 0.1 * t, 1.0, 0.0, keep=t % 10 == 0)
+        assert last.wait(20)
+        sub.close()
+        lst.undeclare()
+        pub.close()
+    assert pub.kinds == {"pose": 7} and pub.skipped == 13 and pub.failures == 0
+    assert sub.accepted == 7 and sub.dropped == 0
+    assert view.paths[0] == [(0.1 * t, 1.0) for t in range(1, 21)]
+
+
 def test_voronoi_polygons_tile_the_box():
     from agents.planning.partition import voronoi_labels
     from logs.cells import voronoi_polygons

@@ -252,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
     rb.add_argument("--viz", action="store_true", help="publish telemetry for the mission's live view (logs/viz.py)")
+    rb.add_argument("--viz-rate", type=_non_negative, default=LIVE_RATE_HZ, metavar="HZ",
+                    help=f"with --viz: this robot's pose at most HZ times a second, and at every surfacing "
+                         f"(default {LIVE_RATE_HZ:g}; 0: every step); skipped steps' points go with the next")
     rb.add_argument("--watch-fd", type=int, default=None, help=argparse.SUPPRESS)  # the runner's pipe
 
     ro = command(sub, "router", help="a Zenoh router (router-mode session) for fleets that meet at one place")

@@ -144,7 +144,7 @@ class RobotNode:
         self.timing["gp_cpu_s"] += time.process_time() - cg
         self.protocol.add_own([[self.rid, rec["seq"], rec["t"], rec["pos"][0], rec["pos"][1], rec["measurement"]]])
         self.log.step(rec, self.sensor.last_true, self.robot)
-        self.viz.pose(rec["t"], rec["pos"][0], rec["pos"][1], self.robot.heading)
+        self.viz.pose(rec["t"], rec["pos"][0], rec["pos"][1], self.robot.heading, keep=is_surfacing(rec["t"], self.cfg))
         if "fit_not_converged" in rec:  # OptGP's per-step fit: counted in the report, recorded here
             self.log.event("fit_not_converged", detail={"t": rec["t"], "message": rec["fit_not_converged"][:160]})
         self.log.flush()  # every step's records are out of the process before anything else

@@ -139,7 +139,7 @@ def robot_main(a) -> int:
         return 128 + stop.signum if stop.signum else 1
     stop.armed = True  # from here a signal is an orderly stop
     return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen], a.zenoh_config, read_key(a.key_file),
-                        recovered=recovered, viz=a.viz, stop=stop).run()
+                        recovered=recovered, viz=a.viz_rate if a.viz else None, stop=stop).run()
 
 
 def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
@@ -174,7 +174,7 @@ class RobotProcess:
     process at once (its log is flushed after every step: nothing measured is lost)."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, out: Path, connect, listen, zenoh_config, key,
-                 recovered: dict | None = None, viz: bool = False, stop: Stop | None = None):
+                 recovered: dict | None = None, viz: float | None = None, stop: Stop | None = None):
         from agents.programs.deadlines import Deadlines
 
         self.cfg, self.rid = cfg, rid
@@ -197,10 +197,10 @@ class RobotProcess:
             # link stalled) as long as the supervisor lets a robot go without a step or a surfacing
             self.node = RobotNode(cfg, rid, inc, self.field, setups, self.log, open_link, self.deadline.arm,
                                   recovered=recovered, final_wait_s=self.deadlines.final_wait_s)
-            if viz:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
+            if viz is not None:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
                 from logs.viz import VizPublisher
 
-                self.node.viz = VizPublisher(self.link.session, cfg.mission, rid)
+                self.node.viz = VizPublisher(self.link.session, cfg.mission, rid, pose_hz=viz)
         except BaseException:
             if self.link is not None:
                 self.link.close()

@@ -63,7 +63,7 @@ from field.spec import load_field
 #: at the end, connected viewers get this long (counted from the final state's publication, the
 #: mission PNG being drawn meanwhile) to take what the server still queues for them; a viewer that
 #: unsubscribes ends it sooner. Local viewers take the final messages (a few kB) in milliseconds.
-LIVE_LINGER_S = 0.5
+LIVE_LINGER_S = 0.3
 #: how often the supervisor looks at its children (exits, logs, liveliness)
 POLL_S = 0.2
 #: exit codes of a mission stopped by a signal (128 + the signal, as a shell reports it)
@@ -111,8 +111,9 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
         for note in lock.notes:
             log(note)
         out = lock.path
+        # in-process, the view limits the robots' poses; a fleet of processes limits them at each robot
         view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0),
-                          getattr(args, "live_rate", 0.0))
+                          getattr(args, "live_rate", 0.0) if in_process else 0.0)
         try:
             (out / "config.json").write_text(cfg.to_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
@@ -490,8 +491,8 @@ class FleetRun:
             args += ["--zenoh-config", zcfg]
         if getattr(self.args, "key_file", None):
             args += ["--key-file", self.args.key_file]
-        if self.view is not None:
-            args += ["--viz"]
+        if self.view is not None:  # the robots rate-limit their poses themselves (the view then shows all it gets)
+            args += ["--viz", "--viz-rate", f"{float(getattr(self.args, 'live_rate', 0.0)):g}"]
         # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
         child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds(),
                                     launcher=self.launcher))

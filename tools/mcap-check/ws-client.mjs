@@ -53,15 +53,26 @@ const textDecoder = new TextDecoder();
 // --no-decode: receive every message but do not decode it (a benchmark's stand-in for a viewer
 // whose decoding runs elsewhere: the server's work is the same, the client's CPU is the socket's)
 const noDecode = args.includes("--no-decode");
+// one decoder per schema, not per channel: the server advertises the same schema on many
+// channels (every robot's scene and location), and building a protobufjs Root from a
+// FileDescriptorSet is the costly part (as a Foxglove app, which also parses a schema once)
+const decoders = new Map();
 function decoderFor(ch) {
   if (noDecode) return (bytes) => ({ bytes: bytes.length });
-  if (ch.encoding === "json") return (bytes) => JSON.parse(textDecoder.decode(bytes));
-  if (ch.encoding === "protobuf") {
+  const key = `${ch.encoding}\0${ch.schemaName}\0${ch.schema}`;
+  let decode = decoders.get(key);
+  if (decode) return decode;
+  if (ch.encoding === "json") {
+    decode = (bytes) => JSON.parse(textDecoder.decode(bytes));
+  } else if (ch.encoding === "protobuf") {
     const fds = descriptor.FileDescriptorSet.decode(Buffer.from(ch.schema, "base64"));
     const type = protobuf.Root.fromDescriptor(fds).lookupType(ch.schemaName);
-    return (bytes) => type.toObject(type.decode(bytes), { longs: String, defaults: false });
+    decode = (bytes) => type.toObject(type.decode(bytes), { longs: String, defaults: false });
+  } else {
+    throw new Error(`channel ${ch.topic}: unsupported encoding ${ch.encoding}`);
   }
-  throw new Error(`channel ${ch.topic}: unsupported encoding ${ch.encoding}`);
+  decoders.set(key, decode);
+  return decode;
 }
 
 let finished = false;

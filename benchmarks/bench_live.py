@@ -19,7 +19,12 @@ slow minute of a shared machine hits every variant alike),
                  channel over the WebSocket but does not decode them. The server's work is the
                  same as for ``viewer``; the client's own CPU is then the socket's, so on these
                  two shared cores the difference to ``viewer`` is the decoding a real viewer
-                 (usually on another machine) does.
+                 (usually on another machine) does;
+  * ``viewer-nice``: the decoding viewer at nice 19: it takes only the CPU the mission leaves
+                 (as a viewer on another machine takes none of the mission's), so the difference
+                 to ``off`` is the server's cost with a client subscribed to everything; its
+                 messages received say whether it kept up (the SDK drops the oldest of a
+                 client's 1,024 queued messages when it does not).
 Reported: median wall time of each, the overhead of live and of live + viewer against off (s
 and %), against the target max(5 %, 0.3 s), and the viewer's own CPU time (its user + sys,
 from wait4), which is not the mission's cost but runs on the same cores. Beside the wall time,
@@ -124,10 +129,11 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    viewer_cpu = viewer_start_cpu = viewer_msgs = None
+    viewer_cpu = viewer_start_cpu = viewer_msgs = viewer_complete = None
     if "viewer" in variant:  # open before the mission, connected once the server is up
         raw = ["--no-decode"] if variant.endswith("viewer-raw") else []
-        v = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600",
+        nice = ["nice", "-n", "19"] if variant.endswith("viewer-nice") else []
+        v = subprocess.Popen([*nice, "node", str(CLIENT), f"ws://127.0.0.1:{port}", "--until-close", "--timeout", "3600",
                               "--wait-server", "120", *raw], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              cwd=CLIENT.parent)
         if v.stderr.readline().strip() != b"waiting":
@@ -161,13 +167,17 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         viewer_cpu = ru.ru_utime + ru.ru_stime
         try:  # what the viewer received (every channel's messages, decoded)
             rep = json.loads(v.stdout.read().decode().strip().splitlines()[-1])
-            viewer_msgs = sum(int(c.get("count", 0)) for c in rep.get("channels", {}).values())
+            chans = rep.get("channels", {})
+            viewer_msgs = sum(int(c.get("count", 0)) for c in chans.values())
+            # kept up to the end: every surfacing's posterior (and the start's), and the result
+            viewer_complete = (chans.get("/fleet/posterior", {}).get("count") == -(-budget // 10) + 1
+                               and chans.get("/mission/result", {}).get("count") == 1)
         except (ValueError, IndexError):
             viewer_msgs = None
         v.stderr.close()
     r = {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu,
          "viewer_mission_cpu_s": None if viewer_cpu is None else viewer_cpu - (viewer_start_cpu or 0.0),
-         "viewer_messages": viewer_msgs}
+         "viewer_messages": viewer_msgs, "viewer_complete": viewer_complete}
     if per_kind:
         kinds: dict[str, float] = {}
         for kind, cpu in last.values():
@@ -179,7 +189,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     return r
 
 
-VARIANTS = ("off", "live", "viewer", "viewer-raw")
+VARIANTS = ("off", "live", "viewer", "viewer-raw", "viewer-nice")
 
 
 def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None,
@@ -221,6 +231,7 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
             out[f"{pre}{v}_mission_cpu_s_median"] = statistics.median(r["viewer_mission_cpu_s"] for r in res[pre + v])
             got = [r["viewer_messages"] for r in res[pre + v] if r["viewer_messages"] is not None]
             out[f"{pre}{v}_messages_median"] = statistics.median(got) if got else None
+            out[f"{pre}{v}_complete_runs"] = sum(bool(r["viewer_complete"]) for r in res[pre + v])
     out["variants"] = list(kinds)
     out["raw"] = res
     return out
@@ -515,7 +526,8 @@ def main(argv=None) -> int:
             for v in (k for k in m["variants"] if "viewer" in k):
                 print(f"  {pre}{v} CPU (its own process) {m[pre + v + '_cpu_s_median']:.2f} s, of which during the "
                       f"mission {m[pre + v + '_mission_cpu_s_median']:.2f} s; messages received "
-                      f"{m[pre + v + '_messages_median']}")
+                      f"{m[pre + v + '_messages_median']}; every posterior and the result in "
+                      f"{m[pre + v + '_complete_runs']} of {m['runs']} runs")
     elif "note" in out:
         print(out["note"])
     return 0

@@ -289,6 +289,7 @@ class MissionView:
         self._epoch_seen = -1
         self.reported: tuple[float, float] | None = None
         self.t = 0
+        self._time_said = -1  # the newest mission time announced to the sink
         self._truth: dict | None = None  # the truth Grid, built once
 
     # ------------------------------------------------------------------ helpers
@@ -298,12 +299,14 @@ class MissionView:
         return self._wants is None or self._wants(topic)
 
     def _pub(self, topic: str, schema: str, msg: dict, t) -> None:
+        if self.t > self._time_said:  # the viewer's clock moves with what it is shown, not every step
+            self._time_said = self.t
+            self.sink.time(self.stamp_ns(self.t))
         self.sink.publish(topic, schema, msg, self.stamp_ns(t))
 
     def _advance(self, t) -> None:
         if t > self.t:
             self.t = t
-            self.sink.time(self.stamp_ns(t))
 
     @staticmethod
     def _newer(at, epoch: int, rid: int) -> bool:

@@ -67,7 +67,7 @@ function decoderFor(ch) {
   } else if (ch.encoding === "protobuf") {
     const fds = descriptor.FileDescriptorSet.decode(Buffer.from(ch.schema, "base64"));
     const type = protobuf.Root.fromDescriptor(fds).lookupType(ch.schemaName);
-    decode = (bytes) => type.toObject(type.decode(bytes), { longs: String, defaults: false });
+    decode = (bytes) => type.decode(bytes); // a message object: its own keys are the fields set
   } else {
     throw new Error(`channel ${ch.topic}: unsupported encoding ${ch.encoding}`);
   }

@@ -192,6 +192,15 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
 VARIANTS = ("off", "live", "viewer", "viewer-raw", "viewer-nice")
 
 
+def _median_ci(values: list[float], n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % bootstrap interval of the median of ``values`` (percentile method, seeded)."""
+    import random
+
+    rng = random.Random(seed)
+    meds = sorted(statistics.median(rng.choices(values, k=len(values))) for _ in range(n_boot))
+    return meds[int(0.025 * n_boot)], meds[int(0.975 * n_boot) - 1]
+
+
 def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Path] | None = None,
              kinds: tuple[str, ...] = VARIANTS) -> dict:
     """``runs`` rounds of every variant (and tree), the order rotated every round; medians, and
@@ -221,8 +230,9 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
             out[f"{pre}{v}_overhead_s"] = d
             out[f"{pre}{v}_overhead_pct"] = 100 * d / off
             out[f"{pre}{v}_within_target"] = d <= target
-            out[f"{pre}{v}_paired_overhead_s"] = statistics.median(
-                a["wall_s"] - b["wall_s"] for a, b in zip(res[pre + v], res[pre + "off"]))
+            pairs = [a["wall_s"] - b["wall_s"] for a, b in zip(res[pre + v], res[pre + "off"])]
+            out[f"{pre}{v}_paired_overhead_s"] = statistics.median(pairs)
+            out[f"{pre}{v}_paired_ci95_s"] = _median_ci(pairs)
             dc = cpu[pre + v] - cpu[pre + "off"]
             out[f"{pre}{v}_cpu_overhead_s"] = dc
             out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
@@ -521,7 +531,8 @@ def main(argv=None) -> int:
             for v in m["variants"][1:]:
                 print(f"  {pre}{v} overhead {m[f'{pre}{v}_overhead_s']:+.2f} s ({m[f'{pre}{v}_overhead_pct']:+.1f} %), "
                       f"{'within' if m[f'{pre}{v}_within_target'] else 'OVER'} target {m[pre + 'target_s']:.2f} s; "
-                      f"paired median {m[f'{pre}{v}_paired_overhead_s']:+.2f} s; "
+                      f"paired median {m[f'{pre}{v}_paired_overhead_s']:+.2f} s "
+                      f"(95 % CI {m[f'{pre}{v}_paired_ci95_s'][0]:+.2f}..{m[f'{pre}{v}_paired_ci95_s'][1]:+.2f}); "
                       f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
             for v in (k for k in m["variants"] if "viewer" in k):
                 print(f"  {pre}{v} CPU (its own process) {m[pre + v + '_cpu_s_median']:.2f} s, of which during the "

@@ -71,3 +71,16 @@ class Grid:
         return (f"Grid(W={self.lon.size}, H={self.lat.size}, "
                 f"lon {self.lon[0]:g}..{self.lon[-1]:g}, "
                 f"lat {self.lat[0]:g}..{self.lat[-1]:g})")
+
+
+def tensor_axes(grid: np.ndarray):
+    """(lon[W], lat[H]) if grid is the row-major tensor grid points[k*W + j] = (lon[j], lat[k]), else None."""
+    G = grid.shape[0]
+    W = int(np.argmax(grid[:, 1] != grid[0, 1])) if np.any(grid[:, 1] != grid[0, 1]) else G
+    if W == 0 or G % W:
+        return None
+    H = G // W
+    lon, lat = grid[:W, 0].copy(), grid[::W, 1].copy()
+    if np.array_equal(grid[:, 0], np.tile(lon, H)) and np.array_equal(grid[:, 1], np.repeat(lat, W)):
+        return lon, lat
+    return None

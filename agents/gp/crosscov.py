@@ -36,8 +36,9 @@ from scipy.linalg import blas, qr, solve_triangular
 
 from agents.gp.kernel import axis_factor
 from agents.gp.linalg import solve_wide_inplace
+from field.grid import tensor_axes
 
-__all__ = ["TensorCross", "DenseCross", "tensor_axes", "make_cross"]
+__all__ = ["TensorCross", "DenseCross", "make_cross"]
 
 #: Grid points per block in ``quad``: 1300-2600 were fastest (~54 ms at n = 350, G = 16900, one
 #: thread) against 69 ms for one 8450-point block; smaller blocks stay in cache.
@@ -62,19 +63,6 @@ _BASIS_RTOL = 1e-15
 #: A sample's factor row farther than this (times the row's scale) from its projection on the
 #: basis (a point outside the grid's span) switches that GP back to the direct product.
 _BASIS_ATOL = 1e-13
-
-
-def tensor_axes(grid: np.ndarray):
-    """(lon[W], lat[H]) if grid is the row-major tensor grid points[k*W + j] = (lon[j], lat[k]), else None."""
-    G = grid.shape[0]
-    W = int(np.argmax(grid[:, 1] != grid[0, 1])) if np.any(grid[:, 1] != grid[0, 1]) else G
-    if W == 0 or G % W:
-        return None
-    H = G // W
-    lon, lat = grid[:W, 0].copy(), grid[::W, 1].copy()
-    if np.array_equal(grid[:, 0], np.tile(lon, H)) and np.array_equal(grid[:, 1], np.repeat(lat, W)):
-        return lon, lat
-    return None
 
 
 def _truncated(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.gp.crosscov import tensor_axes
+from field.grid import tensor_axes
 from agents.planning.region import Region, nearest_generator, nearest_generator_tensor
 
 __all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of"]

@@ -143,8 +143,9 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=tree, env=env)
     last: dict[int, tuple[str, float]] = {}
+    got: list[bytes] = []
     if per_kind:
-        reader = threading.Thread(target=p.stdout.read, daemon=True)  # stdout never fills while we poll
+        reader = threading.Thread(target=lambda: got.append(p.stdout.read()), daemon=True)  # stdout never fills
         reader.start()
         while True:  # wait4 reaps it (and its CPU with every child it reaped: robots, recorder)
             pid, status, ru_run = os.wait4(p.pid, os.WNOHANG)
@@ -154,7 +155,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
             time.sleep(0.01)
         reader.join()
     else:
-        p.stdout.read()
+        got.append(p.stdout.read())
         _, status, ru_run = os.wait4(p.pid, 0)
     p.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - t0
@@ -175,7 +176,11 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         except (ValueError, IndexError):
             viewer_msgs = None
         v.stderr.close()
-    r = {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu,
+    try:  # the summary's account of the live view (logs/live.py, logs/viz.py)
+        live = json.loads(got[0]).get("live") if got else None
+    except ValueError:
+        live = None
+    r = {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu, "live": live,
          "viewer_mission_cpu_s": None if viewer_cpu is None else viewer_cpu - (viewer_start_cpu or 0.0),
          "viewer_messages": viewer_msgs, "viewer_complete": viewer_complete}
     if per_kind:
@@ -186,6 +191,9 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
             kinds["viewer"] = r["viewer_mission_cpu_s"]
         kinds["all"] = sum(kinds.values())
         r["kinds"] = kinds
+        r["pids"] = {pid: kind for pid, (kind, _) in last.items()}
+        if viewer_cpu is not None:
+            r["pids"][v.pid] = "viewer"
     return r
 
 
@@ -236,6 +244,12 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
             dc = cpu[pre + v] - cpu[pre + "off"]
             out[f"{pre}{v}_cpu_overhead_s"] = dc
             out[f"{pre}{v}_cpu_overhead_pct"] = 100 * dc / cpu[pre + "off"]
+            lv = [r["live"] for r in res[pre + v] if r.get("live")]
+            if lv:  # the runner's own account: the view's calls, and the telemetry feed's thread (incl. them)
+                out[f"{pre}{v}_view_cpu_s"] = statistics.median(x["view_cpu_s"] for x in lv)
+                out[f"{pre}{v}_feed_cpu_s"] = statistics.median((x.get("telemetry") or {}).get("feed_cpu_s", 0.0)
+                                                                for x in lv)
+                out[f"{pre}{v}_published"] = statistics.median(x["published"] for x in lv)
         for v in (k for k in kinds if "viewer" in k):
             out[f"{pre}{v}_cpu_s_median"] = statistics.median(r["viewer_cpu_s"] for r in res[pre + v])
             out[f"{pre}{v}_mission_cpu_s_median"] = statistics.median(r["viewer_mission_cpu_s"] for r in res[pre + v])
@@ -534,6 +548,11 @@ def main(argv=None) -> int:
                       f"paired median {m[f'{pre}{v}_paired_overhead_s']:+.2f} s "
                       f"(95 % CI {m[f'{pre}{v}_paired_ci95_s'][0]:+.2f}..{m[f'{pre}{v}_paired_ci95_s'][1]:+.2f}); "
                       f"CPU {m[f'{pre}{v}_cpu_overhead_s']:+.2f} s ({m[f'{pre}{v}_cpu_overhead_pct']:+.1f} %)")
+            for v in m["variants"][1:]:
+                if f"{pre}{v}_feed_cpu_s" in m:
+                    print(f"  {pre}{v} runner's live work (its summary): telemetry feed thread "
+                          f"{m[f'{pre}{v}_feed_cpu_s']:.3f} s CPU, of which the view {m[f'{pre}{v}_view_cpu_s']:.3f} s; "
+                          f"{m[f'{pre}{v}_published']:.0f} messages published to clients")
             for v in (k for k in m["variants"] if "viewer" in k):
                 print(f"  {pre}{v} CPU (its own process) {m[pre + v + '_cpu_s_median']:.2f} s, of which during the "
                       f"mission {m[pre + v + '_mission_cpu_s_median']:.2f} s; messages received "

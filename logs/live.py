@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import re
 import threading
+import time
 
 import foxglove
 from foxglove import Schema
@@ -231,6 +232,7 @@ class LiveView:
         self.view = MissionView(self.sink, field_info, pose_hz=pose_hz, keep_pose=keep_pose)
         self.lock = threading.Lock()
         self.closed = False
+        self.cpu_s = 0.0  # CPU time of the calls into the view (building, converting, sending)
         # the channels exist from the start, so a viewer sees (and can subscribe to) them at once
         for topic, schema in (("/mission/scene", "foxglove.SceneUpdate"), ("/mission/truth", "foxglove.Grid"),
                               ("/mission/log", "foxglove.Log"), ("/mission/result", "hotspot.MissionResult"),
@@ -259,7 +261,16 @@ class LiveView:
         with self.lock:
             if self.closed:
                 return None
-            return getattr(self.view, name)(*args, **kw)
+            c0 = time.thread_time()
+            try:
+                return getattr(self.view, name)(*args, **kw)
+            finally:
+                self.cpu_s += time.thread_time() - c0
+
+    def stats(self) -> dict:
+        """What the server did so far: its URL, messages published to clients, the view's CPU."""
+        with self.lock:
+            return {"url": self.url, "published": self.sink.published, "view_cpu_s": round(self.cpu_s, 4)}
 
     def start(self, t: int = 0) -> None:
         self._call("start", t)

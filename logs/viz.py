@@ -194,8 +194,10 @@ class VizSubscriber:
     Foxglove messages never holds up Zenoh's receive thread (which would push back, through TCP,
     onto the robots' sessions, where DROP would then discard telemetry). The queue holds
     ``queue_size`` payloads; beyond that the newest is discarded and counted in ``overflow``.
-    ``accepted`` / ``dropped`` (failed the checks) count handled payloads; ``close()`` undeclares
-    and stops the worker after the queue is drained. A robot's ``final`` message makes the view
+    ``accepted`` / ``dropped`` (failed the checks) count handled payloads, ``cpu_s`` is the worker's
+    CPU time (checks and the view's work: what a live mission costs the runner per message);
+    ``close()`` undeclares and stops the worker after the queue is drained; ``stats()`` is the
+    counts as a dict (the mission summary's ``live``). A robot's ``final`` message makes the view
     draw the reported hotspot only with ``final_from_robots=True`` (the runner usually calls
     ``view.final`` itself with the mission's own result).
     """
@@ -208,6 +210,7 @@ class VizSubscriber:
         self.shape = tuple(int(v) for v in grid_shape)
         self.final_from_robots = final_from_robots
         self.accepted = self.dropped = self.overflow = 0
+        self.cpu_s = 0.0
         self.kinds = {}
         self.lock = threading.Lock()
         self.queue: queue.Queue = queue.Queue(maxsize=queue_size)
@@ -230,16 +233,25 @@ class VizSubscriber:
             item = self.queue.get()
             if item is None:
                 return
+            c0 = time.thread_time()
             try:
                 kind = self.handle(*item)
             except Exception:
                 kind = None
+            c1 = time.thread_time()
             with self.lock:
+                self.cpu_s += c1 - c0
                 if kind:
                     self.accepted += 1
                     self.kinds[kind] = self.kinds.get(kind, 0) + 1
                 else:
                     self.dropped += 1
+
+    def stats(self) -> dict:
+        with self.lock:
+            return {"received": self.accepted + self.dropped + self.overflow, "accepted": self.accepted,
+                    "dropped": self.dropped, "overflow": self.overflow, "by_kind": dict(self.kinds),
+                    "feed_cpu_s": round(self.cpu_s, 4)}
 
     @property
     def handled(self) -> int:

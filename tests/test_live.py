@@ -267,6 +267,9 @@ def _check_live(s, r, robots, budget, epoch, every_step=False):
     assert int(ch["/robot/0/location"]["last_ns"]) == budget * 10**9
     # the view's link counts are the mission's own
     assert s["comms"]["links"]["0->1"]["dropped"] == 1 and s["comms"]["barrier_timeouts"] == 0
+    # the summary's account of the live view: what it sent the client, and its own CPU
+    assert s["live"]["published"] >= sum(c["count"] for c in ch.values()) - 4  # the final state: 4 after it
+    assert s["live"]["view_cpu_s"] > 0
 
 
 @needs_node
@@ -275,6 +278,9 @@ def test_a_node_client_watches_hotspot_run_live(tmp_path):
     JSON document (--json)."""
     s, r = _live_mission(tmp_path)
     _check_live(s, r, 3, 15, 5)
+    tel = s["live"]["telemetry"]  # every payload the robots sent passed the runner's checks
+    assert tel["received"] == tel["accepted"] > 0 and tel["dropped"] == tel["overflow"] == 0
+    assert tel["by_kind"]["pose"] >= 3 * (15 // 5) and tel["by_kind"]["posterior"] >= 15 // 5 + 1
     assert s["comms"]["messages_sent"] > 0  # and telemetry is not in the mission's comms: see below
 
 

@@ -135,6 +135,8 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
                 fleet = FleetRun(cfg, args, out, field, view=view, outdir=lock, group=group, launcher=launcher)
                 summary = fleet.supervise()
             summary["wall_s"] = time.perf_counter() - t0
+            if view is not None:  # the live view's own account (the final state goes out after this)
+                summary["live"] = {**view.stats(), "telemetry": getattr(fleet, "viz_stats", None)}
             code, line = mission_outcome(summary)
             summary["exit_code"] = code
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -309,6 +311,7 @@ class FleetRun:
                  launcher=None):
         self.cfg, self.args, self.out, self.field, self.view = cfg, args, out, field, view
         self.launcher = launcher  # forks the robots (launcher.py); None: each robot is exec'd
+        self.viz_stats: dict | None = None  # the live view's telemetry counts (logs/viz.py), once drained
         self.outdir = outdir
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
@@ -431,6 +434,7 @@ class FleetRun:
                     self._reap()  # before undeclaring: robots confirm their report through our queryable
                     if viz is not None:
                         viz.close()  # drains what the robots published
+                        self.viz_stats = viz.stats()
                         viz = None
                     token.undeclare()
                 finally:

@@ -129,7 +129,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    viewer_cpu = viewer_start_cpu = viewer_msgs = viewer_complete = None
+    viewer_cpu = viewer_start_cpu = viewer_msgs = viewer_complete = viewer_got = None
     if "viewer" in variant:  # open before the mission, connected once the server is up
         raw = ["--no-decode"] if variant.endswith("viewer-raw") else []
         nice = ["nice", "-n", "19"] if variant.endswith("viewer-nice") else []
@@ -171,8 +171,9 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
             chans = rep.get("channels", {})
             viewer_msgs = sum(int(c.get("count", 0)) for c in chans.values())
             # kept up to the end: every surfacing's posterior (and the start's), and the result
-            viewer_complete = (chans.get("/fleet/posterior", {}).get("count") == -(-budget // 10) + 1
-                               and chans.get("/mission/result", {}).get("count") == 1)
+            viewer_got = {"posteriors": chans.get("/fleet/posterior", {}).get("count"),
+                          "results": chans.get("/mission/result", {}).get("count")}
+            viewer_complete = viewer_got == {"posteriors": -(-budget // 10) + 1, "results": 1}
         except (ValueError, IndexError):
             viewer_msgs = None
         v.stderr.close()
@@ -182,7 +183,8 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
         live = None
     r = {"wall_s": wall, "cpu_s": ru_run.ru_utime + ru_run.ru_stime, "viewer_cpu_s": viewer_cpu, "live": live,
          "viewer_mission_cpu_s": None if viewer_cpu is None else viewer_cpu - (viewer_start_cpu or 0.0),
-         "viewer_messages": viewer_msgs, "viewer_complete": viewer_complete}
+         "viewer_messages": viewer_msgs, "viewer_complete": viewer_complete,
+         "viewer_got": viewer_got}
     if per_kind:
         kinds: dict[str, float] = {}
         for kind, cpu in last.values():

@@ -123,3 +123,26 @@ def test_a_launcher_that_fails_says_so_in_one_line():
     assert p.returncode == 1
     assert p.stderr.strip().splitlines() == ["hotspot: the launcher failed: ModuleNotFoundError: "
                                              "No module named 'agents.no_such_module'"], p.stderr
+
+
+@pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "no-pidfd"])
+def test_an_adopted_childs_wait_times_out_then_sees_its_signal(monkeypatch, pidfd):
+    """Adopted.wait with pidfd_open and without it (kernels before 5.3: it polls waitpid):
+    a timeout raises TimeoutExpired while the child lives; after SIGKILL it returns -9."""
+    from agents.programs.launcher import Adopted
+
+    if not pidfd:
+        monkeypatch.delattr(os, "pidfd_open", raising=False)
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    child = Adopted(p.pid)  # our own child, as an adopted robot is: waitpid reaches it
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            child.wait(timeout=0.2)
+        assert child.poll() is None
+        child.kill()
+        assert child.wait(timeout=30) == -9 and child.returncode == -9
+    finally:
+        if child.returncode is None:
+            p.kill()
+            child.wait()
+        p.returncode = child.returncode  # reaped through Adopted: Popen must not wait for it again

@@ -12,9 +12,9 @@ Encoding: the foxglove.* channels are the SDK's typed channels (protobuf, the sc
 with the SDK), the project's own (hotspot.LinkDelivery, hotspot.MissionResult) JSON with a JSON
 schema. Server time is mission time: step t is t seconds, as the messages' log times, and the
 server announces it (``Time`` capability) before each message of a newer step. A message on a
-channel no client subscribes to is dropped before it is converted, so a server nobody watches costs the view's
-bookkeeping only, and the SDK drops the oldest queued message for a slow client rather than
-ever blocking the caller.
+channel no client subscribes to is dropped before it is converted, so a server nobody watches
+costs the view's bookkeeping only, and the SDK drops the oldest queued message for a slow
+client rather than ever blocking the caller.
 """
 
 from __future__ import annotations

@@ -96,6 +96,28 @@ class Sink(Protocol):
     def time(self, t_ns: int) -> None: ...
 
 
+# ----------------------------------------------------------------------------- the rate limit
+class Throttle:
+    """``Throttle(hz, clock=time.monotonic)``: ``passes(key, keep)`` lets an event of ``key``
+    through at most ``hz`` times a second of ``clock`` time (0: every one); a kept event always
+    passes, and any passing event starts the key's next interval. The one rate limit of a live
+    view's per-step poses, at the robot (logs/viz.py) and in the view (in-process missions)."""
+
+    def __init__(self, hz: float, clock=None):
+        self.period = 1.0 / float(hz) if hz > 0 else 0.0
+        self.clock = clock or time.monotonic
+        self._at: dict = {}
+
+    def passes(self, key=None, keep: bool = False) -> bool:
+        if not self.period:
+            return True
+        now = self.clock()
+        if not keep and now - self._at.get(key, -math.inf) < self.period:
+            return False
+        self._at[key] = now
+        return True
+
+
 # ----------------------------------------------------------------------------- the field
 @dataclass
 class FieldInfo:
@@ -272,10 +294,8 @@ class MissionView:
         # a live view's rate limit on the per-step messages (/robot/<id>/scene and /location):
         # at most `pose_hz` per robot per second of `clock` (wall) time, the steps `keep_pose(t)`
         # always (surfacings, the last step); 0: every step (replay, recordings)
-        self.pose_hz = float(pose_hz)
+        self._pose_rate = Throttle(pose_hz, clock)
         self.keep_pose = keep_pose
-        self.clock = clock or time.monotonic
-        self._pose_sent: dict[int, float] = {}
         self._wants = getattr(sink, "wants", None)
         self.field = field_info
         self.stamp_ns = stamp_ns or (lambda t: int(round(float(t) * 1e9)))
@@ -368,12 +388,8 @@ class MissionView:
         path.append((float(lon), float(lat)))
         self.poses[rid] = (float(lon), float(lat), float(heading))
         self._advance(t)
-        if self.pose_hz > 0:
-            now = self.clock()
-            if not (self.keep_pose is not None and self.keep_pose(t)) \
-                    and now - self._pose_sent.get(rid, -math.inf) < 1.0 / self.pose_hz:
-                return  # its path keeps the point: the next scene's trail and the surfacing's path show it
-            self._pose_sent[rid] = now
+        if not self._pose_rate.passes(rid, self.keep_pose is not None and self.keep_pose(t)):
+            return  # its path keeps the point: the next scene's trail and the surfacing's path show it
         ts = self.stamp_ns(t)
         if self.wants(f"/robot/{rid}/scene"):
             self._pub(f"/robot/{rid}/scene", "foxglove.SceneUpdate",

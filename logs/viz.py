@@ -90,17 +90,17 @@ class VizPublisher:
     Every method takes plain values and returns at once; nothing here raises into the robot's
     step (a failed put is counted in ``failures``). Calls come from the robot's own thread.
     ``pose_hz`` > 0: a pose is put at most that often per second of ``clock`` time, and always
-    when the caller says ``keep`` (a surfacing step); the points of the poses not put go with the
-    next one (``trail``). ``skipped`` counts them.
+    when the caller says ``keep`` (a surfacing step; `logs.view.Throttle`); the points of the
+    poses not put go with the next one (``trail``). ``skipped`` counts them.
     """
 
     def __init__(self, session, mission: str, rid: int, root: str = ROOT, pose_hz: float = 0.0, clock=None):
         import zenoh
 
+        from logs.view import Throttle
+
         self.rid = int(rid)
-        self.pose_hz = float(pose_hz)
-        self.clock = clock or time.monotonic
-        self._pose_at = -math.inf
+        self._pose_rate = Throttle(pose_hz, clock)
         self._trail: list[list[float]] = []  # [lon, lat] of the steps not yet put
         self.skipped = 0
         self.key = viz_key(mission, self.rid, root)
@@ -126,15 +126,10 @@ class VizPublisher:
 
     def pose(self, t: int, lon: float, lat: float, heading: float, keep: bool = False) -> None:
         """The robot's position and heading after step t (rate-limited, see the class)."""
-        if self.pose_hz > 0 and not keep:
-            now = self.clock()
-            if now - self._pose_at < 1.0 / self.pose_hz:
-                self._trail.append([float(lon), float(lat)])
-                self.skipped += 1
-                return
-            self._pose_at = now
-        elif self.pose_hz > 0:
-            self._pose_at = self.clock()
+        if not self._pose_rate.passes(keep=keep):
+            self._trail.append([float(lon), float(lat)])
+            self.skipped += 1
+            return
         body = {"lon": float(lon), "lat": float(lat), "heading": float(heading)}
         if self._trail:
             body["trail"], self._trail = self._trail, []
@@ -331,8 +326,8 @@ class VizSubscriber:
 class DirectViz:
     """A robot's telemetry for an in-process mission: the `VizPublisher` interface, feeding the
     runner's `LiveView` directly (the robots run in the runner's own process), with the same
-    rules: a pose per step (the view's own ``pose_hz`` limits what it shows), cells and incoming link counts per surfacing, and the posterior from
-    the lowest-id live robot only."""
+    rules: a pose per step (the view's own ``pose_hz`` limits what it shows), cells and incoming
+    link counts per surfacing, and the posterior from the lowest-id live robot only."""
 
     def __init__(self, view, rid: int):
         self.view, self.rid = view, int(rid)

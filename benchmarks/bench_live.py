@@ -114,6 +114,13 @@ def _sample_kinds(runner: int, last: dict[int, tuple[str, float]]) -> None:
                 last[int(d)] = (kind, cpu)
 
 
+def _posteriors(robots: int, budget: int) -> int:
+    """The fleet posteriors a viewer gets from a whole mission: the start's and one per surfacing."""
+    from agents.programs.config import MissionConfig, n_surfacings
+
+    return n_surfacings(MissionConfig(robots=robots, budget=budget).validated()) + 1
+
+
 def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tree: Path = ROOT,
                 per_kind: bool = False) -> dict:
     """One mission of ``variant`` (off, live, viewer, viewer-raw; ``NAME:`` prefixed for another
@@ -173,7 +180,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
             # kept up to the end: every surfacing's posterior (and the start's), and the result
             viewer_got = {"posteriors": chans.get("/fleet/posterior", {}).get("count"),
                           "results": chans.get("/mission/result", {}).get("count")}
-            viewer_complete = viewer_got == {"posteriors": -(-budget // 10) + 1, "results": 1}
+            viewer_complete = viewer_got == {"posteriors": _posteriors(robots, budget), "results": 1}
         except (ValueError, IndexError):
             viewer_msgs = None
         v.stderr.close()

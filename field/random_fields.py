@@ -14,14 +14,17 @@ rejected draw is followed by the next draw of the *same* generator, so `gp:7` is
 accepted draw of seed 7: a family is its generator conditioned on four prominent hotspots.
 Prominence is the `Field.hotspots` definition (topographic prominence, key col by a level sweep).
 
-Cross-machine note: the bumps are elementwise formulas, so their values agree to rounding of exp.
-The GP draw also passes through LAPACK (eigh) and BLAS (matmul), whose last bits can differ
-between BLAS builds; on one software stack the field is bit-identical run after run, across
-machines it agrees to rounding (tests/test_random_fields.py pins reference values to 1e-9).
+Across machines (docs/fields.md, "Reproducible across machines"): a gp draw uses no BLAS or
+LAPACK and no transcendental function of numpy or libm (GPField), so it is bit-identical under
+every OpenBLAS kernel, numpy SIMD level and libm code path; the bumps go through numpy's exp,
+whose last bit differs between its AVX-512 and AVX2 code paths, so they agree to ~1e-15 of the
+range across processors (tests/test_random_fields.py pins both, tools/blas_kernels.py varies
+the kernels).
 """
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 
 import numpy as np
@@ -85,18 +88,92 @@ class _NormalisedField(Field):
         return float(rest[2]) / spread if rest.size >= 3 else 0.0
 
 
+#: the embedding's period exceeds the box by this many lengthscales on each axis, so that the
+#: periodic kernel's wrapped-around terms are below exp(-WRAP^2 / 2) = 2.6e-18 of k(0)
+WRAP = 9.0
+
+
+def _exp_neg(a: float) -> float:
+    """exp(-a) for 0 <= a <= 1 by its Taylor series (Horner, 30 terms; truncation < 1e-32): only
+    IEEE additions and multiplications in a fixed order, so the same bits on every machine (libm's
+    and numpy's exp differ in the last bit between their FMA, AVX2 and AVX-512 code paths)."""
+    if not 0.0 <= a <= 1.0:
+        raise ValueError(f"_exp_neg needs 0 <= a <= 1, got {a!r}")
+    s = 1.0
+    for k in range(30, 0, -1):
+        s = 1.0 - a * s / k
+    return s
+
+
+def _smooth_len(m: int) -> int:
+    """The smallest 2^a 3^b 5^c >= m: a length pocketfft transforms by radix passes alone."""
+    best, p5 = 2 * m, 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            q = p35
+            while q < m:
+                q *= 2
+            best = min(best, q)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 @functools.lru_cache(maxsize=16)
-def _axis_factor(lo: float, hi: float, n: int, lengthscale: float) -> np.ndarray:
-    """A = Q diag(sqrt(max(lambda, 0))) with A A^T = K, K_ij = exp(-(x_i - x_j)^2 / (2 l^2)) on
-    x = linspace(lo, hi, n). The eigendecomposition, not Cholesky: on a grid much finer than l the
-    SE Gram matrix is numerically singular (eigenvalues down to 1e-17), and Cholesky would need a
-    jitter that adds white noise, i.e. spurious little maxima, to the draw. Read-only, cached."""
-    x = np.linspace(lo, hi, n)
-    d = (x[:, None] - x[None, :]) / lengthscale
-    lam, Q = np.linalg.eigh(np.exp(-0.5 * d * d))
-    A = Q * np.sqrt(np.clip(lam, 0.0, None))
-    A.flags.writeable = False
-    return A
+def _axis_spectrum(n: int, h: float, lengthscale: float) -> np.ndarray:
+    r"""s_j = sqrt(lambda_j / M), j = 0..M-1, for one axis of the circulant embedding (GPField).
+
+    The n nodes x_i = i h sit on a circle of M >= n - 1 + WRAP l / h points (M 5-smooth), period
+    P = M h. On it, the periodised kernel k_P(d) = sum_q k(d + q P) is a circulant covariance
+    whose eigenvalues are, by Poisson summation, the SE kernel's spectral density
+    S(w) = sqrt(2 pi) l exp(-w^2 l^2 / 2) at w = 2 pi j / P, aliased:
+
+        lambda_j = (1/h) sum_q S(2 pi (j + q M) / P) = (sqrt(2 pi) l / h) exp(-a jj^2),
+        a = 2 (pi l / P)^2,   jj = min(j, M - j),
+
+    the aliases q != 0 being below exp(-(pi l / h)^2 / 2) < 1e-130 (l / h >= 8). Between two
+    nodes (|d| <= (n - 1) h), k_P(d) - k(d) < 2 exp(-WRAP^2 / 2) = 5e-18: the draw's covariance
+    is the SE kernel's to rounding. exp(-a jj^2) by the recurrence e_{j+1} = e_j r_j,
+    r_{j+1} = r_j exp(-2 a), from `_exp_neg`; values below 1e-250 are set to 0 (no subnormals,
+    whose handling depends on processor flags). Read-only, cached."""
+    m = _smooth_len(n - 1 + int(math.ceil(WRAP * lengthscale / h)))
+    a = 2.0 * (math.pi * lengthscale / (m * h)) ** 2
+    e = np.zeros(m // 2 + 1)
+    ej, rj, r2 = 1.0, _exp_neg(a), _exp_neg(2.0 * a)
+    for j in range(m // 2 + 1):
+        if ej < 1e-250:
+            break
+        e[j] = ej
+        ej, rj = ej * rj, rj * r2
+    half = np.sqrt(e * (math.sqrt(2.0 * math.pi) * lengthscale / h / m))
+    s = np.concatenate([half, half[1:(m + 1) // 2][::-1]])  # s_j = s_{M-j}
+    s.flags.writeable = False
+    return s
+
+
+def gp_node_draws(seed: int, lengthscale: float = DEFAULT_LENGTHSCALE, box: Box = PAPER_BOX):
+    """(node grid, acceptance-check stride, endless iterator of the seed's draws at the nodes):
+    the unconditioned draws of `gp:SEED` in order (GPField keeps the first with four hotspots;
+    tools/prominence_margins.py reads every one). Spacing h = min(0.25, l / 8) deg edge to edge;
+    the acceptance check runs on every `step`-th node, spacing ~l/10 (the field hardly changes
+    within it; checking on all nodes would cost 4 to 9 times more per draw)."""
+    h = min(0.25, lengthscale / 8.0)
+    nw = int(math.ceil(box.width / h - 1e-9)) + 1
+    nh = int(math.ceil(box.height / h - 1e-9)) + 1
+    grid = Grid(np.linspace(box.lon_min, box.lon_max, nw), np.linspace(box.lat_min, box.lat_max, nh))
+    s_lon = _axis_spectrum(nw, box.width / (nw - 1), lengthscale)
+    s_lat = _axis_spectrum(nh, box.height / (nh - 1), lengthscale)
+    step = max(1, int(lengthscale / 10.0 / h + 1e-9))
+
+    def draws():
+        root = s_lat[:, None] * s_lon[None, :]  # sqrt(Lambda / (M_lat M_lon))
+        rng = np.random.default_rng(seed)
+        while True:
+            z = rng.standard_normal((2,) + root.shape)
+            yield np.fft.fft2(root * (z[0] + 1j * z[1]))[:nh, :nw].real.copy()
+
+    return grid, step, draws()
 
 
 class GPField(_NormalisedField):
@@ -104,12 +181,26 @@ class GPField(_NormalisedField):
     box (BRIEF; the paper's field model, section III), normalised to [0, 1].
 
     Drawn on a tensor grid lon (W,) x lat (H,), spacing h = min(0.25, l / 8) deg edge to edge,
-    through the kernel's per-axis Kronecker factors: on a tensor grid K = K_lat (x) K_lon, so with
-    A_lat A_lat^T = K_lat and A_lon A_lon^T = K_lon (`_axis_factor`),
+    by circulant embedding (Dietrich & Newsam 1997; Wood & Chan 1994): the grid is the corner of
+    an M_lat x M_lon torus on which the periodised SE kernel is a block-circulant covariance
+    C = F^* diag(Lambda) F / (M_lat M_lon), F the 2-D DFT, with the analytic eigenvalues
+    Lambda = lambda_lat (x) lambda_lon (`_axis_spectrum`: the kernel's spectral density, all
+    positive). With z1, z2 ~ N(0, I) independent,
 
-        g = (A_lat (x) A_lon) z,   z ~ N(0, I_{HW}),   i.e. G = A_lat Z A_lon^T   (H x W),
+        G = Re F (sqrt(Lambda / (M_lat M_lon)) * (z1 + i z2))   (then its H x W corner)
 
-    has covariance K exactly, for O(H^3 + W^3) work instead of O((HW)^3) (Saatci 2012, ch. 5).
+    has covariance exactly C (Re y of a circular complex Gaussian y with E[y y^*] = 2 C), i.e.
+    the SE kernel's to 1e-13 between any two nodes. Work: one FFT of M_lat x M_lon (288 x 288
+    at l = 5), O(M^2 log M).
+
+    Why this construction: its only floating-point operations are PCG64's normals, IEEE
+    multiplications and additions in a fixed order, and numpy's pocketfft (compiled once, no
+    run-time dispatch by processor, no BLAS). A factorisation of the SE Gram matrix (eigh or
+    Cholesky, through LAPACK/BLAS) is not reproducible across BLAS kernels: the Gram matrix is
+    numerically singular (eigenvalues down to 1e-17), its small eigenvectors are not unique and
+    the square root is not Lipschitz near 0, so draws differed by ~1e-8 (~sqrt(eps)) between
+    OpenBLAS kernels. The draw here is bit-identical under every kernel, numpy SIMD level and
+    libm code path tested (docs/fields.md, "Reproducible across machines").
     Between grid nodes g is the bicubic interpolating spline through G
     (scipy.interpolate.RectBivariateSpline, s = 0: C^2, exact at the nodes). Its error falls as
     h^4: a spline through every other node (2h) misses the left-out nodes by < 1e-3 of the range
@@ -122,19 +213,8 @@ class GPField(_NormalisedField):
         seed, lengthscale = int(seed), float(lengthscale)
         super().__init__(f"gp:{seed},lengthscale={lengthscale:g}", box)
         self.seed, self.lengthscale = seed, lengthscale
-        h = min(0.25, lengthscale / 8.0)
-        nw = int(math.ceil(box.width / h - 1e-9)) + 1
-        nh = int(math.ceil(box.height / h - 1e-9)) + 1
-        self.node_grid = Grid(np.linspace(box.lon_min, box.lon_max, nw),
-                              np.linspace(box.lat_min, box.lat_max, nh))
-        A_lon = _axis_factor(box.lon_min, box.lon_max, nw, lengthscale)
-        A_lat = _axis_factor(box.lat_min, box.lat_max, nh, lengthscale)
-        # the acceptance check runs on every `step`-th node, spacing ~l/10 (the field hardly
-        # changes within it; checking on all nodes would cost 4 to 9 times more per draw)
-        step = max(1, int(lengthscale / 10.0 / h + 1e-9))
-        rng = np.random.default_rng(seed)
-        for draw in range(1, MAX_DRAWS + 1):
-            G = A_lat @ rng.standard_normal((nh, nw)) @ A_lon.T
+        self.node_grid, step, draws = gp_node_draws(seed, lengthscale, box)
+        for draw, G in enumerate(itertools.islice(draws, MAX_DRAWS), start=1):
             if self._fourth_prominence(G[::step, ::step]) >= MIN_PROMINENCE:
                 break
         else:

@@ -1,8 +1,13 @@
 """Random field families `gp:SEED[,lengthscale=L]` and `bumps:SEED[,k=K]` (field/random_fields.py)."""
 from __future__ import annotations
 
+import math
+import os
+import platform
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,11 +17,13 @@ from scipy.interpolate import RectBivariateSpline
 from agents.gp.truegp import fit_field_hyper
 from field.box import PAPER_BOX
 from field.errors import FieldSpecError
-from field.random_fields import MIN_PROMINENCE, BumpsField, GPField, _axis_factor
+from field.random_fields import (MIN_PROMINENCE, WRAP, BumpsField, GPField, _axis_spectrum, _exp_neg,
+                                 _smooth_len)
 from field.spec import load_field
 from tests.conftest import hotspot_cmd
 
 SEEDS = range(50)
+ROOT = Path(__file__).resolve().parents[1]
 _EIGHT = np.ones((3, 3), dtype=bool)
 
 
@@ -34,15 +41,23 @@ def families():
     return out
 
 
-def test_axis_factor_is_a_square_root_of_the_se_gram_matrix_and_the_kronecker_identity_holds():
-    x = np.linspace(9.0, 35.0, 105)
-    A = _axis_factor(9.0, 35.0, 105, 5.0)
-    K = np.exp(-0.5 * ((x[:, None] - x[None, :]) / 5.0) ** 2)
-    assert np.abs(A @ A.T - K).max() < 1e-12
-    # (A (x) B) vec(Z) = vec(A Z B^T) for row-major vec: the draw's tensor-grid form
-    rng = np.random.default_rng(0)
-    A2, B2, Z = _axis_factor(0.0, 1.0, 4, 0.7), _axis_factor(0.0, 2.0, 5, 0.7), rng.normal(size=(4, 5))
-    assert np.allclose(np.kron(A2, B2) @ Z.ravel(), (A2 @ Z @ B2.T).ravel(), atol=1e-14)
+@pytest.mark.parametrize("n, h, ls", [(105, 0.25, 5.0), (209, 0.125, 1.0), (105, 0.25, 8.0),
+                                       (105, 26 / 104, 2.0)])
+def test_embedding_spectrum_gives_the_se_kernel_between_nodes(n, h, ls):
+    # the circulant's first column c_m = (1/M) sum_j lambda_j e^{2 pi i j m / M} is the covariance
+    # of two nodes m h apart: the SE kernel's to rounding (docstring bound 5e-18 + the spectrum's
+    # j^2 eps recurrence error, ~1e-14), both ways round the torus
+    s = _axis_spectrum(n, h, ls)
+    m = s.size
+    assert m == _smooth_len(m) and m >= n - 1 + WRAP * ls / h
+    lam = s * s * m
+    assert np.all(lam >= 0) and np.array_equal(s[1:], s[1:][::-1])  # real, even spectrum
+    c = np.fft.ifft(lam).real
+    k = np.exp(-0.5 * (np.arange(n) * h / ls) ** 2)
+    assert np.abs(c[:n] - k).max() < 1e-13 and np.abs(c[::-1][:n - 1] - k[1:]).max() < 1e-13
+    # the series exp and the 5-smooth lengths
+    assert all(abs(_exp_neg(a) - math.exp(-a)) <= 2e-16 for a in np.linspace(0, 1, 101))
+    assert [_smooth_len(x) for x in (1, 7, 11, 97, 284, 289)] == [1, 8, 12, 100, 288, 300]
 
 
 def test_gp_draw_recovers_its_lengthscale_when_fitted():
@@ -85,17 +100,53 @@ def test_fields_are_normalised_continuous_and_evaluable_anywhere(families):
 
 
 def test_same_spec_same_field_pinned_reference_values():
-    # numbers recorded once (numpy PCG64 streams are platform independent); 1e-9 allows for
-    # BLAS/LAPACK rounding on other machines, not for a different draw
+    # Recorded once. gp: PCG64 normals, IEEE products and pocketfft (no BLAS, no libm, no run-time
+    # SIMD dispatch) give the same bits under every BLAS kernel and numpy SIMD level (the next
+    # test); 1e-11 is the bound for another FFT build (Higham, Accuracy and Stability, thm 24.2:
+    # ||dy||_2 <= log2(N) eta ||y||_2, eta ~ 5 eps, N = 288^2 points, ||y||_2 ~ 288 for unit
+    # variance: 2.6e-12 at any node, over a range >= 2.8 (seeds 0..9), times 3 through the
+    # normalisation and < 1.5 through the cubic spline). bumps: numpy's exp differs by <= 2 ulp
+    # between its AVX-512 and AVX2 code paths (measured 4.4e-16 of the range); 1e-13 bounds
+    # 4 ulp for each of 4 bumps over a range >= 0.4, times 3 through the normalisation.
     pts = np.array([[-150.0, 20.0], [-140.123, 30.456], [-131.0, 10.5]])
-    ref = {"gp:0": [0.287212979012, 0.284388634983, 0.334835876203],
-           "gp:7": [0.015011859231, 0.362433091605, 0.490882731983],
-           "bumps:0": [0.304271173729, 0.787011637463, 0.450677091912],
-           "bumps:7": [0.156493153398, 0.100908411167, 0.002523741931]}
-    for spec, vals in ref.items():
-        assert np.allclose(load_field(spec).values(pts), vals, atol=1e-9, rtol=0), spec
+    ref = {"gp:0": ([0.40116490458234066, 0.6605246555639706, 0.7644067190350193], 1e-11),
+           "gp:7": ([0.5180959357470005, 0.9302583513358978, 0.7357706459782134], 1e-11),
+           "bumps:0": ([0.3042711737285141, 0.7870116374630964, 0.4506770919121551], 1e-13),
+           "bumps:7": ([0.15649315339811207, 0.10090841116732263, 0.0025237419306025884], 1e-13)}
+    for spec, (vals, tol) in ref.items():
+        assert np.allclose(load_field(spec).values(pts), vals, atol=tol, rtol=0), spec
     assert load_field("gp:0").digest() == GPField(0).digest()  # rebuilt: bit-identical
     assert load_field("bumps:7").digest() == BumpsField(7).digest()
+
+
+def _variants() -> list[dict[str, str]]:
+    """Environments that change the floating-point code paths a process takes on this machine:
+    OpenBLAS kernels (x86-64 OpenBLAS only) and numpy's AVX-512 code paths (where present)."""
+    out = []
+    try:
+        from threadpoolctl import threadpool_info
+
+        openblas = any(i.get("internal_api") == "openblas" for i in threadpool_info())
+    except ImportError:
+        openblas = False
+    if openblas and platform.machine() == "x86_64":
+        out += [{"OPENBLAS_CORETYPE": "Prescott"}, {"OPENBLAS_CORETYPE": "Haswell"}]
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    if __cpu_features__.get("X86_V4"):
+        out.append({"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"})
+    return out
+
+
+@pytest.mark.skipif(not _variants(), reason="no OpenBLAS kernels or SIMD levels to vary here")
+def test_gp_field_is_bit_identical_under_other_blas_kernels_and_simd_levels():
+    code = ("from field.random_fields import GPField; "
+            "print(GPField(7).digest(), GPField(3, 2.5).digest())")
+    here = f"{GPField(7).digest()} {GPField(3, 2.5).digest()}"
+    for env in _variants():
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                           env={**os.environ, "PYTHONPATH": str(ROOT), **env})
+        assert p.returncode == 0 and p.stdout.split() == here.split(), (env, p.stdout, p.stderr)
 
 
 def test_every_field_of_seeds_0_to_49_has_four_prominent_hotspots(families):

@@ -7,12 +7,20 @@ Metadata records (all values strings, as MCAP requires):
 ==================  ==================================================================
 name                keys
 ==================  ==================================================================
-hotspot.versions    ``hotspot-swarm``, ``eclipse-zenoh``, ``mcap``, ``numpy``, ``python``
+hotspot.versions    ``hotspot-swarm``, ``eclipse-zenoh``, ``mcap``, ``numpy``, ``scipy``,
+                    ``numba``, ``python``
 hotspot.process     ``role`` (robot, recorder, runner), ``host``, ``pid``, ``argv``, ``robot``
 hotspot.mission     ``mission``, ``robots``, ``seed``, ``field``, ``config`` (the whole
                     configuration as JSON)
 hotspot.field       ``spec``, ``name``, ``digest`` (field.base digest of the truth on the
                     130 x 130 grid), ``source`` (the data file, or ``spec``)
+hotspot.numerics    what decides the last bits of the floating-point results (``numerics()``):
+                    ``blas`` (threadpoolctl's report: library, version, the kernel it
+                    selected, threads, as JSON), ``numpy_blas`` (numpy's build
+                    configuration), ``numpy_simd`` (numpy's baseline and the dispatched SIMD
+                    levels this processor runs, as JSON), ``machine``, ``cpu`` (model name),
+                    ``numba_cpu`` (the CPU numba compiles for), ``env`` (OPENBLAS_CORETYPE,
+                    NPY_DISABLE_CPU_FEATURES, ... where set, as JSON)
 hotspot.recording   recorder files: ``filtered`` (true/false), ``topics``, ``exclude``,
                     ``complete_mission`` (false when a filter dropped anything it could)
 ==================  ==================================================================
@@ -27,6 +35,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import socket
 import sys
 import time
@@ -55,7 +64,71 @@ def _versions() -> dict[str, str]:
     # looked up once per process: reading the installed packages' metadata costs ~12 ms a time,
     # paid by every robot log of every in-process trial otherwise
     return {"hotspot-swarm": _version("hotspot-swarm"), "eclipse-zenoh": _version("eclipse-zenoh"),
-            "mcap": _version("mcap"), "numpy": _version("numpy"), "python": sys.version.split()[0]}
+            "mcap": _version("mcap"), "numpy": _version("numpy"), "scipy": _version("scipy"),
+            "numba": _version("numba"), "python": sys.version.split()[0]}
+
+
+#: environment variables that change which floating-point code paths run
+NUMERICS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NPY_DISABLE_CPU_FEATURES",
+                "NPY_ENABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "GLIBC_TUNABLES")
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def numerics() -> dict:
+    """What decides the last bits of a result here (docs/fields.md, "Reproducible across
+    machines"): the BLAS/LAPACK libraries loaded and the kernel each selected for this processor
+    (threadpoolctl; OpenBLAS picks by processor at run time), numpy's BLAS build and SIMD levels,
+    the processor, the CPU numba compiles for, and the environment variables that override these.
+    JSON-able. The BLAS libraries are those loaded at the call (scipy's own OpenBLAS appears once
+    scipy.linalg is imported); threadpoolctl takes ~2 ms a call, the rest is looked up once."""
+    try:
+        from threadpoolctl import threadpool_info
+
+        blas = [{k: str(i.get(k)) for k in ("internal_api", "version", "architecture", "num_threads",
+                                            "threading_layer", "prefix") if i.get(k) is not None}
+                | {"file": Path(str(i.get("filepath", ""))).name} for i in threadpool_info()
+                if i.get("user_api") == "blas"]
+    except Exception as e:  # threadpoolctl missing or failing: say so rather than fail a run
+        blas = [{"error": f"threadpoolctl: {type(e).__name__}: {e}"}]
+    return {"blas": blas} | json.loads(json.dumps(_numerics_static()))
+
+
+@lru_cache(maxsize=1)
+def _numerics_static() -> dict:
+    import numpy as np
+
+    try:
+        cfg = np.show_config(mode="dicts")
+        b = cfg["Build Dependencies"]["blas"]
+        numpy_blas = f"{b.get('name')} {b.get('version')}"
+        simd = {k: cfg["SIMD Extensions"].get(k) for k in ("baseline", "found")}
+    except Exception as e:  # numpy < 1.26 has no mode="dicts"
+        numpy_blas, simd = f"unknown ({type(e).__name__})", {}
+    numba_cpu = ""
+    if "numba" in sys.modules:  # only where already loaded: its import costs ~0.5 s
+        try:
+            import llvmlite.binding as ll
+
+            numba_cpu = str(ll.get_host_cpu_name())
+        except Exception:
+            numba_cpu = "unknown"
+    return {"numpy_blas": numpy_blas, "numpy_simd": simd, "machine": platform.machine(),
+            "cpu": _cpu_model(), "numba_cpu": numba_cpu,
+            "env": {k: os.environ[k] for k in NUMERICS_ENV if k in os.environ}}
+
+
+def numerics_record() -> dict[str, str]:
+    """numerics() as an MCAP Metadata record (string values)."""
+    return {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True) for k, v in numerics().items()}
 
 
 def process(role: str, robot: int | None = None) -> dict[str, str]:
@@ -102,6 +175,7 @@ def write(log, role: str, cfg: dict | None = None, fld=None, robot: int | None =
     """The standard metadata records into ``log`` (a logs.writer.McapLog)."""
     log.metadata("hotspot.versions", versions())
     log.metadata("hotspot.process", process(role, robot))
+    log.metadata("hotspot.numerics", numerics_record())
     if cfg is not None:
         log.metadata("hotspot.mission", mission(cfg))
         log.metadata("hotspot.field", field(cfg.get("field", ""), fld))

@@ -28,6 +28,11 @@ def test_the_in_process_fault_study_equals_the_one_over_robot_processes(tmp_path
         a = {k: v for k, v in proc["results"][m].items() if k != "wall_s"}
         b = {k: v for k, v in inproc["results"][m].items() if k != "wall_s"}
         assert a == b, m
+    # each names the BLAS kernel its numbers were made on (logs/provenance.py)
+    for doc in (proc, inproc):
+        num = doc["provenance"]["numerics"]
+        assert num["blas"] and all(b.get("architecture") for b in num["blas"]), num
+        assert doc["provenance"]["versions"]["numpy"] not in ("", "not installed")
     # the faults were real in both: dropout and the burst lost exchanges, the crash lost a robot
     trials = json.loads((tmp_path / "inproc" / "trials.json").read_text())
     dropped = {t["method"]: sum(v["dropped"] for v in t["comms"]["links"].values()) for t in trials}

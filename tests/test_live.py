@@ -116,12 +116,17 @@ def test_metadata_and_field_attachment(mission):
     for f in sorted(out.glob("robot-*.mcap")) + [out / "mission.mcap"]:
         d = info(f)
         meta = d["metadata"]
-        assert {"hotspot.versions", "hotspot.process", "hotspot.mission", "hotspot.field"} <= set(meta), (f, meta)
+        assert {"hotspot.versions", "hotspot.process", "hotspot.numerics", "hotspot.mission",
+                "hotspot.field"} <= set(meta), (f, meta)
         assert meta["hotspot.versions"]["eclipse-zenoh"] not in ("", "not installed")
         assert meta["hotspot.mission"]["mission"] == s["mission"]
         assert json.loads(meta["hotspot.mission"]["config"])["robots"] == 3
         assert meta["hotspot.field"]["spec"] == "synthetic" and len(meta["hotspot.field"]["digest"]) == 16
         assert meta["hotspot.process"]["pid"].isdigit()
+        # which BLAS library and kernel made the recording's numbers (bit-identical only on the same)
+        blas = json.loads(meta["hotspot.numerics"]["blas"])
+        assert blas and all(b.get("architecture") and b.get("version") for b in blas), blas
+        assert meta["hotspot.numerics"]["machine"] and "baseline" in json.loads(meta["hotspot.numerics"]["numpy_simd"])
     d = info(out / "mission.mcap")
     assert d["metadata"]["hotspot.recording"]["filtered"] == "false"
     assert d["metadata"]["hotspot.process"]["role"] == "recorder"

@@ -12,7 +12,10 @@ fails is recorded (`failures`) while the others go on (exit 1 after writing).
 The experiment JSON (BRIEF's contract): experiment, trials, seeds, fields (each trial's field
 spec and digest), results {METHOD: {METRIC: {mean, std, n[, n_censored]}}}, paired
 {"A vs B": {METRIC: {mean_diff, ci95, wilcoxon_p, n}}} (agents/programs/stats.py), paper,
-failures [{method, seed, error}]. Timings (wall_s) stay apart from the science.
+failures [{method, seed, error}], provenance {versions, numerics} (logs/provenance.py: the
+package versions and the BLAS library and kernel, numpy SIMD levels and processor of the process
+that ran the trials; docs/fields.md says which results are bit-identical only on the same kernel).
+Timings (wall_s) stay apart from the science.
 """
 
 from __future__ import annotations
@@ -276,6 +279,7 @@ def experiment_main(a) -> int:
            "results": aggregate(results, windows, points) if results else {},
            "paired": paired(results, seed=a.seed, windows=windows, points=points) if results else {},
            "paper": PAPER.get(name, {}), "failures": failures,
+           "provenance": provenance(a),
            "wall_s": time.perf_counter() - t0}
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
@@ -295,6 +299,17 @@ def experiment_main(a) -> int:
             f"first: {failures[0]['method']} seed {failures[0]['seed']}: {failures[0]['error']}")
         return 1
     return 0
+
+
+def provenance(a) -> dict:
+    """Where the numbers were made: versions and numerics (logs/provenance.py). With
+    --scheduler the trials ran on the cluster's workers, whose kernels this process cannot see."""
+    import scipy.linalg  # noqa: F401  (loaded, so that scipy's own OpenBLAS is named too)
+
+    from logs import provenance as prov
+
+    return {"versions": prov.versions(), "numerics": prov.numerics(),
+            "where": f"Dask workers of {a.scheduler} (numerics: this client's)" if a.scheduler else "this host"}
 
 
 class Progress:

@@ -338,10 +338,13 @@ def test_fit_status_says_whether_lbfgsb_converged(data):
     assert ok and h == fit_hyper(X, y, H0, noise_std=0.05)
     h, lml, (ok, _) = fit_hyper(X, y, H0, noise_std=0.05, return_lml=True, return_status=True)
     assert np.isfinite(lml) and ok
-    # a gradient that points the wrong way: the line search fails, and the status says so
+    # an objective that is NaN everywhere: no line search can accept a step (every comparison
+    # with NaN is false, IEEE 754), so L-BFGS-B stops abnormally whatever the rounding; a case
+    # that depends on the line search's path (e.g. a gradient pointing the wrong way) ends as
+    # "converged" on some BLAS kernels and "ABNORMAL" on others
     from agents.gp.hyper import minimize_scaled
 
-    _, _, ok, msg = minimize_scaled(lambda th: (float(th @ th), -2 * th), np.array([1.0, 2.0]),
+    _, _, ok, msg = minimize_scaled(lambda th: (math.nan, np.ones(2)), np.array([1.0, 2.0]),
                                     np.array([[-5.0, 5.0], [-5.0, 5.0]]))
     assert not ok and "ABNORMAL" in msg.upper()
 

@@ -90,6 +90,8 @@ def numerics() -> dict:
     the processor, the CPU numba compiles for, and the environment variables that override these.
     JSON-able. The BLAS libraries are those loaded at the call (scipy's own OpenBLAS appears once
     scipy.linalg is imported); threadpoolctl takes ~2 ms a call, the rest is looked up once."""
+    import numpy  # noqa: F401  (loaded, so that its OpenBLAS is named)
+
     try:
         from threadpoolctl import threadpool_info
 
@@ -99,7 +101,16 @@ def numerics() -> dict:
                 if i.get("user_api") == "blas"]
     except Exception as e:  # threadpoolctl missing or failing: say so rather than fail a run
         blas = [{"error": f"threadpoolctl: {type(e).__name__}: {e}"}]
-    return {"blas": blas} | json.loads(json.dumps(_numerics_static()))
+    numba_cpu = "numba not loaded"
+    if "numba" in sys.modules:  # only where already loaded: its import costs ~0.5 s
+        try:
+            import llvmlite.binding as ll
+            from numba.core import config as numba_config
+
+            numba_cpu = str(numba_config.CPU_NAME or ll.get_host_cpu_name())
+        except Exception as e:
+            numba_cpu = f"unknown ({type(e).__name__})"
+    return {"blas": blas} | json.loads(json.dumps(_numerics_static())) | {"numba_cpu": numba_cpu}
 
 
 @lru_cache(maxsize=1)
@@ -113,16 +124,8 @@ def _numerics_static() -> dict:
         simd = {k: cfg["SIMD Extensions"].get(k) for k in ("baseline", "found")}
     except Exception as e:  # numpy < 1.26 has no mode="dicts"
         numpy_blas, simd = f"unknown ({type(e).__name__})", {}
-    numba_cpu = ""
-    if "numba" in sys.modules:  # only where already loaded: its import costs ~0.5 s
-        try:
-            import llvmlite.binding as ll
-
-            numba_cpu = str(ll.get_host_cpu_name())
-        except Exception:
-            numba_cpu = "unknown"
     return {"numpy_blas": numpy_blas, "numpy_simd": simd, "machine": platform.machine(),
-            "cpu": _cpu_model(), "numba_cpu": numba_cpu,
+            "cpu": _cpu_model(),
             "env": {k: os.environ[k] for k in NUMERICS_ENV if k in os.environ}}
 
 

@@ -306,6 +306,11 @@ def provenance(a) -> dict:
     --scheduler the trials ran on the cluster's workers, whose kernels this process cannot see."""
     import scipy.linalg  # noqa: F401  (loaded, so that scipy's own OpenBLAS is named too)
 
+    try:  # and numba, which compiled the planner's kernels in the trials, for its CPU name
+        import numba  # noqa: F401
+    except ImportError:
+        pass
+
     from logs import provenance as prov
 
     return {"versions": prov.versions(), "numerics": prov.numerics(),

@@ -15,8 +15,8 @@ accepted draw of seed 7: a family is its generator conditioned on four prominent
 Prominence is the `Field.hotspots` definition (topographic prominence, key col by a level sweep).
 
 Across machines (docs/fields.md, "Reproducible across machines"): a gp draw uses no BLAS or
-LAPACK and no transcendental function of numpy or libm (GPField), so it is bit-identical under
-every OpenBLAS kernel, numpy SIMD level and libm code path; the bumps go through numpy's exp,
+LAPACK and no transcendental function of numpy's (GPField), so it is bit-identical under every
+OpenBLAS kernel, numpy SIMD level and libm code path tested; the bumps go through numpy's exp,
 whose last bit differs between its AVX-512 and AVX2 code paths, so they agree to ~1e-15 of the
 range across processors (tests/test_random_fields.py pins both, tools/blas_kernels.py varies
 the kernels).
@@ -193,9 +193,10 @@ class GPField(_NormalisedField):
     the SE kernel's to 1e-13 between any two nodes. Work: one FFT of M_lat x M_lon (288 x 288
     at l = 5), O(M^2 log M).
 
-    Why this construction: its only floating-point operations are PCG64's normals, IEEE
-    multiplications and additions in a fixed order, and numpy's pocketfft (compiled once, no
-    run-time dispatch by processor, no BLAS). A factorisation of the SE Gram matrix (eigh or
+    Why this construction: its only floating-point operations are PCG64's normals (numpy's
+    ziggurat; its rare wedge and tail steps call libm's exp and log1p), IEEE multiplications and
+    additions in a fixed order, and numpy's pocketfft (compiled once, no run-time dispatch by
+    processor, no BLAS). A factorisation of the SE Gram matrix (eigh or
     Cholesky, through LAPACK/BLAS) is not reproducible across BLAS kernels: the Gram matrix is
     numerically singular (eigenvalues down to 1e-17), its small eigenvectors are not unique and
     the square root is not Lipschitz near 0, so draws differed by ~1e-8 (~sqrt(eps)) between

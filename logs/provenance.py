@@ -110,7 +110,8 @@ def numerics() -> dict:
             numba_cpu = str(numba_config.CPU_NAME or ll.get_host_cpu_name())
         except Exception as e:
             numba_cpu = f"unknown ({type(e).__name__})"
-    return {"blas": blas} | json.loads(json.dumps(_numerics_static())) | {"numba_cpu": numba_cpu}
+    env = {k: os.environ[k] for k in NUMERICS_ENV if k in os.environ}
+    return {"blas": blas} | json.loads(json.dumps(_numerics_static())) | {"numba_cpu": numba_cpu, "env": env}
 
 
 @lru_cache(maxsize=1)
@@ -125,8 +126,7 @@ def _numerics_static() -> dict:
     except Exception as e:  # numpy < 1.26 has no mode="dicts"
         numpy_blas, simd = f"unknown ({type(e).__name__})", {}
     return {"numpy_blas": numpy_blas, "numpy_simd": simd, "machine": platform.machine(),
-            "cpu": _cpu_model(),
-            "env": {k: os.environ[k] for k in NUMERICS_ENV if k in os.environ}}
+            "cpu": _cpu_model()}
 
 
 def numerics_record() -> dict[str, str]:

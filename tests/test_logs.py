@@ -426,3 +426,20 @@ def test_pymcap_cli_doctor_accepts_our_files(tmp_path):
         assert run.returncode == 0 and not errors, (f, errors, err[-500:])
         (summary,) = [x for x in found if x.get("type") == "summary"]
         assert summary["messages"] == files[f] and summary["complete"] is True
+
+
+def test_numerics_name_the_blas_kernel_and_the_overrides():
+    """logs.provenance.numerics: which BLAS library and kernel, numpy SIMD levels and overriding
+    environment variables made a recording's numbers; as a Metadata record, every value a string."""
+    import os
+
+    from logs import provenance
+
+    n = provenance.numerics()
+    assert n["blas"] and all(b.get("architecture") and b.get("version") for b in n["blas"]), n["blas"]
+    # the test session sets OPENBLAS_NUM_THREADS (tests/conftest.py), so this is not empty
+    assert n["env"] == {k: os.environ[k] for k in provenance.NUMERICS_ENV if k in os.environ} != {}
+    assert "baseline" in n["numpy_simd"] and n["machine"]
+    rec = provenance.numerics_record()
+    assert set(rec) == set(n) and all(isinstance(v, str) for v in rec.values())
+    assert json.loads(rec["blas"]) == n["blas"] and rec["machine"] == n["machine"]

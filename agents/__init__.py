@@ -1,5 +1,8 @@
 """hotspot-swarm: agents/, one robot's brain (robot.py, gp/, planning/) and the programs around it (programs/)."""
 
+#: The version: it moves when behaviour does (CHANGELOG.md); pyproject.toml reads it from here.
+__version__ = "0.2.0"
+
 import os as _os
 
 # One robot, one core: every robot is its own process, so a multithreaded BLAS in each of them

@@ -14,7 +14,7 @@ and their ratio, all in the same run, medians over repeats. Then, at n = 350:
     the worst case (agents/robot.py refits only when the optimum moves by more than 1%);
   - a refit alone (set_hyper + read), which is also what an AdaptGP step costs.
 A machine-speed baseline (benchmarks/baseline.py) is measured in the same run for the absolute figures.
-Targets (issue 2): >= 50x faster than the scikit-learn refit at n = 350; OptGP <= 100 ms/step.
+Targets: >= 50x faster than the scikit-learn refit at n = 350; OptGP <= 100 ms/step.
 The machine's load average is printed too: timings on a shared machine vary.
 """
 from __future__ import annotations

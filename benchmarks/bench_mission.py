@@ -5,7 +5,7 @@
 Reports, as medians over repeats: CPU seconds (process_time) and wall seconds of a
 TrueGP-MCTS mission of `budget` steps (planning, GP updates, measurements and the final
 hyperparameter fit and estimate; not the per-step metric curves, which are analysis) against the
-issue-14 target of 1.0 s CPU for 350 steps, the per-step cost of AdaptGP and OptGP missions,
+target of 1.0 s CPU for 350 steps, the per-step cost of AdaptGP and OptGP missions,
 OptGP's step times over its last 50 steps (median, mean, max, and the steps that refit the grid
 posterior), and a fixed machine-speed baseline measured in the same run (200 Cholesky
 factorisations of a 350 x 350 SPD matrix plus 200 GP-UCB grid updates), so a figure from a
@@ -44,7 +44,7 @@ from field.spec import load_field  # noqa: E402
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
-TARGET_CPU_S = 1.0  # issue 14: a 350-step TrueGP-MCTS mission
+TARGET_CPU_S = 1.0  # the target: a 350-step TrueGP-MCTS mission
 
 _STARTUP = """
 import time

@@ -1,4 +1,4 @@
-"""How fast supervision sees what happens to a mission (issue 15): real processes on loopback.
+"""How fast supervision sees what happens to a mission: real processes on loopback.
 
     python benchmarks/bench_supervision.py [--runs 3] [--json]
 

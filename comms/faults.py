@@ -1,4 +1,4 @@
-"""The receiver-side fault model: seeded decisions per directed link and surfacing (issue 4).
+"""The receiver-side fault model: seeded decisions per directed link and surfacing.
 
 A message still crosses Zenoh; the receiver's :class:`FaultModel` decides from
 ``(seed, src, dst, epoch[, positions])`` whether the exchange of that surfacing on link

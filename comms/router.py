@@ -5,7 +5,7 @@ data, liveliness tokens and queries between the sessions connected to it. Missio
 router run their processes in *client* mode (`mode: "client"` in the shared Zenoh configuration):
 a client opens one link, to the router, never listens and never dials another client, so robots
 need no route to each other and there is exactly one link per process. docs/security.md and
-docs/notes/issue-12-hosts.md say when to pick a router and when a peer mesh.
+docs/notes/fleet-across-hosts.md say when to pick a router and when a peer mesh.
 
     hotspot router --listen tcp/0.0.0.0:7447 [--zenoh-config router.json5]
 

@@ -21,7 +21,7 @@ the one with the greater Zenoh id dials ("greater-zid"), instead of both at once
 "always"). Two simultaneous dials make two transports for one pair, and Zenoh merges the second
 into the first only if their configurations are equal; with `transport.auth.usrpwd` they never
 are (the accepting side knows the peer's user name, the dialling side does not: eclipse-zenoh/zenoh
-issue 2577), so the second is closed as INVALID, and when both sides close the other's link the
+eclipse-zenoh/zenoh#2577), so the second is closed as INVALID, and when both sides close the other's link the
 pair never meshes (gossip does not retry). One dial per pair removes the race. This is laid on
 every configuration, a file's included, unless the file sets `scouting.gossip.autoconnect_strategy`
 itself (docs/security.md).
@@ -34,7 +34,7 @@ keep-alive at least), so that close(2) blocks its worker in the kernel for the w
 (`sk_stream_wait_close`; seen in /proc/<pid>/task/*/stack). Zenoh's RX runtime has 2 workers:
 a host with two of the mission's processes cut for good froze every receipt of the healthy
 processes for 10 s after the lease, long enough for their own leases to expire
-(docs/notes/issue-12-cuts.md, "Update (hold investigation)"). Every process therefore asks for one
+(docs/notes/link-cuts.md, "Update (hold investigation)"). Every process therefore asks for one
 RX worker per possible peer (at least :data:`RX_WORKERS_MIN`) through the `ZENOH_RUNTIME`
 environment variable, which Zenoh reads once, when its RX runtime starts (at the first
 transport). A `ZENOH_RUNTIME` the user set is left alone; ours, inherited by a child process, is

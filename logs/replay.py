@@ -14,8 +14,8 @@ from logs.reader import RecordingError
 
 # ---------------------------------------------------------------------- play
 def play_main(a) -> int:
-    """Re-publish recorded messages in mission-time order over Zenoh, `rate` mission-time units
-    per second, under `prefix` (default 'replay'), so nothing live is touched. Several files (a
+    """Re-publish recorded messages in mission-time order over Zenoh at `rate` times mission speed
+    (one mission step is one second, the live view's time base), under `prefix` (default 'replay'), so nothing live is touched. Several files (a
     mission directory) are merged and every message goes out once (logs/timeline.py). With
     ``--foxglove [HOST:]PORT`` the recordings are served to Foxglove instead (logs/playback.py)."""
     if getattr(a, "foxglove", None):
@@ -57,6 +57,17 @@ def replay_main(a) -> int:
     if a.replay_cmd == "info":
         from logs.info import format_info, info
 
+        from pathlib import Path
+
+        path = Path(a.file)
+        if path.is_dir():  # a mission directory: each of its recordings, the recorder's first
+            files = sorted(path.glob("*.mcap"), key=lambda f: (f.name != "mission.mcap", f.name))
+            if not files:
+                raise RecordingError(f"{path}: no MCAP files in this directory")
+            ds = {f.name: info(f) for f in files}
+            sys.stdout.write((json.dumps(ds, indent=2) if a.json
+                              else "\n".join(f"== {n}\n{format_info(d)}" for n, d in ds.items())) + "\n")
+            return 0
         d = info(a.file)
         sys.stdout.write((json.dumps(d, indent=2) if a.json else format_info(d)) + "\n")
         return 0

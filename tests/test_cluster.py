@@ -1,4 +1,4 @@
-"""Experiments that outgrow one machine (issue 14): a real Dask scheduler and two workers, each
+"""Experiments that outgrow one machine: a real Dask scheduler and two workers, each
 its own process on loopback, run a small experiment that equals the local run; an experiment
 killed mid-way resumes and equals an uninterrupted one; a failing trial is recorded and the
 experiment exits 1 after writing."""

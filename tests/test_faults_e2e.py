@@ -146,7 +146,7 @@ def missions(tmp):
 
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_in_process_equals_processes_under_each_fault_model(missions, kind):
-    """Issue 10: the same protocol and faults over the in-memory network give the same mission."""
+    """The same protocol and faults over the in-memory network give the same mission."""
     (s, out), (si, outi) = missions(kind), missions(kind, in_process=True)
     assert_equal_worlds(s, si)
     assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # nobody is lost for good, even in 'combined'
@@ -208,7 +208,7 @@ def crashed_in_process(tmp):
 
 
 def test_a_killed_robot_loses_nothing_it_measured(crashed, crashed_in_process):
-    """Issue 5: SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
+    """SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
     s, out = crashed
     rec = open_recording(out / "robot-2.mcap")
     assert not rec.report.complete and rec.report.lost_bytes == 0  # unfinished, nothing cut off
@@ -359,7 +359,7 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
 # ------------------------------------------------------------------ every GP mode, no oracle
 @pytest.mark.parametrize("gp", ["adapt", "opt"])
 def test_in_process_equals_processes_for_every_gp_mode_and_replay_agrees(tmp, gp):
-    """Issue 11: the final fit starts from what the reporting robot used last and the curves use
+    """The final fit starts from what the reporting robot used last and the curves use
     what it used at each t (from its logs), so both worlds and replay agree for AdaptGP and
     OptGP too, and no number comes from the TrueGP kernel."""
     s, out = run_mission(tmp, f"gp-{gp}", "--gp", gp, "--dropout", "0.3")

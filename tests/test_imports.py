@@ -65,7 +65,7 @@ def room_of(mod: str) -> str:
 
 
 ALLOWED = {
-    "brain": {"brain", "field", "numpy", "scipy", "numba"},  # numba: the compiled MCTS search (issue 14)
+    "brain": {"brain", "field", "numpy", "scipy", "numba"},  # numba: the compiled MCTS search
     "field": {"field", "numpy", "scipy", "matplotlib", "tifffile"},
     "comms": {"comms", "field", "numpy", "zenoh"},
     "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove"},

@@ -1,4 +1,4 @@
-"""Watching missions in Foxglove (issue 13): the live server, replay with playback control, and
+"""Watching missions in Foxglove: the live server, replay with playback control, and
 recordings that carry their provenance, all checked with real components.
 
 * a real 3-robot mission (robot processes over Zenoh, with dropout so faults happen) is run once;

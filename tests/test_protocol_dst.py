@@ -1,4 +1,4 @@
-"""Deterministic simulation testing of the surfacing protocol (issue 10).
+"""Deterministic simulation testing of the surfacing protocol.
 
 Hypothesis draws random fleets (2 to 8 robots, budgets up to 30, epochs of 2 to 6 steps, the
 boustrophedon planner on a small grid, so a schedule costs milliseconds) and random fault

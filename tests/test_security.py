@@ -1,4 +1,4 @@
-"""Bad input, mission isolation and authentication with real processes (issue 6, docs/security.md).
+"""Bad input, mission isolation and authentication with real processes (docs/security.md).
 
 A rogue Zenoh peer joins a running mission on its fixed endpoint and, driven by the robots' own
 messages (each surfacing's first data message triggers a batch), publishes malformed, out-of-
@@ -582,7 +582,7 @@ def test_membership_needs_a_signed_fresh_hello(key_file):
             forged.undeclare()
             token_1.undeclare()
             assert a.wait_for(lambda: not a.alive, WAIT_S)
-        # without a key, a token is membership (the behaviour before issue 6)
+        # without a key, a token is membership (the behaviour before mission keys)
         with link(0, None) as c:
             t2 = hub.liveliness().declare_token(keys.key(m, "alive", 2))
             assert c.wait_for(lambda: 2 in c.alive, WAIT_S)

@@ -1,4 +1,4 @@
-"""Supervision (issue 15), end to end: real runner, robot and recorder processes on loopback, real
+"""Supervision, end to end: real runner, robot and recorder processes on loopback, real
 signals, real Zenoh; every reproduction of the issue has a test here, and a seeded chaos test
 draws signals at mission times and checks what the user gets.
 

@@ -1,4 +1,4 @@
-"""Issue 12 "32 robots": each robot publishes at most three envelopes per surfacing (data, ack,
+"""Fleets up to 32 robots: each robot publishes at most three envelopes per surfacing (data, ack,
 repair), and the bytes of a surfacing stay within docs/faults.md's formula N (67 m + 8 N + 420)
 (m new samples per robot per surfacing) plus what the repairs carry, at N = 4, 8 and 16.
 

@@ -47,7 +47,7 @@ def nearest_generator(pts: np.ndarray, generators: np.ndarray) -> np.ndarray:
     # the argmin over the (points x generators) matrix, bit for bit (tests/test_partition.py), without
     # building that matrix: 2.2x faster at 16 generators on the 130 x 130 grid, 4.3x at 32, where
     # Lloyd's loop (partition.generators, up to 50 calls per repartition) dominated a fleet's
-    # surfacings (docs/notes/issue-14-12-scale.md).
+    # surfacings (docs/notes/fleet-speed-and-scale.md).
     x, y = pts[:, 0], pts[:, 1]
     dx = x - generators[0, 0]
     dy = y - generators[0, 1]

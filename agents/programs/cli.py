@@ -22,7 +22,7 @@ class BadInput(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage + error by default)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"hotspot: error: {message} (see {self.prog} --help)\n")
         sys.exit(2)
 
 
@@ -199,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the traceback of an error (not recorded anywhere)")
     p = _Parser(prog="hotspot", description="Find the hotspot of a field with a fleet of robots over Zenoh.",
                 parents=[common])
+    from agents import __version__
+
+    p.add_argument("--version", action="version", version=f"hotspot-swarm {__version__}",
+                   help="print the version and exit")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     def command(group, name, **kw):  # every (sub)command takes --debug too
@@ -241,13 +245,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the whole mission configuration as JSON (a run's config.json), instead of the mission flags")
 
     rb = command(sub, "robot", help="one robot process (fleets spanning machines)")
-    rb.add_argument("--id", type=int, required=True)
-    rb.add_argument("--mission", required=True)
+    rb.add_argument("--id", type=int, required=True, help="this robot's id, 0..N-1")
+    rb.add_argument("--mission", required=True, help="the mission's name (its key space hotspot/<mission>/)")
     rb.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of the mission")
     rb.add_argument("--listen", default=DEFAULT_LISTEN, help=f"this robot's Zenoh endpoint (default {DEFAULT_LISTEN})")
     rb.add_argument("--config", default=None, help="mission config JSON (default: ask the mission over Zenoh)")
-    rb.add_argument("--zenoh-config", default=None)
-    rb.add_argument("--key-file", default=None)
+    rb.add_argument("--zenoh-config", default=None, help="Zenoh configuration file, passed through unchanged")
+    rb.add_argument("--key-file", default=None, help="mission key: sign and check every message (HMAC-SHA256)")
     rb.add_argument("--out", default=None, help="directory for robot-<id>.mcap (default runs/<mission>/)")
     rb.add_argument("--inc", type=int, default=0, help="incarnation (restarts take a new one)")
     rb.add_argument("--recover", action="store_true", help="restart: recover samples and position from the log")
@@ -262,10 +266,13 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--zenoh-config", default=None, help="base Zenoh configuration (TLS, auth); mode is forced")
 
     rc = command(sub, "record", help="record a mission's traffic to MCAP")
-    rc.add_argument("--connect", action="append", default=[], required=True)
-    rc.add_argument("--mission", required=True)
-    rc.add_argument("--out", required=True)
-    rc.add_argument("--zenoh-config", default=None)
+    rc.add_argument("--connect", action="append", default=[], required=True,
+                    help="Zenoh endpoint of the mission (repeatable)")
+    rc.add_argument("--mission", required=True, help="the mission to record (its key space hotspot/<mission>/)")
+    rc.add_argument("--out", required=True, help="the MCAP file to write")
+    rc.add_argument("--compression", choices=("none", "lz4", "zstd"), default="zstd",
+                    help="chunk compression of the recording (default zstd)")
+    rc.add_argument("--zenoh-config", default=None, help="Zenoh configuration file, passed through unchanged")
     rc.add_argument("--topics", type=_regex, default=None, metavar="REGEX",
                     help="record only keys matching REGEX (re.search)")
     rc.add_argument("--exclude", type=_regex, default=None, metavar="REGEX", help="do not record keys matching REGEX")
@@ -274,29 +281,38 @@ def build_parser() -> argparse.ArgumentParser:
     rp = command(sub, "replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=_Parser)
     ri = command(rsub, "info", help="like ros2 bag info")
-    ri.add_argument("file")
-    ri.add_argument("--json", action="store_true")
+    ri.add_argument("file", help="an MCAP file, or a mission directory (each of its MCAP files)")
+    ri.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
     rr = command(rsub, "report", help="rebuild the mission's metrics and plots from recordings alone")
     rr.add_argument("path", help="a mission directory or an MCAP file")
-    rr.add_argument("--out", default=None)
-    rr.add_argument("--json", action="store_true")
+    rr.add_argument("--out", default=None, help="directory for the rebuilt summary and pictures")
+    rr.add_argument("--json", action="store_true", help="print the rebuilt summary as one JSON document")
     rpl = command(rsub, "play", help="re-publish recorded messages over Zenoh, or serve them to Foxglove")
     rpl.add_argument("files", nargs="+", help="MCAP files or mission directories (each message served once)")
     rpl.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
                      help="serve to Foxglove with play/pause/seek/speed (default 127.0.0.1:8765) instead of Zenoh")
-    rpl.add_argument("--rate", type=_positive, default=10.0, help="mission-time units per second (default 10)")
-    rpl.add_argument("--start-offset", type=float, default=0.0)
-    rpl.add_argument("--topics", nargs="*", default=None)
-    rpl.add_argument("--loop", action="store_true")
-    rpl.add_argument("--connect", action="append", default=[])
-    rpl.add_argument("--listen", default=None)
-    rpl.add_argument("--prefix", default="replay")
+    speed = rpl.add_mutually_exclusive_group()
+    speed.add_argument("--rate", type=_positive, default=None, metavar="FACTOR",
+                       help="speed factor, as ros2 bag play: one mission step is one second, so 1 plays a step a "
+                            "second and 10 ten (default 1)")
+    speed.add_argument("--steps-per-second", type=_positive, default=None, metavar="N",
+                       help="the same speed given as mission steps per wall second")
+    rpl.add_argument("--start-offset", type=float, default=0.0, metavar="T",
+                     help="start at mission time T (steps)")
+    rpl.add_argument("--topics", nargs="*", default=None, help="only these channels (exact topic names)")
+    rpl.add_argument("--loop", action="store_true", help="play again from the start when the end is reached")
+    rpl.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to publish through (repeatable)")
+    rpl.add_argument("--listen", default=None, help="this player's Zenoh endpoint")
+    rpl.add_argument("--prefix", default="replay",
+                     help="publish under PREFIX/ instead of the live key space (default replay; '' for none)")
     rrec = command(rsub, "recover", help="write a well-formed copy of an unfinished recording")
-    rrec.add_argument("file")
-    rrec.add_argument("--out", required=True)
+    rrec.add_argument("file", help="the unfinished MCAP file")
+    rrec.add_argument("--out", required=True, help="the well-formed copy to write (never the input)")
 
     ex = command(sub, "experiment", help="reproduce a table of the paper over many trials")
-    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults")
+    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults, "
+                                 "or show FILE.json (print a result file's tables)")
+    ex.add_argument("file", nargs="?", default=None, help="with show: the experiment's JSON (its --json or result.json)")
     ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")
     ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
                     help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")
@@ -308,17 +324,25 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run the trials on a Dask distributed cluster (pip install 'hotspot-swarm[cluster]')")
     ex.add_argument("--seed", type=int, default=0, help="trial i's seed is SEED + i (default 0)")
     ex.add_argument("--field", default=None, help="one field for every trial (default: the table's)")
-    ex.add_argument("--budget", type=int, default=None)
-    ex.add_argument("--epoch-steps", type=int, default=None)
+    ex.add_argument("--budget", type=int, default=None, help="time budget of every trial (default: the table's)")
+    ex.add_argument("--epoch-steps", type=int, default=None, help="steps between surfacings (default: the table's)")
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")
-    ex.add_argument("--json", action="store_true")
-    ex.add_argument("--out", default=None)
+    ex.add_argument("--json", action="store_true", help="print the result as one JSON document and nothing else")
+    ex.add_argument("--out", default=None, help="directory for trials.jsonl, the result and the curves")
 
     fs = command(sub, "field", help="fields")
     fsub = fs.add_subparsers(dest="field_cmd", required=True, parser_class=_Parser)
     show = command(fsub, "show", help="draw a field and its hotspots")
-    show.add_argument("spec")
-    show.add_argument("--out", required=True)
+    show.add_argument("spec", help="a field spec (docs/fields.md)")
+    show.add_argument("--out", default=None, help="the PNG to write")
+    show.add_argument("--json", action="store_true", help="print the field's box, extrema and hotspots as JSON")
+
+    xp = command(sub, "export", help="write a mission's samples, paths and posterior as CSV, Parquet and NetCDF")
+    xp.add_argument("dir", help="a mission directory (hotspot run --out)")
+    xp.add_argument("--out", required=True, help="directory for samples.csv, samples.parquet, paths.csv, posterior.nc")
+
+    ly = command(sub, "layout", help="write the Foxglove layout for hotspot missions")
+    ly.add_argument("--out", default="hotspot-layout.json", help="the file to write (default hotspot-layout.json)")
     return p
 
 
@@ -386,9 +410,9 @@ def check_outputs(a) -> None:
     out = getattr(a, "out", None)
     if out is None:
         return
-    if a.cmd in ("record", "field") or (a.cmd == "replay" and a.replay_cmd == "recover"):
+    if a.cmd in ("record", "field", "layout") or (a.cmd == "replay" and a.replay_cmd == "recover"):
         check_out_file(out)
-    elif a.cmd in ("run", "experiment") or (a.cmd == "replay" and a.replay_cmd == "report"):
+    elif a.cmd in ("run", "experiment", "export") or (a.cmd == "replay" and a.replay_cmd == "report"):
         from pathlib import Path
 
         p = Path(out)
@@ -437,6 +461,8 @@ def _dispatch(a) -> int:
 
         return record_main(a)
     if a.cmd == "replay":
+        if a.replay_cmd == "play":  # --rate is a speed factor on the 1 step = 1 s time base
+            a.rate = a.steps_per_second or a.rate or 1.0
         if a.replay_cmd == "report":
             from agents.programs.report import report_main
 
@@ -444,6 +470,21 @@ def _dispatch(a) -> int:
         from logs.replay import replay_main
 
         return replay_main(a)
+    if a.cmd == "experiment" and a.name == "show":
+        from agents.programs.results_tables import show_main
+
+        return show_main(a)
+    if a.cmd == "experiment" and a.file is not None:
+        raise BadInput(f"experiment {a.name} takes no file argument (only `experiment show FILE.json` does)")
+    if a.cmd == "export":
+        from agents.programs.export import export_main
+
+        return export_main(a)
+    if a.cmd == "layout":
+        from logs.layout import write_layout
+
+        print(f"wrote {write_layout(a.out)}")
+        return 0
     if a.cmd == "experiment":
         from agents.programs.experiments import experiment_main
 
@@ -456,12 +497,30 @@ def _dispatch(a) -> int:
         from field.plot import plot_field
         from field.spec import load_field
 
+        if a.out is None and not a.json:
+            raise BadInput("field show needs --out FILE.png, --json, or both")
         fld = load_field(a.spec)
-        plot_field(fld, a.out, title=a.spec)
-        print(f"wrote {a.out}: {fld.name}, max {fld.f_max:.4g} at ({fld.argmax[0]:.2f}, {fld.argmax[1]:.2f})")
+        if a.out is not None:
+            plot_field(fld, a.out, title=a.spec)
+        if a.json:
+            import json
+
+            print(json.dumps(field_json(a.spec, fld)))
+        else:
+            print(f"wrote {a.out}: {fld.name}, max {fld.f_max:.4g} at ({fld.argmax[0]:.2f}, {fld.argmax[1]:.2f})")
         return 0
     return 1
 
+
+
+def field_json(spec: str, fld) -> dict:
+    """`field show --json`: what a script needs to know about a field without drawing it."""
+    b = fld.box
+    return {"spec": spec, "name": fld.name, "units": getattr(fld, "units", None),
+            "box": {"lon": [b.lon_min, b.lon_max], "lat": [b.lat_min, b.lat_max], "diagonal": b.diagonal},
+            "max": {"value": fld.f_max, "at": [float(v) for v in fld.argmax]},
+            "min": {"value": fld.f_min, "at": [float(v) for v in fld.argmin]},
+            "hotspots": [[float(x), float(y)] for x, y in fld.hotspots()], "digest": fld.digest()}
 
 
 #: commands whose process ends with os._exit once main() has done its work (see _exit_now); the
@@ -473,7 +532,7 @@ def _exit_now(code: int) -> None:
     """End a robot, recorder or runner process without the interpreter's teardown: by the time
     main() returns, every file is closed and every Zenoh session closed, and what remains is
     finalising modules, which with numba loaded costs about 0.5 s of CPU per process (measured:
-    docs/notes/issue-14-12-scale.md), paid by every robot of a fleet at once, on the fleet's
+    docs/notes/fleet-speed-and-scale.md), paid by every robot of a fleet at once, on the fleet's
     critical path (the runner reaps the robots before it writes the summary)."""
     for stream in (sys.stdout, sys.stderr):
         try:

@@ -26,6 +26,11 @@ SINGLE_STARTS = {"synthetic": (-149.0, 16.0), "chlorophyll": (-142.0, 18.0)}
 CHLOROPHYLL_FLEET_STARTS = [(-135.0, 12.0), (-132.0, 12.0), (-137.0, 12.0), (-138.0, 11.0)]
 
 
+#: The layout of a configuration file (config.json, `--config`). A file without "format" was
+#: written before the key existed and is read as format 1; a newer format is refused with one line.
+CONFIG_FORMAT = 1
+
+
 class ConfigError(ValueError):
     """A configuration value is wrong; the message is one line that says what to fix."""
 
@@ -76,10 +81,23 @@ class MissionConfig:
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
+    def to_file_json(self) -> str:
+        """config.json's text: the configuration and the format it is written in."""
+        return json.dumps({**dataclasses.asdict(self), "format": CONFIG_FORMAT}, sort_keys=True)
+
     @classmethod
     def from_dict(cls, d: dict) -> "MissionConfig":
         if not isinstance(d, dict):
             raise ConfigError("configuration must be a JSON object")
+        d = dict(d)
+        fmt = d.pop("format", 1)
+        if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt < 1:
+            raise ConfigError(f"configuration format must be a positive integer, got {fmt!r:.40}")
+        if fmt > CONFIG_FORMAT:
+            from agents import __version__
+
+            raise ConfigError(f"configuration format {fmt} was written by a newer hotspot-swarm; this one "
+                              f"({__version__}) reads format {CONFIG_FORMAT}: read it with the version that wrote it")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:

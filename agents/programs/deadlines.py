@@ -37,11 +37,11 @@ deadlines of going silent. The formulas (seconds):
   replaces it): BARRIER_BASE_S * max(1, (robots + 2) / (BARRIER_PROCS_PER_CORE * cores)). A robot
   waits at a barrier for the slowest live peer; with more processes than cores the peers arrive
   spread over about one epoch of the fleet's wall time, which grows with the processes per core
-  (measured at 16 and 32 robots on 2 cores: docs/notes/issue-14-12-scale.md). So 10 s up to 4
+  (measured at 16 and 32 robots on 2 cores: docs/notes/fleet-speed-and-scale.md). So 10 s up to 4
   robots on 2 cores (6 processes), 17 s at 8, 30 s at 16, 57 s at 32. It never changes the science
   of a mission whose peers all arrive; it only decides when a peer that is merely slow is taken for
   gone. In-process fleets (logical time) and experiments keep the configuration's 10 s.
-The constants were measured on a 2-core machine (docs/notes/issue-15-supervision.md) and carry a
+The constants were measured on a 2-core machine (docs/notes/supervision.md) and carry a
 safety factor of 10 on top of the measured CPU time.
 """
 

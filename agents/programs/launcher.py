@@ -2,7 +2,7 @@
 
 A robot started as a fresh interpreter spends 0.7-0.9 s of CPU before its first step: importing
 numpy, scipy, Zenoh and numba and loading the compiled MCTS search from numba's on-disk cache
-(profiled: docs/notes/issue-14-12-scale.md). A 4-robot fleet on 2 cores paid that four times at
+(profiled: docs/notes/fleet-speed-and-scale.md). A 4-robot fleet on 2 cores paid that four times at
 once, on its critical path. The launcher pays it once, in parallel with the runner's own start,
 and then forks a robot per request (about 2 ms each); the robots share its pages copy-on-write.
 

@@ -17,7 +17,7 @@ def preload(first=()):
     """Import the modules `first` (names), then matplotlib's figure and Agg canvas, on a daemon
     thread (about 0.5 s of CPU for matplotlib, 0.3-0.6 s for scipy.optimize, which the final fit
     needs), so that a runner which calls this while its robots fly does not pay it serially after
-    the mission, when the other core is idle (docs/notes/issue-14-12-scale.md). Returns the
+    the mission, when the other core is idle (docs/notes/fleet-speed-and-scale.md). Returns the
     thread; `plot_mission` imports the same modules (an import in progress is waited for, never
     run twice)."""
     import importlib

@@ -16,7 +16,7 @@ with comms/memnet.py). The node holds everything those drivers share:
 An endpoint is comms/link.py's `MissionLink` or comms/memnet.py's `MemoryEndpoint`: both have
 `publish(kind, body, t)`, `comms_counters()` and `alive`.
 
-Restart (issue 4): a node built with `recovered` (from `recover_from_records` on its previous
+Restart: a node built with `recovered` (from `recover_from_records` on its previous
 incarnation's log) takes incarnation `inc`, mission time T2, its own samples, its last position
 and heading and the fleet positions it knew; the budget between the crash and T2 is lost; it
 rejoins at the first surfacing after T2, where its peers wait for it (the schedule is in every

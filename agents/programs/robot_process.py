@@ -11,7 +11,7 @@ end; publish the final report (dataset digest, samples, own estimate) and close 
 Every comms event (fault decision, repair, barrier timeout, crash, restart) goes to the log and,
 as an `event` envelope, to `hotspot/<m>/event/<id>` (for the recorder and live observers).
 
-Crash and restart (issue 4). `crash = {id = T}` in the faults: at step T exactly, after the step's
+Crash and restart. `crash = {id = T}` in the faults: at step T exactly, after the step's
 records are flushed, the process SIGKILLs itself. `restart = {id = T2}`: the runner starts
 `hotspot robot --id ID --inc 1 --recover` once the fleet has finished its last surfacing at or
 before T2 (agents/programs/runner.py). That process moves the old log aside (`robot-<id>.mcap` ->

@@ -10,7 +10,7 @@ default); robots and the recorder connect to it and mesh among themselves. It se
 configuration as a queryable (for robots started by hand on other machines with
 `hotspot robot --mission NAME --connect ENDPOINT`) and collects the robots' reports.
 
-Supervision (issue 15; docs/errors.md has the exit codes, docs/notes/issue-15-supervision.md the
+Supervision (docs/errors.md has the exit codes, docs/notes/supervision.md the
 table of what happens when):
 - before anything starts: the output directory is locked and must be empty unless --force
   (agents/programs/outdir.py); a mission whose name is already live on the Zenoh network
@@ -32,7 +32,7 @@ table of what happens when):
 - the summary says who was lost, when and why (`robots[].lost_at`, `lost_reason`,
   `lost_detail`; `lost` for the recorder too), and the mission exits 1 after writing it.
 
-Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
+Crash and restart: a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
 for a robot with `restart = T2` (T2 inside the budget) the runner watches the mission time `t` of
 the data envelopes on `hotspot/<m>/data/*` and, once the crashed process has exited and the fleet
 has reached T2 (its last surfacing at or before T2: the fleet only speaks at surfacings, and at the
@@ -115,7 +115,7 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
         view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0),
                           getattr(args, "live_rate", 0.0) if in_process else 0.0)
         try:
-            (out / "config.json").write_text(cfg.to_json() + "\n")
+            (out / "config.json").write_text(cfg.to_file_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
                 from comms.faults import faults_from_dict, to_toml
 

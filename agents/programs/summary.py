@@ -8,7 +8,7 @@ hyperparameter fit, the metrics, the detect times and the pooled curves
 (agents/programs/outcome.py). The comms block sums the survivors' counters and, for incarnations
 that died, their counters at their last surfacing, read from their own logs.
 
-Supervision (issue 15; agents/programs/runner.py): `complete` (false when a signal stopped the
+Supervision (agents/programs/runner.py): `complete` (false when a signal stopped the
 mission), `stopped_by` ({signal, t, cut_short} or null), `degraded` (something unplanned was
 lost), `lost` (who, reason, mission time, detail: robots and the recorder), and per robot
 `last_t` (its last mission time) and, for a robot lost without a planned crash, `lost_at`,
@@ -99,7 +99,7 @@ def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std) -> dict:
     independent (the curves use the hyperparameters the robots used, not the final fit), each is
     the same sequence of single-threaded BLAS/LAPACK calls as when run alone (numpy releases the
     GIL in them), so the results are the same bits, and at n = N x budget samples each costs
-    seconds (docs/notes/issue-14-12-scale.md). The field's lazily filled caches (extrema,
+    seconds (docs/notes/fleet-speed-and-scale.md). The field's lazily filled caches (extrema,
     hotspots, truth, grid) are filled first, here, so that the threads only read them."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -205,7 +205,7 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         paths.append([list(setups[rid].start)] + sel[:, samples.XY].tolist())
     res["paths"] = paths
     summary = summary_doc(cfg, res, robots, comms)
-    # the same samples, other detection radii (the rule's sensitivity, issue 11)
+    # the same samples, other detection radii (the detection rule's sensitivity)
     if res["detect_times"] is not None:
         summary["detect_times_at"] = {f"{r:g}": [None if v is None else int(v) for v in detect_times(
             field, rows[:, samples.XY], rows[:, samples.T].astype(int), radius=r, k=len(res["detect_times"]))]

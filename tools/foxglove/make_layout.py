@@ -1,4 +1,4 @@
-"""Write tools/foxglove/hotspot-layout.json, the Foxglove layout for hotspot-swarm missions.
+"""Write logs/data/hotspot-layout.json (package data, written out by `hotspot layout`), the Foxglove layout for hotspot-swarm missions.
 
 Built with the SDK's own layout types (foxglove.layouts), so the file follows the layout format
 the SDK version pinned here writes. Panels (the topics are the live view's, logs/view.py, which
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
-OUT = Path(__file__).with_name("hotspot-layout.json")
+OUT = Path(__file__).resolve().parents[2] / "logs" / "data" / "hotspot-layout.json"  # package data
 ROBOTS = range(8)  # topics of robots a mission does not have are simply absent
 
 

@@ -39,6 +39,7 @@ class RecordedField:
         self.argmax = np.asarray(rec["argmax"], float)
         self._hotspots = np.asarray(rec["hotspots"], float)
         self.true_hyper = rec.get("true_hyper")
+        self.units = rec.get("units")  # recordings before the key: None
         self._index = {(float(x), float(y)): i for i, (x, y) in enumerate(self._grid.points)}
 
     def grid(self, n: int = 130):
@@ -69,7 +70,7 @@ class MissionRecord:
     field: dict | None = None
     steps: dict[int, list[dict]] = dfield(default_factory=dict)
     samples: dict[tuple[int, int], dict] = dfield(default_factory=dict)
-    surfaces: dict[int, list[dict]] = dfield(default_factory=dict)
+    surfaces: dict[int, list[dict]] = dfield(default_factory=dict)  # each with "mean"/"std" grids where recorded
     events: dict[int, list[dict]] = dfield(default_factory=dict)
     finals: dict[int, dict] = dfield(default_factory=dict)
     incomplete: list[str] = dfield(default_factory=list)
@@ -114,6 +115,9 @@ def load_mission(path) -> MissionRecord:
                     mr.samples[(int(obj["origin"]), int(obj["seq"]))] = obj
                 elif kind == "surface":
                     mr.surfaces.setdefault(rid, []).append(obj)
+                elif kind in ("mean", "std") and len(parts) == 4 and mr.surfaces.get(rid):
+                    # written right after its surface record, under the same lock (logs/robotlog.py)
+                    mr.surfaces[rid][-1].setdefault("grids", {})[kind] = obj
                 elif kind == "event":
                     mr.events.setdefault(rid, []).append(obj)
                 elif kind == "final":

@@ -199,4 +199,5 @@ def field_record(field, grid_n: int, true_hyper) -> dict:
             "lon": g.lon.tolist(), "lat": g.lat.tolist(), "truth": field.truth(grid_n).tolist(),
             "f_max": float(field.f_max), "f_min": float(field.f_min), "argmax": [float(v) for v in field.argmax],
             "hotspots": np.asarray(field.hotspots(4)).tolist(), "digest": field.digest(),
+            "units": getattr(field, "units", None),
             "true_hyper": true_hyper.to_dict()}

@@ -158,6 +158,7 @@ MISSION_FIELD = _obj(
         "argmax": _POINT,
         "hotspots": _POINTS,
         "digest": {"type": "string"},
+        "units": {"type": ["string", "null"]},
     },
     ["name", "box", "lon", "lat", "truth", "f_max", "f_min", "argmax", "hotspots"],
 )

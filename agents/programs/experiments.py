@@ -289,6 +289,10 @@ def experiment_main(a) -> int:
     elif results:
         print(format_faults(doc["results"]) if name == "faults" else
               format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
+        if doc["paired"]:
+            from agents.programs.results_tables import text as result_text
+
+            print(result_text(doc, keys=_rows(name, doc["results"]), paired_only=True))
         print(f"wrote {out}/results.json")
     if failures:
         log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "

@@ -182,6 +182,14 @@ def load_npz(path) -> InterpolatedField:
     box is the grid's extent. Raises FieldSpecError naming the file on any problem.
     """
     path = Path(path)
+    try:  # numpy reads anything but a zip as a pickle and advises allow_pickle: never
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as e:
+        _fail(path, f"cannot read as .npz ({e.strerror or e})")
+    if magic != b"PK\x03\x04":
+        _fail(path, "cannot read as .npz: not a zip of .npy arrays "
+                    "(numpy.savez(path, lon=..., lat=..., values=...) writes one)")
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ("lon", "lat", "values") if k not in z.files]
@@ -193,6 +201,8 @@ def load_npz(path) -> InterpolatedField:
         raise
     except (OSError, ValueError, EOFError) as e:
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if "pickle" in why:  # an object array inside the zip: never loaded
+            why = "it holds object arrays; an npz field holds numeric arrays only"
         _fail(path, f"cannot read as .npz ({why})")
     for k, a in arrs.items():
         if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):

@@ -162,9 +162,14 @@ def config_from_file(a) -> MissionConfig:
         if attr in MISSION_ATTRS and v != getattr(defaults, attr, v):
             raise BadInput(f"--config {a.config} gives the whole mission: drop --{attr.replace('_', '-')}")
     try:
-        text = open(a.config).read()
+        raw = open(a.config, "rb").read()
     except OSError as e:
         raise ConfigError(f"cannot read config {a.config}: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"--config {a.config}: not a UTF-8 text file (a configuration is JSON, "
+                          f"as a run's config.json)") from None
     return MissionConfig.from_json(text)
 
 

@@ -29,7 +29,12 @@ def default_starts(cfg: MissionConfig, box) -> list[tuple[float, float]]:
     the synthetic field in a 1-unit-spaced cluster near the bottom left, built for any size; the
     chlorophyll fleet at the paper's four points (more robots continue 1 unit west of the last)."""
     if cfg.starts is not None:
-        return [tuple(p) for p in cfg.starts]
+        starts = [tuple(p) for p in cfg.starts]
+        for rid, p in enumerate(starts):
+            if not box.contains(np.array([p]))[0]:
+                raise ConfigError(f"--starts: robot {rid}'s start ({p[0]:g}, {p[1]:g}) lies outside the field's box "
+                                  f"(lon {box.lon_min:g}..{box.lon_max:g}, lat {box.lat_min:g}..{box.lat_max:g})")
+        return starts
     kind = cfg.field_kind
     if cfg.robots == 1 and kind in SINGLE_STARTS:
         starts = [SINGLE_STARTS[kind]]

@@ -67,3 +67,20 @@ def test_a_binary_config_a_non_npz_grid_and_starts_outside_the_box_exit_2(tmp_pa
                                               capture_output=True, text=True))
         assert "--starts: robot 0's start (0, 0) lies outside the field's box" in err
         assert not (out / "robot-0.mcap").exists() and not (out / "summary.json").exists()
+
+
+def test_config_file_with_flag_overrides_the_flags_win_and_are_recorded(tmp_path):
+    base = MissionConfig(robots=2, budget=20, epoch_steps=5, seed=3, mission="m-base",
+                         faults={"crash": {"1": 12}}).validated()
+    f = tmp_path / "config.json"
+    f.write_text(base.to_file_json())
+    out = tmp_path / "out"
+    p = subprocess.run(hotspot_cmd("run", "--config", str(f), "--in-process", "--seed", "0", "--budget", "12",
+                                   "--dropout", "0.2", "--mission", "m-over", "--out", str(out)),
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    got = json.loads((out / "config.json").read_text())
+    assert got["seed"] == 0 and got["budget"] == 12 and got["mission"] == "m-over"  # the flags given (a default too)
+    assert got["robots"] == 2 and got["epoch_steps"] == 5  # the file's
+    assert got["faults"]["crash"] == {"1": 12} and got["faults"]["dropout"]["p"] == 0.2  # the file's faults, and the flag's
+    assert json.loads((out / "summary.json").read_text())["config"]["seed"] == 0

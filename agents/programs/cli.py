@@ -154,13 +154,56 @@ def config_from_args(a) -> MissionConfig:
     return cfg.validated()
 
 
+def given_flags(argv) -> set[str]:
+    """The attributes the user really gave on the command line (a flag given with its default
+    value included): the same parser with every default suppressed."""
+    p = build_parser()
+    stack = [p]
+    while stack:
+        q = stack.pop()
+        for act in q._actions:
+            if isinstance(act, argparse._SubParsersAction):
+                stack.extend(act.choices.values())
+            elif not isinstance(act, (argparse._HelpAction, argparse._VersionAction)):
+                act.default = argparse.SUPPRESS
+    try:
+        return set(vars(p.parse_args(argv)))
+    except SystemExit:  # the real parse already succeeded: this one cannot fail
+        return set()
+
+
 def config_from_file(a) -> MissionConfig:
-    """`run --config FILE`: the configuration as written; a mission or fault flag beside it would
-    be silently ignored, so it is refused."""
-    defaults = build_parser().parse_args(["run"])
-    for attr, v in vars(a).items():
-        if attr in MISSION_ATTRS and v != getattr(defaults, attr, v):
-            raise BadInput(f"--config {a.config} gives the whole mission: drop --{attr.replace('_', '-')}")
+    """`run --config FILE [flags]`: the configuration as written, with the mission and fault
+    flags given beside it on top (the flags win; the runner records the result in config.json)."""
+    d = _read_config_dict(a)
+    given = getattr(a, "given", None)
+    if given is None:  # called without the CLI's record of what was typed: what differs from the defaults
+        defaults = build_parser().parse_args(["run"])
+        given = {k for k, v in vars(a).items() if v != getattr(defaults, k, v)}
+    given = given & set(MISSION_ATTRS)
+    for attr in given - {"faults", "dropout", "crash", "restart", "faulty_final", "no_record"}:
+        d[attr] = getattr(a, attr)
+    if "no_record" in given and a.no_record:
+        d["record"] = False
+    if given & {"faults", "dropout", "crash", "restart", "faulty_final"}:
+        from comms.faults import FaultConfigError, faults_from_dict, load_faults_toml, with_cli
+
+        try:
+            base = load_faults_toml(a.faults) if a.faults else faults_from_dict(d.get("faults") or {})
+        except FaultConfigError:
+            raise
+        except ValueError as e:
+            raise ConfigError(f"--config {a.config}: faults: {e}") from None
+        fc = with_cli(base, dropout=a.dropout, crash=[f"{i}@{t}" for i, t in a.crash or []],
+                      restart=[f"{i}@{t}" for i, t in a.restart or []],
+                      faulty_final=True if a.faulty_final else None)
+        d["faults"] = fc.to_dict()
+    return MissionConfig.from_dict(d)
+
+
+def _read_config_dict(a) -> dict:
+    import json
+
     try:
         raw = open(a.config, "rb").read()
     except OSError as e:
@@ -170,7 +213,13 @@ def config_from_file(a) -> MissionConfig:
     except UnicodeDecodeError:
         raise ConfigError(f"--config {a.config}: not a UTF-8 text file (a configuration is JSON, "
                           f"as a run's config.json)") from None
-    return MissionConfig.from_json(text)
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"--config {a.config}: configuration is not valid JSON: {e}") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"--config {a.config}: configuration must be a JSON object")
+    return d
 
 
 #: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
@@ -247,7 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use a non-empty --out: first remove the files of the mission there (summary, logs, picture)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
     n.add_argument("--config", default=None, metavar="FILE",
-                   help="the whole mission configuration as JSON (a run's config.json), instead of the mission flags")
+                   help="the mission configuration as JSON (a run's config.json); mission and fault flags given "
+                        "beside it win, and the result is recorded in the new config.json")
 
     rb = command(sub, "robot", help="one robot process (fleets spanning machines)")
     rb.add_argument("--id", type=int, required=True, help="this robot's id, 0..N-1")
@@ -380,6 +430,8 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.cmd == "run" and args.config:
+        args.given = given_flags(sys.argv[1:] if argv is None else argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
         from comms.lifeline import set_process_name
 

@@ -229,8 +229,11 @@ def experiment_main(a) -> int:
              for m, o in methods.items() for i, s in enumerate(seeds)]
     for t in tasks[::trials]:  # every method's configuration is checked before any time is spent
         MissionConfig(**dict(t["overrides"], mission="check")).validated()
-    ident = {"experiment": name, "tasks": [t["overrides"] | {"method": t["method"], "in_process": in_process}
-                                           for t in tasks], "curves": curves}
+    # the experiment's identity leaves out how many trials it has (each trial's own key names its
+    # seed, field and configuration), so `--resume --trials K` with a larger K runs only the new ones
+    ident = {"experiment": name, "methods": {m: {k: v for k, v in o.items() if k not in ("seed", "field")}
+                                             for m, o in methods.items()},
+             "in_process": in_process, "curves": curves}
     store = TrialStore(out, config_hash(ident), resume=a.resume)
     todo = [t for t in tasks if trial_key(t) not in store.done]
     where = f"Dask scheduler {a.scheduler}" if a.scheduler else (

@@ -106,3 +106,16 @@ def test_export_without_the_extra_exits_2_with_the_install_line(api_run, tmp_pat
     assert p.returncode == 2, p.stderr
     assert p.stderr.startswith("hotspot: error: ") and "pip install 'hotspot-swarm[export]'" in p.stderr
     assert len(p.stderr.splitlines()) == 1
+
+
+def test_replay_report_draws_the_run_figure_and_info_reads_a_directory(api_run, tmp_path):
+    cwd, _ = api_run
+    mission = cwd / "runs" / "nb"
+    p = subprocess.run(hotspot_cmd("replay", "report", str(mission), "--out", str(tmp_path / "rep")),
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "rep" / "mission.png").read_bytes() == (mission / "mission.png").read_bytes()
+    p = subprocess.run(hotspot_cmd("replay", "info", str(mission), "--json"), capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert set(d) == {"mission.mcap", "robot-0.mcap", "robot-1.mcap"}

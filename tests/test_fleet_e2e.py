@@ -88,7 +88,8 @@ def test_replay_report_reproduces_the_live_metrics_from_mcap_alone(fleet, tmp_pa
     assert rep["hotspot"] == s["hotspot"] and rep["detect_times"] == s["detect_times"]
     assert rep["curves"] == s["curves"]
     assert rep["comms"]["links"] == {k: v for k, v in s["comms"]["links"].items()}
-    assert (tmp_path / "rep" / "paths.png").stat().st_size > 0
+    # the same figure as the run drew, byte for byte, from the recordings alone
+    assert (tmp_path / "rep" / "mission.png").read_bytes() == (out / "mission.png").read_bytes()
 
 
 def test_replay_info_counts(fleet):

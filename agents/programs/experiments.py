@@ -115,13 +115,25 @@ def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
     return "\n".join(lines)
 
 
+def mean_interval(c: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """95 % percentile-bootstrap interval of the mean over trials (rows of `c`, one column per
+    mission time), all columns at once and seeded. A percentile interval stays inside the values
+    the trials took (a regret curve's band never dips below 0 %), unlike mean +- t s / sqrt(n)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, c.shape[0], size=(resamples, c.shape[0]))
+    means = c[idx].mean(axis=1)  # (resamples, T)
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
 def plot_curves(trials: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    from agents.programs.metric_names import metric_label
+
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.4))
     for method in dict.fromkeys(t["method"] for t in trials):
         ts = [t for t in trials if t["method"] == method and t["curves"]]
         if not ts:
@@ -129,11 +141,14 @@ def plot_curves(trials: list[dict], path: Path, title: str) -> None:
         for ax, k in zip(axes, METRIC_KEYS):
             c = np.array([t["curves"][k] for t in ts])
             x = np.arange(1, c.shape[1] + 1)
-            m, s = c.mean(0), c.std(0)
-            ax.plot(x, m, label=method)
-            ax.fill_between(x, m - s, m + s, alpha=0.2)
-            ax.set_title(k.replace("_pct", " (%)").replace("_", " "))
-            ax.set_xlabel("mission time")
+            m = c.mean(0)
+            ax.plot(x, m, label=f"{method} (n = {len(ts)})")
+            if len(ts) > 1:  # the 95 % interval of the mean, not the trials' spread
+                lo, hi = mean_interval(c)
+                ax.fill_between(x, lo, hi, alpha=0.2)
+            ax.set_title(metric_label(k))
+            ax.set_xlabel("mission time (steps)")
+            ax.set_ylabel("percent")
     axes[0].legend()
     fig.suptitle(title)
     fig.tight_layout()
@@ -286,7 +301,7 @@ def experiment_main(a) -> int:
         if name == "faults":
             plot_faults(doc["results"], out / "faults.png", trials)
         elif any(r["curves"] for r in results):
-            plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
+            plot_curves(results, out / "curves.png", f"{name}: mean over {trials} trials, 95 % bootstrap interval of the mean")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:

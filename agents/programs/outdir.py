@@ -25,7 +25,8 @@ from pathlib import Path
 
 LOCK_NAME = "hotspot.lock"
 #: what a mission writes in its directory (globs); --force removes these first
-MISSION_FILES = ("summary.json", "config.json", "faults.toml", "mission.mcap", "mission.png", "robot-*.mcap")
+MISSION_FILES = ("summary.json", "config.json", "faults.toml", "mission.mcap", "mission.png", "links.png",
+                 "robot-*.mcap")
 
 
 class OutputError(ValueError):

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from agents.gp.hyper import Hyper
-from agents.planning.partition import voronoi_labels
 from agents.programs.config import MissionConfig
 from agents.programs.outcome import METRIC_KEYS, mission_outcome, pooled_curve
 from field import samples
@@ -77,49 +76,29 @@ def report_main(a) -> int:
         print(f"  detect times {res['detect_times']}")
         for w in mr.incomplete:
             print(f"  incomplete: {w}")
-        print(f"  wrote {out}/report.json, paths.png, curves.png")
+        print(f"  wrote {out}/report.json, mission.png")
     return 0
 
 
 def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
-    import matplotlib
+    """mission.png, exactly as `hotspot run` draws it (agents/programs/mission_plot.py), from the
+    same numbers rebuilt from the recordings: the reporting robot's final dataset and last cells,
+    the final fit, the curves, the paths (its start, then its samples by sequence)."""
+    from agents.programs.mission_plot import mission_png
+    from agents.programs.setups import default_starts
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fr = mr.field
-    lon, lat = np.asarray(fr["lon"]), np.asarray(fr["lat"])
-    truth = np.asarray(fr["truth"]).reshape(lat.size, lon.size)
-    # Paths, and the cells each robot computed at the middle surfacing.
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
-    for ax, title in zip(axes, ("paths over the true field", "cells at mid-mission (robot 0's view)")):
-        ax.imshow(truth, origin="lower", extent=[lon[0], lon[-1], lat[0], lat[-1]], cmap="viridis")
-        ax.set_title(title)
-        ax.set_xlabel("lon")
-        ax.set_ylabel("lat")
-    for rid, steps in sorted(mr.steps.items()):
-        p = np.array([s["pos"] for s in steps])
-        axes[0].plot(p[:, 0], p[:, 1], "-", lw=1.2, label=f"robot {rid}")
-    axes[0].plot(*res["hotspot"], "r*", ms=14, label="reported")
-    axes[0].legend(fontsize=7)
-    surf = mr.surfaces.get(0, [])
-    if len(surf) > 1 and surf[len(surf) // 2].get("generators"):
-        s = surf[len(surf) // 2]
-        g = np.asarray(s["generators"])
-        pts = np.column_stack([np.tile(lon, lat.size), np.repeat(lat, lon.size)])
-        lab = voronoi_labels(pts, g).reshape(lat.size, lon.size)
-        axes[1].contour(lon, lat, lab, levels=np.arange(len(g)) + 0.5, colors="w", linewidths=1)
-        axes[1].plot(g[:, 0], g[:, 1], "wx", ms=9)
-        axes[1].set_title(f"cells robot 0 computed at t = {s['t']}")
-    fig.tight_layout()
-    fig.savefig(out / "paths.png", dpi=90)
-    plt.close(fig)
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
-    for ax, k in zip(axes, METRIC_KEYS):
-        c = res["curves"][k]
-        ax.plot(np.arange(1, len(c) + 1), c)
-        ax.set_title(k)
-        ax.set_xlabel("mission time")
-    fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=90)
-    plt.close(fig)
+    cfg = MissionConfig.from_dict(mr.config)
+    fld = RecordedField(mr.field)
+    base_id = min(mr.finals)
+    last = (mr.surfaces.get(base_id) or [{}])[-1]
+    gens = last.get("generators") or None
+    report = {"samples": mr.finals[base_id]["samples"],
+              "cells": {"generators": gens, "ids": sorted(int(k) for k in (last.get("positions") or {}))}}
+    rows = samples.as_rows(report["samples"])
+    starts = default_starts(cfg, fld.box)
+    paths = []
+    for rid in range(cfg.robots):
+        sel = rows[rows[:, samples.ORIGIN] == rid]
+        sel = sel[np.argsort(sel[:, samples.SEQ])]
+        paths.append([list(starts[rid])] + sel[:, samples.XY].tolist())
+    mission_png(out / "mission.png", cfg, fld, report, dict(res, paths=paths))

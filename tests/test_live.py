@@ -523,7 +523,7 @@ def test_layout_file_is_generated_and_names_view_topics():
     p = subprocess.run([sys.executable, str(ROOT / "tools" / "foxglove" / "make_layout.py"), "--check"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stdout + p.stderr
-    text = (ROOT / "tools" / "foxglove" / "hotspot-layout.json").read_text()
+    text = (ROOT / "logs" / "data" / "hotspot-layout.json").read_text()
     for topic in ("/fleet/posterior", "/fleet/cells", "/robot/0/scene", "/fleet/links"):
         assert topic in text
     from logs import view
@@ -532,7 +532,7 @@ def test_layout_file_is_generated_and_names_view_topics():
         assert topic in view.__doc__
 
 
-def test_plot_mission_draws_three_panels(tmp_path, mission):
+def test_plot_mission_draws_four_panels(tmp_path, mission):
     from agents.programs.mission_plot import plot_mission
     from field.spec import load_field
 
@@ -546,14 +546,14 @@ def test_plot_mission_draws_three_panels(tmp_path, mission):
     import matplotlib.image as mpimg
 
     img = mpimg.imread(png)
-    assert img.shape[1] > 2.5 * img.shape[0]  # three panels side by side
+    assert img.shape[:2] == (1100, 1400)  # four panels, two by two
     with pytest.raises(ValueError, match="mu must have"):
         plot_mission(tmp_path / "bad.png", g.lon, g.lat, f.truth(130), np.zeros(10))
 
 
 def test_the_runners_mission_png_shows_the_final_posterior_cells_and_curves(tmp_path, mission, monkeypatch):
-    """`hotspot run` writes mission.png with the three panels, and what its middle panel draws is
-    the fleet's final posterior mean (its argmax is the reported hotspot) with the last cells."""
+    """`hotspot run` writes mission.png with its four panels, and what its posterior panels draw is
+    the fleet's final posterior (the mean's argmax is the reported hotspot) with the last cells."""
     import matplotlib.image as mpimg
 
     import agents.programs.mission_plot as mp
@@ -563,7 +563,7 @@ def test_the_runners_mission_png_shows_the_final_posterior_cells_and_curves(tmp_
 
     s, out = mission
     img = mpimg.imread(out / "mission.png")
-    assert img.shape[1] > 2.5 * img.shape[0]  # the runner's own picture: three panels side by side
+    assert img.shape[:2] == (1100, 1400)  # the runner's own picture: four panels, two by two
 
     cfg = MissionConfig(mission="m-png", robots=3, budget=10, epoch_steps=5, seed=1).validated()
     f = load_field(cfg.field)
@@ -575,7 +575,8 @@ def test_the_runners_mission_png_shows_the_final_posterior_cells_and_curves(tmp_
     g = f.grid(cfg.grid_n)
     assert g.points[int(np.argmax(seen["mu"]))].tolist() == summary["hotspot"]
     assert seen["generators"] == fleet.reports[0]["cells"]["generators"] and seen["cell_ids"] == [0, 1, 2]
-    assert set(seen["curves"]) == {"terminal_regret_pct", "avg_cumulative_regret_pct"}
+    assert set(seen["curves"]) == {"terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct"}
+    assert seen["std"].shape == seen["mu"].shape and seen["detect_times"] == summary["detect_times"]
     assert len(seen["paths"]) == 3
 
 

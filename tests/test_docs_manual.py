@@ -1,0 +1,42 @@
+"""The README is a manual: short, its two commands as CI runs them, every link alive, and no
+file in the repository speaks of working sessions or cites issue numbers."""
+
+import re
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: a module docstring its owner rewords (the wire format's)
+PENDING = {"comms/messages.py"}
+
+
+def test_readme_is_short_and_its_commands_are_what_ci_runs():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    first, second = re.search(r"```bash\n(.*?)\n(.*?)\n```", text, re.S).groups()
+    assert "npm" not in first and "hotspot run" in first and "[export]" in first.replace("'", "").replace(".", "")
+    ci = (ROOT / ".ci" / "run").read_text()
+    test_cmd = "python -m pytest tests --durations=15"
+    assert second.endswith(test_cmd) and f"\n{test_cmd}\n" in ci
+    assert "npm ci" in second and "npm ci" in ci
+    extras = re.search(r"-e '\.\[([a-z,]+)\]'", ci).group(1).split(",")
+    assert set(extras) >= {"dev", "cluster", "export"}
+    assert set(re.search(r"-e '\.\[([a-z,]+)\]' && python", second).group(1).split(",")) == set(extras)
+
+
+def test_every_relative_link_in_the_docs_resolves():
+    bad = []
+    for md in [ROOT / "README.md", ROOT / "CHANGELOG.md", *(ROOT / "docs").rglob("*.md")]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", md.read_text()):
+            if re.match(r"[a-z]+:", target):
+                continue
+            if not (md.parent / target).exists():
+                bad.append(f"{md.relative_to(ROOT)} -> {target}")
+    assert not bad, bad
+
+
+def test_no_file_speaks_of_sessions_or_issue_numbers():
+    p = subprocess.run(["git", "grep", "-nliE", r"this session|last session|previous session|earlier session|"
+                        r"stop note|issue[ -]?[0-9]"], capture_output=True, text=True, cwd=ROOT)
+    hits = set(p.stdout.split()) - PENDING
+    assert not hits, sorted(hits)

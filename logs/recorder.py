@@ -87,13 +87,14 @@ class MissionRecording:
     in-process missions (from the in-memory network). Thread-safe: Zenoh calls back from its own
     threads."""
 
-    def __init__(self, path, role: str = "recorder", topics: str | None = None, exclude: str | None = None):
+    def __init__(self, path, role: str = "recorder", topics: str | None = None, exclude: str | None = None,
+                 compression: str = "zstd"):
         self.keep = key_filter(compile_filter(topics, "--topics"), compile_filter(exclude, "--exclude"))
         filtered = topics is not None or exclude is not None
         self.counts: Counter = Counter()
         self.skipped: Counter = Counter()
         self.lock = threading.Lock()
-        self.log = McapLog(path)
+        self.log = McapLog(path, compression=compression)
         provenance.write(self.log, role)
         self.log.metadata("hotspot.recording", {
             "filtered": str(filtered).lower(), "topics": topics or "", "exclude": exclude or "",
@@ -167,7 +168,8 @@ def record_main(a) -> int:
         t.start()
 
     watch_parent(watch, runner_gone)
-    rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None))
+    rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None),
+                           compression=getattr(a, "compression", "zstd"))
     try:
         session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
     except BaseException:

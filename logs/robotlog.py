@@ -73,7 +73,8 @@ class RobotLog:
         self.rid = rid
         self.t = 0
         self.lock = threading.Lock()  # rx callbacks arrive on Zenoh's thread
-        self.log = sink if sink is not None else McapLog(path, durable=durable)
+        self.log = sink if sink is not None else McapLog(path, durable=durable,
+                                                         compression=getattr(cfg, "compression", "zstd"))
         self._wants = getattr(self.log, "wants", lambda topic: True)
         self.grid = field.grid(cfg.grid_n)
         self.path: list[tuple[float, float]] = []

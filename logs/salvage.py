@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Iterable
 
 from logs.reader import ReadReport, Recording, RecordingError, scan_records
-from logs.writer import McapLog
+from logs.writer import RECHUNK_BYTES, McapLog
 
 
 def _same_file(a, b) -> bool:
@@ -54,7 +54,7 @@ def recover(src, dst) -> ReadReport:
     if _same_file(src, dst):
         raise RecordingError(f"recover needs a destination other than its source {src}")
     rec = Recording(src)
-    with McapLog(dst, profile=rec.profile or "hotspot") as log:
+    with McapLog(dst, profile=rec.profile or "hotspot", rechunk=False, chunk_size=RECHUNK_BYTES) as log:
         return copy_into(log, src)
 
 
@@ -71,7 +71,7 @@ def merge(paths: Iterable, dst) -> list[ReadReport]:
         for schema, channel, message in rec.records(None):
             yield message.log_time, schema, channel, message
 
-    with McapLog(dst) as log:
+    with McapLog(dst, rechunk=False, chunk_size=RECHUNK_BYTES) as log:
         seen = []
         for rec in recs:
             for meta in rec.metadata_records:

@@ -12,8 +12,14 @@ So a flushed file is always a sequence of whole records, each chunk protected by
   @mcap/core ``McapIndexedReader``, mcap's SeekingReader) read it. An unchunked file would be
   just as crash-safe but indexed readers find no messages in it, and its messages carry no CRC.
 
-Chunks are uncompressed by default: a step's chunk is a few hundred bytes, too small to compress.
-The data-section CRC (DataEnd record) is written, so a whole finished file is CRC-covered.
+Compression (``compression`` 'zstd', the default, 'lz4' or None) is per chunk, so it keeps all of
+the above: every flushed chunk is compressed whole. A step's chunk is a few hundred bytes and gains
+little; a surfacing's chunk (the posterior mean and std grids, most of a robot log) gains what its
+float32 values allow. At a clean `close()` the file is re-chunked (``rechunk=True``): copied into
+chunks of up to `RECHUNK_BYTES` under the same compression, then renamed over the original, so a
+process killed during the copy leaves the original, crash-safe file as it was. Sizes before and
+after: docs/notes/recording-compression.md. The data-section CRC (DataEnd record) is written, so a
+whole finished file is CRC-covered.
 """
 
 from __future__ import annotations
@@ -30,8 +36,12 @@ from mcap.writer import CompressionType, Writer
 from logs import schemas
 
 LIBRARY = "hotspot-swarm logs/writer.py"
-_COMPRESSION = {None: CompressionType.NONE, "": CompressionType.NONE,
+_COMPRESSION = {None: CompressionType.NONE, "": CompressionType.NONE, "none": CompressionType.NONE,
                 "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+#: the recordings' chunk compression unless told otherwise (`--compression none|lz4|zstd`)
+DEFAULT_COMPRESSION = "zstd"
+#: chunk size of a file re-chunked at its clean close
+RECHUNK_BYTES = 4 * 1024 * 1024
 
 
 def _jsonable(o: Any):
@@ -72,24 +82,28 @@ def encode_json(obj: Any) -> bytes:
 class McapLog:
     """Append-only MCAP log: register channels, write messages, flush once per step, close.
 
-    ``McapLog(path, profile='hotspot', compression=None, durable='flush')``; ``compression`` None,
-    'zstd' or 'lz4' (per chunk); ``durable`` 'flush' (flush() hands the bytes to the OS: survives
+    ``McapLog(path, profile='hotspot', compression='zstd', durable='flush', rechunk=True)``;
+    ``compression`` 'zstd', 'lz4' or None / 'none' (per chunk); ``rechunk``: at a clean close, copy
+    the file into large chunks (see the module docstring); ``durable`` 'flush' (flush() hands the bytes to the OS: survives
     SIGKILL) or 'fsync' (flush() also fsyncs: survives a power cut, costs a disk sync per step).
     Not thread-safe: a process writing from several threads holds one lock around its calls.
     """
 
-    def __init__(self, path, profile: str = "hotspot", *, compression: str | None = None,
-                 durable: str = "flush"):
+    def __init__(self, path, profile: str = "hotspot", *, compression: str | None = DEFAULT_COMPRESSION,
+                 durable: str = "flush", rechunk: bool = True, chunk_size: int = 1024 * 1024):
         if compression not in _COMPRESSION:
-            raise ValueError(f"compression must be None, 'zstd' or 'lz4', got {compression!r}")
+            raise ValueError(f"compression must be 'none', 'zstd' or 'lz4', got {compression!r}")
         if durable not in ("flush", "fsync"):
             raise ValueError(f"durable must be 'flush' or 'fsync', got {durable!r}")
         self.path = Path(path)
         self.durable = durable
+        self.compression = None if compression in ("", "none") else compression
+        self.profile = profile
+        self.rechunk = rechunk
         self._file = open(self.path, "wb")
         # No summary offsets: the Python writer emits them for empty groups too, which
         # `pymcap-cli doctor` reports as errors; indexed readers do not need them.
-        self._writer = Writer(self._file, compression=_COMPRESSION[compression],
+        self._writer = Writer(self._file, compression=_COMPRESSION[compression], chunk_size=chunk_size,
                               enable_data_crcs=True, use_summary_offsets=False)
         self._writer.start(profile=profile, library=LIBRARY)
         self._schemas: dict[tuple[str, str, bytes], int] = {}
@@ -214,6 +228,23 @@ class McapLog:
                 os.fsync(self._file.fileno())
         finally:
             self._file.close()
+        if self.rechunk and self.compression is not None:
+            self._rechunk()
+
+    def _rechunk(self) -> None:
+        """Copy the finished file into chunks of up to RECHUNK_BYTES (the same records, times and
+        bytes), then rename the copy over it: atomic, so the original stays until the copy is whole."""
+        from logs.salvage import copy_into
+
+        tmp = self.path.with_name(self.path.name + ".rechunk")
+        try:
+            with McapLog(tmp, self.profile, compression=self.compression, durable=self.durable, rechunk=False,
+                         chunk_size=RECHUNK_BYTES) as log:
+                copy_into(log, self.path)
+            os.replace(tmp, self.path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     def abandon(self) -> None:
         """Close the file without its summary and footer, as a killed process leaves it (an

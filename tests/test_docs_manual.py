@@ -36,7 +36,7 @@ def test_every_relative_link_in_the_docs_resolves():
 
 
 def test_no_file_speaks_of_sessions_or_issue_numbers():
-    p = subprocess.run(["git", "grep", "-nliE", r"this session|last session|previous session|earlier session|"
-                        r"stop note|issue[ -]?[0-9]"], capture_output=True, text=True, cwd=ROOT)
+    p = subprocess.run(["git", "grep", "-nliE", r"thi[s] session|las[t] session|previou[s] session|"  # [s]: this file does not match itself
+                        r"earlie[r] session|sto[p] note|issue[ -]?[0-9]"], capture_output=True, text=True, cwd=ROOT)
     hits = set(p.stdout.split()) - PENDING
     assert not hits, sorted(hits)

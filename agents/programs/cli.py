@@ -11,8 +11,8 @@ import argparse
 import os
 import sys
 
-from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
-                                    MissionConfig)
+from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS,
+                                    ConfigError, MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
 
@@ -84,7 +84,7 @@ def _at(text: str):
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
                  "noise_pct", "step", "eta", "iterations", "mcts_kernel", "starts", "bst_angle", "detect_radius",
                  "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
-                 "faulty_final", "no_record")
+                 "faulty_final", "no_record", "compression")
 
 
 def add_mission_flags(p: argparse.ArgumentParser) -> None:
@@ -122,6 +122,8 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
+    g.add_argument("--compression", choices=COMPRESSIONS, default=d.compression,
+                   help=f"chunk compression of the recordings (default {d.compression}; docs/recording.md)")
 
 
 def _default_barrier(a) -> float:
@@ -143,6 +145,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
+        compression=a.compression,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )

@@ -19,6 +19,7 @@ GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
 GENERATOR_RULES = ("positions", "centroids", "lloyd")
 MCTS_KERNELS = ("auto", "numba", "numpy")
+COMPRESSIONS = ("zstd", "lz4", "none")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
 #: chlorophyll; the chlorophyll fleet at the four given points.
@@ -67,6 +68,7 @@ class MissionConfig:
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
+    compression: str = "zstd"  # the recordings' chunk compression: none | lz4 | zstd (logs/writer.py)
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -129,6 +131,7 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        _choice(self, "compression", COMPRESSIONS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)

@@ -45,6 +45,7 @@ MISSION = {
     "record": ("", "start the mission recorder (mission.mcap)"),
     "resend_all": ("", "traffic baseline: every robot resends all its samples at every surfacing"),
     "mcts_kernel": ("", "MCTS search loop: auto, numba or numpy (the same plans)"),
+    "compression": ("", "chunk compression of every recording: zstd, lz4 or none"),
 }
 
 #: (key path, type, units, default, meaning, an example value the parser accepts)

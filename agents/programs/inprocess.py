@@ -52,7 +52,7 @@ class InProcessFleet:
         if self.out is not None and cfg.record and tap is None:
             from logs.recorder import MissionRecording
 
-            self.tap = MissionRecording(self.out / "mission.mcap")
+            self.tap = MissionRecording(self.out / "mission.mcap", compression=cfg.compression)
         self.net = MemoryNetwork(cfg.mission, cfg.robots, field.box, cfg.n_steps, tap=self.tap)
         self.sinks: dict[int, list[MemorySink]] = {}  # rid -> one sink per incarnation (no `out`)
         self.reports: dict[int, dict] = {}  # the survivors' final reports, once they are in

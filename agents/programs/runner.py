@@ -507,7 +507,8 @@ class FleetRun:
 
     def _start_recorder(self, endpoint, zcfg) -> None:
         args = ["record", "--connect", endpoint, "--mission", self.cfg.mission,
-                "--out", str(self.out / "mission.mcap"), "--watch-fd", str(self.pipe.read_fd)]
+                "--out", str(self.out / "mission.mcap"), "--watch-fd", str(self.pipe.read_fd),
+                "--compression", self.cfg.compression]
         if zcfg:
             args += ["--zenoh-config", zcfg]
         self.recorder = self._started(Child("the recorder", args, self.group, pass_fds=self._child_fds(),

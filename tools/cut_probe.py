@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Probe what a real link cut does to a mission across two namespaces (root; an investigation
-tool, not a test: docs/notes/issue-12-hosts.md records what it showed).
+tool, not a test: docs/notes/fleet-across-hosts.md records what it showed).
 
 The README's two-host layout (tools/netns.py bridge lab): host a runs the runner, the recorder and
 robots 0, 1; host b runs robots 2, 3. Once robot 2's log reaches mission time `--cut-at-t T` (plus

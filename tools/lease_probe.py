@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Probe what Zenoh itself does when a host's link is cut and restored (root; investigation
-tool, not a test; docs/notes/issue-12-hosts.md records what it showed).
+tool, not a test; docs/notes/fleet-across-hosts.md records what it showed).
 
 Host a: a listener L on tcp/0.0.0.0:7447 (the mission runner's role) and a peer P1 connected to
 it. Host b: a peer P2 connected to L at a's address (a robot on another machine). P1 and P2 know

@@ -40,3 +40,15 @@ def test_no_file_speaks_of_sessions_or_issue_numbers():
                         r"earlie[r] session|sto[p] note|issue[ -]?[0-9]"], capture_output=True, text=True, cwd=ROOT)
     hits = set(p.stdout.split()) - PENDING
     assert not hits, sorted(hits)
+
+
+def test_nothing_the_package_runs_imports_scikit_learn():
+    """scikit-learn is a test and benchmark dependency (the dev extra), not a run-time one."""
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert not any(d.startswith("scikit-learn") for d in meta["dependencies"])
+    assert any(d.startswith("scikit-learn") for d in meta["optional-dependencies"]["dev"])
+    for room in ("agents", "comms", "field", "logs"):
+        for f in (ROOT / room).rglob("*.py"):
+            assert not re.search(r"^\s*(from|import)\s+sklearn", f.read_text(), re.M), f

@@ -126,7 +126,7 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
 
                 fleet = InProcessFleet(cfg, field, out, view=view)
                 with StopSignals(on_second=_interrupt) as signals:
-                    summary = fleet.run(progress=_progress(cfg), should_stop=lambda: bool(signals.names))
+                    summary = fleet.run(progress=_progress(cfg, args), should_stop=lambda: bool(signals.names))
                     stopped = signals.names[0] if signals.names else None
                 if stopped:
                     summary["stopped_by"] = {"signal": stopped, "t": fleet.t_reached, "cut_short": False}
@@ -203,10 +203,21 @@ def _loss_text(x: dict) -> str:
     return f"{x['who']} ({x['reason']}{at}: {x['detail']})"
 
 
-def _progress(cfg):
+def _progress(cfg, args=None):
+    """An in-process mission's progress on stderr: on a terminal one line rewritten in place
+    (mission time, surfacings, time left); quiet with --json or when stderr is not a terminal."""
+    if getattr(args, "json", False) or not sys.stderr.isatty():
+        return None
+    from agents.programs.config import n_surfacings
+
+    total, t0 = n_surfacings(cfg), time.monotonic()
+
     def cb(t, n):
-        if t == n or t % max(1, n // 10) == 0:
-            log(f"  t = {t}/{n}")
+        done = t // cfg.epoch_steps + (t == n and n % cfg.epoch_steps != 0)
+        left = (time.monotonic() - t0) / t * (n - t)
+        sys.stderr.write(f"\r  mission time {t}/{n}, surfacings {done}/{total}, ~{left:.0f} s left "
+                         + ("\n" if t == n else ""))
+        sys.stderr.flush()
     return cb
 
 

@@ -52,3 +52,14 @@ def test_nothing_the_package_runs_imports_scikit_learn():
     for room in ("agents", "comms", "field", "logs"):
         for f in (ROOT / room).rglob("*.py"):
             assert not re.search(r"^\s*(from|import)\s+sklearn", f.read_text(), re.M), f
+
+
+def test_the_readme_faults_file_is_a_valid_faults_file(tmp_path):
+    from comms.faults import load_faults_toml
+
+    text = (ROOT / "README.md").read_text()
+    body = re.search(r"cat > faults.toml <<'EOF'\n(.*?)\nEOF\n", text, re.S).group(1)
+    (tmp_path / "faults.toml").write_text(body)
+    fc = load_faults_toml(tmp_path / "faults.toml")
+    fc.check_robots(4)
+    assert fc.dropout == 0.3 and fc.crash == {1: 65} and len(fc.partitions) == 1

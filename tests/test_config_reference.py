@@ -39,6 +39,8 @@ def test_config_files_carry_a_format_and_a_newer_one_is_refused_in_one_line():
     with pytest.raises(ConfigError, match=r"format 2 was written by a newer hotspot-swarm.*reads format 1") as e:
         MissionConfig.from_json(json.dumps(dict(json.loads(text), format=CONFIG_FORMAT + 1)))
     assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match=r"unknown configuration key\(s\): 'warp'.*read by that version"):
+        MissionConfig.from_json(json.dumps(dict(json.loads(text), warp=9)))
 
 
 def _one_line_exit_2(p):

@@ -103,7 +103,11 @@ class MissionConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])}")
+            from agents import __version__
+
+            raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])} "
+                              f"(hotspot-swarm {__version__} reads the keys of docs/configuration.md; a file written "
+                              f"by a newer version is read by that version)")
         return cls(**d).validated()
 
     @classmethod

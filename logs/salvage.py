@@ -16,8 +16,8 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from logs.reader import ReadReport, Recording, RecordingError, scan_records
-from logs.writer import RECHUNK_BYTES, McapLog
+from logs.reader import ReadReport, Recording, RecordingError
+from logs.writer import RECHUNK_BYTES, McapLog, copy_into  # noqa: F401 (copy_into: part of this API)
 
 
 def _same_file(a, b) -> bool:
@@ -29,24 +29,6 @@ def _same_file(a, b) -> bool:
         return os.path.samefile(a, b)
     except OSError:  # b does not exist (yet): it cannot be a
         return False
-
-
-def copy_into(log: McapLog, src) -> ReadReport:
-    """Append every readable record of recording `src` (finished or not) to `log`: channels with
-    their topic, encodings, schema and metadata; messages with their times and bytes, in `src`'s
-    file order; metadata records. Returns `src`'s ReadReport."""
-    ids: dict[int, int] = {}
-    scan = scan_records(src)
-    for kind, rec, schema in scan:
-        if kind == "channel":
-            ids[rec.id] = log.raw_channel(rec.topic, rec.message_encoding, schema, rec.metadata)
-        elif kind == "message":
-            log.raw_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
-        elif kind == "metadata":
-            log.metadata(rec.name, rec.metadata)
-        elif kind == "attachment":
-            log.attachment(rec.name, rec.data, rec.media_type, rec.log_time, rec.create_time)
-    return scan.report
 
 
 def recover(src, dst) -> ReadReport:

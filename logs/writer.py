@@ -234,8 +234,6 @@ class McapLog:
     def _rechunk(self) -> None:
         """Copy the finished file into chunks of up to RECHUNK_BYTES (the same records, times and
         bytes), then rename the copy over it: atomic, so the original stays until the copy is whole."""
-        from logs.salvage import copy_into
-
         tmp = self.path.with_name(self.path.name + ".rechunk")
         try:
             with McapLog(tmp, self.profile, compression=self.compression, durable=self.durable, rechunk=False,
@@ -268,4 +266,25 @@ class McapLog:
         return f"McapLog({str(self.path)!r}, messages={self.messages}, closed={self.closed})"
 
 
-__all__ = ["McapLog", "encode_json"]
+def copy_into(log: McapLog, src):
+    """Append every readable record of recording `src` (finished or not) to `log`: channels with
+    their topic, encodings, schema and metadata; messages with their times and bytes, in `src`'s
+    file order; metadata records and attachments. Returns `src`'s ReadReport (logs/reader.py).
+    Here, not in logs/salvage.py, because a clean close re-chunks through it."""
+    from logs.reader import scan_records
+
+    ids: dict[int, int] = {}
+    scan = scan_records(src)
+    for kind, rec, schema in scan:
+        if kind == "channel":
+            ids[rec.id] = log.raw_channel(rec.topic, rec.message_encoding, schema, rec.metadata)
+        elif kind == "message":
+            log.raw_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+        elif kind == "metadata":
+            log.metadata(rec.name, rec.metadata)
+        elif kind == "attachment":
+            log.attachment(rec.name, rec.data, rec.media_type, rec.log_time, rec.create_time)
+    return scan.report
+
+
+__all__ = ["McapLog", "copy_into", "encode_json"]

@@ -1,0 +1,281 @@
+"""Where a mission's CPU goes: rusage totals with same-run baselines, and a sampled profile.
+
+    python benchmarks/profile_mission.py cpu [--robots 4] [--budget 130] [--processes] [--repeats 3]
+    python benchmarks/profile_mission.py profile [--robots 4] [--budget 130] [--processes] [--rate 100]
+    python benchmarks/profile_mission.py classify FILE.raw
+
+`cpu`: the CPU time (user + system, from the parent's rusage of its waited-for children, so
+every robot, launcher and recorder process is counted) of `hotspot run --robots N --budget B`
+(`--in-process` unless `--processes`) and of the same command at `--budget 1` (its start-up: the
+imports, the field, the robots' construction, the first plan, the one-step summary and
+mission.png); the mission beyond start-up is the difference. Each run has the one-thread baseline
+(benchmarks/baseline.py) measured right before and after it; medians over `--repeats`, and each
+figure also as a multiple of the mean of its two baselines.
+
+`profile`: py-spy (`pip install py-spy`; sampling, so the profiled code runs at nearly its own
+speed) records the same command, every thread and (with `--processes`) every child process, in
+py-spy's raw format; `classify` reads such a file. A sample is charged to a *phase* (the
+outermost marker frame on its stack: start-up, steps, surfacing, reports, summary, mission.png)
+and to an *activity* (the innermost frame of the project's own code, or of an import or numba's
+cache load): encoding, decoding and validation, the protocol, the in-memory network, the logs,
+the GP, the planner, the partition, the curves and the final fit. py-spy samples wall time of
+non-idle threads, so on a loaded machine a runnable thread waiting for a core is counted too: read
+the shares, not the seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+from collections import Counter, defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
+
+#: phases, by the outermost frame that names one (function name, file fragment)
+PHASES = (
+    ("mission.png", "mission_png", "mission_plot.py"),
+    ("summary (final fit, curves)", "fleet_summary", "summary.py"),
+    ("summary (final fit, curves)", "_curves_worker", "summary.py"),
+    ("steps", "InProcessFleet.step", "inprocess.py"),
+    ("surfacing", "InProcessFleet.surface", "inprocess.py"),
+    ("reports and closing", "InProcessFleet.report", "inprocess.py"),
+    ("reports and closing", "InProcessFleet.close", "inprocess.py"),
+    ("start-up (robots, first plan)", "InProcessFleet.start", "inprocess.py"),
+    ("start-up (robots, first plan)", "build_setups", "setups.py"),
+)
+
+#: activities that an outer frame decides (anywhere on the stack, the first rule that matches)
+OUTER = (
+    ("imports", "<frozen importlib", ""),
+    ("numba (load the compiled search)", "numba/", ""),
+    ("curves (per-step metrics)", "outcome.py", "pooled_curve"),
+    ("final fit and estimate", "outcome.py", "mission_outcome"),
+    ("GP merge (surfacing)", "agents/robot.py", "merge"),
+)
+
+#: activities, by the innermost frame whose file matches (file fragment, function fragment or "")
+ACTIVITIES = (
+    ("imports", "<frozen importlib", ""),
+    ("numba (load the compiled search)", "numba/", ""),
+    ("plotting (matplotlib)", "matplotlib/", ""),
+    ("plotting (matplotlib)", "mission_plot.py", ""),
+    ("wire: encode", "comms/messages.py", "encode"),
+    ("wire: encode", "comms/messages.py", "_builtin"),
+    ("wire: encode", "comms/messages.py", "_mac"),
+    ("wire: decode and validate", "comms/messages.py", ""),
+    ("wire: decode and validate", "comms/schema", ""),
+    ("protocol bookkeeping", "comms/protocol.py", ""),
+    ("in-memory network", "comms/memnet.py", ""),
+    ("faults and links", "comms/faults.py", ""),
+    ("faults and links", "comms/link.py", ""),
+    ("logs (MCAP, JSON records)", "logs/", ""),
+    ("logs (MCAP, JSON records)", "mcap/", ""),
+    ("curves (per-step metrics)", "outcome.py", "pooled_curve"),
+    ("curves (per-step metrics)", "outcome.py", "step_metrics"),
+    ("curves (per-step metrics)", "field/metrics.py", ""),
+    ("final fit (hyperparameters)", "agents/gp/hyper.py", ""),
+    ("GP (posterior, appends, merges)", "agents/gp/", ""),
+    ("partition (Voronoi, Lloyd)", "agents/planning/partition.py", ""),
+    ("partition (Voronoi, Lloyd)", "agents/planning/region.py", ""),
+    ("planner (MCTS)", "agents/planning/mcts", ""),
+    ("planner (UCB map)", "agents/planning/ucb.py", ""),
+    ("planner (BST)", "agents/planning/bst.py", ""),
+    ("field", "field/", ""),
+    ("robot and node (other)", "agents/robot.py", ""),
+    ("robot and node (other)", "agents/programs/robot_node.py", ""),
+    ("runner and summary (other)", "agents/programs/", ""),
+    ("comms (other)", "comms/", ""),
+)
+
+
+def _frames(stack: str) -> list[tuple[str, str]]:
+    """[(function, file)] root first, from one py-spy raw stack."""
+    out = []
+    for fr in stack.split(";"):
+        name, _, rest = fr.partition(" (")
+        out.append((name, rest.rsplit(":", 1)[0].rstrip(")")))
+    return out
+
+
+def classify(raw_lines) -> dict:
+    """{"samples", "by_process", "phases" {phase: n}, "activities" {phase: {activity: n}}}."""
+    phases, acts, procs = Counter(), defaultdict(Counter), Counter()
+    total = 0
+    for line in raw_lines:
+        line = line.rstrip("\n")
+        if not line:
+            continue
+        stack, _, n = line.rpartition(" ")
+        n = int(n)
+        frames = _frames(stack)
+        proc = next((f[0] for f in frames if f[0].startswith("process ")), "")
+        procs[_proc_name(proc)] += n
+        total += n
+        phase = next((p for f in frames for p, fn, fl in PHASES if f[0] == fn and fl in f[1]), None)
+        if phase is None:
+            phase = "start-up (imports, runner)" if any("<frozen importlib" in f[1] for f in frames) \
+                else "other"
+        if phase == "other" and stack.startswith("thread") and "curves" in stack.split(";", 1)[0]:
+            phase = "summary (final fit, curves)"
+        act = next((a for a, frag, sub in OUTER for fn, fl in frames if frag in fl and sub in fn), None)
+        for fn, fl in reversed(frames if act is None else []):
+            hit = next((a for a, frag, sub in ACTIVITIES if frag in fl and sub in fn), None)
+            if hit:
+                act = hit
+                break
+        act = act or "other (libraries, interpreter)"
+        phases[phase] += n
+        acts[phase][act] += n
+    return {"samples": total, "by_process": dict(procs.most_common()), "phases": dict(phases.most_common()),
+            "activities": {p: dict(c.most_common()) for p, c in acts.items()}}
+
+
+def _proc_name(frame: str) -> str:
+    """'process 123:"python -m agents.programs.cli robot --id 2 ..."' -> 'robot'."""
+    if not frame:
+        return "main"
+    for word, name in (("launcher", "launcher"), (" robot", "robot"), (" record", "recorder"), (" run", "runner")):
+        if word in frame:
+            return name
+    return frame[:60]
+
+
+def report(c: dict) -> str:
+    tot = c["samples"] or 1
+    lines = [f"{c['samples']} samples"]
+    if len(c["by_process"]) > 1:
+        lines.append("by process: " + ", ".join(f"{k} {100 * v / tot:.1f}%" for k, v in c["by_process"].items()))
+    for ph, n in c["phases"].items():
+        lines.append(f"  {ph:<34s} {100 * n / tot:5.1f}%")
+        for a, m in c["activities"][ph].items():
+            if 100 * m / tot >= 0.3:
+                lines.append(f"      {a:<38s} {100 * m / tot:5.1f}%")
+    return "\n".join(lines)
+
+
+def _command(robots: int, budget: int, processes: bool, out: str) -> list[str]:
+    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
+           "--out", out, "--force", "--json"]
+    return cmd if processes else cmd + ["--in-process"]
+
+
+def children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(cmd: list[str]) -> float:
+    """CPU seconds of one command and every descendant it waited for."""
+    c0 = children_cpu()
+    subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
+                   env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return children_cpu() - c0
+
+
+def cpu_main(a) -> dict:
+    tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
+    runs = []
+    try:
+        for _ in range(a.repeats):
+            for budget in (a.budget, 1):
+                b0 = baseline_s()
+                cpu = timed(_command(a.robots, budget, a.processes, tmp))
+                b1 = baseline_s()
+                runs.append({"budget": budget, "cpu_s": cpu, "baseline_before_s": b0, "baseline_after_s": b1,
+                             "x_baseline": cpu / ((b0 + b1) / 2)})
+                print(f"  budget {budget}: {cpu:.2f} s CPU, baseline {b0:.3f} / {b1:.3f} s "
+                      f"({runs[-1]['x_baseline']:.2f}x)", file=sys.stderr)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    full = [r for r in runs if r["budget"] == a.budget]
+    start = [r for r in runs if r["budget"] == 1]
+    beyond = [f["cpu_s"] - s["cpu_s"] for f, s in zip(full, start)]
+    beyond_x = [(f["cpu_s"] - s["cpu_s"]) / ((f["baseline_before_s"] + f["baseline_after_s"]) / 2)
+                for f, s in zip(full, start)]
+    return {"command": " ".join(_command(a.robots, a.budget, a.processes, "DIR")[1:]), "repeats": a.repeats,
+            "load_avg": os.getloadavg(), "runs": runs,
+            "median": {"mission_cpu_s": statistics.median(r["cpu_s"] for r in full),
+                       "startup_cpu_s": statistics.median(r["cpu_s"] for r in start),
+                       "beyond_startup_cpu_s": statistics.median(beyond),
+                       "beyond_startup_x_baseline": statistics.median(beyond_x),
+                       "startup_x_baseline": statistics.median(r["x_baseline"] for r in start),
+                       "mission_x_baseline": statistics.median(r["x_baseline"] for r in full),
+                       "baseline_s": statistics.median(b for r in runs for b in (r["baseline_before_s"],
+                                                                               r["baseline_after_s"]))}}
+
+
+def profile_main(a) -> dict:
+    if shutil.which("py-spy") is None:
+        sys.exit("profile_mission: py-spy is not installed (pip install py-spy)")
+    tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
+    raw = Path(a.raw or Path(tmp) / "profile.raw")
+    cmd = ["py-spy", "record", "-r", str(a.rate), "--threads", "--nonblocking", "-f", "raw", "-o", str(raw)]
+    if a.processes:
+        cmd.append("--subprocesses")
+    try:
+        b0 = baseline_s()
+        subprocess.run(cmd + ["--"] + _command(a.robots, a.budget, a.processes, str(Path(tmp) / "out")), cwd=ROOT,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        b1 = baseline_s()
+        c = classify(raw.read_text().splitlines())
+    finally:
+        if a.raw is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    c.update(command=" ".join(cmd[:-1] + ["--"] + _command(a.robots, a.budget, a.processes, "DIR")[1:]),
+             baseline_before_s=b0, baseline_after_s=b1, load_avg=os.getloadavg())
+    return c
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("cpu", "profile"):
+        p = sub.add_parser(name)
+        p.add_argument("--robots", type=int, default=4)
+        p.add_argument("--budget", type=int, default=130)
+        p.add_argument("--processes", action="store_true", help="robot processes over Zenoh, not --in-process")
+        p.add_argument("--json", action="store_true")
+        if name == "cpu":
+            p.add_argument("--repeats", type=int, default=3)
+        else:
+            p.add_argument("--rate", type=int, default=100, help="py-spy samples per second")
+            p.add_argument("--raw", help="keep py-spy's raw file here")
+    p = sub.add_parser("classify")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    if a.cmd == "classify":
+        out = classify(Path(a.file).read_text().splitlines())
+    elif a.cmd == "cpu":
+        out = cpu_main(a)
+    else:
+        out = profile_main(a)
+    if a.json:
+        print(json.dumps(out, indent=2))
+    elif a.cmd == "cpu":
+        m = out["median"]
+        print(f"{out['command']}: medians of {out['repeats']}, baseline {m['baseline_s']:.3f} s; load {out['load_avg']}")
+        print(f"  mission {m['mission_cpu_s']:.2f} s CPU ({m['mission_x_baseline']:.2f}x), start-up (budget 1) "
+              f"{m['startup_cpu_s']:.2f} s ({m['startup_x_baseline']:.2f}x), beyond start-up "
+              f"{m['beyond_startup_cpu_s']:.2f} s ({m['beyond_startup_x_baseline']:.2f}x)")
+    else:
+        if "command" in out:
+            print(f"{out['command']}\nbaseline {out['baseline_before_s']:.3f} / {out['baseline_after_s']:.3f} s; "
+                  f"load {out['load_avg']}")
+        print(report(out))
+
+
+if __name__ == "__main__":
+    main()

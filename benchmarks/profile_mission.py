@@ -3,6 +3,7 @@
     python benchmarks/profile_mission.py cpu [--robots 4] [--budget 130] [--processes] [--repeats 3]
     python benchmarks/profile_mission.py profile [--robots 4] [--budget 130] [--processes] [--rate 100]
     python benchmarks/profile_mission.py classify FILE.raw
+    python benchmarks/profile_mission.py cprofile [--robots 4] [--budget 130]
 
 `cpu`: the CPU time (user + system, from the parent's rusage of its waited-for children, so
 every robot, launcher and recorder process is counted) of `hotspot run --robots N --budget B`
@@ -38,7 +39,10 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads: as in every hotspot process)
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
@@ -238,10 +242,79 @@ def profile_main(a) -> dict:
     return c
 
 
+#: cProfile: inclusive time of these (file fragment, function name), the main thread only
+INCLUSIVE = (
+    ("the whole command (cli._main)", "cli.py", "_main"),
+    ("  the runner (everything after the CLI's own imports)", "runner.py", "_run_mission"),
+    ("the mission loop (steps, surfacings, reports)", "inprocess.py", "run"),
+    ("  robots' construction and first plans", "inprocess.py", "start"),
+    ("  steps", "inprocess.py", "step"),
+    ("    planning (Robot.plan)", "agents/robot.py", "plan"),
+    ("    measure and learn (Robot.apply)", "agents/robot.py", "apply"),
+    ("    step logs (RobotLog.step)", "logs/robotlog.py", "step"),
+    ("  surfacings (MemoryNetwork.run_surfacing)", "comms/memnet.py", "run_surfacing"),
+    ("    in-memory network: delivery (MemoryNetwork.carry)", "comms/memnet.py", "carry"),
+    ("    wire: encode (comms.messages.encode)", "comms/messages.py", "encode"),
+    ("    wire: decode and validate (comms.messages.decode)", "comms/messages.py", "decode"),
+    ("    protocol (SurfacingProtocol.handle)", "comms/protocol.py", "handle"),
+    ("    protocol: begin", "comms/protocol.py", "begin"),
+    ("    GP merges (Robot.merge)", "agents/robot.py", "merge"),
+    ("    after a surfacing (RobotNode._surfaced)", "robot_node.py", "_surfaced"),
+    ("      partition (Robot.repartition)", "agents/robot.py", "repartition"),
+    ("      surface logs (RobotLog.surface)", "logs/robotlog.py", "surface"),
+    ("    logs of messages (RobotLog.tx/rx)", "logs/robotlog.py", "rx"),
+    ("    logs of messages (RobotLog.tx)", "logs/robotlog.py", "tx"),
+    ("    mission recording (the network's tap)", "logs/recorder.py", "message"),
+    ("  reports (InProcessFleet.report)", "inprocess.py", "report"),
+    ("summary (fleet_summary: final fit here, curves on a thread)", "summary.py", "fleet_summary"),
+    ("  final fit and estimate (mission_outcome)", "outcome.py", "mission_outcome"),
+    ("mission.png (mission_png)", "mission_plot.py", "mission_png"),
+)
+
+
+def cprofile_main(a) -> dict:
+    """The command in this process under cProfile (wall-clock timer: on a loaded machine a
+    thread's preemption falls evenly on its code, so the shares hold; cProfile's own cost per
+    call inflates call-heavy Python code). Only the main thread is profiled: the curves thread
+    of the summary is not in it."""
+    import cProfile
+    import pstats
+    import time
+
+    import contextlib
+
+    tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
+    argv = _command(a.robots, a.budget, a.processes, str(Path(tmp) / "out"))[3:]
+    prof = cProfile.Profile()
+    b0 = baseline_s()
+    c0, w0 = time.process_time(), time.perf_counter()
+    try:
+        from agents.programs.cli import _main
+
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+            prof.runcall(_main, argv)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    b1 = baseline_s()
+    st = pstats.Stats(prof)
+    total = sum(v[3] for k, v in st.stats.items() if k[2] == "_main" and k[0].endswith("cli.py")) or 1.0
+    rows = []
+    for label, frag, fn in INCLUSIVE:
+        cum = sum(v[3] for k, v in st.stats.items() if k[0].endswith(frag) and k[2] == fn)
+        calls = sum(v[1] for k, v in st.stats.items() if k[0].endswith(frag) and k[2] == fn)
+        rows.append({"what": label, "s": cum, "share": cum / total, "calls": calls})
+    if a.raw:
+        prof.dump_stats(a.raw)
+    return {"command": "python benchmarks/profile_mission.py cprofile " + " ".join(argv), "profiled_s": total,
+            "cpu_s": cpu, "wall_s": wall, "baseline_before_s": b0, "baseline_after_s": b1, "load_avg": os.getloadavg(),
+            "rows": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("cpu", "profile"):
+    for name in ("cpu", "profile", "cprofile"):
         p = sub.add_parser(name)
         p.add_argument("--robots", type=int, default=4)
         p.add_argument("--budget", type=int, default=130)
@@ -249,9 +322,11 @@ def main() -> None:
         p.add_argument("--json", action="store_true")
         if name == "cpu":
             p.add_argument("--repeats", type=int, default=3)
-        else:
+        elif name == "profile":
             p.add_argument("--rate", type=int, default=100, help="py-spy samples per second")
             p.add_argument("--raw", help="keep py-spy's raw file here")
+        else:
+            p.add_argument("--raw", help="keep cProfile's stats file here")
     p = sub.add_parser("classify")
     p.add_argument("file")
     p.add_argument("--json", action="store_true")
@@ -260,6 +335,8 @@ def main() -> None:
         out = classify(Path(a.file).read_text().splitlines())
     elif a.cmd == "cpu":
         out = cpu_main(a)
+    elif a.cmd == "cprofile":
+        out = cprofile_main(a)
     else:
         out = profile_main(a)
     if a.json:
@@ -270,6 +347,11 @@ def main() -> None:
         print(f"  mission {m['mission_cpu_s']:.2f} s CPU ({m['mission_x_baseline']:.2f}x), start-up (budget 1) "
               f"{m['startup_cpu_s']:.2f} s ({m['startup_x_baseline']:.2f}x), beyond start-up "
               f"{m['beyond_startup_cpu_s']:.2f} s ({m['beyond_startup_x_baseline']:.2f}x)")
+    elif a.cmd == "cprofile":
+        print(f"{out['command']}: {out['profiled_s']:.2f} s profiled ({out['cpu_s']:.2f} s CPU under the profiler), "
+              f"baseline {out['baseline_before_s']:.3f} / {out['baseline_after_s']:.3f} s; load {out['load_avg']}")
+        for r in out["rows"]:
+            print(f"  {r['what']:<62s} {r['s']:6.2f} s {100 * r['share']:5.1f}%  ({r['calls']} calls)")
     else:
         if "command" in out:
             print(f"{out['command']}\nbaseline {out['baseline_before_s']:.3f} / {out['baseline_after_s']:.3f} s; "

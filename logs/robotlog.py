@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import json
 import threading
 import time
 
 import numpy as np
 
 from logs import provenance, schemas, view
-from logs.writer import McapLog
+from logs.writer import McapLog, encode_json
 
 
 def now_ns() -> int:
@@ -83,7 +84,9 @@ class RobotLog:
         ts = now_ns()
         self.log.write("/mission/config", cfg_dict, ts)
         if self._wants("/mission/field"):
-            self.log.write("/mission/field", field_record(field, cfg.grid_n, true_hyper), ts)
+            rec = field_bytes(field, cfg.grid_n, true_hyper) if isinstance(self.log, McapLog) else \
+                field_record(field, cfg.grid_n, true_hyper)
+            self.log.write("/mission/field", rec, ts)
         self.log.flush()
         self.p = f"/robot/{rid}"
 
@@ -189,6 +192,22 @@ class RobotLog:
         """Leave the log as a SIGKILL would (an in-process crash): flushed, never finished."""
         with self.lock:
             getattr(self.log, "abandon", self.log.close)()
+
+
+#: the last field record encoded, (field, grid_n, kernel, bytes): every robot of an in-process
+#: fleet writes the same one, whose 16,900 truth values are most of a robot log's start-up
+#: (docs/performance.md)
+_FIELD_BYTES: list = [None, None, None, b""]
+
+
+def field_bytes(field, grid_n: int, true_hyper) -> bytes:
+    """``encode_json(field_record(...))``, the exact bytes McapLog.write makes of it, encoded once
+    per field object, grid size and kernel."""
+    hyper = json.dumps(true_hyper.to_dict(), sort_keys=True)
+    f, n, h, _ = _FIELD_BYTES
+    if f is not field or n != grid_n or h != hyper:
+        _FIELD_BYTES[:] = [field, grid_n, hyper, encode_json(field_record(field, grid_n, true_hyper))]
+    return _FIELD_BYTES[3]
 
 
 def field_record(field, grid_n: int, true_hyper) -> dict:

@@ -426,3 +426,28 @@ def test_pymcap_cli_doctor_accepts_our_files(tmp_path):
         assert run.returncode == 0 and not errors, (f, errors, err[-500:])
         (summary,) = [x for x in found if x.get("type") == "summary"]
         assert summary["messages"] == files[f] and summary["complete"] is True
+
+
+def test_robot_logs_write_the_field_record_encoded_once(tmp_path):
+    """Every robot log of a fleet carries the same /mission/field bytes, encoded once per field
+    object, grid and kernel: exactly encode_json(field_record(...))."""
+    from agents.gp.hyper import Hyper
+    from agents.programs.config import MissionConfig
+    from field.spec import load_field
+    from logs import robotlog
+    from logs.writer import encode_json
+
+    cfg = MissionConfig(robots=2, budget=5, grid_n=40, mission="m-field").validated()
+    h1, h2 = Hyper(0.25, (5.0, 5.0), 0.05), Hyper(0.3, (4.0, 5.0), 0.05)
+    syn, gp0 = load_field("synthetic"), load_field("gp:0")
+    cases = [(syn, h1), (syn, h1), (syn, h2), (gp0, h2)]
+    for i, (fld, h) in enumerate(cases):
+        log = robotlog.RobotLog(tmp_path / f"r{i}.mcap", i % 2, cfg, fld, h)
+        log.close()
+    got = []
+    for i, (fld, h) in enumerate(cases):
+        recs = [m for m in read_messages(tmp_path / f"r{i}.mcap") if m.topic == "/mission/field"]
+        assert len(recs) == 1
+        assert recs[0].data == encode_json(robotlog.field_record(fld, 40, h))
+        got.append(recs[0].data)
+    assert got[0] == got[1] and got[1] != got[2] and got[2] != got[3]

@@ -2,6 +2,7 @@
 
 import hashlib
 import pickle
+from pathlib import Path
 
 from agents.programs import numba_cache
 
@@ -48,3 +49,22 @@ def test_real_kernel_after_warming():
 
     if warm_kernel():
         assert numba_cache.cached()
+
+
+def test_numba_loads_the_search_without_cffi_and_cffi_still_imports():
+    """agents/__init__.py hides cffi from numba's cffi support only: a fresh process that loads the
+    compiled search never imports pycparser, and cffi itself still imports afterwards."""
+    import subprocess
+    import sys
+
+    code = ("import sys, agents\n"
+            "from agents.planning.mcts import warm_kernel\n"
+            "warm_kernel()\n"
+            "from numba.core.typing import cffi_utils\n"
+            "assert 'pycparser' not in sys.modules and not cffi_utils.SUPPORTED\n"
+            "import cffi\n"
+            "assert cffi.FFI is not None\n"
+            "print('ok')\n")
+    p = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr

@@ -1,6 +1,7 @@
 """Where a mission's CPU goes: rusage totals with same-run baselines, and a sampled profile.
 
     python benchmarks/profile_mission.py cpu [--robots 4] [--budget 130] [--processes] [--repeats 3]
+                                             [--tree NAME=DIR ...]
     python benchmarks/profile_mission.py profile [--robots 4] [--budget 130] [--processes] [--rate 100]
     python benchmarks/profile_mission.py classify FILE.raw
     python benchmarks/profile_mission.py cprofile [--robots 4] [--budget 130]
@@ -179,44 +180,52 @@ def children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def timed(cmd: list[str]) -> float:
-    """CPU seconds of one command and every descendant it waited for."""
+def timed(cmd: list[str], tree: Path = ROOT) -> float:
+    """CPU seconds of one command and every descendant it waited for, run from source tree `tree`."""
     c0 = children_cpu()
-    subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
-                   env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    subprocess.run(cmd, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
+                   env=dict(os.environ, PYTHONPATH=str(tree)))
     return children_cpu() - c0
 
 
 def cpu_main(a) -> dict:
+    """Every tree (this one, and each `--tree NAME=DIR`: e.g. the code before a change) runs the
+    command in every round, interleaved, so that a before/after comparison shares the machine."""
+    trees = [("this", ROOT)] + [(t.split("=", 1)[0], Path(t.split("=", 1)[1]).resolve()) for t in a.tree]
     tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
     runs = []
     try:
         for _ in range(a.repeats):
-            for budget in (a.budget, 1):
-                b0 = baseline_s()
-                cpu = timed(_command(a.robots, budget, a.processes, tmp))
-                b1 = baseline_s()
-                runs.append({"budget": budget, "cpu_s": cpu, "baseline_before_s": b0, "baseline_after_s": b1,
-                             "x_baseline": cpu / ((b0 + b1) / 2)})
-                print(f"  budget {budget}: {cpu:.2f} s CPU, baseline {b0:.3f} / {b1:.3f} s "
-                      f"({runs[-1]['x_baseline']:.2f}x)", file=sys.stderr)
+            for name, tree in trees:
+                for budget in (a.budget, 1):
+                    b0 = baseline_s()
+                    cpu = timed(_command(a.robots, budget, a.processes, tmp), tree)
+                    b1 = baseline_s()
+                    runs.append({"tree": name, "budget": budget, "cpu_s": cpu, "baseline_before_s": b0,
+                                 "baseline_after_s": b1, "x_baseline": cpu / ((b0 + b1) / 2)})
+                    print(f"  {name} budget {budget}: {cpu:.2f} s CPU, baseline {b0:.3f} / {b1:.3f} s "
+                          f"({runs[-1]['x_baseline']:.2f}x)", file=sys.stderr)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    full = [r for r in runs if r["budget"] == a.budget]
-    start = [r for r in runs if r["budget"] == 1]
-    beyond = [f["cpu_s"] - s["cpu_s"] for f, s in zip(full, start)]
-    beyond_x = [(f["cpu_s"] - s["cpu_s"]) / ((f["baseline_before_s"] + f["baseline_after_s"]) / 2)
-                for f, s in zip(full, start)]
-    return {"command": " ".join(_command(a.robots, a.budget, a.processes, "DIR")[1:]), "repeats": a.repeats,
-            "load_avg": os.getloadavg(), "runs": runs,
-            "median": {"mission_cpu_s": statistics.median(r["cpu_s"] for r in full),
-                       "startup_cpu_s": statistics.median(r["cpu_s"] for r in start),
-                       "beyond_startup_cpu_s": statistics.median(beyond),
-                       "beyond_startup_x_baseline": statistics.median(beyond_x),
-                       "startup_x_baseline": statistics.median(r["x_baseline"] for r in start),
-                       "mission_x_baseline": statistics.median(r["x_baseline"] for r in full),
-                       "baseline_s": statistics.median(b for r in runs for b in (r["baseline_before_s"],
-                                                                               r["baseline_after_s"]))}}
+    out = {"command": " ".join(_command(a.robots, a.budget, a.processes, "DIR")[1:]), "repeats": a.repeats,
+           "load_avg": os.getloadavg(), "runs": runs, "trees": {}}
+    for name, _ in trees:
+        full = [r for r in runs if r["tree"] == name and r["budget"] == a.budget]
+        start = [r for r in runs if r["tree"] == name and r["budget"] == 1]
+        beyond = [f["cpu_s"] - s["cpu_s"] for f, s in zip(full, start)]
+        beyond_x = [(f["cpu_s"] - s["cpu_s"]) / ((f["baseline_before_s"] + f["baseline_after_s"]) / 2)
+                    for f, s in zip(full, start)]
+        out["trees"][name] = {
+            "mission_cpu_s": statistics.median(r["cpu_s"] for r in full),
+            "startup_cpu_s": statistics.median(r["cpu_s"] for r in start),
+            "beyond_startup_cpu_s": statistics.median(beyond),
+            "beyond_startup_x_baseline": statistics.median(beyond_x),
+            "startup_x_baseline": statistics.median(r["x_baseline"] for r in start),
+            "mission_x_baseline": statistics.median(r["x_baseline"] for r in full),
+            "baseline_s": statistics.median(b for r in full + start for b in (r["baseline_before_s"],
+                                                                                r["baseline_after_s"]))}
+    out["median"] = out["trees"]["this"]
+    return out
 
 
 def profile_main(a) -> dict:
@@ -322,6 +331,8 @@ def main() -> None:
         p.add_argument("--json", action="store_true")
         if name == "cpu":
             p.add_argument("--repeats", type=int, default=3)
+            p.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
+                           help="also run the command from this source tree, interleaved (repeatable)")
         elif name == "profile":
             p.add_argument("--rate", type=int, default=100, help="py-spy samples per second")
             p.add_argument("--raw", help="keep py-spy's raw file here")
@@ -342,11 +353,11 @@ def main() -> None:
     if a.json:
         print(json.dumps(out, indent=2))
     elif a.cmd == "cpu":
-        m = out["median"]
-        print(f"{out['command']}: medians of {out['repeats']}, baseline {m['baseline_s']:.3f} s; load {out['load_avg']}")
-        print(f"  mission {m['mission_cpu_s']:.2f} s CPU ({m['mission_x_baseline']:.2f}x), start-up (budget 1) "
-              f"{m['startup_cpu_s']:.2f} s ({m['startup_x_baseline']:.2f}x), beyond start-up "
-              f"{m['beyond_startup_cpu_s']:.2f} s ({m['beyond_startup_x_baseline']:.2f}x)")
+        print(f"{out['command']}: medians of {out['repeats']}; load {out['load_avg']}")
+        for name, m in out["trees"].items():
+            print(f"  {name}: baseline {m['baseline_s']:.3f} s; mission {m['mission_cpu_s']:.2f} s CPU "
+                  f"({m['mission_x_baseline']:.2f}x), start-up (budget 1) {m['startup_cpu_s']:.2f} s ({m['startup_x_baseline']:.2f}x), beyond start-up "
+                  f"{m['beyond_startup_cpu_s']:.2f} s ({m['beyond_startup_x_baseline']:.2f}x)")
     elif a.cmd == "cprofile":
         print(f"{out['command']}: {out['profiled_s']:.2f} s profiled ({out['cpu_s']:.2f} s CPU under the profiler), "
               f"baseline {out['baseline_before_s']:.3f} / {out['baseline_after_s']:.3f} s; load {out['load_avg']}")

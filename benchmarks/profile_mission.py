@@ -4,7 +4,8 @@
                                              [--tree NAME=DIR ...]
     python benchmarks/profile_mission.py profile [--robots 4] [--budget 130] [--processes] [--rate 100]
     python benchmarks/profile_mission.py classify FILE.raw
-    python benchmarks/profile_mission.py cprofile [--robots 4] [--budget 130]
+    python benchmarks/profile_mission.py cprofile [--robots 4] [--budget 130] [--trial]
+    python benchmarks/profile_mission.py cputime [--robots 4] [--budget 130] [--trial]
 
 `cpu`: the CPU time (user + system, from the parent's rusage of its waited-for children, so
 every robot, launcher and recorder process is counted) of `hotspot run --robots N --budget B`
@@ -254,6 +255,7 @@ def profile_main(a) -> dict:
 #: cProfile: inclusive time of these (file fragment, function name), the main thread only
 INCLUSIVE = (
     ("the whole command (cli._main)", "cli.py", "_main"),
+    ("a trial (inprocess.simulate)", "inprocess.py", "simulate"),
     ("  the runner (everything after the CLI's own imports)", "runner.py", "_run_mission"),
     ("the mission loop (steps, surfacings, reports)", "inprocess.py", "run"),
     ("  robots' construction and first plans", "inprocess.py", "start"),
@@ -295,19 +297,32 @@ def cprofile_main(a) -> dict:
     tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
     argv = _command(a.robots, a.budget, a.processes, str(Path(tmp) / "out"))[3:]
     prof = cProfile.Profile()
+    if a.trial:  # an experiment's trial in a warm worker: simulate() again, no output directory
+        from agents.programs.config import MissionConfig
+        from agents.programs.inprocess import simulate
+        from field.spec import load_field
+
+        cfg = MissionConfig(robots=a.robots, budget=a.budget, mission="profile").validated()
+        fld = load_field(cfg.field)
+        simulate(cfg, fld, curves=True)  # warm: imports, field caches, the compiled search
+        argv = ["trial", f"--robots {a.robots} --budget {a.budget}"]
     b0 = baseline_s()
     c0, w0 = time.process_time(), time.perf_counter()
     try:
-        from agents.programs.cli import _main
+        if a.trial:
+            prof.runcall(simulate, cfg, fld, curves=True)
+        else:
+            from agents.programs.cli import _main
 
-        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
-            prof.runcall(_main, argv)
+            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+                prof.runcall(_main, argv)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     b1 = baseline_s()
     st = pstats.Stats(prof)
-    total = sum(v[3] for k, v in st.stats.items() if k[2] == "_main" and k[0].endswith("cli.py")) or 1.0
+    top = ("inprocess.py", "simulate") if a.trial else ("cli.py", "_main")
+    total = sum(v[3] for k, v in st.stats.items() if k[2] == top[1] and k[0].endswith(top[0])) or 1.0
     rows = []
     for label, frag, fn in INCLUSIVE:
         cum = sum(v[3] for k, v in st.stats.items() if k[0].endswith(frag) and k[2] == fn)
@@ -320,10 +335,125 @@ def cprofile_main(a) -> dict:
             "rows": rows}
 
 
+#: `cputime`: CPU (thread time) spent inside each of these, inclusive: (module, qualified name, label)
+TIMED = (
+    ("agents.programs.inprocess", "InProcessFleet.start", "robots' construction, first cells"),
+    ("agents.programs.inprocess", "InProcessFleet.step", "steps (all robots)"),
+    ("agents.robot", "Robot.plan", "  planning (Robot.plan)"),
+    ("agents.robot", "Robot.apply", "  measure and learn (Robot.apply)"),
+    ("logs.robotlog", "RobotLog.step", "  step logs (RobotLog.step)"),
+    ("agents.programs.inprocess", "InProcessFleet.surface", "surfacings (all robots)"),
+    ("comms.messages", "encode", "  wire: encode"),
+    ("comms.messages", "decode", "  wire: decode and validate"),
+    ("comms.protocol", "SurfacingProtocol.begin", "  protocol: begin"),
+    ("comms.protocol", "SurfacingProtocol.handle", "  protocol: handle"),
+    ("agents.robot", "Robot.merge", "  merges (Robot.merge: the rows; the GP folds them at its next read)"),
+    ("agents.robot", "Robot.repartition", "  partition (Robot.repartition)"),
+    ("logs.robotlog", "RobotLog.surface", "  surface logs (RobotLog.surface)"),
+    ("logs.robotlog", "RobotLog.tx", "  message logs (RobotLog.tx)"),
+    ("logs.robotlog", "RobotLog.rx", "  message logs (RobotLog.rx)"),
+    ("logs.recorder", "MissionRecording.message", "  the mission recording (tap)"),
+    ("agents.programs.inprocess", "InProcessFleet.report", "reports"),
+    ("agents.programs.summary", "fleet_summary", "summary (final fit here, curves on a thread)"),
+    ("agents.programs.outcome", "mission_outcome", "  final fit and estimate (mission_outcome)"),
+    ("agents.programs.outcome", "pooled_curve", "  per-step curves (pooled_curve, its own thread)"),
+    ("agents.programs.mission_plot", "mission_png", "mission.png"),
+    ("agents.gp.posterior", "GridGP._update", "across all: the GP folding in new rows (GridGP._update)"),
+    ("agents.gp.hyper", "fit_hyper", "across all: hyperparameter fits (fit_hyper)"),
+    ("agents.planning.partition", "generators", "across all: Lloyd / Voronoi generators"),
+)
+
+
+def _instrument(acc: dict) -> list:
+    """Wrap every TIMED function (in its module and wherever it was imported by name) with a
+    thread-CPU accumulator; returns the undo list."""
+    import functools
+    import importlib
+    import time
+
+    undo = []
+    for mod_name, qual, label in TIMED:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError:
+            continue
+        owner, _, name = qual.rpartition(".")
+        holder = getattr(mod, owner) if owner else mod
+        orig = holder.__dict__.get(name) if owner else getattr(mod, name, None)
+        if orig is None:
+            continue
+
+        def wrap(f, label=label):
+            @functools.wraps(f)
+            def timed_call(*args, **kw):
+                c = time.thread_time()
+                try:
+                    return f(*args, **kw)
+                finally:
+                    a = acc.setdefault(label, [0.0, 0])
+                    a[0] += time.thread_time() - c
+                    a[1] += 1
+            return timed_call
+
+        w = wrap(orig)
+        if owner:
+            targets = [(holder, name)]
+        else:  # the module's own name and every `from ... import f [as g]` of it
+            targets = [(m, k) for m in list(sys.modules.values()) if m is not None
+                       for k, v in list(getattr(m, "__dict__", {}).items()) if v is orig]
+        for t, k in targets:
+            undo.append((t, k, orig))
+            setattr(t, k, w)
+    return undo
+
+
+def cputime_main(a) -> dict:
+    """CPU per part of the mission by instrumentation (thread CPU time inside each TIMED
+    function, inclusive; a few thousand calls, so nothing like a profiler's overhead), against
+    the process's whole CPU. In process only."""
+    import contextlib
+    import time
+
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import simulate
+    from field.spec import load_field
+
+    cfg = MissionConfig(robots=a.robots, budget=a.budget, mission="profile").validated()
+    fld = load_field(cfg.field)
+    tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
+    if a.trial:
+        simulate(cfg, fld, curves=True)  # warm: imports, field caches, the compiled search
+    acc: dict = {}
+    b0 = baseline_s()
+    undo = _instrument(acc)
+    c0 = time.process_time()
+    try:
+        if a.trial:
+            simulate(cfg, fld, curves=True)
+        else:
+            from agents.programs.cli import _main
+
+            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+                _main(_command(a.robots, a.budget, False, str(Path(tmp) / "out"))[3:])
+    finally:
+        cpu = time.process_time() - c0
+        for t, name, orig in reversed(undo):
+            setattr(t, name, orig)
+        shutil.rmtree(tmp, ignore_errors=True)
+    b1 = baseline_s()
+    rows = [{"what": label, "cpu_s": acc.get(label, [0.0, 0])[0], "calls": acc.get(label, [0.0, 0])[1],
+             "share": acc.get(label, [0.0, 0])[0] / cpu} for _, _, label in TIMED]
+    what = (f"a trial: simulate() in a warm process, {a.robots} robot(s), budget {a.budget}" if a.trial else
+            " ".join(["hotspot"] + _command(a.robots, a.budget, False, "DIR")[3:]) + " (in this process)")
+    return {"command": f"python benchmarks/profile_mission.py cputime --robots {a.robots} --budget {a.budget}"
+                       + (" --trial" if a.trial else ""), "what": what, "cpu_s": cpu,
+            "baseline_before_s": b0, "baseline_after_s": b1, "load_avg": os.getloadavg(), "rows": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("cpu", "profile", "cprofile"):
+    for name in ("cpu", "profile", "cprofile", "cputime"):
         p = sub.add_parser(name)
         p.add_argument("--robots", type=int, default=4)
         p.add_argument("--budget", type=int, default=130)
@@ -336,8 +466,13 @@ def main() -> None:
         elif name == "profile":
             p.add_argument("--rate", type=int, default=100, help="py-spy samples per second")
             p.add_argument("--raw", help="keep py-spy's raw file here")
+        elif name == "cputime":
+            p.add_argument("--trial", action="store_true",
+                           help="an experiment's trial instead: simulate() in a warm process, no output directory")
         else:
             p.add_argument("--raw", help="keep cProfile's stats file here")
+            p.add_argument("--trial", action="store_true",
+                           help="an experiment's trial instead: simulate() in a warm process, no output directory")
     p = sub.add_parser("classify")
     p.add_argument("file")
     p.add_argument("--json", action="store_true")
@@ -348,6 +483,8 @@ def main() -> None:
         out = cpu_main(a)
     elif a.cmd == "cprofile":
         out = cprofile_main(a)
+    elif a.cmd == "cputime":
+        out = cputime_main(a)
     else:
         out = profile_main(a)
     if a.json:
@@ -358,6 +495,11 @@ def main() -> None:
             print(f"  {name}: baseline {m['baseline_s']:.3f} s; mission {m['mission_cpu_s']:.2f} s CPU "
                   f"({m['mission_x_baseline']:.2f}x), start-up (budget 1) {m['startup_cpu_s']:.2f} s ({m['startup_x_baseline']:.2f}x), beyond start-up "
                   f"{m['beyond_startup_cpu_s']:.2f} s ({m['beyond_startup_x_baseline']:.2f}x)")
+    elif a.cmd == "cputime":
+        print(f"{out['command']}: {out['what']}: {out['cpu_s']:.2f} s CPU; baseline {out['baseline_before_s']:.3f} / "
+              f"{out['baseline_after_s']:.3f} s; load {out['load_avg']}")
+        for r in out["rows"]:
+            print(f"  {r['what']:<70s} {r['cpu_s']:6.3f} s {100 * r['share']:5.1f}%  ({r['calls']} calls)")
     elif a.cmd == "cprofile":
         print(f"{out['command']}: {out['profiled_s']:.2f} s profiled ({out['cpu_s']:.2f} s CPU under the profiler), "
               f"baseline {out['baseline_before_s']:.3f} / {out['baseline_after_s']:.3f} s; load {out['load_avg']}")

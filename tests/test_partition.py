@@ -193,3 +193,39 @@ def test_nearest_generator_equals_the_argmin_of_the_distance_matrix():
         assert np.array_equal(got, reference(grid, g))
         assert np.array_equal(nearest_generator_tensor(lon, lat, g), got)  # the per-axis form too
     assert len(nearest_generator(grid[:0], g)) == 0
+
+
+def test_compiled_lloyd_iteration_gives_the_numpy_bits(monkeypatch):
+    """partition.generators through agents/planning/lloyd_kernel.py equals the numpy path bit
+    for bit: fleets of 2..33 generators, duplicated generators and generators on grid points
+    (ties), cells with no positive weight and empty cells (the fallbacks), rules lloyd and
+    centroids."""
+    from agents.planning import partition as P
+    from field.box import PAPER_BOX
+    from field.grid import Grid
+
+    assert P.warm_lloyd()
+    X = Grid.regular(PAPER_BOX, 130).points
+    rng = np.random.default_rng(7)
+    checked = 0
+    for trial in range(60):
+        k = int(rng.integers(2, 34))
+        pos = np.column_stack([rng.uniform(PAPER_BOX.lon_min, PAPER_BOX.lon_max, k),
+                               rng.uniform(PAPER_BOX.lat_min, PAPER_BOX.lat_max, k)])
+        if trial % 5 == 0:
+            pos[1] = pos[0]
+        if trial % 7 == 0:
+            pos = X[rng.integers(0, len(X), k)]
+        w = rng.normal(size=len(X)) + (trial % 3) * np.sin(X[:, 0] / 3)
+        if trial % 4 == 0:
+            w[X[:, 0] < -140] = -1.0  # cells without positive weight: unweighted centroids
+        if trial % 6 == 0:
+            pos[-1] = (PAPER_BOX.lon_min - 50.0, PAPER_BOX.lat_min - 50.0)  # far outside: an empty cell
+        for rule in ("lloyd", "centroids"):
+            compiled = P.generators(rule, pos, X, w)
+            monkeypatch.setattr(P, "_LLOYD", False)
+            reference = P.generators(rule, pos, X, w)
+            monkeypatch.undo()
+            assert compiled.tobytes() == reference.tobytes(), (trial, rule, k)
+            checked += 1
+    assert checked == 120

@@ -19,12 +19,14 @@ All sums are ``np.bincount`` over the labels: no loop over grid points or cells.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from field.grid import tensor_axes
 from agents.planning.region import Region, nearest_generator, nearest_generator_tensor
 
-__all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of"]
+__all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of", "warm_lloyd"]
 
 RULES = ("positions", "centroids", "lloyd")
 
@@ -116,9 +118,14 @@ def generators(rule: str, positions, grid_points, ucb_values, iters: int = 50, t
     wx, wy = wc * X[:, 0], wc * X[:, 1]
     g = pos.copy()
     axes = tensor_axes(X) if n > 1 and k > 1 else None  # the prediction grid: labels per axis
+    kern = _kernel() if axes is not None else None
     for _ in range(n):
-        lab = nearest_generator(X, g) if axes is None else nearest_generator_tensor(*axes, g)
-        new = _centroids(X, lab, wc, wx, wy, k, g)
+        if kern is not None:  # the same labels and sums in one compiled pass (lloyd_kernel.py)
+            lab, sw, swx, swy = kern(axes[0], axes[1], g, wc, wx, wy)
+            new = _from_sums(X, lab, sw, swx, swy, k, g)
+        else:
+            lab = nearest_generator(X, g) if axes is None else nearest_generator_tensor(*axes, g)
+            new = _centroids(X, lab, wc, wx, wy, k, g)
         moved = float(np.max(np.hypot(*(new - g).T)))
         g = new
         if moved < tol:
@@ -126,14 +133,64 @@ def generators(rule: str, positions, grid_points, ucb_values, iters: int = 50, t
     return g
 
 
+#: the compiled Lloyd iteration (agents/planning/lloyd_kernel.py): None until first asked, False
+#: where numba cannot load it (then the numpy path, which gives the same bits)
+_LLOYD = None
+
+
+def _kernel():
+    """The compiled iteration where numba is already loaded (an MCTS robot's process loads it for
+    its search); elsewhere (BST fleets) the numpy path: the same bits, and importing numba for
+    the partition alone would cost more start-up (about 0.5 s of CPU) than it saves."""
+    global _LLOYD
+    if _LLOYD is None:
+        if "numba" not in sys.modules:
+            return None
+        try:
+            from agents.planning.lloyd_kernel import cell_sums
+        except Exception:  # numba missing or broken: the numpy path
+            _LLOYD = False
+        else:
+            _LLOYD = cell_sums
+    return _LLOYD or None
+
+
+def warm_lloyd() -> bool:
+    """Load (or compile) the compiled Lloyd iteration now, on a tiny grid, so that no surfacing
+    pays for it (the launcher calls it before its first fork). Returns whether it is available."""
+    global _LLOYD
+    if _LLOYD is None:
+        try:
+            import numba  # noqa: F401  (asked for it: load numba, then the kernel)
+        except Exception:
+            _LLOYD = False
+    kern = _kernel()
+    if kern is None:
+        return False
+    axis = np.linspace(0.0, 1.0, 3)
+    w = np.ones(9)
+    try:
+        kern(axis, axis, np.array([[0.0, 0.0], [1.0, 1.0]]), w, w, w)
+    except Exception:  # it does not compile here: the numpy path
+        _LLOYD = False
+        return False
+    return True
+
+
 def _centroids(X, lab, wc, wx, wy, k, fallback) -> np.ndarray:
     """weighted_centroids' arithmetic, exactly (the same bincounts), for the Lloyd loop: clipped
     weights and weighted coordinates given, no re-validation, unweighted sums only if needed."""
-    sw = np.bincount(lab, weights=wc, minlength=k)
+    return _from_sums(X, lab, np.bincount(lab, weights=wc, minlength=k), np.bincount(lab, weights=wx, minlength=k),
+                      np.bincount(lab, weights=wy, minlength=k), k, fallback)
+
+
+def _from_sums(X, lab, sw, swx, swy, k, fallback) -> np.ndarray:
+    """The centroids from the cells' weighted sums (sw, swx, swy); cells without weight as in
+    weighted_centroids (unweighted centroid, or the fallback if empty)."""
     out = np.empty((k, 2))
     heavy = sw > 0
-    out[heavy, 0] = np.bincount(lab, weights=wx, minlength=k)[heavy] / sw[heavy]
-    out[heavy, 1] = np.bincount(lab, weights=wy, minlength=k)[heavy] / sw[heavy]
+    out[heavy, 0] = swx[heavy] / sw[heavy]
+    out[heavy, 1] = swy[heavy] / sw[heavy]
     if not heavy.all():
         count = np.bincount(lab, minlength=k).astype(float)
         flat = (count > 0) & ~heavy

@@ -56,6 +56,7 @@ PR_SET_CHILD_SUBREAPER = 36
 ENTRY = "agents.programs.cli:main"
 PRELOAD = ("agents.programs.cli", "agents.programs.robot_process", "setproctitle")
 WARM = "agents.planning.mcts:warm_kernel"
+WARM_LLOYD = "agents.planning.partition:warm_lloyd"
 #: how long the runner waits for a fork (the launcher's imports, or numba compiling the search on
 #: a fresh checkout, come before its first reply)
 REPLY_S = 60.0
@@ -160,7 +161,7 @@ class Launcher:
         for mod in PRELOAD:
             argv += ["--preload", mod]
         if warm:
-            argv += ["--init", WARM]
+            argv += ["--init", WARM, "--init", WARM_LLOYD]
         import subprocess
 
         try:
@@ -222,9 +223,10 @@ class Launcher:
 
 def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
     """(process group, launcher or None) for a mission of robot processes; the launcher where
-    robots are spawned here (not in process, not all external). The MCTS search is compiled into
-    numba's on-disk cache first if it is not there (a fresh checkout), the one place a mission of
-    processes does it, so that no robot compiles it; a warm cache is read from its index files,
+    robots are spawned here (not in process, not all external). The MCTS search (and, for a
+    Lloyd fleet, the compiled Lloyd iteration) is compiled into numba's on-disk cache first if it
+    is not there (a fresh checkout), the one place a mission of processes does it, so that no
+    robot compiles it; a warm cache is read from its index files,
     without importing numba here."""
     group = ProcessGroup()
     if in_process:
@@ -237,6 +239,13 @@ def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
             from agents.planning.mcts import warm_kernel
 
             warm_kernel()
+    if warm and cfg.partition == "voronoi" and cfg.robots > 1 and cfg.generators == "lloyd":
+        from agents.programs.numba_cache import LLOYD_FUNCTIONS, LLOYD_MODULE, cached
+
+        if not cached(LLOYD_MODULE, LLOYD_FUNCTIONS):  # likewise the compiled Lloyd iteration
+            from agents.planning.partition import warm_lloyd
+
+            warm_lloyd()
     if cfg.robots <= len(set(external)):
         return group, None
     return group, Launcher.start(group, warm)

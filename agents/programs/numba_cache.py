@@ -26,6 +26,9 @@ from pathlib import Path
 #: the module holding the compiled search, and its cached functions
 KERNEL_MODULE = Path(__file__).resolve().parents[1] / "planning" / "mcts_kernel.py"
 FUNCTIONS = ("search", "pairwise_sum")
+#: the compiled Lloyd iteration (agents/planning/partition.py) and its cached function
+LLOYD_MODULE = KERNEL_MODULE.with_name("lloyd_kernel.py")
+LLOYD_FUNCTIONS = ("cell_sums",)
 
 
 class _Stub:

@@ -74,7 +74,8 @@ class RobotLog:
         self.rid = rid
         self.t = 0
         self.lock = threading.Lock()  # rx callbacks arrive on Zenoh's thread
-        self.log = sink if sink is not None else McapLog(path, durable=durable)
+        self.log = sink if sink is not None else McapLog(path, durable=durable,
+                                                         compression=getattr(cfg, "compression", "zstd"))
         self._wants = getattr(self.log, "wants", lambda topic: True)
         self.grid = field.grid(cfg.grid_n)
         self.path: list[tuple[float, float]] = []
@@ -218,4 +219,5 @@ def field_record(field, grid_n: int, true_hyper) -> dict:
             "lon": g.lon.tolist(), "lat": g.lat.tolist(), "truth": field.truth(grid_n).tolist(),
             "f_max": float(field.f_max), "f_min": float(field.f_min), "argmax": [float(v) for v in field.argmax],
             "hotspots": np.asarray(field.hotspots(4)).tolist(), "digest": field.digest(),
+            "units": getattr(field, "units", None),
             "true_hyper": true_hyper.to_dict()}

@@ -5,7 +5,8 @@ functions too, and no module imports itself back through others.
   numba, which compiles the MCTS search written in numpy's terms);
 - field/ (the world): none of agents/, comms/, logs/;
 - comms/ (the wire): nothing of agents/ or logs/;
-- logs/ (the record): comms/ and field/, never agents/;
+- logs/ (the record): comms/ and field/, never agents/ (and, for provenance only, the libraries
+  whose versions and kernels it names);
 - agents/programs/: anything.
 """
 
@@ -68,7 +69,9 @@ ALLOWED = {
     "brain": {"brain", "field", "numpy", "scipy", "numba"},  # numba: the compiled MCTS search
     "field": {"field", "numpy", "scipy", "matplotlib", "tifffile"},
     "comms": {"comms", "field", "numpy", "zenoh"},
-    "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove"},
+    # threadpoolctl, numba, llvmlite: provenance names the numerical stack a recording was made on
+    "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove",
+             "threadpoolctl", "numba", "llvmlite"},
 }
 
 

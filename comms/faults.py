@@ -63,6 +63,22 @@ class Delay:
     p: float = 1.0
 
 
+#: what a `[[supervision]]` entry makes happen (docs/faults.md): hang (no progress after step t,
+#: process and liveliness up), kill (SIGKILL after step t, unplanned), freeze (SIGSTOP after step t:
+#: its liveliness lapses while its process remains), interrupt (the mission is asked to stop, as by
+#: SIGINT, once the fleet has reached t)
+SUPERVISION_EVENTS = ("hang", "kill", "freeze", "interrupt")
+
+
+@dataclass(frozen=True)
+class SupervisionEvent:
+    """One `[[supervision]]` entry: `event` (SUPERVISION_EVENTS) at mission time `t`, of `robot`
+    (None for `interrupt`, which concerns the mission)."""
+    event: str
+    t: int
+    robot: int | None = None
+
+
 @dataclass(frozen=True)
 class FaultConfig:
     """Every fault a mission injects. Build it with :func:`faults_from_dict`,
@@ -80,6 +96,18 @@ class FaultConfig:
     restart: Mapping[int, int] = field(default_factory=dict)
     stall: Mapping[int, frozenset[int]] = field(default_factory=dict)
     faulty_final: bool = False
+    supervision: tuple[SupervisionEvent, ...] = ()
+
+    def supervision_of(self, robot: int) -> SupervisionEvent | None:
+        """The first supervision event of `robot` (hang, kill or freeze), or None."""
+        own = [e for e in self.supervision if e.robot == robot]
+        return min(own, key=lambda e: e.t) if own else None
+
+    @property
+    def interrupt_at(self) -> int | None:
+        """The mission time of the first `interrupt` entry, or None."""
+        ts = [e.t for e in self.supervision if e.event == "interrupt"]
+        return min(ts) if ts else None
 
     @property
     def active(self) -> bool:
@@ -118,6 +146,9 @@ class FaultConfig:
             d["restart"] = {str(r): t for r, t in sorted(self.restart.items())}
         if self.stall:
             d["stall"] = {str(r): sorted(e) for r, e in sorted(self.stall.items())}
+        if self.supervision:
+            d["supervision"] = [{"event": e.event, "t": e.t, **({} if e.robot is None else {"robot": e.robot})}
+                                for e in self.supervision]
         return d
 
     def check_robots(self, n_robots: int) -> None:
@@ -137,6 +168,9 @@ class FaultConfig:
             for r in m:
                 if r >= n_robots:
                     bad(f"{name}.'{r}'", r)
+        for k, e in enumerate(self.supervision):
+            if e.robot is not None and e.robot >= n_robots:
+                bad(f"supervision[{k}].robot", e.robot)
         for k, p in enumerate(self.partitions):
             for g in p.groups:
                 for r in g:
@@ -197,7 +231,8 @@ def _delay(x: Any, where: str, default_p: float = 1.0) -> Delay:
     return Delay(_nonneg_int(x, where, 1), 1.0)
 
 
-_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "stall", "faulty_final")
+_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "stall", "faulty_final",
+        "supervision")
 
 
 def faults_from_dict(d: Mapping) -> FaultConfig:
@@ -281,7 +316,12 @@ def faults_from_dict(d: Mapping) -> FaultConfig:
                 _err(f"stall.'{k}'", "must be a non-empty list of surfacing indices")
             st[r] = frozenset(_nonneg_int(e, f"stall.'{k}'[{n}]", 1) for n, e in enumerate(v))
         kw["stall"] = st
+    if "supervision" in d:
+        kw["supervision"] = _supervision(d["supervision"])
     crash, restart = kw.get("crash", {}), kw.get("restart", {})
+    for k, e in enumerate(kw.get("supervision", ())):
+        if e.robot is not None and e.robot in crash:
+            _err(f"supervision[{k}].robot", f"robot {e.robot} already has a crash: give it one fate")
     for r, t2 in restart.items():
         if r not in crash:
             _err(f"restart.'{r}'", f"robot {r} has no crash to restart from")
@@ -292,6 +332,34 @@ def faults_from_dict(d: Mapping) -> FaultConfig:
             _err("faulty_final", f"must be true or false, got {d['faulty_final']!r:.40}")
         kw["faulty_final"] = d["faulty_final"]
     return FaultConfig(**kw)
+
+
+def _supervision(es: Any) -> tuple[SupervisionEvent, ...]:
+    if not isinstance(es, list):
+        _err("supervision", "must be an array of tables [[supervision]]")
+    out, robots = [], set()
+    for n, e in enumerate(es):
+        w = f"supervision[{n}]"
+        _table(e, w, ("event", "robot", "t"))
+        ev = e.get("event")
+        if ev not in SUPERVISION_EVENTS:
+            _err(f"{w}.event", f"must be one of {', '.join(SUPERVISION_EVENTS)}, got {ev!r:.40}")
+        if "t" not in e:
+            _err(w, "needs t (the mission time)")
+        t = _nonneg_int(e["t"], f"{w}.t", 1)
+        if ev == "interrupt":
+            if "robot" in e:
+                _err(f"{w}.robot", "an interrupt stops the whole mission: no robot")
+            out.append(SupervisionEvent(ev, t))
+            continue
+        if "robot" not in e:
+            _err(w, f"a {ev} needs robot (its id)")
+        r = _nonneg_int(e["robot"], f"{w}.robot")
+        if r in robots:
+            _err(f"{w}.robot", f"robot {r} has a supervision event already: give it one")
+        robots.add(r)
+        out.append(SupervisionEvent(ev, t, r))
+    return tuple(out)
 
 
 def load_faults_toml(path) -> FaultConfig:
@@ -402,6 +470,10 @@ def to_toml(fc: FaultConfig) -> str:
         if k == "partitions":
             for p in v:
                 tables.append(f"[[partitions]]\ngroups = {val(p['groups'])}\nepochs = {val(p['epochs'])}")
+        elif k == "supervision":
+            for e in v:
+                tables.append("[[supervision]]\n" + "\n".join(f"{kk} = {val(x) if kk != 'event' else chr(34) + x + chr(34)}"
+                                                               for kk, x in e.items()))
         elif isinstance(v, dict):
             body = "\n".join(f'"{kk}" = {val(x)}' if kk[0].isdigit() else f"{kk} = {val(x)}" for kk, x in v.items())
             tables.append(f"[{k}]\n{body}")

@@ -374,24 +374,43 @@ def test_unplanned_deaths_exit_1_with_the_survivors_science(tmp_path):
         m.kill()
 
 
-def test_a_robot_that_stops_making_progress_is_killed_and_reported(tmp_path):
-    """No step and no surfacing within the progress deadline (its Zenoh session, and so its
-    liveliness, stay up: HOTSPOT_TEST_HANG blocks its Python thread at step 10): hung, killed,
-    reported; the survivor finishes the mission."""
-    env = dict(os.environ, HOTSPOT_TEST_HANG="1@10")
-    m = Mission(tmp_path, "hang", fleet=["--robots", "2", *FLEET[2:]], env=env)
+def test_the_supervisors_verdicts_are_the_same_with_processes(tmp_path):
+    """The faults file's supervision events (tests/test_supervisor.py SCHEDULES: a robot that
+    hangs (its thread blocks, its liveliness stays up), is killed, freezes (SIGSTOP: its
+    liveliness lapses while its process remains); an interrupt) give, with real processes, the
+    verdicts the supervisor gives in process: the same exit code, the same robot lost for the
+    same reason at the same mission time. The missions run side by side."""
+    from comms.faults import faults_from_dict, to_toml
+    from tests.test_supervisor import FLEET as F, SCHEDULES, verdicts
+
+    fleet = ["--robots", str(F["robots"]), "--budget", str(F["budget"]), "--epoch-steps", str(F["epoch_steps"]),
+             "--iterations", str(F["iterations"]), "--grid", str(F["grid_n"]), "--seed", str(F["seed"]),
+             "--barrier-timeout", "2"]
+    missions = []
     try:
-        s = m.finish(1)
-        (x,) = s["lost"]
-        assert (x["id"], x["reason"], x["at"]) == (1, "hung", 10)
-        assert x["detail"].startswith("no step or surfacing for") and f"deadline {s['deadlines']['progress_s']:.0f} s" \
-            in x["detail"]
-        assert s["robots"][1]["lost_at"] == 10 and not s["robots"][1]["alive"]
-        assert s["robots"][0]["last_t"] == BUDGET
-        assert s["dataset"]["by_origin"] == {"0": BUDGET, "1": EPOCH}  # what it shared before it hung
-        assert_files_recoverable(m.out, tmp_path)
+        for k, (entries, want) in enumerate(SCHEDULES):
+            ff = tmp_path / f"s{k}.toml"
+            ff.write_text(to_toml(faults_from_dict({"supervision": entries})))
+            missions.append((Mission(tmp_path, f"sup{k}", "--faults", str(ff), fleet=fleet), want))
+        for m, want in missions:
+            s = m.finish(want["exit"])
+            assert verdicts(s) == want, (m.name, s["lost"])
+            if want["lost"]:
+                (x,) = s["lost"]
+                if x["reason"] == "hung" and entries_event(m) == "hang":
+                    assert x["detail"].startswith("no step or surfacing for")
+            survivors = [r for r in s["robots"] if r["alive"]]
+            assert survivors and len({r["dataset_digest"] for r in survivors}) == 1
+            assert_files_recoverable(m.out, tmp_path)
     finally:
-        m.kill()
+        for m, _ in missions:
+            m.kill()
+
+
+def entries_event(m: "Mission") -> str:
+    from comms.faults import load_faults_toml
+
+    return load_faults_toml(m.out / "faults.toml").supervision[0].event
 
 
 def test_a_robot_stopped_by_someone_else_is_lost_as_stopped(tmp_path):

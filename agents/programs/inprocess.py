@@ -14,6 +14,12 @@ a restarted one comes back, recovered from its own log, once the fleet has finis
 surfacing at or before the restart time (as the mission runner restarts a process). Then every
 survivor reports and the summary is built as for processes (agents/programs/summary.py).
 
+Supervision is the same state machine as a fleet of processes' (agents/programs/supervisor.py),
+driven here on a logical clock (`LogicalDeadlines`: a step or a surfacing is one second): the
+restart plan, the faults file's `[[supervision]]` entries (a robot that hangs, is killed or
+freezes; an interrupt), the verdicts (`lost`, with reason and mission time) and so the exit code
+are the supervisor's, as for processes.
+
 With `out`, robots write their `robot-<id>.mcap` and the network's tap writes `mission.mcap`
 there (so `hotspot replay report` works on an in-process run); without it (experiments, property
 tests) each robot's log is an in-memory sink holding what a restart and the summary read back.
@@ -25,14 +31,32 @@ import os
 from pathlib import Path
 
 from agents.programs.config import MissionConfig, is_surfacing
-from agents.programs.robot_node import (STALL_FACTOR, RobotNode, log_paths, log_state, recover_from_file,
+from agents.programs.outdir import log_file, log_paths, rotate_log
+from agents.programs.robot_node import (STALL_FACTOR, RobotNode, log_state, recover_from_file,
                                         recover_from_records, robot_topics, surfacing_times)
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary
+from agents.programs.supervisor import Finish, Kill, Lost, Signal, Spawn, Stopping, Supervisor
 from comms.faults import faults_from_dict
 from comms.memnet import MemoryNetwork
 from comms.messages import Rejected, decode
+from comms.protocol import Schedule
 from logs.robotlog import MemorySink, RobotLog
+
+#: after the budget, how many logical seconds the supervisor is given to account for every robot
+#: (a hung robot is found within progress_s of its last step)
+SETTLE_S = 20
+
+
+class LogicalDeadlines:
+    """The supervisor's deadlines on the in-process logical clock, on which a step and a surfacing
+    each take one second: a robot without a step or a surfacing for more than 2.5 s (two steps and
+    a surfacing) is hung; joining and exiting take no time."""
+
+    start_s = 1.0
+    progress_s = 2.5
+    remote_progress_s = 2.5
+    exit_s = 1.0
 
 
 class InProcessFleet:
@@ -43,10 +67,15 @@ class InProcessFleet:
         self.setups = build_setups(cfg, field)
         fc = faults_from_dict(cfg.faults)
         self.crash = dict(fc.crash)
-        # restarts that can happen: the robot crashes first and comes back inside the budget
-        self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
-        self.restart_when = {r: (surfacing_times(cfg, t2) or [0])[-1] for r, t2 in self.pending_restart.items()}
-        self.restarted: dict[int, int] = {}
+        self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
+        self.clock = 0.0  # logical seconds (LogicalDeadlines)
+        self.last_step: dict[int, int] = {}
+        self.sup = Supervisor(cfg.n_steps, cfg.robots, LogicalDeadlines(), crash=fc.crash, restart=fc.restart,
+                              surfacings=lambda t: surfacing_times(cfg, t),
+                              schedule_dead=Schedule(fc.crash, fc.restart).dead, last_t=self.last_step.get,
+                              interrupt_at=fc.interrupt_at)
+        self.interrupted = False
+        self.stuck: set[int] = set()  # hung or frozen: no steps, no surfacings, until the supervisor kills it
         self.view = view  # a live view (logs/live.py) fed directly by the robots
         self.tap = tap  # sees every publication: the mission recording, or an observer's
         if self.out is not None and cfg.record and tap is None:
@@ -63,7 +92,7 @@ class InProcessFleet:
     def _log(self, rid: int):
         setup = self.setups[rid]
         if self.out is not None:
-            return RobotLog(self.out / f"robot-{rid}.mcap", rid, self.cfg, self.field, setup.true_hyper)
+            return RobotLog(log_file(self.out, rid), rid, self.cfg, self.field, setup.true_hyper)
         sink = MemorySink(robot_topics(rid))
         self.sinks.setdefault(rid, []).append(sink)
         return RobotLog(None, rid, self.cfg, self.field, setup.true_hyper, sink=sink)
@@ -87,8 +116,7 @@ class InProcessFleet:
 
     def _recover(self, rid: int, inc: int, t2: int) -> dict:
         if self.out is not None:
-            cur, prev = self.out / f"robot-{rid}.mcap", self.out / f"robot-{rid}.inc{inc - 1}.mcap"
-            os.replace(cur, prev)  # as the restarted process does: the old log is kept aside
+            prev = rotate_log(self.out, rid, inc)  # as the restarted process does: the old log is kept aside
             rec = recover_from_file(prev, rid)
         else:
             rec = recover_from_records(self.sinks[rid][-1].records, rid)
@@ -115,7 +143,7 @@ class InProcessFleet:
         try:
             self.start()
             for t in range(1, cfg.n_steps + 1):
-                if should_stop is not None and should_stop():
+                if self.interrupted or should_stop is not None and should_stop():
                     break
                 self.t_reached = t
                 self.step(t)
@@ -126,39 +154,97 @@ class InProcessFleet:
         finally:
             rec_info = self.close()
         pid = os.getpid()
+        stopped = {"signal": "SIGINT", "t": self.t_reached, "cut_short": False} if self.interrupted else None
+        supervision = {"lost": dict(self.sup.lost), "stopped_by": stopped}
+        crash = {rid: t for rid, t in self.crash.items() if rid not in self.sup.lost}
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
-                                self.crash, self.restarted, {}, self.log_states, rec_info, curves=curves)
+                                crash, self.restarted, {}, self.log_states, rec_info, curves=curves,
+                                supervision=supervision)
         return summary
 
+    @property
+    def restarted(self) -> dict[int, int]:
+        return self.sup.restarted
+
+    def _tick(self) -> bool:
+        """The supervisor looks at the fleet at the logical time now; True once it is done."""
+        return self._execute(self.sup.tick(self.clock))
+
+    def _execute(self, actions) -> bool:
+        done = False
+        for a in actions:
+            if isinstance(a, Spawn):
+                recovered = self._recover(a.rid, a.inc, self.sup.restarted[a.rid]) if a.inc else None
+                self.dead.discard(a.rid)
+                self.nodes[a.rid] = self._node(a.rid, a.inc, recovered=recovered)
+                self.sup.spawned(a.rid, a.inc, self.clock)
+                self.sup.token(a.rid, True, self.clock)  # joining takes no logical time
+            elif isinstance(a, Kill):
+                if a.rid in self.nodes:
+                    self._end(a.rid)
+                    self.sup.exited(a.rid, -9, self.clock)
+            elif isinstance(a, Stopping):
+                self.interrupted = True
+            elif isinstance(a, (Signal, Lost)):
+                pass  # every robot stops at the step reached; a verdict is in the supervisor's `lost`
+            elif isinstance(a, Finish):
+                done = True
+        return done
+
     def start(self) -> None:
-        for rid in range(self.cfg.robots):
-            self.nodes[rid] = self._node(rid)
+        self._execute(self.sup.begin(self.clock))
+        self._tick()
 
     def step(self, t: int) -> list:
         """Every live robot takes step t (a restarted one only after its restart time); a robot
         whose scheduled crash strikes leaves. Returns [(node, record)]."""
         out = []
+        self.clock += 1.0
         for rid in sorted(self.nodes):
             node = self.nodes[rid]
-            if node.robot.t >= t:
+            if node.robot.t >= t or rid in self.stuck:
                 continue
             out.append((node, node.step()))
+            self.last_step[rid] = node.robot.t
+            self.sup.progressed(rid, self.clock)
+            self.sup.data_seen(rid, node.robot.t, self.clock)
             if node.crashed:
                 self._end(rid)
+                self.sup.exited(rid, -9, self.clock)
+            elif rid in self.fates and node.robot.t >= self.fates[rid].t:
+                self._meet_fate(rid, self.fates.pop(rid).event)
         return out
+
+    def _meet_fate(self, rid: int, event: str) -> None:
+        """A faults-file supervision event after the robot's step (as a robot process meets it)."""
+        if event == "kill":  # SIGKILL: it leaves, unplanned
+            self._end(rid)
+            self.sup.exited(rid, -9, self.clock)
+            return
+        self.stuck.add(rid)  # hang: present and silent; freeze: its liveliness lapses too
+        if event == "freeze":
+            self.net.leave(rid)
+            self.sup.token(rid, False, self.clock)
 
     def surface(self, t: int) -> None:
         """The fleet's surfacing at t, if one is due; then the restarts that are due."""
         if is_surfacing(t, self.cfg):
-            parts = [self.nodes[r] for r in sorted(self.nodes)]
+            parts = [self.nodes[r] for r in sorted(self.nodes) if r not in self.stuck]
             stall = STALL_FACTOR * self.cfg.barrier_timeout
             self.net.run_surfacing(parts, {n.rid: stall for n in parts if n.stalls_now()})
-        self._restarts(t)
+            self.clock += 1.0
+            for n in parts:
+                self.sup.repair_seen(n.rid, t)
+        self._tick()
 
     def report(self) -> dict[int, dict]:
         """Every survivor reports (over the network, as to the mission runner) and leaves;
         returns the reports as the runner decodes them."""
+        if self.interrupted or self.t_reached < self.cfg.n_steps:
+            self._execute(self.sup.stop("SIGINT", self.clock))
         for rid in sorted(self.nodes):
+            if rid in self.stuck:
+                continue
             self.nodes[rid].report()
             self.net.leave(rid)
         reports = {}
@@ -168,6 +254,12 @@ class InProcessFleet:
             if isinstance(env, Rejected):  # our own robots' reports: a failure here is a bug
                 raise RuntimeError(f"robot {rid}'s report does not decode: {env.reason}: {env.detail}")
             reports[rid] = env.body
+            self.sup.report(rid, env.body, self.clock)
+            self.sup.exited(rid, 0, self.clock)
+        for _ in range(SETTLE_S):  # the stuck ones: the supervisor's deadlines find them
+            if self._tick():
+                break
+            self.clock += 1.0
         self.reports = reports
         return reports
 
@@ -178,21 +270,12 @@ class InProcessFleet:
         return (self.tap.close() or {}) if self.tap is not None else {}
 
     def _end(self, rid: int) -> None:
-        """A robot crashed: it leaves the network (its liveliness goes) and stops."""
+        """A robot crashed or was killed: it leaves the network (its liveliness goes) and stops."""
         node = self.nodes.pop(rid)
+        self.stuck.discard(rid)
         self.net.leave(rid)
         node.log.abandon()
         self.dead.add(rid)
-
-    def _restarts(self, t: int) -> None:
-        """Bring back every crashed robot whose restart is due: once the fleet has finished its last
-        surfacing at or before the restart time (as the mission runner does)."""
-        for rid, t2 in sorted(self.pending_restart.items()):
-            if rid in self.dead and t >= self.restart_when[rid]:
-                del self.pending_restart[rid]
-                self.dead.discard(rid)
-                self.nodes[rid] = self._node(rid, 1, recovered=self._recover(rid, 1, t2))
-                self.restarted[rid] = t2
 
 
 def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None,

@@ -28,6 +28,31 @@ LOCK_NAME = "hotspot.lock"
 MISSION_FILES = ("summary.json", "config.json", "faults.toml", "mission.mcap", "mission.png", "robot-*.mcap")
 
 
+def log_file(out: Path, rid: int) -> Path:
+    """Robot rid's log of its current incarnation: `robot-<id>.mcap`."""
+    return Path(out) / f"robot-{rid}.mcap"
+
+
+def kept_log_file(out: Path, rid: int, inc: int) -> Path:
+    """The log of robot rid's incarnation inc once a later one has started: `robot-<id>.inc<k>.mcap`."""
+    return Path(out) / f"robot-{rid}.inc{inc}.mcap"
+
+
+def log_paths(out: Path, rid: int) -> list[Path]:
+    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
+    return sorted(Path(out).glob(f"robot-{rid}.inc*.mcap"), key=lambda p: int(p.name.split(".inc")[1][:-5])) \
+        + [log_file(out, rid)]
+
+
+def rotate_log(out: Path, rid: int, inc: int) -> Path:
+    """A restart (incarnation inc) keeps the previous log aside: robot-<id>.mcap becomes
+    robot-<id>.inc<inc-1>.mcap (if it is there); returns the kept file's path."""
+    cur, prev = log_file(out, rid), kept_log_file(out, rid, inc - 1)
+    if cur.exists():
+        os.replace(cur, prev)
+    return prev
+
+
 class OutputError(ValueError):
     """An --out that cannot be used (exit 2): a file, not writable, in use, not empty."""
 

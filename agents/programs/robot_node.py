@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.outdir import log_paths  # noqa: F401 - the output layout lives there
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
 from comms.faults import FaultModel, faults_from_dict
@@ -336,7 +337,3 @@ def robot_topics(rid: int) -> list[str]:
     p = f"/robot/{rid}"
     return [f"{p}/sample", f"{p}/step", f"{p}/surface"]
 
-
-def log_paths(out: Path, rid: int) -> list[Path]:
-    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from agents.programs.config import ConfigError, MissionConfig
 from agents.programs.deadlines import REPORT_CONFIRM_S
+from agents.programs.outdir import log_file, rotate_log
 from agents.programs.robot_node import STALL_FACTOR, RobotNode, recover_from_file
 from agents.programs.setups import build_setups
 from comms.faults import faults_from_dict
@@ -43,10 +44,6 @@ from logs.robotlog import RobotLog
 
 #: a robot started by hand waits this long for the mission's configuration
 START_TIMEOUT_S = 120.0
-#: test-only fault injection: HOTSPOT_TEST_HANG="ID@T" makes robot ID stop making progress at
-#: step T (its Python thread blocks for good; its Zenoh session and liveliness stay up): what the
-#: supervisor's progress deadline is for (tests/test_supervision.py)
-HANG_ENV = "HOTSPOT_TEST_HANG"
 
 
 def log(msg: str) -> None:
@@ -152,11 +149,9 @@ def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
     t2 = fc.restart[rid]
     if t2 >= cfg.n_steps:
         raise ConfigError(f"--recover: restart time {t2} leaves no step of the {cfg.n_steps}-step budget")
-    cur, prev = out / f"robot-{rid}.mcap", out / f"robot-{rid}.inc{inc - 1}.mcap"
-    if cur.exists():
-        os.replace(cur, prev)
+    prev = rotate_log(out, rid, inc)
     if not prev.exists():
-        raise ConfigError(f"--recover: no previous log {cur} (or {prev}) to recover from")
+        raise ConfigError(f"--recover: no previous log {log_file(out, rid)} (or {prev}) to recover from")
     rec = recover_from_file(prev, rid)
     rec.update(t2=t2, crash_t=fc.crash.get(rid))
     return rec
@@ -182,10 +177,11 @@ class RobotProcess:
         self.deadlines = Deadlines(cfg)
         self.field = load_field(cfg.field)
         setups = build_setups(cfg, self.field)
-        self.log = RobotLog(out / f"robot-{rid}.mcap", rid, cfg, self.field, setups[rid].true_hyper)
+        self.log = RobotLog(log_file(out, rid), rid, cfg, self.field, setups[rid].true_hyper)
         self.deadline = WallClockDeadline()
         self.link = None
-        self.hang_at = _hang_at(rid)
+        # the faults file's [[supervision]] entry of this robot (hang, kill, freeze after step t)
+        self.fate = faults_from_dict(cfg.faults).supervision_of(rid)
 
         def open_link(**hooks):
             self.link = MissionLink(cfg.mission, rid, cfg.robots, inc, self.field.box, cfg.n_steps,
@@ -226,6 +222,18 @@ class RobotProcess:
                                f"(alive: {sorted(self.link.alive)}, recorder: {self.link.recorder_alive})")
         return True
 
+    def _meet_fate(self) -> None:
+        """The faults file's supervision event of this robot, after its step t (docs/faults.md):
+        hang (this thread blocks for good; the Zenoh session and liveliness stay up), kill
+        (SIGKILL, unplanned: the runner loses it as "died"), freeze (SIGSTOP: everything stops,
+        so its liveliness lapses while its process remains)."""
+        self.log.flush()
+        if self.fate.event == "kill":
+            os.kill(os.getpid(), signal.SIGKILL)
+        elif self.fate.event == "freeze":
+            os.kill(os.getpid(), signal.SIGSTOP)
+        threading.Event().wait()  # a hang never returns (nor does a frozen process, once it is killed)
+
     def run(self) -> int:
         node = self.node
         started = False
@@ -240,8 +248,8 @@ class RobotProcess:
                     node.step()
                     if node.crashed:
                         os.kill(os.getpid(), signal.SIGKILL)
-                    if self.hang_at is not None and node.robot.t >= self.hang_at:
-                        threading.Event().wait()  # the injected hang (HOTSPOT_TEST_HANG): never returns
+                    if self.fate is not None and node.robot.t >= self.fate.t:
+                        self._meet_fate()
                     if self.stop:
                         break
                     if node.surfacing_due():
@@ -298,11 +306,3 @@ class RobotProcess:
         return True
 
 
-def _hang_at(rid: int) -> int | None:
-    """HANG_ENV's step for this robot, if it names this robot (ID@T)."""
-    spec = os.environ.get(HANG_ENV, "")
-    try:
-        who, at = spec.split("@")
-        return int(at) if int(who) == rid else None
-    except ValueError:
-        return None

@@ -53,10 +53,13 @@ from pathlib import Path
 from agents.programs.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
                                       StartRefused, StopSignals, signal_name)
 from agents.programs.config import MissionConfig
-from agents.programs.deadlines import CLOSE_S, LIVELINESS_GRACE_S, Deadlines, fmt_s
-from agents.programs.robot_node import file_records, log_paths, log_state, robot_topics, surfacing_times
+from agents.programs.deadlines import CLOSE_S, Deadlines, fmt_s
+from agents.programs.outdir import log_file, log_paths
+from agents.programs.robot_node import file_records, log_state, robot_topics, surfacing_times
 from agents.programs.setups import build_setups
-from agents.programs.summary import LOSS_REASONS, fleet_summary, stopped_summary
+from agents.programs.summary import fleet_summary, stopped_summary
+from agents.programs.supervisor import (STOP_CODES, Fail, Finish, Kill, LoseRecorder, Lost, Signal, Spawn,  # noqa: F401
+                                        Stopping, Supervisor, mission_outcome)
 from comms.protocol import Schedule
 from field.spec import load_field
 
@@ -66,8 +69,6 @@ from field.spec import load_field
 LIVE_LINGER_S = 0.3
 #: how often the supervisor looks at its children (exits, logs, liveliness)
 POLL_S = 0.2
-#: exit codes of a mission stopped by a signal (128 + the signal, as a shell reports it)
-STOP_CODES = {"SIGINT": 130, "SIGTERM": 143}
 
 
 def log(msg: str) -> None:
@@ -182,27 +183,6 @@ def _stopped(pid: int) -> bool:
         return False
 
 
-def mission_outcome(summary: dict) -> tuple[int, str]:
-    """(exit code, one line or '') of a mission from its summary: 130/143 stopped by a signal,
-    1 degraded (something unplanned was lost), 0 as configured (docs/errors.md)."""
-    lost = summary.get("lost") or []
-    what = "; lost " + ", ".join(_loss_text(x) for x in lost) if lost else ""
-    stop = summary.get("stopped_by")
-    if stop:
-        cut = ", cut short by a second signal" if stop.get("cut_short") else ""
-        return STOP_CODES.get(stop["signal"], 1), (f"interrupted by {stop['signal']} at t = {stop.get('t')}{cut}: "
-                                                   f"summary.json is marked incomplete{what}")
-    if lost:
-        sci = "the survivors' science" if summary.get("metrics") is not None else "no science (no survivor)"
-        return 1, f"mission degraded{what}; summary.json has {sci}"
-    return 0, ""
-
-
-def _loss_text(x: dict) -> str:
-    at = f" at t = {x['at']}" if x.get("at") is not None else ""
-    return f"{x['who']} ({x['reason']}{at}: {x['detail']})"
-
-
 def _progress(cfg):
     def cb(t, n):
         if t == n or t % max(1, n // 10) == 0:
@@ -283,21 +263,14 @@ def print_summary(s: dict, out: Path) -> None:
 
 
 class _Robot:
-    """What the supervisor knows of one robot (its current incarnation)."""
+    """What the process driver holds of one robot (its current incarnation); what the supervisor
+    knows of it is agents/programs/supervisor.py's RobotState."""
 
     def __init__(self, rid: int, external: bool):
         self.rid, self.external = rid, external
         self.child: Child | None = None
-        self.inc = 0
-        self.spawned_at = time.monotonic()
-        self.joined = False  # this incarnation's liveliness token was seen
         self.log_size = -1
-        self.progress_at = time.monotonic()
-        self.seen_t = 0  # mission time of its last data envelope heard
-        self.reported_at: float | None = None
         self.exit_seen = False
-        self.crashed = False  # its planned crash happened (its process exited at the crash step)
-        self.killed_after_report = False
 
 
 class FleetRun:
@@ -324,13 +297,6 @@ class FleetRun:
         fc = faults_from_dict(cfg.faults)
         self.crash = dict(fc.crash)
         self.schedule = Schedule(fc.crash, fc.restart)
-        # restarts that can happen: the robot crashes first and comes back inside the budget
-        self.pending_restart = {r: t2 for r, t2 in fc.restart.items() if r in fc.crash and t2 < cfg.n_steps}
-        # the fleet's last surfacing at or before T2 (0: none): once it is over, the robot comes back
-        # and rejoins at the next one
-        self.restart_when = {r: (surfacing_times(cfg, t2) or [0])[-1] for r, t2 in self.pending_restart.items()}
-        self.restarted: dict[int, int] = {}
-        self.repaired_at: dict[int, set[int]] = {}  # surfacing time -> robots whose repair round was heard
         self._spawn_args = None
         self.external = set(getattr(args, "external", []) or [])
         bad = sorted(r for r in self.external if not 0 <= r < cfg.robots)
@@ -339,27 +305,40 @@ class FleetRun:
 
             raise ConfigError(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
                               f"(ids 0..{cfg.robots - 1})")
-        for rid in self.external:
-            self.pending_restart.pop(rid, None)  # a robot started elsewhere is restarted there
         self.deadlines = Deadlines(cfg, local=cfg.robots - len(self.external))
         self.robots = {rid: _Robot(rid, rid in self.external) for rid in range(cfg.robots)}
+        # every decision is the supervisor's (agents/programs/supervisor.py); this class drives it
+        self.sup = Supervisor(cfg.n_steps, cfg.robots, self.deadlines, crash=fc.crash, restart=fc.restart,
+                              surfacings=lambda t: surfacing_times(cfg, t), schedule_dead=self.schedule.dead,
+                              external=self.external, record=cfg.record, last_t=self._log_last_t,
+                              stopped=self._robot_stopped, log=log, interrupt_at=fc.interrupt_at)
+        self.interrupted: str | None = None  # a faults-file interrupt stopped the mission
         self.group = group if group is not None else ProcessGroup()
         self.pipe: ParentPipe | None = None
         self.recorder: Child | None = None
-        self.rec_token = False
-        self.rec_gone_at: float | None = None
         self.rec_stopping = False
-        self.tokens: set[int] = set()
-        self.gone_at: dict[int, float] = {}
-        self.lost: dict[int, dict] = {}  # rid -> {at, reason, detail}
-        self.recorder_lost: dict | None = None
-        self.phase = "starting"  # -> running -> (stopping) -> done
         self.signals: StopSignals | None = None
-        self.stop_began: float | None = None
         self.stop_t: int | None = None
         self.cut_short = False
         self.in_summary = False
         self.t_started = time.monotonic()
+
+    # the supervisor's state, as the summary and the tests read it
+    @property
+    def lost(self) -> dict:
+        return self.sup.lost
+
+    @property
+    def recorder_lost(self) -> dict | None:
+        return self.sup.recorder_lost
+
+    @property
+    def restarted(self) -> dict:
+        return self.sup.restarted
+
+    @property
+    def phase(self) -> str:
+        return self.sup.phase
 
     # ---------------------------------------------------------------- the API
     @property
@@ -403,7 +382,7 @@ class FleetRun:
                 session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data),
                 live.declare_subscriber(keys.kind_wildcard(cfg.mission, "alive"), self._on_token, history=True),
                 live.declare_subscriber(keys.key(cfg.mission, "recorder/alive"), self._on_rec_token, history=True)]
-            if self.pending_restart:
+            if self.sup.pending_restart:
                 self._decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"),
                                                               self._on_repair))
             if self.view is not None:
@@ -420,12 +399,11 @@ class FleetRun:
                     self.t_started = time.monotonic()  # the start deadline counts from the first spawn
                     if cfg.record:
                         self._start_recorder(local, zcfg)
-                    for rid in range(cfg.robots):
-                        if rid in self.external:
-                            log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
-                                f"--connect {endpoint}")
-                            continue
-                        self._spawn_robot(rid)
+                    for rid in sorted(self.external):
+                        log(f"  waiting for robot {rid} to join: hotspot robot --id {rid} --mission {cfg.mission} "
+                            f"--connect {endpoint}")
+                    with self.cond:
+                        self._execute(self.sup.begin(self.t_started))
                     d = self.deadlines
                     log(f"  supervising: children in process group {self.group.pgids[0] if self.group.pgids else '-'}; "
                         f"deadlines: start {fmt_s(d.start_s)}, progress {fmt_s(d.progress_s)}, "
@@ -447,7 +425,7 @@ class FleetRun:
                     self.pipe.close()
                 self.in_summary = True
                 try:
-                    if self.cut_short or not self.signals.names and not self._anyone_reported():
+                    if self.cut_short or not self.signals.names and not self.interrupted and not self._anyone_reported():
                         return self._minimal_summary(rec_info)
                     return self._build_summary(rec_info)
                 except CutShort:
@@ -501,8 +479,8 @@ class FleetRun:
         child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds(),
                                     launcher=self.launcher))
         r = self.robots[rid]
-        r.child, r.inc, r.spawned_at, r.joined, r.exit_seen = child, inc, time.monotonic(), False, False
-        r.log_size, r.progress_at = -1, time.monotonic()
+        r.child, r.exit_seen, r.log_size = child, False, -1
+        self.sup.spawned(rid, inc, time.monotonic())
         return child
 
     def _start_recorder(self, endpoint, zcfg) -> None:
@@ -512,6 +490,7 @@ class FleetRun:
             args += ["--zenoh-config", zcfg]
         self.recorder = self._started(Child("the recorder", args, self.group, pass_fds=self._child_fds(),
                                             capture_stdout=True))
+        self.sup.recorder_spawned()
 
     def _stop_recorder(self) -> dict:
         """Stop the recorder (it finishes its file) and return what it says it recorded. A
@@ -522,11 +501,12 @@ class FleetRun:
             return {}
         now = time.monotonic()
         if self.recorder_lost is None and proc.running():
-            if not self.rec_token and self.rec_gone_at is not None and now - self.rec_gone_at > LIVELINESS_GRACE_S:
-                self._check_recorder(now)
-            elif _stopped(proc.pid):
-                proc.kill()
-                self._lose_recorder("hung", "it was stopped (SIGSTOP) when asked to finish its file; killed")
+            with self.cond:
+                acts = self.sup._check_recorder(now)
+                if not acts and _stopped(proc.pid):
+                    acts = [self.sup._lose_recorder("hung", "it was stopped (SIGSTOP) when asked to finish its file; "
+                                                            "killed", kill=True)]
+                self._execute(acts)
         self.rec_stopping = True
         proc.send(signal.SIGINT)
         out = b""
@@ -585,17 +565,11 @@ class FleetRun:
 
     def _begin_stop(self, now: float) -> None:
         sig = self.signals.names[0]
-        self.phase_before_stop = self.phase
-        self.phase = "stopping"
-        self.stop_began = now
         self.stop_t = self._fleet_t()
         second = "a second Ctrl-C" if sig == "SIGINT" else "a second signal"
         log(f"hotspot: {sig}: stopping the mission at t = {self.stop_t}: every robot finishes its step and reports "
             f"what it holds; {second} stops it at once")
-        self.pending_restart.clear()
-        for r in self.robots.values():
-            if r.child is not None and r.child.running():
-                r.child.send(signal.SIGTERM)
+        self._execute(self.sup.stop(sig, now))
 
     # ---------------------------------------------------------------- liveliness and envelopes
     def _on_token(self, sample) -> None:
@@ -608,23 +582,14 @@ class FleetRun:
             return
         rid = parsed[2]
         with self.cond:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.tokens.add(rid)
-                self.gone_at.pop(rid, None)
-                r = self.robots[rid]
-                r.joined = True
-                r.progress_at = time.monotonic()
-            else:
-                self.tokens.discard(rid)
-                self.gone_at[rid] = time.monotonic()
+            self.sup.token(rid, sample.kind == zenoh.SampleKind.PUT, time.monotonic())
             self.cond.notify_all()
 
     def _on_rec_token(self, sample) -> None:
         import zenoh
 
         with self.cond:
-            self.rec_token = sample.kind == zenoh.SampleKind.PUT
-            self.rec_gone_at = None if self.rec_token else time.monotonic()
+            self.sup.recorder_token_event(sample.kind == zenoh.SampleKind.PUT, time.monotonic())
             self.cond.notify_all()
 
     def _decode(self, sample):
@@ -643,7 +608,7 @@ class FleetRun:
             return
         with self.cond:
             self.reports[env.sender] = env.body
-            self.robots[env.sender].reported_at = time.monotonic()
+            self.sup.report(env.sender, env.body, time.monotonic())
             self.cond.notify_all()
 
     def _on_data(self, sample) -> None:
@@ -654,10 +619,7 @@ class FleetRun:
         if isinstance(env, Rejected):
             return
         with self.cond:
-            r = self.robots[env.sender]
-            r.seen_t = max(r.seen_t, env.t)
-            if r.external:
-                r.progress_at = time.monotonic()
+            self.sup.data_seen(env.sender, env.t, time.monotonic())
 
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;
@@ -668,7 +630,7 @@ class FleetRun:
         if isinstance(env, Rejected):
             return
         with self.cond:
-            self.repaired_at.setdefault(env.t, set()).add(env.sender)
+            self.sup.repair_seen(env.sender, env.t)
             self.cond.notify_all()
 
     def _on_ack(self, query) -> None:
@@ -679,103 +641,90 @@ class FleetRun:
             ok = parsed is not None and parsed[2] in self.reports
         query.reply(query.key_expr, b"ok" if ok else b"no")
 
-    # ---------------------------------------------------------------- restarts
-    def _surfacing_over(self, t: int) -> bool:
-        """Called under self.cond: every robot that takes part in the surfacing at time t (not
-        scheduled down, not lost, process still running) has published its repair round, so
-        nothing of it is left for a newcomer to hear (a restart then joins only at the next
-        surfacing)."""
-        if t == 0:
-            return True
-        live = {rid for rid, r in self.robots.items()
-                if rid not in self.lost and (r.external or (r.child is not None and r.child.running()))
-                and not self.schedule.dead(rid, t)}
-        return live <= self.repaired_at.get(t, set())
-
-    def _maybe_restart(self) -> None:
-        """Called under self.cond: start the new incarnation of every robot whose time has come."""
-        for rid, t2 in sorted(self.pending_restart.items()):
-            r = self.robots[rid]
-            if rid in self.lost:
-                del self.pending_restart[rid]
-                continue
-            if r.child is None or r.child.running() or not r.crashed or not self._surfacing_over(self.restart_when[rid]):
-                continue  # the crashed process has not exited yet, or the fleet is not there yet
-            del self.pending_restart[rid]
-            log(f"  restarting robot {rid} (crashed at t = {self.crash.get(rid)}, {r.child.status()}) "
-                f"after the fleet's surfacing at t = {self.restart_when[rid]}; it resumes at t = {t2}")
-            self.old_pids.setdefault(rid, []).append(r.child.pid)
-            self._spawn_robot(rid, inc=1)
-            r.crashed = False
-            self.restarted[rid] = t2
-
     # ---------------------------------------------------------------- supervision
     def _supervise(self) -> None:
-        """Until every robot is accounted for: look at exits, liveliness and progress."""
+        """Until every robot is accounted for: turn exits, liveliness and log progress into the
+        supervisor's events, and carry out its actions."""
         while True:
             with self.cond:
                 self.cond.wait(POLL_S)
                 now = time.monotonic()
+                acts = []
                 if self.signals.names and self.phase != "stopping":
                     self._begin_stop(now)
-                self._check_exits(now)
-                if self.phase == "starting":
-                    self._check_start(now)
-                if self.phase == "running":
-                    self._check_progress(now)
-                    self._check_recorder(now)
-                    self._maybe_restart()
-                if self.phase == "stopping":
-                    if self._stop_over(now):
-                        return
-                elif self._accounted():
+                before = self.phase
+                for rid, r in sorted(self.robots.items()):
+                    if r.child is None or r.exit_seen or r.child.poll() is None:
+                        continue
+                    r.exit_seen = True
+                    acts += self.sup.exited(rid, r.child.returncode, now, error=r.child.last_error())
+                rec = self.recorder
+                if rec is not None and not self.rec_stopping and self.sup.recorder_running and rec.poll() is not None:
+                    acts += self.sup.recorder_exited(rec.returncode, now, error=rec.last_error())
+                if self._execute(acts):
+                    return
+                for rid, r in sorted(self.robots.items()):  # a step or a surfacing writes to the log
+                    st = self.sup.robots[rid]
+                    if r.child is None or not st.running or not st.joined:
+                        continue
+                    try:
+                        size = log_file(self.out, rid).stat().st_size
+                    except OSError:
+                        size = -1
+                    if size != r.log_size:
+                        r.log_size = size
+                        self.sup.progressed(rid, now)
+                acts = self.sup.tick(now, starting_detail=self._starting_detail)
+                if before == "starting" and self.phase == "running":
+                    from agents.programs.mission_plot import preload
+
+                    preload(("scipy.optimize",))  # the final fit's and mission.png's imports while the robots fly
+                if self._execute(acts):
                     return
 
-    def _check_exits(self, now: float) -> None:
-        for rid, r in sorted(self.robots.items()):
-            if r.child is None or r.exit_seen or r.child.poll() is None:
-                continue
-            r.exit_seen = True
-            code = r.child.returncode
-            rep = self.reports.get(rid)
-            if rid in self.lost or self.phase == "stopping":
-                continue
-            if rep is not None and rep.get("inc", 0) == r.inc:
-                if rep["final_t"] < self.cfg.n_steps:  # it stopped early, and nobody asked it to
-                    self._lose(rid, "stopped", f"{signal_name(code) if code else 'exit 0'}, before its budget "
-                                               f"was spent", at=rep["final_t"])
-                elif code not in (0, None):
-                    log(f"  robot {rid} reported, then ended with {signal_name(code)}: {r.child.last_error()}")
-                continue
-            last_t = self._log_last_t(rid)
-            if (rid in self.crash and r.inc == 0 and code == -signal.SIGKILL and last_t is not None
-                    and last_t >= self.crash[rid]):
-                r.crashed = True  # the planned crash
-                continue
-            if self.phase == "starting" and not last_t:  # it never took a step: a failure to start
-                self._start_failed(r.child)
-            why = signal_name(code)
-            if code is not None and code > 0:
-                why += f": {r.child.last_error()}"
-            self._lose(rid, "died", why, at=last_t)
-        rec = self.recorder
-        if rec is not None and not self.rec_stopping and self.recorder_lost is None and rec.poll() is not None:
-            if self.phase == "starting":
-                self._start_failed(rec)
-            if self.phase != "stopping":
-                why = signal_name(rec.returncode)
-                if rec.returncode and rec.returncode > 0:
-                    why += f": {rec.last_error()}"
-                self._lose_recorder("died", why)
+    def _starting_detail(self, who) -> str:
+        return _starting(self.recorder if who == "recorder" else self.robots[who].child)
 
-    def _start_failed(self, child: Child) -> None:
-        """A child exited before the fleet was complete: the mission fails now, with its line."""
-        code = child.returncode
-        line = child.last_error()
-        self._abort()
-        what = f"{child.name} failed to start: {line}" if code == 2 else \
-            f"{child.name} failed to start ({signal_name(code)}): {line}"
-        raise StartRefused(what) if code == 2 else StartFailed(what)
+    def _robot_stopped(self, rid: int) -> bool:
+        c = self.robots[rid].child
+        return c is not None and _stopped(c.pid)
+
+    def _execute(self, actions) -> bool:
+        """Carry out the supervisor's actions; True once it says the mission is over."""
+        done = False
+        for a in actions:
+            if isinstance(a, Spawn):
+                r = self.robots[a.rid]
+                if a.inc:
+                    self.old_pids.setdefault(a.rid, []).append(r.child.pid)
+                self._spawn_robot(a.rid, inc=a.inc)
+            elif isinstance(a, Signal):
+                c = self.robots[a.rid].child
+                if c is not None and c.running():
+                    c.send(getattr(signal, a.name))
+            elif isinstance(a, Kill):
+                c = self.robots[a.rid].child
+                if c is not None:
+                    c.kill()
+            elif isinstance(a, Lost):
+                log(f"hotspot: lost robot {a.rid} at t = {a.at}: {a.reason}: {a.detail}; the mission goes on with "
+                    f"the others")
+            elif isinstance(a, LoseRecorder):
+                if a.kill and self.recorder is not None:
+                    self.recorder.kill()
+                self.sup.recorder_lost["at"] = self._fleet_t()
+                log(f"hotspot: lost the recorder at t = {self.recorder_lost['at']}: {a.reason}: {a.detail}; "
+                    f"the mission goes on unrecorded (mission.mcap keeps what it had)")
+            elif isinstance(a, Stopping):
+                self.interrupted, self.stop_t = a.signal, self._fleet_t()
+                log(f"hotspot: the faults file's interrupt at t = {a.t}: stopping the mission at t = {self.stop_t}: "
+                    f"every robot finishes its step and reports what it holds")
+            elif isinstance(a, Fail):
+                self._abort()
+                raise StartRefused(a.message) if a.refused else StartFailed(a.message)
+            elif isinstance(a, Finish):
+                done = True
+        return done
 
     def _abort(self) -> None:
         """Stop every child now: SIGTERM, then SIGKILL for what is left after a short while."""
@@ -786,161 +735,23 @@ class FleetRun:
                 c.kill()
         self.group.signal(signal.SIGKILL)
 
-    def _check_start(self, now: float) -> None:
-        need = {rid for rid in self.robots if not self.schedule.dead(rid, 0)}
-        if need <= self.tokens and (self.rec_token or not self.cfg.record):
-            self.phase = "running"
-            for r in self.robots.values():
-                r.progress_at = now
-            from agents.programs.mission_plot import preload
-
-            preload(("scipy.optimize",))  # the final fit's and mission.png's imports while the robots fly
-            return
-        waited = now - self.t_started
-        if waited <= self.deadlines.start_s:
-            return
-        missing = sorted(need - self.tokens)
-        parts = []
-        for rid in missing:
-            r = self.robots[rid]
-            if r.external:
-                parts.append(f"robot {rid} (--external) never joined")
-            else:
-                parts.append(f"robot {rid} did not come up ({_starting(r.child)})")
-        if self.cfg.record and not self.rec_token:
-            parts.append(f"the recorder did not come up ({_starting(self.recorder)})")
-        self._abort()
-        raise StartFailed(f"the fleet was not complete within {fmt_s(self.deadlines.start_s)} "
-                          f"(see --start-timeout): {'; '.join(parts)}")
-
-    def _check_progress(self, now: float) -> None:
-        d = self.deadlines
-        for rid, r in sorted(self.robots.items()):
-            rep = self.reports.get(rid)
-            if r.external and rep is not None and rep["final_t"] < self.cfg.n_steps and rid not in self.lost:
-                self._lose(rid, "stopped", "it reported before its budget was spent (stopped where it runs)",
-                           at=rep["final_t"])
-            if rid in self.lost or r.crashed or rep is not None and rep.get("inc", 0) == r.inc:
-                if r.reported_at is not None and r.child is not None and r.child.running() \
-                        and now - r.reported_at > d.exit_s and not r.killed_after_report:
-                    log(f"  robot {rid} did not exit within {fmt_s(d.exit_s)} of its report; killing it")
-                    r.child.kill()
-                    r.killed_after_report = True
-                continue
-            if r.external:
-                if rid not in self.tokens and rid in self.gone_at:
-                    # cut off (its host, or the link to it): it may come back and report, so only
-                    # a liveliness gone for the whole remote deadline makes it lost
-                    if now - self.gone_at[rid] > d.remote_progress_s:
-                        self._lose(rid, "unreachable", f"its Zenoh liveliness has been gone for "
-                                                       f"{fmt_s(now - self.gone_at[rid])}", at=r.seen_t)
-                elif now - r.progress_at > d.remote_progress_s:
-                    self._lose(rid, "hung", f"no surfacing heard for {fmt_s(now - r.progress_at)} "
-                                            f"(deadline {fmt_s(d.remote_progress_s)})", at=r.seen_t)
-                continue
-            if r.child is None or not r.child.running():
-                continue  # its exit is looked at in _check_exits
-            if not r.joined:  # a restarted incarnation that has not declared its token yet
-                if now - r.spawned_at > d.start_s:
-                    self._hung(rid, f"did not rejoin within {fmt_s(d.start_s)} of its restart")
-                continue
-            try:
-                size = (self.out / f"robot-{rid}.mcap").stat().st_size
-            except OSError:
-                size = -1
-            if size != r.log_size:
-                r.log_size, r.progress_at = size, now
-            gone = self.gone_at.get(rid)
-            if rid not in self.tokens and gone is not None and now - gone > LIVELINESS_GRACE_S:
-                self._hung(rid, f"its Zenoh liveliness lapsed {fmt_s(now - gone)} ago while its process kept "
-                                f"running (stopped, or cut off)")
-            elif now - r.progress_at > d.progress_s:
-                self._hung(rid, f"no step or surfacing for {fmt_s(now - r.progress_at)} "
-                                f"(deadline {fmt_s(d.progress_s)})")
-
-    def _check_recorder(self, now: float) -> None:
-        rec = self.recorder
-        if rec is None or self.recorder_lost is not None or self.rec_token or self.rec_gone_at is None:
-            return
-        if rec.running() and now - self.rec_gone_at > LIVELINESS_GRACE_S:
-            rec.kill()
-            self._lose_recorder("hung", f"its Zenoh liveliness lapsed {fmt_s(now - self.rec_gone_at)} ago while "
-                                        f"its process kept running (stopped, or cut off); killed")
-
-    def _hung(self, rid: int, detail: str) -> None:
-        r = self.robots[rid]
-        r.child.kill()
-        self._lose(rid, "hung", detail + "; killed", at=self._log_last_t(rid))
-
-    def _lose(self, rid: int, reason: str, detail: str, at: int | None) -> None:
-        assert reason in LOSS_REASONS, reason
-        self.lost[rid] = {"at": at, "reason": reason, "detail": detail}
-        self.pending_restart.pop(rid, None)
-        log(f"hotspot: lost robot {rid} at t = {at}: {reason}: {detail}; the mission goes on with the others")
-
-    def _lose_recorder(self, reason: str, detail: str) -> None:
-        self.recorder_lost = {"at": self._fleet_t(), "reason": reason, "detail": detail}
-        log(f"hotspot: lost the recorder at t = {self.recorder_lost['at']}: {reason}: {detail}; "
-            f"the mission goes on unrecorded (mission.mcap keeps what it had)")
-
-    def _accounted(self) -> bool:
-        """Every robot has reported, was lost, or crashed as planned (and is not coming back)."""
-        for rid, r in self.robots.items():
-            if rid in self.lost:
-                continue
-            rep = self.reports.get(rid)
-            if rep is not None and rep.get("inc", 0) == r.inc:
-                if rep["final_t"] < self.cfg.n_steps and r.child is not None and not r.exit_seen:
-                    return False  # it stopped early: wait for its exit to say why (_check_exits)
-                continue
-            if r.crashed and rid not in self.pending_restart:
-                continue
-            return False
-        return True
-
-    def _stop_over(self, now: float) -> bool:
-        """Stopping: every local robot has exited (after its stopped report). One that cannot
-        stop (stopped by SIGSTOP, its liveliness lapsed, or still running after the exit
-        deadline) is killed and lost as hung."""
-        running = [r for r in self.robots.values() if r.child is not None and r.child.running()]
-        for r in running:
-            gone = self.gone_at.get(r.rid)
-            if r.rid in self.lost or r.rid in self.reports:
-                continue
-            if _stopped(r.child.pid):
-                self._hung(r.rid, "it was stopped (SIGSTOP) and could not stop in order")
-            elif r.rid not in self.tokens and r.joined and gone is not None and now - gone > LIVELINESS_GRACE_S:
-                self._hung(r.rid, f"its Zenoh liveliness lapsed {fmt_s(now - gone)} ago while it was stopping")
-            elif now - self.stop_began > self.deadlines.exit_s:
-                self._hung(r.rid, f"it did not stop within {fmt_s(self.deadlines.exit_s)} of SIGTERM")
-        running = [r for r in running if r.child.running()]
-        if not running:
-            return True
-        if now - self.stop_began > self.deadlines.exit_s:
-            log(f"  {', '.join(f'robot {r.rid}' for r in running)} did not exit within "
-                f"{fmt_s(self.deadlines.exit_s)}; killing")
-            for r in running:
-                r.child.kill()
-            return True
-        return False
-
     # ---------------------------------------------------------------- mission time
     def _log_last_t(self, rid: int) -> int | None:
         """The mission time of robot rid's last step in its current log (read tolerantly)."""
         from logs.reader import RecordingError
 
-        f = self.out / f"robot-{rid}.mcap"
+        f = log_file(self.out, rid)
         if not f.exists():
             return None
         try:
             records = file_records(f, [f"/robot/{rid}/step"])[0]
         except (RecordingError, OSError):
             return None
-        return max((int(o["t"]) for _, o in records), default=self.robots[rid].seen_t)
+        return max((int(o["t"]) for _, o in records), default=None)
 
     def _fleet_t(self) -> int:
         """The fleet's mission time now: the furthest any robot has come."""
-        ts = [r.seen_t for r in self.robots.values()]
+        ts = [r.seen_t for r in self.sup.robots.values()]
         for rid, r in self.robots.items():
             if not r.external:
                 t = self._log_last_t(rid)
@@ -956,11 +767,14 @@ class FleetRun:
             if rep is not None:
                 last_t[rid] = rep["final_t"]
             else:
-                last_t[rid] = r.seen_t if r.external else self._log_last_t(rid)
+                last_t[rid] = self.sup.robots[rid].seen_t if r.external else self._log_last_t(rid)
         stopped = None
-        if self.signals is not None and self.signals.names:
-            stopped = {"signal": self.signals.names[0], "t": self.stop_t if self.stop_t is not None else self._fleet_t(),
-                       "cut_short": self.cut_short or len(self.signals.names) > 1}
+        names = list(self.signals.names) if self.signals is not None else []
+        if self.interrupted:
+            names.insert(0, self.interrupted)
+        if names:
+            stopped = {"signal": names[0], "t": self.stop_t if self.stop_t is not None else self._fleet_t(),
+                       "cut_short": self.cut_short or len(names) > 1}
             if self.stop_t is None:
                 stopped["during"] = "the summary"
         started = {rid: "external" if r.external else None if r.child is None else

@@ -8,7 +8,7 @@ taken (the wall clock of this script):
   * kill-robot:    SIGKILL to robot 1 at t = 20 -> the runner's "lost robot 1" line;
   * stop-robot:    SIGSTOP to robot 1 at t = 20 -> "lost robot 1" (its liveliness lapses:
                    Zenoh's 10 s lease, then LIVELINESS_GRACE_S);
-  * hang-robot:    robot 1 blocks at t = 10 (HOTSPOT_TEST_HANG) -> "lost robot 1" (the progress
+  * hang-robot:    robot 1 blocks at t = 10 (a faults-file [[supervision]] hang) -> "lost robot 1" (the progress
                    deadline; measured from its last log write);
   * kill-recorder: SIGKILL to the recorder at t = 20 -> "lost the recorder";
   * sigint:        SIGINT to the runner at t = 20 -> its exit (130; summary.json written);
@@ -44,8 +44,12 @@ def _line_time(m: Mission, needle: str) -> float:
 
 
 def case(name: str, tmp: Path, k: int) -> dict:
-    env = dict(os.environ, HOTSPOT_TEST_HANG="1@10") if name == "hang-robot" else None
+    env = None
     extra = []
+    if name == "hang-robot":
+        hang = tmp / f"hang{k}.toml"
+        hang.write_text('[[supervision]]\nevent = "hang"\nrobot = 1\nt = 10\n')
+        extra = ["--faults", str(hang)]
     busy = None
     if name == "bad-recorder":
         busy = socket.socket()

@@ -447,6 +447,11 @@ links = { "0->2" = 2, "1->3" = { k = 1, p = 0.5 } }
 
 [restart]                     # robot id = mission time it comes back
 "1" = 90
+
+[[supervision]]               # what supervision sees (docs/faults.md): hang, kill, freeze, interrupt
+event = "hang"                # robot 3 stops making progress after its step 40
+robot = 3
+t = 40
 """
 
 

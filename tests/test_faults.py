@@ -174,6 +174,32 @@ def test_example_file_parses_and_round_trips(tmp_path):
     FaultModel(cfg, 0, 4)
 
 
+def test_supervision_entries_parse_round_trip_and_refuse_what_is_wrong(tmp_path):
+    from comms.faults import SupervisionEvent, to_toml
+
+    cfg = faults_from_dict(tomllib.loads(EXAMPLE_TOML))
+    assert cfg.supervision == (SupervisionEvent("hang", 40, 3),) and cfg.supervision_of(3).t == 40
+    fc = faults_from_dict({"supervision": [{"event": "kill", "robot": 0, "t": 3}, {"event": "interrupt", "t": 9}]})
+    assert fc.interrupt_at == 9 and fc.supervision_of(1) is None
+    p = tmp_path / "s.toml"
+    p.write_text(to_toml(fc))
+    assert load_faults_toml(p) == fc
+    for bad, needle in [([{"event": "nap", "robot": 1, "t": 1}], "supervision[0].event"),
+                        ([{"event": "hang", "t": 1}], "needs robot"),
+                        ([{"event": "interrupt", "t": 1, "robot": 0}], "no robot"),
+                        ([{"event": "hang", "robot": 1}], "needs t"),
+                        ([{"event": "hang", "robot": 1, "t": 0}], "supervision[0].t"),
+                        ([{"event": "hang", "robot": 1, "t": 2}, {"event": "kill", "robot": 1, "t": 3}], "one"),
+                        ({"event": "hang"}, "array of tables")]:
+        with pytest.raises(FaultConfigError) as e:
+            faults_from_dict({"supervision": bad})
+        assert needle in str(e.value)
+    with pytest.raises(FaultConfigError, match="one fate"):
+        faults_from_dict({"crash": {"1": 5}, "supervision": [{"event": "hang", "robot": 1, "t": 2}]})
+    with pytest.raises(FaultConfigError, match="supervision"):
+        faults_from_dict({"supervision": [{"event": "hang", "robot": 7, "t": 2}]}).check_robots(4)
+
+
 BAD = [
     ("dropout = 1.5", "dropout"),
     ("dropout = -0.1", "dropout"),

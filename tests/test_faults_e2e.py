@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.programs.outdir import log_file, log_paths
 from logs.info import info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd, proc_argv
@@ -74,9 +75,7 @@ def assert_equal_worlds(proc: dict, inproc: dict) -> None:
 
 
 # ------------------------------------------------------------------ what the logs say
-def _files(out: Path, rid: int) -> list[Path]:
-    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]
+_files = log_paths  # every log of robot rid: earlier incarnations first (agents/programs/outdir.py)
 
 
 def logged(out: Path, rid: int) -> dict:
@@ -101,7 +100,7 @@ def shared(out: Path, rid: int) -> set:
 
 
 def final_dataset(out: Path, rid: int) -> dict:
-    (m,) = list(read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/final"))
+    (m,) = list(read_messages(log_file(out, rid), f"/robot/{rid}/final"))
     return {(r[0], r[1]): tuple(r[2:]) for r in json.loads(m.data)["samples"]}
 
 
@@ -345,13 +344,13 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
     # the peers left it behind (their own logs say so too) and heard it again later, and at the end
     left = []
     for rid in (0, 1):
-        for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/event"):
+        for m in read_messages(log_file(out, rid), f"/robot/{rid}/event"):
             ev = json.loads(m.data)
             if ev["kind"] == "barrier_timeout" and 2 in ev["detail"]["missing"]:
                 left.append((rid, ev["epoch"]))
     assert left
     for rid, epoch in left:
-        surf = [json.loads(m.data) for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/surface")]
+        surf = [json.loads(m.data) for m in read_messages(log_file(out, rid), f"/robot/{rid}/surface")]
         later = [x["exchange"]["heard"] for x in surf if x["epoch"] > epoch]
         assert later and all(2 in h for h in later[-1:]) and any(2 in h for h in later)
 

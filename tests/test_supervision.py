@@ -400,7 +400,10 @@ def test_the_supervisors_verdicts_are_the_same_with_processes(tmp_path):
                 if x["reason"] == "hung" and entries_event(m) == "hang":
                     assert x["detail"].startswith("no step or surfacing for")
             survivors = [r for r in s["robots"] if r["alive"]]
-            assert survivors and len({r["dataset_digest"] for r in survivors}) == 1
+            if want["stopped"]:  # stopped in order: each reports what it holds (they may differ mid-surfacing)
+                assert not s["complete"] and s["stopped_by"]["t"] >= 10
+            else:
+                assert survivors and len({r["dataset_digest"] for r in survivors}) == 1
             assert_files_recoverable(m.out, tmp_path)
     finally:
         for m, _ in missions:

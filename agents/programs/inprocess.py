@@ -31,8 +31,8 @@ import os
 from pathlib import Path
 
 from agents.programs.config import MissionConfig, is_surfacing
-from agents.programs.outdir import log_file, log_paths, rotate_log
-from agents.programs.robot_node import (STALL_FACTOR, RobotNode, log_state, recover_from_file,
+from agents.programs.outdir import log_file, rotate_log
+from agents.programs.robot_node import (STALL_FACTOR, RobotNode, file_log_states, log_state, recover_from_file,
                                         recover_from_records, robot_topics, surfacing_times)
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary
@@ -127,10 +127,7 @@ class InProcessFleet:
     def log_states(self, rid: int) -> list[dict]:
         """Per incarnation of robot rid: its incarnation, own sample seqs, last exchange counters."""
         if self.out is not None:
-            from agents.programs.robot_node import file_records
-
-            return [dict(log_state(file_records(f, robot_topics(rid))[0], rid), inc=n)
-                    for n, f in enumerate(p for p in log_paths(self.out, rid) if p.exists())]
+            return file_log_states(self.out, rid)
         return [dict(log_state(s.records, rid), inc=n) for n, s in enumerate(self.sinks.get(rid, []))]
 
     # ------------------------------------------------------------------ the mission

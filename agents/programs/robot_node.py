@@ -310,6 +310,38 @@ def step_hypers(records) -> dict[int, dict]:
     return {int(obj["t"]): obj["hyper"] for topic, obj in records if topic.endswith("/step")}
 
 
+def file_log_states(out: Path, rid: int, on_error=None) -> list[dict]:
+    """Per log file of robot rid in the output directory `out` (every incarnation, earliest
+    first): its incarnation and `log_state`. An unreadable file counts as empty, and `on_error`
+    (if given) is told why."""
+    from logs.reader import RecordingError
+
+    states = []
+    for n, f in enumerate(p for p in log_paths(out, rid) if p.exists()):
+        try:
+            records = file_records(f, robot_topics(rid))[0]
+        except RecordingError as e:
+            if on_error is not None:
+                on_error(f"  cannot read {f}: {e}")
+            records = []
+        states.append(dict(log_state(records, rid), inc=n))
+    return states
+
+
+def last_logged_t(path: Path, rid: int) -> int | None:
+    """The mission time of robot rid's last step in one log file (read tolerantly; None: no step,
+    no file, or unreadable)."""
+    from logs.reader import RecordingError
+
+    if not Path(path).exists():
+        return None
+    try:
+        records = file_records(path, [f"/robot/{rid}/step"])[0]
+    except (RecordingError, OSError):
+        return None
+    return max((int(o["t"]) for _, o in records), default=None)
+
+
 def file_records(path, topics):
     """(topic, obj) of the JSON records on `topics` in an MCAP file (finished or not), and the
     reader's report (complete? bytes lost?). An unreadable file raises RecordingError."""

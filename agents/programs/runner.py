@@ -10,8 +10,10 @@ default); robots and the recorder connect to it and mesh among themselves. It se
 configuration as a queryable (for robots started by hand on other machines with
 `hotspot robot --mission NAME --connect ENDPOINT`) and collects the robots' reports.
 
-Supervision (issue 15; docs/errors.md has the exit codes, docs/notes/issue-15-supervision.md the
-table of what happens when):
+Supervision (docs/errors.md has the exit codes, docs/DESIGN.md's Supervision section the rules):
+every decision is the pure supervisor's (agents/programs/supervisor.py); `FleetRun` is its
+process driver, turning exits, Zenoh liveliness, reports, data and repair envelopes, log sizes and
+the wall clock into its events, and its actions into spawns, signals and kills:
 - before anything starts: the output directory is locked and must be empty unless --force
   (agents/programs/outdir.py); a mission whose name is already live on the Zenoh network
   (liveliness) is refused; the memory the mission needs must fit (agents/programs/resources.py);
@@ -19,12 +21,13 @@ table of what happens when):
   end only the runner has (agents/programs/children.py): when the runner goes, SIGKILL
   included, they see end of file and stop, finishing their files;
 - liveness, not a fixed timeout (agents/programs/deadlines.py): a child's exit is seen within
-  POLL_S, a lapsed Zenoh liveliness within the lease (10 s); a local robot whose log has not
-  changed for `progress_s` (no step, no surfacing), or whose liveliness lapsed while its process
-  runs, is hung: it is killed and reported, and the mission goes on with the survivors (their
-  barriers wait for live members only: membership comes from liveliness). A child that exits
-  before the fleet is complete, or a fleet that is not complete within `start_s`, fails the
-  mission at once with the child's own one-line error;
+  POLL_S, a lapsed Zenoh liveliness within the lease (10 s); a local robot silent past the
+  deadline of its phase (joining: `start_s` from its spawn; its epochs and final surfacing:
+  `progress_s` of an unchanged log), or whose liveliness lapsed while its process runs, is hung:
+  it is killed and reported, and the mission goes on with the survivors (their barriers wait for
+  live members only: membership comes from liveliness). A child that exits before the fleet is
+  complete, or a fleet that is not complete within `start_s`, fails the mission at once with the
+  child's own one-line error;
 - SIGINT or SIGTERM: an orderly stop (robots finish their step, report what they hold and
   finish their logs; the recorder finishes its file), then summary.json marked incomplete and
   exit 130 or 143; a second signal kills every child at once (every file stays recoverable: logs
@@ -32,7 +35,7 @@ table of what happens when):
 - the summary says who was lost, when and why (`robots[].lost_at`, `lost_reason`,
   `lost_detail`; `lost` for the recorder too), and the mission exits 1 after writing it.
 
-Crash and restart (issue 4): a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
+Crash and restart: a robot with `crash` in the faults kills itself (agents/programs/robot_process.py);
 for a robot with `restart = T2` (T2 inside the budget) the runner watches the mission time `t` of
 the data envelopes on `hotspot/<m>/data/*` and, once the crashed process has exited and the fleet
 has reached T2 (its last surfacing at or before T2: the fleet only speaks at surfacings, and at the
@@ -54,8 +57,8 @@ from agents.programs.children import (Child, CutShort, NameInUse, ParentPipe, Pr
                                       StartRefused, StopSignals, signal_name)
 from agents.programs.config import MissionConfig
 from agents.programs.deadlines import CLOSE_S, Deadlines, fmt_s
-from agents.programs.outdir import log_file, log_paths
-from agents.programs.robot_node import file_records, log_state, robot_topics, surfacing_times
+from agents.programs.outdir import log_file
+from agents.programs.robot_node import file_log_states, last_logged_t, surfacing_times
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary, stopped_summary
 from agents.programs.supervisor import (STOP_CODES, Fail, Finish, Kill, LoseRecorder, Lost, Signal, Spawn,  # noqa: F401
@@ -382,9 +385,8 @@ class FleetRun:
                 session.declare_subscriber(keys.kind_wildcard(cfg.mission, "data"), self._on_data),
                 live.declare_subscriber(keys.kind_wildcard(cfg.mission, "alive"), self._on_token, history=True),
                 live.declare_subscriber(keys.key(cfg.mission, "recorder/alive"), self._on_rec_token, history=True)]
-            if self.sup.pending_restart:
-                self._decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"),
-                                                              self._on_repair))
+            # repair rounds: when a surfacing is over (restarts), and who is reconciling after the final one
+            self._decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair))
             if self.view is not None:
                 from logs.viz import VizSubscriber
 
@@ -502,9 +504,9 @@ class FleetRun:
         now = time.monotonic()
         if self.recorder_lost is None and proc.running():
             with self.cond:
-                acts = self.sup._check_recorder(now)
+                acts = self.sup.check_recorder(now)
                 if not acts and _stopped(proc.pid):
-                    acts = [self.sup._lose_recorder("hung", "it was stopped (SIGSTOP) when asked to finish its file; "
+                    acts = [self.sup.lose_recorder("hung", "it was stopped (SIGSTOP) when asked to finish its file; "
                                                             "killed", kill=True)]
                 self._execute(acts)
         self.rec_stopping = True
@@ -515,8 +517,8 @@ class FleetRun:
         except Exception:  # TimeoutExpired: it is stuck; its file is flushed every 0.5 s
             proc.kill()
             if self.recorder_lost is None:
-                self._lose_recorder("hung", f"it did not finish its file within {fmt_s(CLOSE_S)} of being asked; "
-                                            f"killed")
+                self._execute([self.sup.lose_recorder("hung", f"it did not finish its file within {fmt_s(CLOSE_S)} "
+                                                              f"of being asked; killed")])
             try:
                 out, _ = proc.proc.communicate(timeout=CLOSE_S)
             except Exception:
@@ -738,16 +740,7 @@ class FleetRun:
     # ---------------------------------------------------------------- mission time
     def _log_last_t(self, rid: int) -> int | None:
         """The mission time of robot rid's last step in its current log (read tolerantly)."""
-        from logs.reader import RecordingError
-
-        f = log_file(self.out, rid)
-        if not f.exists():
-            return None
-        try:
-            records = file_records(f, [f"/robot/{rid}/step"])[0]
-        except (RecordingError, OSError):
-            return None
-        return max((int(o["t"]) for _, o in records), default=None)
+        return last_logged_t(log_file(self.out, rid), rid)
 
     def _fleet_t(self) -> int:
         """The fleet's mission time now: the furthest any robot has come."""
@@ -797,16 +790,4 @@ class FleetRun:
     def _log_states(self, rid: int) -> list[dict]:
         """Per log file of robot `rid` (every incarnation): its incarnation, the seqs of its own
         /sample records, and the `exchange` of its last /robot/<id>/surface record."""
-        from logs.reader import RecordingError
-
-        out = []
-        for n, f in enumerate(log_paths(self.out, rid)):
-            if not f.exists():
-                continue
-            try:
-                records = file_records(f, robot_topics(rid))[0]
-            except RecordingError as e:
-                log(f"  cannot read {f}: {e}")
-                records = []
-            out.append(dict(log_state(records, rid), inc=n))
-        return out
+        return file_log_states(self.out, rid, on_error=log)

@@ -352,7 +352,10 @@ class Supervisor:
             r.progress_at = now
 
     def repair_seen(self, rid: int, t: int) -> None:
+        """Its last round of the surfacing at t was heard (at the final one: it is reconciling)."""
         self.repaired_at.setdefault(t, set()).add(rid)
+        if t >= self.n_steps:
+            self.robots[rid].final_surfaced = True
 
     def stop(self, signal_name_: str, now: float) -> list:
         """A stop was requested (a signal, or a faults-file `interrupt`): every running robot is
@@ -399,7 +402,7 @@ class Supervisor:
         why = signal_name(code)
         if code and code > 0:
             why += f": {error}"
-        return [self._lose_recorder("died", why)]
+        return [self.lose_recorder("died", why)]
 
     # ------------------------------------------------------------------ the clock
     def tick(self, now: float, starting_detail=None) -> list:
@@ -412,7 +415,7 @@ class Supervisor:
             acts += [Stopping("SIGINT", self.fleet_t())] + self.stop("SIGINT", now)
         if self.phase == "running":
             acts += self._check_progress(now)
-            acts += self._check_recorder(now)
+            acts += self.check_recorder(now)
             acts += self._maybe_restart(now)
         if self.phase == "stopping":
             acts += self._check_stop(now)
@@ -500,12 +503,13 @@ class Supervisor:
                                         f"(deadline {fmt_s(limit)})", at=last_t)
         return acts
 
-    def _check_recorder(self, now: float) -> list:
+    def check_recorder(self, now: float) -> list:
+        """The recorder's liveliness gone past the grace while its process runs: hung."""
         if (not self.recorder_running or self.recorder_lost is not None or self.recorder_token
                 or self.recorder_gone_at is None):
             return []
         if lapsed(now, self.recorder_gone_at):
-            return [self._lose_recorder("hung", f"its Zenoh liveliness lapsed {fmt_s(now - self.recorder_gone_at)} "
+            return [self.lose_recorder("hung", f"its Zenoh liveliness lapsed {fmt_s(now - self.recorder_gone_at)} "
                                                 f"ago while its process kept running (stopped, or cut off); killed",
                                         kill=True)]
         return []
@@ -577,7 +581,7 @@ class Supervisor:
         self.pending_restart.pop(rid, None)
         return [Lost(rid, reason, detail, at)]
 
-    def _lose_recorder(self, reason: str, detail: str, kill: bool = False, at: int | None = None) -> LoseRecorder:
+    def lose_recorder(self, reason: str, detail: str, kill: bool = False, at: int | None = None) -> LoseRecorder:
         self.recorder_lost = {"at": at, "reason": reason, "detail": detail}
         return LoseRecorder(reason, detail, kill)
 

@@ -32,7 +32,7 @@ from comms.errors import CommsInputError
 ROOT = "hotspot"
 
 #: kinds that take a robot id: ``hotspot/<mission>/<kind>/<id>``
-ID_KINDS = ("data", "ack", "repair", "report", "report_ack", "event", "hello", "alive")
+ID_KINDS = ("data", "ack", "repair", "report", "report_ack", "event", "hello", "alive", "sync", "lost")
 #: kinds without an id; the kind is the rest of the key after the mission
 SINGLE_KINDS = ("recorder/alive", "run/alive", "config")
 #: the mission runner's id; only ``event`` keys may carry it

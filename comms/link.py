@@ -53,6 +53,7 @@ class MissionLink:
         self.alive: set[int] = set()  # members: what barriers wait for (see module docstring)
         self.departed: set[int] = set()  # members gone since the driver last looked (back or not)
         self.recorder_alive = False
+        self.lost: set[int] = set()  # robots the mission's runner declared lost (its lost/<id> tokens)
         self.guard = ReplayGuard()
         self.traffic = Traffic()
         # membership state, all under self.cond
@@ -81,6 +82,8 @@ class MissionLink:
                 keys.kind_wildcard(mission, "alive"), self._on_token, history=True))
             self._decl.append(self.session.liveliness().declare_subscriber(
                 keys.key(mission, "recorder/alive"), self._on_recorder, history=True))
+            self._decl.append(self.session.liveliness().declare_subscriber(
+                keys.kind_wildcard(mission, "lost"), self._on_lost, history=True))
             # Declared last: a peer that sees our token can already reach our subscribers.
             self.token = self.session.liveliness().declare_token(keys.key(mission, "alive", rid))
         except BaseException:
@@ -178,6 +181,19 @@ class MissionLink:
     def _on_recorder(self, sample: zenoh.Sample) -> None:
         with self.cond:
             self.recorder_alive = sample.kind == zenoh.SampleKind.PUT
+            self.cond.notify_all()
+
+    def _on_lost(self, sample: zenoh.Sample) -> None:
+        """The runner's verdict that a robot is lost (a `lost/<id>` token: the reconciliation
+        after the final surfacing stops waiting for it). A token is a verdict only while present."""
+        parsed = keys.parse_key(str(sample.key_expr))
+        if not parsed or parsed[0] != self.mission or parsed[2] is None or not 0 <= parsed[2] < self.n_robots:
+            return
+        with self.cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.lost.add(parsed[2])
+            else:
+                self.lost.discard(parsed[2])
             self.cond.notify_all()
 
     def _on_sample(self, sample: zenoh.Sample) -> None:

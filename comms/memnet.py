@@ -18,7 +18,8 @@ never otherwise; runs are deterministic and take no wall-clock time waiting.
 `run_surfacing(participants)` drives one surfacing of the whole fleet: every participant begins
 (a stalled one only after a delay, `stall_s`, on the logical clock), then messages are delivered
 in rounds, each receiver taking everything queued for it as one batch (in id order), until every
-participant has surfaced. A participant is anything with `rid`, `protocol` (a
+participant has surfaced (after the final surfacing: reconciled). `declare_lost(rid)` is the
+supervisor's verdict that a robot is lost: the reconciliation stops waiting for it. A participant is anything with `rid`, `protocol` (a
 comms.protocol.SurfacingProtocol), `begin_actions()` and `execute(actions)`.
 """
 
@@ -50,6 +51,11 @@ class MemoryEndpoint:
     @property
     def alive(self) -> set[int]:
         return self.net.present - {self.rid}
+
+    @property
+    def gone(self) -> set[int]:
+        """The peers the mission's supervisor declared lost (MemoryNetwork.declare_lost)."""
+        return self.net.declared_lost - {self.rid}
 
     def publish(self, kind: str, body: dict, t: int) -> tuple[str, bytes]:
         key_expr = keys.key(self.net.mission, kind, self.rid)
@@ -103,6 +109,7 @@ class MemoryNetwork:
         self.endpoints: dict[int, MemoryEndpoint] = {}
         self.present: set[int] = set()
         self.reports: dict[int, bytes] = {}
+        self.declared_lost: set[int] = set()  # robots the supervisor declared lost (their peers stop waiting)
         self.clock = 0.0
 
     def join(self, rid: int, inc: int = 0, **hooks) -> MemoryEndpoint:
@@ -123,6 +130,11 @@ class MemoryNetwork:
                     ep.departed.add(rid)
             if self.tap:
                 self.tap.alive(keys.key(self.mission, "alive", rid), False)
+
+    def declare_lost(self, rid: int) -> None:
+        """The supervisor's verdict that robot `rid` is lost (over Zenoh: a `lost/<id>` liveliness
+        token of the runner): the reconciliation after the final surfacing stops waiting for it."""
+        self.declared_lost.add(rid)
 
     def carry(self, src: int, kind: str, key_expr: str, raw: bytes) -> None:
         if self.tap:
@@ -156,7 +168,7 @@ class MemoryNetwork:
         def start(rid):
             p = parts[rid]
             ep = self.endpoints[rid]
-            run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed()))
+            run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed(), gone=ep.gone))
             run(p, p.begin_actions())
             started.add(rid)
 
@@ -172,7 +184,8 @@ class MemoryNetwork:
             if busy:
                 for rid in busy:
                     p, ep = parts[rid], self.endpoints[rid]
-                    run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed()))
+                    run(p, p.protocol.handle(ep.receive(), alive=ep.alive, departed=ep.take_departed(),
+                                             gone=ep.gone))
                 continue
             # Quiescent: the earliest timer fires (a round deadline, or a stalled robot waking up).
             timers = [(ep.deadline[0], 0, rid) for rid, ep in self.endpoints.items()
@@ -191,6 +204,6 @@ class MemoryNetwork:
                 token = ep.deadline[1]
                 ep.deadline = None
                 run(p, p.protocol.handle(ep.receive(), alive=ep.alive, deadline=token,
-                                         departed=ep.take_departed()))
+                                         departed=ep.take_departed(), gone=ep.gone))
         return done
 

@@ -40,7 +40,7 @@ from comms.keys import RUNNER_ID, parse_key, validate_mission_name
 from field import samples
 
 VERSION = 1
-TYPES = ("data", "ack", "repair", "report", "event", "hello")
+TYPES = ("data", "ack", "repair", "report", "event", "hello", "sync")
 #: envelope version each type is currently spoken in
 VERSIONS = {t: VERSION for t in TYPES}
 #: types the mission runner (sender -1) may send; every other type comes from a robot
@@ -101,6 +101,14 @@ BODY_SCHEMAS: dict[str, dict] = {
                                     "items": False, "minItems": 2}}}),
     "repair": _obj({"epoch": _EPOCH, "samples": _SAMPLES,
                     "to": {"type": "array", "items": _int(0)}}),
+    # the reconciliation after the final surfacing (comms/protocol.py): what the sender holds
+    # now, and the peers it has heard holding exactly that
+    "sync": _obj({"epoch": _EPOCH,
+                  "have": {"type": "array", "description": "[origin, highest contiguous seq held or -1]",
+                           "items": {"type": "array", "prefixItems": [_int(0), _int(-1)],
+                                     "items": False, "minItems": 2}},
+                  "synced": {"type": "array", "items": _int(0),
+                             "description": "peers last heard holding what the sender holds"}}),
     "report": _obj({"samples_taken": _int(0), "dataset_size": _int(0),
                     "dataset_digest": {"type": "string", "pattern": "^[0-9a-f]{1,128}$"},
                     "hotspot": _POS, "final_t": _int(0), "alive": {"type": "boolean"},
@@ -339,7 +347,21 @@ def _body_ack(b: dict, ctx: _Ctx) -> None:
     _check_fields(b, "ack body", _FIELDS["ack"])
     _check_epoch(b["epoch"], "epoch", ctx)
     _check_pos(b["pos"], "pos", ctx)
-    have = b["have"]
+    _check_have(b["have"], ctx)
+
+
+def _body_sync(b: dict, ctx: _Ctx) -> None:
+    _check_fields(b, "sync body", _FIELDS["sync"])
+    _check_epoch(b["epoch"], "epoch", ctx)
+    _check_have(b["have"], ctx)
+    synced = b["synced"]
+    if type(synced) is not list:
+        _fail("bad_body", f"synced must be a list, got {_short(synced)}")
+    for i, r in enumerate(synced):
+        _check_robot(r, f"synced[{i}]", ctx)
+
+
+def _check_have(have: Any, ctx: _Ctx) -> None:
     if type(have) is not list:
         _fail("bad_body", f"have must be a list, got {_short(have)}")
     seen = set()
@@ -453,7 +475,7 @@ def _body_hello(b: dict, ctx: _Ctx) -> None:
 _FIELDS = {t: frozenset(BODY_SCHEMAS[t]["properties"]) for t in TYPES}
 _EVENT_KIND_SET = frozenset(EVENT_KINDS)
 _BODY_CHECKS = {"data": _body_data, "ack": _body_ack, "repair": _body_repair,
-                "report": _body_report, "event": _body_event, "hello": _body_hello}
+                "report": _body_report, "event": _body_event, "hello": _body_hello, "sync": _body_sync}
 
 
 def _check_envelope(obj: dict) -> None:

@@ -73,11 +73,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
-ROUND_KINDS = ("data", "ack", "repair")
+ROUND_KINDS = ("data", "ack", "repair", "sync")
 #: a scheduled restart is a process start: its peers wait this long for its liveliness
 JOIN_TIMEOUT_S = 60.0
-#: the rounds of one surfacing, in order ("join" only where a scheduled restart rejoins)
-ROUNDS = ("join", "data", "ack", "repair")
+#: the rounds of one surfacing, in order ("join" only where a scheduled restart rejoins, "sync"
+#: only after the final surfacing: the reconciliation)
+ROUNDS = ("join", "data", "ack", "repair", "sync")
 
 
 # ---------------------------------------------------------------------------- actions
@@ -257,6 +258,55 @@ def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, dict[int, i
     return False
 
 
+def reconcile_peers(me: int, n: int, schedule: Schedule, t: int, gone) -> set:
+    """Reconciliation membership: the peers the reconciliation after the final surfacing (mission
+    time t) waits for. Every robot but me that is not scheduled down at t and that the mission's
+    supervisor has not declared lost (`gone`): a peer whose liveliness is away is waited for too
+    (a cut link comes back; a dead host is declared lost, or the deadline ends the wait)."""
+    return {j for j in range(n) if j != me and not schedule.dead(j, t) and j not in gone}
+
+
+def in_sync(have: dict[int, int], latest: dict[int, dict[int, int]]) -> set:
+    """The peers last heard holding exactly what I hold (have-vectors describe datasets exactly:
+    equal vectors are equal datasets)."""
+    return {j for j, h in latest.items() if all(h.get(o, -1) == s for o, s in have.items())
+            and all(have.get(o, -1) == s for o, s in h.items())}
+
+
+def reconciled(me: int, have: dict[int, int], latest: dict[int, dict[int, int]], synced_by: dict[int, set],
+               peers: set) -> bool:
+    """Reconciliation is over for me when every peer it waits for was last heard holding what I
+    hold and has said that it heard the same of me (so none of them still needs my answer)."""
+    ok = in_sync(have, latest)
+    return all(j in ok and me in synced_by.get(j, ()) for j in peers)
+
+
+def sync_repairs(me: int, n: int, held: dict[int, list[int]], latest: dict[int, dict[int, int]]) -> tuple[set, set]:
+    """What my reconciliation repair carries: for every peer j heard in the reconciliation, every
+    sample of an origin other than j that I hold and its last sync shows it lacks. No relay
+    election here: which holders a returning peer can reach is not known (a cut may leave any
+    of them on the far side), so every holder sends and the receiver keeps the first copy."""
+    send, to = set(), set()
+    for j, jh in latest.items():
+        for o in range(n):
+            if o == j:
+                continue
+            need = [(o, s) for s in held.get(o, ()) if s > jh.get(o, -1)]
+            if need:
+                send.update(need)
+                to.add(j)
+    return send, to
+
+
+def sync_due(changed: bool, returned: set, unanswered: set, tick: bool, waiting_live: set) -> bool:
+    """Publish my sync now? When what I hold or whom I hold it with changed since my last one
+    (`changed`); when a peer I wait for came back (`returned`: its liveliness reappeared, what I
+    published while it was away is gone); when a peer holding what I hold has not heard me say
+    so (`unanswered`); and at a tick of the reconciliation's deadline while a live peer I wait
+    for is not yet in sync (`waiting_live`: a message lost across a reconnection is sent again)."""
+    return changed or bool(returned) or bool(unanswered) or (tick and bool(waiting_live))
+
+
 def late_due(queue: list[LateExchange], epoch: int, final: bool) -> tuple[list[LateExchange], list[LateExchange]]:
     """Late delivery: the queued exchanges due at `epoch` (all of them at the final surfacing,
     which is fault-free), and those still waiting."""
@@ -279,13 +329,16 @@ class SurfacingProtocol:
 
     def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
                  resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False,
-                 final_wait_s: float | None = None):
+                 final_wait_s: float | None = None, reconcile_wait_s: float | None = None):
         self.me, self.n = me, n_robots
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
         self.first_epoch = first_epoch
         self.rejoining = rejoining
         self.final_wait_s = self.barrier_timeout if final_wait_s is None else float(final_wait_s)
+        self.reconcile_wait_s = self.final_wait_s if reconcile_wait_s is None else float(reconcile_wait_s)
+        self.gone: set[int] = set()  # peers the mission's supervisor declared lost
+        self.sync: dict | None = None  # the reconciliation's state, once the final surfacing is over
         # what this robot holds: (origin, seq) -> (t, lon, lat, value), and per origin the
         # highest contiguous seq (-1: none)
         self.rows: dict[tuple[int, int], tuple] = {}
@@ -379,18 +432,24 @@ class SurfacingProtocol:
             out += self._start_data()
         return out + self._advance()
 
-    def handle(self, envelopes=(), alive=None, deadline: int | None = None, departed=()) -> list:
+    def handle(self, envelopes=(), alive=None, deadline: int | None = None, departed=(), gone=None) -> list:
         """Feed what happened since the last call, then run as far as the barriers allow:
-        `envelopes` (decoded, checked data/ack/repair envelopes), `alive` (the peers whose
+        `envelopes` (decoded, checked data/ack/repair/sync envelopes), `alive` (the peers whose
         liveliness is present now), `deadline` (the token of a deadline that fired), `departed`
-        (peers whose liveliness went away since the last call, even if it is back now)."""
+        (peers whose liveliness went away since the last call, even if it is back now), `gone`
+        (the peers the mission's supervisor has declared lost, when it changed)."""
         for e in envelopes:
             if e.type in ROUND_KINDS and e.body.get("epoch", -1) >= self.first_epoch:
                 self.inbox.append(e)
-        self.lapsed |= self.suspect & {int(j) for j in departed}
+        departed = {int(j) for j in departed}
+        self.lapsed |= self.suspect & departed
+        if self.sync is not None:
+            self.sync["departed"] |= departed
         if alive is not None:
             self.alive = {int(j) for j in alive if j != self.me}
             self.lapsed |= self.suspect - self.alive
+        if gone is not None:
+            self.gone = {int(j) for j in gone if j != self.me}
         if deadline is not None and self.round is not None and deadline == self._token:
             self._timed_out = True
         return self._advance() if self.round is not None else []
@@ -422,6 +481,8 @@ class SurfacingProtocol:
         """Close rounds while their barrier holds (or their deadline fired)."""
         out: list = []
         while self.round is not None:
+            if self.round == "sync":
+                return out + self._run_sync()
             missing = self._missing()
             if missing and not self._timed_out:
                 break
@@ -494,6 +555,19 @@ class SurfacingProtocol:
     def _close_data(self) -> list:
         out: list = []
         rows = list(self.late_rows)
+        got, out = self._receive_data()
+        rows += got
+        self.new_data = self._absorb(rows)
+        if rows:
+            out.append(Merge(rows, "data"))
+        # Round 2: what I hold now.
+        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "pos": list(self.pos)}
+        return out + [Publish("ack", body)] + self._enter("ack")
+
+    def _receive_data(self) -> tuple[list, list]:
+        """The queued data envelopes, each decided by the link's fault: (rows delivered, records)."""
+        out: list = []
+        rows: list = []
         for src, envs in self._take("data").items():
             for e in envs:
                 ep = e.body["epoch"]
@@ -511,14 +585,18 @@ class SurfacingProtocol:
                 else:
                     self.stats.bump(src, self.me, "dropped")
                     out.append(Record(d.outcome, (src, self.me), ep, {"reason": d.reason}))
-        self.new_data = self._absorb(rows)
-        if rows:
-            out.append(Merge(rows, "data"))
-        # Round 2: what I hold now.
-        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "pos": list(self.pos)}
-        return out + [Publish("ack", body)] + self._enter("ack")
+        return rows, out
 
     def _close_ack(self) -> list:
+        self._receive_acks()
+        # Round 3: what a heard peer still lacks.
+        send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
+        self.sent_repair = len(send)
+        body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
+        return [Publish("repair", body)] + self._enter("repair")
+
+    def _receive_acks(self) -> None:
+        """The queued acks, each decided by the link's fault: what each peer holds."""
         for src, envs in self._take("ack").items():
             for e in envs:
                 d = self._decide(src, e.body["epoch"], e.body["pos"])
@@ -532,13 +610,19 @@ class SurfacingProtocol:
                     self.heard[src] = have
                     self.positions.setdefault(src, e.body["pos"])
                     self.reconciling.discard(src)  # a full exchange with it: repaired both ways now
-        # Round 3: what a heard peer still lacks.
-        send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
-        self.sent_repair = len(send)
-        body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
-        return [Publish("repair", body)] + self._enter("repair")
 
     def _close_repair(self) -> list:
+        out, rows = self._receive_repairs()
+        new_repair = self._absorb(rows)
+        if rows:
+            out.append(Merge(rows, "repair"))
+        self.new_repair = new_repair
+        if self.final:
+            return out + self._start_sync()
+        return out + [self._surfaced()]
+
+    def _receive_repairs(self) -> tuple[list, list]:
+        """The queued repairs addressed to me, each decided by the link's fault: (records, rows)."""
         out: list = []
         rows: list = []
         repaired_from: dict[int, int] = {}  # src -> samples new to me that it relayed
@@ -557,21 +641,109 @@ class SurfacingProtocol:
                 seen |= fresh
                 if fresh:
                     repaired_from[src] = repaired_from.get(src, 0) + len(fresh)
-        new_repair = self._absorb(rows)
-        if rows:
-            out.append(Merge(rows, "repair"))
         for src, k in sorted(repaired_from.items()):
             self.stats.bump(src, self.me, "repaired", k)
             out.append(Record("repair", (src, self.me), self.epoch, {"samples": k, "count": k}))
+        return out, rows
+
+    def _surfaced(self) -> Surfaced:
+        """The surfacing is over: its account, and the machine between surfacings again."""
         positions = {int(k): v for k, v in self.positions.items()}
-        info = {"epoch": self.epoch, "t": self.t, "new_data": self.new_data, "new_repair": new_repair,
+        info = {"epoch": self.epoch, "t": self.t, "new_data": self.new_data, "new_repair": self.new_repair,
                 "heard": sorted(self.heard), "positions": {str(k): list(v) for k, v in self.positions.items()},
                 "sent_own": len(self.sent_own), "sent_repair": self.sent_repair, "late_pending": len(self.late),
                 "suspect": sorted(self.suspect), "reconciling": sorted(self.reconciling),
                 "lapsed": sorted(self.lapsed), "alive": sorted(self.alive), "links": self.stats.as_dict(),
                 "barrier_timeouts": self.barrier_timeouts}
+        if self.sync is not None:
+            info["sync"] = {k: (sorted(v) if isinstance(v, set) else v) for k, v in self.sync.items()
+                            if k in ("published", "repaired", "waited_s", "complete", "missing", "peers")}
         done = Surfaced(self.epoch, self.t, self.final, positions | {self.me: list(self.pos)}, info)
         self.last_t = self.t
         self.joining = set()
         self.round = None
-        return out + [done]
+        return done
+
+    # ------------------------------------------------------------------ reconciliation
+    def _start_sync(self) -> list:
+        """After the final surfacing's repair round: the reconciliation (module docstring). My
+        first sync says what I hold and which peers' final acks showed exactly that."""
+        self.round = "sync"
+        self.sync = {"latest": dict(self.heard), "synced_by": {}, "state": None, "alive": set(self.alive),
+                     "departed": set(), "published": 0, "repaired": 0, "waited_s": 0.0, "complete": False,
+                     "missing": set(), "peers": set(), "armed": False}
+        out: list = []
+        if reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
+            out += self._publish_sync()
+        return out + self._run_sync()
+
+    def _publish_sync(self) -> list:
+        sy = self.sync
+        synced = in_sync(self.have, sy["latest"])
+        sy["state"] = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
+        sy["alive"] = set(self.alive)
+        sy["departed"] = set()
+        sy["published"] += 1
+        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "synced": sorted(synced)}
+        return [Publish("sync", body)]
+
+    def _arm_sync(self) -> list:
+        self._token += 1
+        self._timed_out = False
+        left = self.reconcile_wait_s - self.sync["waited_s"]
+        return [ArmDeadline("sync", max(min(self.barrier_timeout, left), 0.0), self._token)]
+
+    def _run_sync(self) -> list:
+        """One step of the reconciliation: take what arrived (syncs; a laggard's data, acks and
+        repairs of the final surfacing), repair what a peer's sync shows it lacks, publish my
+        sync when due (`sync_due`), and end once `reconciled` (or at its deadline)."""
+        sy = self.sync
+        out: list = []
+        got, recs = self._receive_data()
+        out += recs
+        self._receive_acks()
+        recs, rows = self._receive_repairs()
+        out += recs
+        got += rows
+        fresh: dict[int, dict[int, int]] = {}
+        for src, envs in self._take("sync").items():
+            e = envs[-1]  # its newest (sorted by counter)
+            h = {int(o): int(q) for o, q in e.body["have"]}
+            self._merge_have(src, h)
+            sy["latest"][src] = fresh[src] = self.heard[src] = h
+            sy["synced_by"][src] = {int(j) for j in e.body["synced"]}
+        if got:
+            k = self._absorb(got)
+            sy["repaired"] += k
+            out.append(Merge(got, "sync"))
+        send, to = sync_repairs(self.me, self.n, self.held, fresh)
+        if send:
+            out.append(Publish("repair", {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}))
+        peers = reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone)
+        sy["peers"] = peers
+        tick = self._timed_out
+        if tick:
+            sy["waited_s"] += max(min(self.barrier_timeout, self.reconcile_wait_s - sy["waited_s"]), 0.0)
+        synced = in_sync(self.have, sy["latest"])
+        state = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
+        returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
+        unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
+        waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}
+        if peers and sync_due(state != sy["state"], returned, unanswered, tick, waiting & self.alive):
+            out += self._publish_sync()
+        sy["missing"] = waiting
+        if reconciled(self.me, self.have, sy["latest"], sy["synced_by"], peers):
+            sy["complete"] = True
+            return out + [self._surfaced()]
+        if tick and sy["waited_s"] >= self.reconcile_wait_s:
+            out.append(Record("reconcile_timeout", None, self.epoch,
+                              {"waiting": sorted(waiting), "waited_s": round(sy["waited_s"], 3)}))
+            return out + [self._surfaced()]
+        if tick:
+            out.append(Record("reconcile_wait", None, self.epoch,
+                              {"waiting": sorted(waiting), "away": sorted(waiting - self.alive),
+                               "waited_s": round(sy["waited_s"], 3)}))
+        if tick or not sy["armed"]:  # the deadline ticks every barrier timeout (each tick is logged)
+            sy["armed"] = True
+            out += self._arm_sync()
+        return out

@@ -5,7 +5,8 @@ and queues them; it also tracks membership from liveliness tokens. This loop, on
 own thread, feeds what arrived (the queued envelopes, the membership when it changed, a
 deadline that passed on the wall clock) to the pure `SurfacingProtocol` (comms/protocol.py) and
 hands the actions it returns to `execute` (the robot node publishes, merges, records). It ends
-when the protocol says `Surfaced`.
+when the protocol says `Surfaced` (after the final surfacing: once reconciled). The supervisor's
+verdicts (`link.lost`: the runner's `lost/<id>` liveliness tokens) are fed as `gone`.
 
 A round's deadline is wall-clock time here: `ArmDeadline(seconds)` starts it when the action is
 executed, right after the round's own envelope was published.
@@ -43,12 +44,13 @@ def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadli
         envs, link.inbox = link.inbox, []
         alive = set(link.alive)
         departed, link.departed = link.departed, set()
-    done = _run(execute, protocol.handle(envs, alive=alive, departed=departed))
+        lost = set(link.lost)
+    done = _run(execute, protocol.handle(envs, alive=alive, departed=departed, gone=lost))
     done = _run(execute, begin()) or done
     while done is None:
         with link.cond:
-            while (not link.inbox and link.alive == alive and not link.departed and deadline.left() > 0
-                   and not stopped()):
+            while (not link.inbox and link.alive == alive and not link.departed and link.lost == lost
+                   and deadline.left() > 0 and not stopped()):
                 link.cond.wait(max(deadline.left(), 0.0))
             if stopped():
                 return None
@@ -56,9 +58,11 @@ def surface_over_zenoh(link, protocol, execute, begin, deadline: WallClockDeadli
             changed = link.alive != alive
             alive = set(link.alive)
             departed, link.departed = link.departed, set()
+            verdict = link.lost != lost
+            lost = set(link.lost)
         fired = deadline.token if deadline.left() <= 0 else None
         done = _run(execute, protocol.handle(envs, alive=alive if changed else None, deadline=fired,
-                                             departed=departed))
+                                             departed=departed, gone=lost if verdict else None))
     return done
 
 

@@ -154,6 +154,10 @@ def bodies(draw, type_, t, sender):
         return {"kind": draw(st.sampled_from(messages.EVENT_KINDS)), "link": link,
                 "epoch": draw(st.none() | epoch),
                 "detail": draw(st.dictionaries(st.text(max_size=6), json_value, max_size=4))}
+    if type_ == "sync":
+        origins = draw(st.lists(st.integers(0, N - 1), unique=True, max_size=N))
+        return {"epoch": draw(epoch), "have": [[o, draw(st.integers(-1, 10**6))] for o in origins],
+                "synced": draw(st.lists(st.integers(0, N - 1), max_size=N))}
     assert type_ == "hello"
     return {"robot": sender, "listen": draw(st.lists(st.text(min_size=1, max_size=30), max_size=4))}
 

@@ -7,8 +7,9 @@ from comms.faults import FaultModel, faults_from_dict
 from comms.memnet import MemoryNetwork
 from comms.memnet import MemoryEndpoint
 from comms.protocol import (JOIN_TIMEOUT_S, ROUND_KINDS, ArmDeadline, LateExchange, Merge, Publish, Record,
-                            Schedule, Surfaced, SurfacingProtocol, expected_peers, incarnation_reset, late_due,
-                            relay_elected, repairs, returned_suspects, round_deadline, send_floor)
+                            Schedule, Surfaced, SurfacingProtocol, expected_peers, in_sync, incarnation_reset,
+                            late_due, reconcile_peers, reconciled, relay_elected, repairs, returned_suspects,
+                            round_deadline, send_floor, sync_due, sync_repairs)
 from field.box import PAPER_BOX
 
 
@@ -89,6 +90,45 @@ def test_round_deadlines_a_restart_waits_for_a_process_start_the_final_for_a_rec
     assert round_deadline("data", 2.0, False, False, True, 30.0) == 2.0  # not at an inner surfacing
     assert round_deadline("data", 2.0, False, True, False, 30.0) == 2.0
     assert round_deadline("data", 5.0, False, True, True, 1.0) == 5.0  # never below the barrier timeout
+
+
+def test_reconciliation_waits_for_every_robot_not_scheduled_down_nor_declared_lost():
+    sched = Schedule(crash={3: 10, 4: 5}, restart={4: 8})
+    assert reconcile_peers(0, 5, sched, 20, set()) == {1, 2, 4}  # 3 is down for good; 4 came back
+    assert reconcile_peers(0, 5, sched, 20, {2}) == {1, 4}  # 2 was declared lost by the supervisor
+    assert reconcile_peers(0, 1, Schedule(), 20, set()) == set()  # alone: nothing to reconcile
+
+
+def test_in_sync_means_the_same_have_vector_and_reconciled_needs_both_ways():
+    have = {0: 4, 1: 2, 2: -1}
+    latest = {1: {0: 4, 1: 2, 2: -1}, 2: {0: 4, 1: 1, 2: -1}, 3: {0: 4, 1: 2, 2: 0}}
+    assert in_sync(have, latest) == {1}  # 2 lacks 1's seq 2; 3 holds more than me
+    assert in_sync({0: 4}, {1: {0: 4, 1: -1}}) == {1}  # an origin missing counts as -1
+    # 1 holds what I hold, but has it heard me say the same? Only once it lists me
+    assert not reconciled(0, have, latest, {1: set()}, {1})
+    assert reconciled(0, have, latest, {1: {0}}, {1})
+    assert not reconciled(0, have, latest, {1: {0}, 2: {0}}, {1, 2})  # 2 lacks a sample
+    assert not reconciled(0, have, {}, {}, {1})  # never heard
+    assert reconciled(0, have, {}, {}, set())
+
+
+def test_sync_repairs_send_every_sample_a_heard_peer_lacks_own_or_relayed():
+    held = {0: [0, 1, 2], 1: [0, 1], 2: [0]}
+    latest = {1: {0: 0, 1: 1, 2: 0}, 2: {0: 2, 1: -1, 2: 0}}
+    send, to = sync_repairs(0, 3, held, latest)
+    assert send == {(0, 1), (0, 2), (1, 0), (1, 1)} and to == {1, 2}
+    assert sync_repairs(0, 3, held, {2: {0: 2, 1: 1, 2: 0}}) == (set(), set())  # it lacks nothing
+    # never a peer's own samples back to it (it is their origin: it has them all)
+    assert sync_repairs(0, 3, {1: [0, 1, 2]}, {1: {1: -1}}) == (set(), set())
+
+
+def test_a_sync_is_published_on_a_change_a_return_an_unanswered_peer_or_a_tick_with_a_live_laggard():
+    assert sync_due(True, set(), set(), False, set())
+    assert sync_due(False, {2}, set(), False, set())  # back from a cut: what I said meanwhile is gone
+    assert sync_due(False, set(), {1}, False, set())  # holds what I hold, has not heard me say so
+    assert sync_due(False, set(), set(), True, {3})  # a tick, and a live peer still not in sync
+    assert not sync_due(False, set(), set(), True, set())  # a tick, waiting only for the absent
+    assert not sync_due(False, set(), set(), False, {3})
 
 
 # ------------------------------------------------------------------ the machine
@@ -296,6 +336,8 @@ def test_the_final_surfacing_waits_longer_for_a_reconciling_peer_only():
     arm = [a for a in p0.protocol.begin(1, 1, True, (-150.0, 20.0), 0.0, {}) if isinstance(a, ArmDeadline)]
     assert [(a.round, a.seconds) for a in arm] == [("data", 30.0)]
     p0.protocol.handle(alive=set(), deadline=arm[0].token)  # it went away: not waited for again
+    assert p0.protocol.round == "sync"  # the reconciliation waits for it, away or not
+    p0.protocol.handle(gone={1})  # until the supervisor declares it lost
     assert p0.protocol.round is None
 
 
@@ -312,3 +354,117 @@ def test_a_lapse_counts_only_while_suspect():
     assert p0.suspect == p0.lapsed == p0.reconciling == set()
     p0.handle(departed={1})  # not suspect: a lapse of a peer we wait for anyway is no lapse
     assert p0.lapsed == set()
+
+
+def _final(peers, net):
+    for p in peers:
+        p.take_samples(2)
+    for p in peers:
+        p.final = True
+    return net.run_surfacing(peers)
+
+
+class FinalPeer(Peer):
+    final = False
+
+    def begin_actions(self):
+        self.epoch += 1
+        return self.protocol.begin(self.epoch, self.t, self.final, (-150.0 + self.rid, 20.0), 0.0, {})
+
+
+def test_a_fault_free_final_surfacing_reconciles_with_one_sync_each_and_no_wait():
+    net = MemoryNetwork("unit", 3, PAPER_BOX, 1000)
+    peers = [FinalPeer(net, r, 3) for r in range(3)]
+    done = _final(peers, net)
+    assert set(done) == {0, 1, 2} and net.clock == 0.0  # no deadline fired
+    for p in peers:
+        syncs = [a for a in p.log if isinstance(a, Publish) and a.kind == "sync"]
+        assert len(syncs) == 1 and syncs[0].body["synced"] == sorted({0, 1, 2} - {p.rid})
+        assert done[p.rid].info["sync"] == {"published": 1, "repaired": 0, "waited_s": 0.0, "complete": True,
+                                            "missing": [], "peers": sorted({0, 1, 2} - {p.rid})}
+        assert not [a for a in p.log if isinstance(a, Publish) and a.kind == "repair" and a.body["samples"]]
+
+
+def test_a_cut_that_outlasts_the_mission_is_reconciled_after_the_final_surfacing():
+    """The halves run their final surfacings apart (the other half's liveliness gone); each
+    waits in the reconciliation, ticking, until the link is back; then syncs and repairs both
+    ways: every robot ends with every sample."""
+    net = CutNetwork("unit", 4, PAPER_BOX, 1000)
+    peers = [FinalPeer(net, r, 4, barrier_timeout=2.0) for r in range(4)]
+    for p in peers:
+        p.protocol.reconcile_wait_s = 60.0
+        p.take_samples(2)
+    net.run_surfacing(peers)
+    net.side, net.lost = {2, 3}, True
+    net.expire()  # the lease expired before the final surfacing: each half alone
+    for p in peers:
+        p.take_samples(3)
+        p.final = True
+    restored = {}
+
+    def heal_when_waiting():  # the link comes back once the halves have waited 5 s (logical)
+        if net.clock >= 5.0 and not restored:
+            restored["at"] = net.clock
+            net.lost = net.expired = False
+
+    # drive the final surfacing by hand: the halves finish apart, then wait (logical time)
+    for p in peers:
+        p.execute(p.protocol.handle(p.ep.receive(), alive=p.ep.alive, departed=p.ep.take_departed()))
+        p.execute(p.begin_actions())
+    done = {}
+    for _ in range(10_000):
+        busy = [p for p in peers if p.ep.pending and p.rid not in done]
+        for p in busy:
+            acts = p.protocol.handle(p.ep.receive(), alive=p.ep.alive, departed=p.ep.take_departed())
+            p.execute(acts)
+            done.update({p.rid: a for a in acts if isinstance(a, Surfaced)})
+        if busy:
+            continue
+        if len(done) == 4:
+            break
+        heal_when_waiting()
+        if restored.get("at") == net.clock and not restored.get("told"):
+            restored["told"] = True
+            for p in peers:  # liveliness is back: every robot sees it
+                acts = p.protocol.handle(alive=p.ep.alive)
+                p.execute(acts)
+                done.update({p.rid: a for a in acts if isinstance(a, Surfaced)})
+            continue
+        p = min((p for p in peers if p.rid not in done and p.ep.deadline), key=lambda p: p.ep.deadline[0])
+        at = p.ep.deadline[0]
+        net.clock = at
+        tok = p.ep.deadline[1]
+        p.ep.deadline = None
+        acts = p.protocol.handle(p.ep.receive(), alive=p.ep.alive, deadline=tok, departed=p.ep.take_departed())
+        p.execute(acts)
+        done.update({p.rid: a for a in acts if isinstance(a, Surfaced)})
+    assert len(done) == 4 and restored["at"] >= 5.0
+    for p in peers:
+        assert p.protocol.have == {0: 4, 1: 4, 2: 4, 3: 4}, (p.rid, p.protocol.have)
+        info = done[p.rid].info["sync"]
+        assert info["complete"] and info["published"] >= 2 and info["waited_s"] >= 4.0
+        waits = [a for a in p.log if isinstance(a, Record) and a.kind == "reconcile_wait"]
+        assert waits and set(waits[0].detail["away"]) == ({0, 1, 2, 3} - ({0, 1} if p.rid < 2 else {2, 3}))
+    assert len({tuple(sorted(p.protocol.rows.items())) for p in peers}) == 1
+
+
+def test_the_reconciliation_ends_at_its_deadline_or_when_the_missing_peer_is_declared_lost():
+    net = MemoryNetwork("unit", 3, PAPER_BOX, 1000)
+    peers = [FinalPeer(net, r, 3, barrier_timeout=2.0) for r in range(3)]
+    for p in peers:
+        p.protocol.reconcile_wait_s = 5.0
+    net.leave(2)  # robot 2 is gone (not scheduled): 0 and 1 wait for it, then give up
+    done = _final(peers[:2], net)
+    assert net.clock == pytest.approx(5.0)
+    for p in peers[:2]:
+        info = done[p.rid].info["sync"]
+        assert not info["complete"] and info["missing"] == [2] and info["waited_s"] == pytest.approx(5.0)
+        (end,) = [a for a in p.log if isinstance(a, Record) and a.kind == "reconcile_timeout"]
+        assert end.detail == {"waiting": [2], "waited_s": 5.0}
+    # the same, but the supervisor declares 2 lost after a first tick: no more waiting
+    net = MemoryNetwork("unit", 3, PAPER_BOX, 1000)
+    peers = [FinalPeer(net, r, 3, barrier_timeout=2.0) for r in range(3)]
+    net.leave(2)
+    net.declare_lost(2)
+    done = _final(peers[:2], net)
+    assert net.clock == 0.0 and all(done[r].info["sync"]["complete"] for r in (0, 1))

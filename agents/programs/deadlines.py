@@ -27,6 +27,11 @@ deadlines of going silent. The formulas (seconds):
   (comms/protocol.py `round_deadline`); the ack and repair rounds after it take at most
   2 * barrier_timeout more, so a robot that waits the whole of it still writes its log at least
   min(2 * barrier_timeout, step_s) before progress_s has passed, and is never taken for hung.
+- reconcile_s = remote_progress_s: how long the reconciliation after the final surfacing
+  (comms/protocol.py) waits for a peer that is not yet in sync, away or not: as long as the
+  runner waits for a robot cut off on another machine before it declares it unreachable (a
+  lost robot's verdict, a `lost/<id>` token, ends the wait for it at once). While it waits a
+  robot logs a `reconcile_wait` record every barrier timeout, so it is never taken for hung.
 - exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
   process's exit; longer, and it is killed.
 - report_s    = max(REPORT_CONFIRM_S, remote_progress_s): how long a robot that has finished its
@@ -123,6 +128,7 @@ class Deadlines:
         self.progress_s = max(PROGRESS_FLOOR_S, self.step_s + surf)
         self.final_wait_s = max(bt, self.progress_s - surf - bt)
         self.remote_progress_s = cfg.epoch_steps * self.step_s + self.progress_s
+        self.reconcile_s = self.remote_progress_s
         self.exit_s = self.step_s + REPORT_CONFIRM_S + CLOSE_S
         self.report_s = max(REPORT_CONFIRM_S, self.remote_progress_s)
 
@@ -130,7 +136,8 @@ class Deadlines:
         """What summary.json records (rounded seconds)."""
         return {k: (round(v, 1) if isinstance(v, float) else v) for k, v in (
             ("start_s", self.start_s), ("step_s", self.step_s), ("surfacing_s", self.surfacing_s),
-            ("progress_s", self.progress_s), ("final_wait_s", self.final_wait_s), ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
+            ("progress_s", self.progress_s), ("final_wait_s", self.final_wait_s), ("reconcile_s", self.reconcile_s),
+            ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
             ("contention", self.contention))}
 
     def __repr__(self) -> str:

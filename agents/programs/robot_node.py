@@ -10,7 +10,8 @@ with comms/memnet.py). The node holds everything those drivers share:
   at step T once its records are out;
 - surfacing: `begin_actions()` starts a surfacing in the protocol; `execute(actions)` carries out
   what the protocol returns (publish on the endpoint, merge into the robot's GP, record events,
-  arm the round deadline, repartition when it has surfaced);
+  arm the round deadline, repartition when it has surfaced); the final surfacing ends once the
+  fleet has reconciled (comms/protocol.py), or at `reconcile_wait_s`;
 - the end: the final report (dataset digest, samples, own estimate, comms counters).
 
 An endpoint is comms/link.py's `MissionLink` or comms/memnet.py's `MemoryEndpoint`: both have
@@ -58,7 +59,8 @@ class RobotNode:
     log: a logs.robotlog.RobotLog (an MCAP file, or an in-memory sink)."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, field, setups, log, connect, arm,
-                 recovered: dict | None = None, final_wait_s: float | None = None):
+                 recovered: dict | None = None, final_wait_s: float | None = None,
+                 reconcile_wait_s: float | None = None):
         self.t_created = time.perf_counter()
         self.cfg, self.rid, self.inc, self.field = cfg, rid, inc, field
         self.setups = setups
@@ -80,7 +82,7 @@ class RobotNode:
         self.protocol = SurfacingProtocol(rid, cfg.robots, self.faults, self.schedule, cfg.barrier_timeout,
                                           resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
                                           first_epoch=self.epoch + 1, rejoining=recovered is not None,
-                                          final_wait_s=final_wait_s)
+                                          final_wait_s=final_wait_s, reconcile_wait_s=reconcile_wait_s)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         # wall seconds (perf_counter) and, as *_cpu_s, this process's CPU seconds (process_time:
@@ -181,6 +183,8 @@ class RobotNode:
                 self.timing["merge_cpu_s"] += time.process_time() - c
             elif isinstance(a, Record):
                 self.event(a.kind, link=a.link, epoch=a.epoch, detail=a.detail)
+                if a.kind == "reconcile_wait":  # out now: the supervisor reads a growing log as progress
+                    self.log.flush()
             elif isinstance(a, ArmDeadline):
                 self.arm(a)
             elif isinstance(a, Surfaced):

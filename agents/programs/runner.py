@@ -56,7 +56,7 @@ from agents.programs.config import MissionConfig
 from agents.programs.deadlines import CLOSE_S, LIVELINESS_GRACE_S, Deadlines, fmt_s
 from agents.programs.robot_node import file_records, log_paths, log_state, robot_topics, surfacing_times
 from agents.programs.setups import build_setups
-from agents.programs.summary import LOSS_REASONS, fleet_summary, stopped_summary
+from agents.programs.summary import LOSS_REASONS, disagreement_line, fleet_summary, stopped_summary
 from comms.protocol import Schedule
 from field.spec import load_field
 
@@ -184,7 +184,8 @@ def _stopped(pid: int) -> bool:
 
 def mission_outcome(summary: dict) -> tuple[int, str]:
     """(exit code, one line or '') of a mission from its summary: 130/143 stopped by a signal,
-    1 degraded (something unplanned was lost), 0 as configured (docs/errors.md)."""
+    1 degraded (something unplanned was lost, or the survivors' datasets differ: `agreement`),
+    0 as configured (docs/errors.md)."""
     lost = summary.get("lost") or []
     what = "; lost " + ", ".join(_loss_text(x) for x in lost) if lost else ""
     stop = summary.get("stopped_by")
@@ -192,9 +193,12 @@ def mission_outcome(summary: dict) -> tuple[int, str]:
         cut = ", cut short by a second signal" if stop.get("cut_short") else ""
         return STOP_CODES.get(stop["signal"], 1), (f"interrupted by {stop['signal']} at t = {stop.get('t')}{cut}: "
                                                    f"summary.json is marked incomplete{what}")
+    differ = disagreement_line(summary.get("agreement"))
     if lost:
         sci = "the survivors' science" if summary.get("metrics") is not None else "no science (no survivor)"
-        return 1, f"mission degraded{what}; summary.json has {sci}"
+        return 1, f"mission degraded{what}; summary.json has {sci}" + (f"; {differ}" if differ else "")
+    if differ:  # exit 0 needs every survivor holding every sample any survivor took
+        return 1, f"mission degraded: {differ}; summary.json has the science of their union"
     return 0, ""
 
 
@@ -352,6 +356,7 @@ class FleetRun:
         self.tokens: set[int] = set()
         self.gone_at: dict[int, float] = {}
         self.lost: dict[int, dict] = {}  # rid -> {at, reason, detail}
+        self.lost_tokens: dict = {}  # rid -> its lost/<id> liveliness token (the verdict, for the robots)
         self.recorder_lost: dict | None = None
         self.phase = "starting"  # -> running -> (stopping) -> done
         self.signals: StopSignals | None = None
@@ -390,6 +395,7 @@ class FleetRun:
             endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
             session = open_session([endpoint], None, zcfg, peers=cfg.robots + 1)  # the robots, the recorder
         local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
+        self.session = session  # the lost/<id> verdicts are liveliness tokens on it (_lose)
         rec_info: dict = {}
         viz = None
         try:
@@ -876,7 +882,23 @@ class FleetRun:
         assert reason in LOSS_REASONS, reason
         self.lost[rid] = {"at": at, "reason": reason, "detail": detail}
         self.pending_restart.pop(rid, None)
+        self._declare_lost(rid)
         log(f"hotspot: lost robot {rid} at t = {at}: {reason}: {detail}; the mission goes on with the others")
+
+    def _declare_lost(self, rid: int) -> None:
+        """Tell the robots: a `lost/<id>` liveliness token for as long as the session lives, so
+        the survivors' reconciliation after the final surfacing stops waiting for it
+        (comms/protocol.py `reconcile_peers`; a robot cut off that comes back sees it too)."""
+        from comms import keys
+
+        session = getattr(self, "session", None)
+        if session is None or rid in self.lost_tokens:
+            return
+        try:
+            self.lost_tokens[rid] = session.liveliness().declare_token(keys.key(self.cfg.mission, "lost", rid))
+        except Exception as e:  # noqa: BLE001 - the verdict stands; only the survivors' wait is longer
+            log(f"  cannot declare robot {rid} lost on Zenoh ({type(e).__name__}: {e}); its peers wait for it "
+                f"until their reconciliation deadline")
 
     def _lose_recorder(self, reason: str, detail: str) -> None:
         self.recorder_lost = {"at": self._fleet_t(), "reason": reason, "detail": detail}

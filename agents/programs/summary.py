@@ -1,9 +1,11 @@
 """summary.json of a fleet mission, from the robots' final reports and logs (both worlds).
 
 The mission's science is computed from the survivors' dataset: every survivor holds the same one
-after the fault-free final surfacing (`dataset.agree` says whether they do); where they differ (a
-mission stopped by a signal between surfacings) the union of what they hold is used, so no
-sample a survivor holds is missing from the science. From it: the final estimate after one full
+after the final surfacing and the reconciliation that follows it (`agreement` says whether they
+do, and what each lacks; `dataset.agree` is its `agree`); where they differ (a mission stopped by
+a signal between surfacings, a peer cut off past the reconciliation's deadline) the union of what
+they hold is used, so no sample a survivor holds is missing from the science, and the mission
+exits 1 (agents/programs/runner.py `mission_outcome`). From it: the final estimate after one full
 hyperparameter fit, the metrics, the detect times and the pooled curves
 (agents/programs/outcome.py). The comms block sums the survivors' counters and, for incarnations
 that died, their counters at their last surfacing, read from their own logs.
@@ -75,6 +77,35 @@ def union_rows(reports: list[dict]) -> list:
         for r in rep["samples"]:
             rows.setdefault((int(r[0]), int(r[1])), r)
     return [rows[k] for k in sorted(rows)]
+
+
+def agreement(survivors: dict[int, dict]) -> dict:
+    """summary.json `agreement` (BRIEF): do the survivors (robots that reported and were not
+    lost) hold one dataset? `digests` {id: dataset digest}; `lacking` {id: how many of the
+    samples some survivor took (its own, origin = that survivor) it does not hold}; `agree`:
+    one digest, so nobody lacks anything (a dataset holds its own robot's samples, and what
+    the dead had shared, identically everywhere)."""
+    taken = set()
+    for rid, rep in survivors.items():
+        taken |= {(int(o), int(q)) for o, q, *_ in rep["samples"] if int(o) == rid}
+    held = {rid: {(int(o), int(q)) for o, q, *_ in rep["samples"]} for rid, rep in survivors.items()}
+    digests = {rid: rep["dataset_digest"] for rid, rep in sorted(survivors.items())}
+    return {"agree": len(set(digests.values())) == 1,
+            "digests": {str(r): d for r, d in digests.items()},
+            "lacking": {str(r): len(taken - held[r]) for r in sorted(survivors)}}
+
+
+def disagreement_line(a: dict) -> str:
+    """One line saying how the survivors' datasets differ ('' if they agree)."""
+    if a is None or a.get("agree", True):
+        return ""
+    lacking = [f"robot {r} lacks {n}" for r, n in a["lacking"].items() if n]
+    groups: dict[str, list] = {}
+    for r, d in a["digests"].items():
+        groups.setdefault(d, []).append(r)
+    digests = ", ".join(f"{d[:8]} (robot{'s' if len(rs) > 1 else ''} {', '.join(rs)})" for d, rs in groups.items())
+    what = "; ".join(lacking) + " of the samples the survivors took" if lacking else         "they hold the same survivors' samples but differ in what the lost robots had shared"
+    return f"the survivors' datasets differ: {what}; digests {digests}"
 
 
 def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
@@ -212,6 +243,7 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
             for r in DETECT_RADII}
     summary["dataset"] = {"size": int(len(rows)), "agree": len(digests) == 1,
                           "by_origin": {str(k): v for k, v in by_origin.items()}}
+    summary["agreement"] = agreement({r: reports[r] for r in alive})
     _supervision_keys(summary, supervision)
     return summary
 

@@ -108,7 +108,10 @@ BODY_SCHEMAS: dict[str, dict] = {
                            "items": {"type": "array", "prefixItems": [_int(0), _int(-1)],
                                      "items": False, "minItems": 2}},
                   "synced": {"type": "array", "items": _int(0),
-                             "description": "peers last heard holding what the sender holds"}}),
+                             "description": "peers last heard holding what the sender holds"},
+                  "samples": _SAMPLES,
+                  "to": {"type": "array", "items": _int(0),
+                         "description": "peers whose last sync lacked the samples"}}),
     "report": _obj({"samples_taken": _int(0), "dataset_size": _int(0),
                     "dataset_digest": {"type": "string", "pattern": "^[0-9a-f]{1,128}$"},
                     "hotspot": _POS, "final_t": _int(0), "alive": {"type": "boolean"},
@@ -359,6 +362,12 @@ def _body_sync(b: dict, ctx: _Ctx) -> None:
         _fail("bad_body", f"synced must be a list, got {_short(synced)}")
     for i, r in enumerate(synced):
         _check_robot(r, f"synced[{i}]", ctx)
+    to = b["to"]
+    if type(to) is not list:
+        _fail("bad_body", f"to must be a list, got {_short(to)}")
+    for i, r in enumerate(to):
+        _check_robot(r, f"to[{i}]", ctx)
+    _check_samples(b["samples"], "samples", ctx)
 
 
 def _check_have(have: Any, ctx: _Ctx) -> None:

@@ -336,7 +336,9 @@ class SurfacingProtocol:
         self.first_epoch = first_epoch
         self.rejoining = rejoining
         self.final_wait_s = self.barrier_timeout if final_wait_s is None else float(final_wait_s)
-        self.reconcile_wait_s = self.final_wait_s if reconcile_wait_s is None else float(reconcile_wait_s)
+        # (a logical-time default: longer than a stall, STALL_FACTOR barrier timeouts)
+        self.reconcile_wait_s = (max(self.final_wait_s, 3 * self.barrier_timeout) if reconcile_wait_s is None
+                                 else float(reconcile_wait_s))
         self.gone: set[int] = set()  # peers the mission's supervisor declared lost
         self.sync: dict | None = None  # the reconciliation's state, once the final surfacing is over
         # what this robot holds: (origin, seq) -> (t, lon, lat, value), and per origin the
@@ -657,7 +659,7 @@ class SurfacingProtocol:
                 "barrier_timeouts": self.barrier_timeouts}
         if self.sync is not None:
             info["sync"] = {k: (sorted(v) if isinstance(v, set) else v) for k, v in self.sync.items()
-                            if k in ("published", "repaired", "waited_s", "complete", "missing", "peers")}
+                            if k in ("published", "sent", "repaired", "waited_s", "complete", "missing", "peers")}
         done = Surfaced(self.epoch, self.t, self.final, positions | {self.me: list(self.pos)}, info)
         self.last_t = self.t
         self.joining = set()
@@ -671,20 +673,22 @@ class SurfacingProtocol:
         self.round = "sync"
         self.sync = {"latest": dict(self.heard), "synced_by": {}, "state": None, "alive": set(self.alive),
                      "departed": set(), "published": 0, "repaired": 0, "waited_s": 0.0, "complete": False,
-                     "missing": set(), "peers": set(), "armed": False}
+                     "missing": set(), "peers": set(), "armed": False, "sent": 0}
         out: list = []
         if reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
             out += self._publish_sync()
         return out + self._run_sync()
 
-    def _publish_sync(self) -> list:
+    def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync
         synced = in_sync(self.have, sy["latest"])
         sy["state"] = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
         sy["alive"] = set(self.alive)
         sy["departed"] = set()
         sy["published"] += 1
-        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "synced": sorted(synced)}
+        sy["sent"] += len(send)
+        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "synced": sorted(synced),
+                "samples": self.sample_rows(send), "to": sorted(to)}
         return [Publish("sync", body)]
 
     def _arm_sync(self) -> list:
@@ -706,19 +710,27 @@ class SurfacingProtocol:
         out += recs
         got += rows
         fresh: dict[int, dict[int, int]] = {}
+        seen = set(self.rows)
         for src, envs in self._take("sync").items():
             e = envs[-1]  # its newest (sorted by counter)
             h = {int(o): int(q) for o, q in e.body["have"]}
             self._merge_have(src, h)
             sy["latest"][src] = fresh[src] = self.heard[src] = h
             sy["synced_by"][src] = {int(j) for j in e.body["synced"]}
+            for x in envs:  # no injected fault: the reconciliation is what makes them survivable
+                got.extend(x.body["samples"])
+                new = {(int(o), int(q)) for o, q, *_ in x.body["samples"]} - seen
+                seen |= new
+                if new:
+                    self.stats.bump(src, self.me, "repaired", len(new))
+                    out.append(Record("repair", (src, self.me), self.epoch, {"samples": len(new), "count": len(new),
+                                                                            "round": "sync"}))
         if got:
             k = self._absorb(got)
             sy["repaired"] += k
             out.append(Merge(got, "sync"))
+            # what I merged changed what I hold: a peer's sync that came with it is judged on it
         send, to = sync_repairs(self.me, self.n, self.held, fresh)
-        if send:
-            out.append(Publish("repair", {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}))
         peers = reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone)
         sy["peers"] = peers
         tick = self._timed_out
@@ -729,8 +741,8 @@ class SurfacingProtocol:
         returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
         unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
         waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}
-        if peers and sync_due(state != sy["state"], returned, unanswered, tick, waiting & self.alive):
-            out += self._publish_sync()
+        if send or peers and sync_due(state != sy["state"], returned, unanswered, tick, waiting & self.alive):
+            out += self._publish_sync(send, to)
         sy["missing"] = waiting
         if reconciled(self.me, self.have, sy["latest"], sy["synced_by"], peers):
             sy["complete"] = True

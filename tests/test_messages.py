@@ -157,7 +157,8 @@ def bodies(draw, type_, t, sender):
     if type_ == "sync":
         origins = draw(st.lists(st.integers(0, N - 1), unique=True, max_size=N))
         return {"epoch": draw(epoch), "have": [[o, draw(st.integers(-1, 10**6))] for o in origins],
-                "synced": draw(st.lists(st.integers(0, N - 1), max_size=N))}
+                "synced": draw(st.lists(st.integers(0, N - 1), max_size=N)), "samples": draw(samples(t)),
+                "to": draw(st.lists(st.integers(0, N - 1), max_size=N))}
     assert type_ == "hello"
     return {"robot": sender, "listen": draw(st.lists(st.text(min_size=1, max_size=30), max_size=4))}
 

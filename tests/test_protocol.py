@@ -380,8 +380,8 @@ def test_a_fault_free_final_surfacing_reconciles_with_one_sync_each_and_no_wait(
     for p in peers:
         syncs = [a for a in p.log if isinstance(a, Publish) and a.kind == "sync"]
         assert len(syncs) == 1 and syncs[0].body["synced"] == sorted({0, 1, 2} - {p.rid})
-        assert done[p.rid].info["sync"] == {"published": 1, "repaired": 0, "waited_s": 0.0, "complete": True,
-                                            "missing": [], "peers": sorted({0, 1, 2} - {p.rid})}
+        assert done[p.rid].info["sync"] == {"published": 1, "sent": 0, "repaired": 0, "waited_s": 0.0,
+                                            "complete": True, "missing": [], "peers": sorted({0, 1, 2} - {p.rid})}
         assert not [a for a in p.log if isinstance(a, Publish) and a.kind == "repair" and a.body["samples"]]
 
 
@@ -443,6 +443,7 @@ def test_a_cut_that_outlasts_the_mission_is_reconciled_after_the_final_surfacing
         assert p.protocol.have == {0: 4, 1: 4, 2: 4, 3: 4}, (p.rid, p.protocol.have)
         info = done[p.rid].info["sync"]
         assert info["complete"] and info["published"] >= 2 and info["waited_s"] >= 4.0
+        assert info["repaired"] == 6 and info["sent"] >= 6  # the other half's 2 x 3 samples since the cut
         waits = [a for a in p.log if isinstance(a, Record) and a.kind == "reconcile_wait"]
         assert waits and set(waits[0].detail["away"]) == ({0, 1, 2, 3} - ({0, 1} if p.rid < 2 else {2, 3}))
     assert len({tuple(sorted(p.protocol.rows.items())) for p in peers}) == 1

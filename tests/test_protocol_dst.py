@@ -3,8 +3,11 @@
 Hypothesis draws random fleets (2 to 8 robots, budgets up to 30, epochs of 2 to 6 steps, the
 boustrophedon planner on a small grid, so a schedule costs milliseconds) and random fault
 schedules (per-link dropout, bursts, partitions and blackouts over random surfacings, delays,
-range limits, crashes with and without restart, stalls; never a faulty final surfacing, never a
-stall at it, and at least one robot that lives to the end). Each runs in process: the real robot
+range limits, crashes with and without restart, stalls; at least one robot that lives to the
+end). The edges are drawn too: faults at the first surfacing and at a restart's join, and, in
+half the schedules (`faulty_final = true`), at the final surfacing itself, which the
+reconciliation after it (the `sync` round) must make good; a stall may fall on the final
+surfacing in any schedule. Each runs in process: the real robot
 nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
 Checked, for every schedule:
 
@@ -14,7 +17,8 @@ Checked, for every schedule:
   survivors took (a restarted robot's included: it recovers its own from its log) and every
   sample any survivor ever merged (what the dead had delivered to the living), value for value
   as measured;
-- agreement: the survivors' datasets (and digests) are equal;
+- agreement: the survivors' datasets (and digests) are equal, and every survivor's reconciliation
+  completed (nobody gave up at its deadline: in memory no peer is away for good);
 - have-vectors never go back within an incarnation;
 - a data message carries only its sender's own samples, exactly those above its send floor,
   and a repair message only samples that an addressee's last ack (this surfacing) lacked.
@@ -51,9 +55,11 @@ def schedules(draw):
     cfg = dict(robots=n, epoch_steps=epoch, budget=budget, seed=draw(st.integers(0, 2**20)), planner="bst",
                partition="none", grid_n=GRID, mission="m-dst")
     n_surf = n_surfacings(MissionConfig(**cfg).validated())
-    inner = list(range(1, n_surf))  # every surfacing but the final one
+    # the edges too: the first surfacing (the fleet's first exchange), a restart's join, and,
+    # with faulty_final, the final surfacing and its reconciliation
+    f = {"faulty_final": draw(st.booleans())}
+    inner = list(range(1, n_surf + 1 if f["faulty_final"] else n_surf))
     robots = st.integers(0, n - 1)
-    f = {}
     if draw(st.booleans()):
         links = draw(st.dictionaries(st.tuples(robots, robots).filter(lambda l: l[0] != l[1]),
                                      st.floats(0, 1), max_size=4))
@@ -91,8 +97,9 @@ def schedules(draw):
         del crash[dead_for_good[0]]
     if crash:
         f["crash"], f["restart"] = crash, restart
-    if inner and draw(st.booleans()):
-        f["stall"] = {str(r): sorted(draw(st.sets(st.sampled_from(inner), min_size=1, max_size=2)))
+    if draw(st.booleans()):  # a stall is a real fault: at the final surfacing too, always
+        every = list(range(1, n_surf + 1))
+        f["stall"] = {str(r): sorted(draw(st.sets(st.sampled_from(every), min_size=1, max_size=2)))
                       for r in draw(st.sets(robots, min_size=1, max_size=2))}
     cfg["faults"] = faults_from_dict(f).to_dict()
     return cfg
@@ -113,7 +120,7 @@ class Observer:
     def message(self, key_expr, raw):
         env = decode(raw, mission=self.cfg.mission, robots=self.cfg.robots, bounds=self.box, t_max=self.cfg.n_steps)
         assert not hasattr(env, "reason"), f"a robot published an invalid envelope: {env}"
-        if env.type not in ("data", "repair"):
+        if env.type not in ("data", "repair", "sync"):
             return
         p = self.fleet.nodes[env.sender].protocol
         ids = [(s[0], s[1]) for s in env.body["samples"]]
@@ -122,11 +129,13 @@ class Observer:
             if ids != want:
                 self.problems.append(f"robot {p.me}'s data at surfacing {p.epoch} carries {ids}, not its own "
                                      f"samples above its floor {p.floor} ({want})")
-        else:
+        else:  # a repair, or a sync's repairs: only what an addressee's last ack (or sync) lacked
             for o, s in ids:
                 if not any(o != j and p.heard[j].get(o, -1) < s for j in env.body["to"]):
-                    self.problems.append(f"robot {p.me}'s repair at surfacing {p.epoch} sends ({o}, {s}), which no "
-                                         f"addressee {env.body['to']} lacked by its last ack")
+                    self.problems.append(f"robot {p.me}'s {env.type} at surfacing {p.epoch} sends ({o}, {s}), which "
+                                         f"no addressee {env.body['to']} lacked by its last ack")
+        if env.type == "sync" and any(s > p.have.get(o, -1) for o, s in env.body["have"]):
+            self.problems.append(f"robot {p.me}'s sync says it holds {env.body['have']}, more than it holds")
 
     def close(self):
         return {}
@@ -175,6 +184,10 @@ def run_schedule(cfg_kw: dict, field) -> None:
             problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
     if len({reports[r]["dataset_digest"] for r in survivors}) != 1:
         problems.append("the survivors' dataset digests differ")
+    for rid in survivors:  # reconciled, not given up on: in memory nobody is away for good
+        info = fleet.nodes[rid].last_surfaced.info.get("sync")
+        if len(survivors) > 1 and not (info and info["complete"]):
+            problems.append(f"robot {rid}'s reconciliation did not complete: {info}")
     if problems:
         raise AssertionError("\n".join(problems[:10]) + "\n" + replay_command(cfg))
 

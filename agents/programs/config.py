@@ -160,11 +160,7 @@ class MissionConfig:
                 if t >= self.n_steps:
                     raise ConfigError(f"faults: restart.'{rid}' at t = {t} leaves no step of the budget's "
                                       f"{self.n_steps} (a restart must come before t = {self.n_steps})")
-            last = n_surfacings(self)  # surfacings count from 1; the last is the final one
-            for rid, epochs in fc.stall.items():
-                if last in epochs:
-                    raise ConfigError(f"faults: stall.'{rid}' includes the final surfacing ({last}): a robot "
-                                      f"stalled there would miss the fleet's last exchange")
+            # (a stall at the final surfacing is caught up in the reconciliation after it)
         if not isinstance(self.field, str) or not self.field:
             raise ConfigError("field must be a spec string: synthetic, chlorophyll:PATH or grid:PATH.npz")
         return self

@@ -670,14 +670,13 @@ class SurfacingProtocol:
     def _start_sync(self) -> list:
         """After the final surfacing's repair round: the reconciliation (module docstring). My
         first sync says what I hold and which peers' final acks showed exactly that."""
+        if not reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
+            return [self._surfaced()]  # alone (or every peer down or lost): nothing to reconcile
         self.round = "sync"
         self.sync = {"latest": dict(self.heard), "synced_by": {}, "state": None, "alive": set(self.alive),
                      "departed": set(), "published": 0, "repaired": 0, "waited_s": 0.0, "complete": False,
                      "missing": set(), "peers": set(), "armed": False, "sent": 0}
-        out: list = []
-        if reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
-            out += self._publish_sync()
-        return out + self._run_sync()
+        return self._publish_sync() + self._run_sync()
 
     def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync

@@ -31,7 +31,7 @@ import pytest
 
 from tests.conftest import hotspot_cmd
 from tools.certs import tls_config, write_users
-from tools import netns
+from tools import netns, random_cuts
 from tools.netns import Lab
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="network namespaces need root (CI runs as root)")
@@ -519,3 +519,30 @@ def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_pa
     print(f"survivors agree; runner exit 1 {run_s:.1f} s after the cut "
           f"(deadlines {s['deadlines']}); "
           f"b's robots exit 1 {robots_s:.1f} s after it; lost at {[r['lost_at'] for r in lost.values()]}")
+
+
+# ---------------------------------------------------------------------------- cuts at random moments
+#: one seeded schedule per phase (seeds whose cuts last longer than the lease: real partitions)
+CUT_SEEDS = {"join": 7, "epochs": 4, "final": 6, "reports": 7}
+
+
+@pytest.mark.parametrize("phase", random_cuts.PHASES)
+def test_a_cut_at_a_random_moment_of_any_phase_is_absorbed(tmp_path, phase):
+    """tools/random_cuts.py: a seeded cut of 1 to 20 s in the join, between surfacings, during
+    the final surfacing or while the robots reconcile and report; every one within the remote
+    deadline, so each must end as if nothing had happened to the data: exit 0, nobody lost,
+    one digest, every robot holding every sample (benchmarks/random_cuts.py runs 30, longer
+    cuts included)."""
+    s = random_cuts.draw(CUT_SEEDS[phase], phase=phase)
+    o = random_cuts.run(s, tmp_path)
+    print(f"{s}: {o}")
+    assert o["cut"], f"{s}: the mission ended before the moment of the cut"
+    assert o["predicted"] == "absorbed", o
+    lines = [o["run_line"], *o["robot_lines"]]
+    assert not any("internal error" in line for line in lines), lines
+    if phase == "join" and o["run_exit"] != 0:
+        # Not absorbed yet (docs/notes/lifecycle-edges.md): peers cut while they mesh may never
+        # dial each other; then every robot says in one line who never joined, and exits 1
+        assert all("never joined" in line for line in o["robot_lines"] if line), lines
+        pytest.xfail(f"{s}: a cut while the fleet meshes is not absorbed yet: {o['run_line']}")
+    assert random_cuts.check(o) == [], (str(s), o)

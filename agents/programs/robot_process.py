@@ -29,7 +29,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from agents.programs.children import StartFailed
@@ -45,9 +44,6 @@ from logs.robotlog import RobotLog
 
 #: a robot started by hand waits this long for the mission's configuration
 START_TIMEOUT_S = 120.0
-#: a robot whose fleet is not complete this long after it joined opens its link afresh (then
-#: after twice as long, and so on, within the start deadline): see RobotProcess._rejoin
-REJOIN_S = 10.0
 #: test-only fault injection: HOTSPOT_TEST_HANG="ID@T" makes robot ID stop making progress at
 #: step T (its Python thread blocks for good; its Zenoh session and liveliness stay up): what the
 #: supervisor's progress deadline is for (tests/test_supervision.py)
@@ -197,9 +193,6 @@ class RobotProcess:
                                     connect=connect, listen=listen, zenoh_config=zenoh_config, key=key, **hooks)
             return self.link
 
-        self._open_link = open_link
-        self._viz = viz
-
         try:
             # the final surfacing waits for a live peer that is behind (back from a partition, its
             # link stalled) as long as the supervisor lets a robot go without a step or a surfacing
@@ -221,47 +214,22 @@ class RobotProcess:
 
     def wait_for_fleet(self) -> bool:
         """Wait for every peer (and the recorder) to be present; False if stopped meanwhile. The
-        wait belongs to the mission's start (`start_s`, `--start-timeout`): a link cut while the
-        fleet joins and restored within it is only a slower start; past it, StartFailed (one
-        line naming who never joined, exit 1)."""
+        wait belongs to the mission's start (`start_s`, `--start-timeout`); past it, StartFailed:
+        one line naming who never joined, exit 1 (docs/notes/lifecycle-edges.md: a cut while the
+        fleet meshes can leave peers that never dial each other)."""
         # Peers scheduled to be down now are not waited for (a restarted robot starts mid-mission).
         n = self.node
         want = {j for j in range(self.cfg.robots) if j != self.rid and not n.schedule.dead(j, n.t0)}
         limit = self.deadlines.start_s
-        end = time.monotonic() + limit
-        every = REJOIN_S
-        while True:
-            ok = self.link.wait_for(lambda: bool(self.stop) or (
-                want <= self.link.alive and (self.link.recorder_alive or not self.cfg.record)),
-                max(0.0, min(every, end - time.monotonic())))
-            if self.stop:
-                return False
-            if ok:
-                return True
-            if time.monotonic() >= end:
-                raise StartFailed(never_joined(self.rid, limit, want - self.link.alive,
-                                               self.cfg.record and not self.link.recorder_alive))
-            self._rejoin()
-            every *= 2
-
-    def _rejoin(self) -> None:
-        """Open the mission link afresh (nothing has been said on it but hellos): a session
-        opened while this host's network was down advertises no address of it, and Zenoh's
-        gossip dials a peer once, never again, so peers that could only dial us never will."""
-        old = self.link
-        old.close()
-        self.link = None
-        self.node.endpoint = self._open_link(on_envelope=self.log.rx, on_reject=self.log.rejected,
-                                             on_sent=self.log.tx)
-        self.link.ctr, self.link.t = old.ctr, old.t  # our counter goes on: peers' replay guards saw it
-        if self._viz is not None:  # the live view's telemetry rides on the robot's session
-            from logs.viz import VizPublisher
-
-            self.node.viz.close()
-            self.node.viz = VizPublisher(self.link.session, self.cfg.mission, self.rid, pose_hz=self._viz)
-        self.stop.wake = self.link.wake
-        log(f"robot {self.rid}: the fleet is not complete yet (present: {sorted(old.alive)}); "
-            f"rejoined the mission on a new Zenoh session")
+        ok = self.link.wait_for(lambda: bool(self.stop) or (want <= self.link.alive
+                                                             and (self.link.recorder_alive or not self.cfg.record)),
+                                limit)
+        if self.stop:
+            return False
+        if not ok:
+            raise StartFailed(never_joined(self.rid, limit, want - self.link.alive,
+                                           self.cfg.record and not self.link.recorder_alive))
+        return True
 
     def run(self) -> int:
         node = self.node

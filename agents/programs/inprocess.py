@@ -182,8 +182,10 @@ class InProcessFleet:
                     self.sup.exited(a.rid, -9, self.clock)
             elif isinstance(a, Stopping):
                 self.interrupted = True
-            elif isinstance(a, (Signal, Lost)):
-                pass  # every robot stops at the step reached; a verdict is in the supervisor's `lost`
+            elif isinstance(a, Lost):
+                self.net.declare_lost(a.rid)  # the survivors' reconciliation stops waiting for it
+            elif isinstance(a, Signal):
+                pass  # every robot stops at the step reached
             elif isinstance(a, Finish):
                 done = True
         return done

@@ -31,6 +31,7 @@ import sys
 import threading
 from pathlib import Path
 
+from agents.programs.children import StartFailed
 from agents.programs.config import ConfigError, MissionConfig
 from agents.programs.deadlines import REPORT_CONFIRM_S
 from agents.programs.outdir import log_file, rotate_log
@@ -192,7 +193,8 @@ class RobotProcess:
             # the final surfacing waits for a live peer that is behind (back from a partition, its
             # link stalled) as long as the supervisor lets a robot go without a step or a surfacing
             self.node = RobotNode(cfg, rid, inc, self.field, setups, self.log, open_link, self.deadline.arm,
-                                  recovered=recovered, final_wait_s=self.deadlines.final_wait_s)
+                                  recovered=recovered, final_wait_s=self.deadlines.final_wait_s,
+                                  reconcile_wait_s=self.deadlines.reconcile_s)
             if viz is not None:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
                 from logs.viz import VizPublisher
 
@@ -207,7 +209,10 @@ class RobotProcess:
             self.link.wake()
 
     def wait_for_fleet(self) -> bool:
-        """Wait for every peer (and the recorder) to be present; False if stopped meanwhile."""
+        """Wait for every peer (and the recorder) to be present; False if stopped meanwhile. The
+        wait belongs to the mission's start (`start_s`, `--start-timeout`); past it, StartFailed:
+        one line naming who never joined, exit 1 (docs/notes/lifecycle-edges.md: a cut while the
+        fleet meshes can leave peers that never dial each other)."""
         # Peers scheduled to be down now are not waited for (a restarted robot starts mid-mission).
         n = self.node
         want = {j for j in range(self.cfg.robots) if j != self.rid and not n.schedule.dead(j, n.t0)}
@@ -218,8 +223,8 @@ class RobotProcess:
         if self.stop:
             return False
         if not ok:
-            raise RuntimeError(f"robot {self.rid}: fleet not complete after {limit:.0f}s "
-                               f"(alive: {sorted(self.link.alive)}, recorder: {self.link.recorder_alive})")
+            raise StartFailed(never_joined(self.rid, limit, want - self.link.alive,
+                                           self.cfg.record and not self.link.recorder_alive))
         return True
 
     def _meet_fate(self) -> None:
@@ -306,3 +311,12 @@ class RobotProcess:
         return True
 
 
+def never_joined(rid: int, limit: float, missing, recorder_missing: bool) -> str:
+    """The one line of a robot whose fleet was not complete within the start deadline."""
+    from agents.programs.deadlines import fmt_s
+
+    who = [f"robot {j}" for j in sorted(missing)] + (["the recorder"] if recorder_missing else [])
+    names = " and ".join(who) if len(who) <= 2 else ", ".join(who[:-1]) + " and " + who[-1]
+    verb = "never joined" if who else "was not complete"
+    return (f"robot {rid}: the fleet was not complete within {fmt_s(limit)} of its start "
+            f"(see --start-timeout): {names or 'the fleet'} {verb}")

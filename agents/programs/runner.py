@@ -320,6 +320,7 @@ class FleetRun:
         self.pipe: ParentPipe | None = None
         self.recorder: Child | None = None
         self.rec_stopping = False
+        self.lost_tokens: dict = {}  # rid -> its lost/<id> liveliness token (the verdict, for the robots)
         self.signals: StopSignals | None = None
         self.stop_t: int | None = None
         self.cut_short = False
@@ -372,6 +373,7 @@ class FleetRun:
             endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
             session = open_session([endpoint], None, zcfg, peers=cfg.robots + 1)  # the robots, the recorder
         local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
+        self.session = session  # the lost/<id> verdicts are liveliness tokens on it (_lose)
         rec_info: dict = {}
         viz = None
         try:
@@ -709,6 +711,7 @@ class FleetRun:
                 if c is not None:
                     c.kill()
             elif isinstance(a, Lost):
+                self._declare_lost(a.rid)
                 log(f"hotspot: lost robot {a.rid} at t = {a.at}: {a.reason}: {a.detail}; the mission goes on with "
                     f"the others")
             elif isinstance(a, LoseRecorder):
@@ -736,6 +739,21 @@ class FleetRun:
             if c is not None and c.wait(timeout=max(0.0, deadline - time.monotonic())) is None:
                 c.kill()
         self.group.signal(signal.SIGKILL)
+
+    def _declare_lost(self, rid: int) -> None:
+        """Tell the robots: a `lost/<id>` liveliness token for as long as the session lives, so
+        the survivors' reconciliation after the final surfacing stops waiting for it
+        (comms/protocol.py `reconcile_peers`; a robot cut off that comes back sees it too)."""
+        from comms import keys
+
+        session = getattr(self, "session", None)
+        if session is None or rid in self.lost_tokens:
+            return
+        try:
+            self.lost_tokens[rid] = session.liveliness().declare_token(keys.key(self.cfg.mission, "lost", rid))
+        except Exception as e:  # noqa: BLE001 - the verdict stands; only the survivors' wait is longer
+            log(f"  cannot declare robot {rid} lost on Zenoh ({type(e).__name__}: {e}); its peers wait for it "
+                f"until their reconciliation deadline")
 
     # ---------------------------------------------------------------- mission time
     def _log_last_t(self, rid: int) -> int | None:

@@ -238,7 +238,10 @@ def planned_crash(rid: int, inc: int, code: int | None, last_t: int | None, cras
 
 def mission_outcome(summary: dict) -> tuple[int, str]:
     """(exit code, one line or '') of a mission from its summary: 130/143 stopped by a signal,
-    1 degraded (something unplanned was lost), 0 as configured (docs/errors.md)."""
+    1 degraded (something unplanned was lost, or the survivors' datasets differ: `agreement`),
+    0 as configured (docs/errors.md)."""
+    from agents.programs.summary import disagreement_line
+
     lost = summary.get("lost") or []
     what = "; lost " + ", ".join(_loss_text(x) for x in lost) if lost else ""
     stop = summary.get("stopped_by")
@@ -246,9 +249,12 @@ def mission_outcome(summary: dict) -> tuple[int, str]:
         cut = ", cut short by a second signal" if stop.get("cut_short") else ""
         return STOP_CODES.get(stop["signal"], 1), (f"interrupted by {stop['signal']} at t = {stop.get('t')}{cut}: "
                                                    f"summary.json is marked incomplete{what}")
+    differ = disagreement_line(summary.get("agreement"))
     if lost:
         sci = "the survivors' science" if summary.get("metrics") is not None else "no science (no survivor)"
-        return 1, f"mission degraded{what}; summary.json has {sci}"
+        return 1, f"mission degraded{what}; summary.json has {sci}" + (f"; {differ}" if differ else "")
+    if differ:  # exit 0 needs every survivor holding every sample any survivor took
+        return 1, f"mission degraded: {differ}; summary.json has the science of their union"
     return 0, ""
 
 

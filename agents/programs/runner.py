@@ -54,15 +54,15 @@ import time
 from pathlib import Path
 
 from agents.programs.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
-                                      StartRefused, StopSignals, signal_name)
+                                      StartRefused, StopSignals)
 from agents.programs.config import MissionConfig
 from agents.programs.deadlines import CLOSE_S, Deadlines, fmt_s
 from agents.programs.outdir import log_file
 from agents.programs.robot_node import file_log_states, last_logged_t, surfacing_times
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary, stopped_summary
-from agents.programs.supervisor import (STOP_CODES, Fail, Finish, Kill, LoseRecorder, Lost, Signal, Spawn,  # noqa: F401
-                                        Stopping, Supervisor, mission_outcome)
+from agents.programs.supervisor import (Fail, Finish, Kill, LoseRecorder, Lost, Signal, Spawn, Stopping, Supervisor,
+                                        mission_outcome)
 from comms.protocol import Schedule
 from field.spec import load_field
 

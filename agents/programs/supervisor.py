@@ -368,7 +368,6 @@ class Supervisor:
         asked to stop in order; no restart happens any more."""
         if self.phase == "stopping":
             return []
-        self.phase_before_stop = self.phase
         self.phase, self.stop_began, self.stop_signal = "stopping", now, signal_name_
         self.pending_restart.clear()
         return [Signal(rid, "SIGTERM") for rid, r in sorted(self.robots.items()) if r.running]
@@ -595,6 +594,3 @@ class Supervisor:
     def fleet_t(self) -> int:
         """The furthest mission time heard from any robot (its surfacings' data envelopes)."""
         return max((r.seen_t for r in self.robots.values()), default=0)
-
-    def accounted_now(self) -> bool:
-        return accounted(self.robots, set(self.lost), set(self.pending_restart), self.n_steps)

@@ -273,3 +273,11 @@ def test_supervision_events_in_process(entries, want):
         lost = want["lost"][0][0]
         assert s["robots"][lost]["lost_reason"] == want["lost"][0][1] and not s["robots"][lost]["alive"]
         assert all(r["last_t"] == FLEET["budget"] for r in survivors)
+
+
+def test_a_restarted_robot_waiting_for_its_restart_time_is_not_hung_in_process():
+    """Back after the fleet's surfacing at t = 5, robot 1 takes no step until t = 9 (its restart
+    time): its joining phase, governed by the start deadline; it restarts, nobody is lost."""
+    cfg = MissionConfig(**FLEET, faults={"crash": {"1": 3}, "restart": {"1": 9}}).validated()
+    s = InProcessFleet(cfg, load_field(cfg.field)).run(curves=False)
+    assert s["lost"] == [] and s["robots"][1]["restarted_at"] == 9 and sv.mission_outcome(s)[0] == 0

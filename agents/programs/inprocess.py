@@ -51,12 +51,16 @@ SETTLE_S = 20
 class LogicalDeadlines:
     """The supervisor's deadlines on the in-process logical clock, on which a step and a surfacing
     each take one second: a robot without a step or a surfacing for more than 2.5 s (two steps and
-    a surfacing) is hung; joining and exiting take no time."""
+    a surfacing) is hung; exiting takes no time. Joining does not either, but a restarted robot
+    waits in its joining phase (no step in its new log) until the fleet reaches its restart time,
+    at most an epoch after it came back: the start deadline is an epoch and two seconds."""
 
-    start_s = 1.0
     progress_s = 2.5
     remote_progress_s = 2.5
     exit_s = 1.0
+
+    def __init__(self, cfg: MissionConfig):
+        self.start_s = cfg.epoch_steps + 2.0
 
 
 class InProcessFleet:
@@ -70,7 +74,7 @@ class InProcessFleet:
         self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
         self.clock = 0.0  # logical seconds (LogicalDeadlines)
         self.last_step: dict[int, int] = {}
-        self.sup = Supervisor(cfg.n_steps, cfg.robots, LogicalDeadlines(), crash=fc.crash, restart=fc.restart,
+        self.sup = Supervisor(cfg.n_steps, cfg.robots, LogicalDeadlines(cfg), crash=fc.crash, restart=fc.restart,
                               surfacings=lambda t: surfacing_times(cfg, t),
                               schedule_dead=Schedule(fc.crash, fc.restart).dead, last_t=self.last_step.get,
                               interrupt_at=fc.interrupt_at)
@@ -173,6 +177,7 @@ class InProcessFleet:
             if isinstance(a, Spawn):
                 recovered = self._recover(a.rid, a.inc, self.sup.restarted[a.rid]) if a.inc else None
                 self.dead.discard(a.rid)
+                self.last_step.pop(a.rid, None)  # its new log has no step yet
                 self.nodes[a.rid] = self._node(a.rid, a.inc, recovered=recovered)
                 self.sup.spawned(a.rid, a.inc, self.clock)
                 self.sup.token(a.rid, True, self.clock)  # joining takes no logical time

@@ -19,11 +19,17 @@ GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
 GENERATOR_RULES = ("positions", "centroids", "lloyd")
 MCTS_KERNELS = ("auto", "numba", "numpy")
+COMPRESSIONS = ("zstd", "lz4", "none")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
 #: chlorophyll; the chlorophyll fleet at the four given points.
 SINGLE_STARTS = {"synthetic": (-149.0, 16.0), "chlorophyll": (-142.0, 18.0)}
 CHLOROPHYLL_FLEET_STARTS = [(-135.0, 12.0), (-132.0, 12.0), (-137.0, 12.0), (-138.0, 11.0)]
+
+
+#: The layout of a configuration file (config.json, `--config`). A file without "format" was
+#: written before the key existed and is read as format 1; a newer format is refused with one line.
+CONFIG_FORMAT = 1
 
 
 class ConfigError(ValueError):
@@ -62,6 +68,7 @@ class MissionConfig:
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
+    compression: str = "zstd"  # the recordings' chunk compression: none | lz4 | zstd (logs/writer.py)
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -76,14 +83,31 @@ class MissionConfig:
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
+    def to_file_json(self) -> str:
+        """config.json's text: the configuration and the format it is written in."""
+        return json.dumps({**dataclasses.asdict(self), "format": CONFIG_FORMAT}, sort_keys=True)
+
     @classmethod
     def from_dict(cls, d: dict) -> "MissionConfig":
         if not isinstance(d, dict):
             raise ConfigError("configuration must be a JSON object")
+        d = dict(d)
+        fmt = d.pop("format", 1)
+        if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt < 1:
+            raise ConfigError(f"configuration format must be a positive integer, got {fmt!r:.40}")
+        if fmt > CONFIG_FORMAT:
+            from agents import __version__
+
+            raise ConfigError(f"configuration format {fmt} was written by a newer hotspot-swarm; this one "
+                              f"({__version__}) reads format {CONFIG_FORMAT}: read it with the version that wrote it")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])}")
+            from agents import __version__
+
+            raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])} "
+                              f"(hotspot-swarm {__version__} reads the keys of docs/configuration.md; a file written "
+                              f"by a newer version is read by that version)")
         return cls(**d).validated()
 
     @classmethod
@@ -111,6 +135,7 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        _choice(self, "compression", COMPRESSIONS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)
@@ -160,11 +185,7 @@ class MissionConfig:
                 if t >= self.n_steps:
                     raise ConfigError(f"faults: restart.'{rid}' at t = {t} leaves no step of the budget's "
                                       f"{self.n_steps} (a restart must come before t = {self.n_steps})")
-            last = n_surfacings(self)  # surfacings count from 1; the last is the final one
-            for rid, epochs in fc.stall.items():
-                if last in epochs:
-                    raise ConfigError(f"faults: stall.'{rid}' includes the final surfacing ({last}): a robot "
-                                      f"stalled there would miss the fleet's last exchange")
+            # (a stall at the final surfacing is caught up in the reconciliation after it)
         if not isinstance(self.field, str) or not self.field:
             raise ConfigError("field must be a spec string: synthetic, chlorophyll:PATH or grid:PATH.npz")
         return self

@@ -27,6 +27,11 @@ deadlines of going silent. The formulas (seconds):
   (comms/protocol.py `round_deadline`); the ack and repair rounds after it take at most
   2 * barrier_timeout more, so a robot that waits the whole of it still writes its log at least
   min(2 * barrier_timeout, step_s) before progress_s has passed, and is never taken for hung.
+- reconcile_s = remote_progress_s: how long the reconciliation after the final surfacing
+  (comms/protocol.py) waits for a peer that is not yet in sync, away or not: as long as the
+  runner waits for a robot cut off on another machine before it declares it unreachable (a
+  lost robot's verdict, a `lost/<id>` token, ends the wait for it at once). While it waits a
+  robot logs a `reconcile_wait` record every barrier timeout, so it is never taken for hung.
 - exit_s      = step_s + REPORT_CONFIRM_S + CLOSE_S: from a report, or a request to stop, to the
   process's exit; longer, and it is killed.
 - report_s    = max(REPORT_CONFIRM_S, remote_progress_s): how long a robot that has finished its
@@ -37,11 +42,11 @@ deadlines of going silent. The formulas (seconds):
   replaces it): BARRIER_BASE_S * max(1, (robots + 2) / (BARRIER_PROCS_PER_CORE * cores)). A robot
   waits at a barrier for the slowest live peer; with more processes than cores the peers arrive
   spread over about one epoch of the fleet's wall time, which grows with the processes per core
-  (measured at 16 and 32 robots on 2 cores: docs/notes/issue-14-12-scale.md). So 10 s up to 4
+  (measured at 16 and 32 robots on 2 cores: docs/notes/fleet-speed-and-scale.md). So 10 s up to 4
   robots on 2 cores (6 processes), 17 s at 8, 30 s at 16, 57 s at 32. It never changes the science
   of a mission whose peers all arrive; it only decides when a peer that is merely slow is taken for
   gone. In-process fleets (logical time) and experiments keep the configuration's 10 s.
-The constants were measured on a 2-core machine (docs/notes/issue-15-supervision.md) and carry a
+The constants were measured on a 2-core machine (docs/notes/supervision-runner.md) and carry a
 safety factor of 10 on top of the measured CPU time.
 """
 
@@ -123,6 +128,7 @@ class Deadlines:
         self.progress_s = max(PROGRESS_FLOOR_S, self.step_s + surf)
         self.final_wait_s = max(bt, self.progress_s - surf - bt)
         self.remote_progress_s = cfg.epoch_steps * self.step_s + self.progress_s
+        self.reconcile_s = self.remote_progress_s
         self.exit_s = self.step_s + REPORT_CONFIRM_S + CLOSE_S
         self.report_s = max(REPORT_CONFIRM_S, self.remote_progress_s)
 
@@ -130,7 +136,8 @@ class Deadlines:
         """What summary.json records (rounded seconds)."""
         return {k: (round(v, 1) if isinstance(v, float) else v) for k, v in (
             ("start_s", self.start_s), ("step_s", self.step_s), ("surfacing_s", self.surfacing_s),
-            ("progress_s", self.progress_s), ("final_wait_s", self.final_wait_s), ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
+            ("progress_s", self.progress_s), ("final_wait_s", self.final_wait_s), ("reconcile_s", self.reconcile_s),
+            ("exit_s", self.exit_s), ("report_s", self.report_s), ("cores", self.cores),
             ("contention", self.contention))}
 
     def __repr__(self) -> str:

@@ -10,13 +10,14 @@ with comms/memnet.py). The node holds everything those drivers share:
   at step T once its records are out;
 - surfacing: `begin_actions()` starts a surfacing in the protocol; `execute(actions)` carries out
   what the protocol returns (publish on the endpoint, merge into the robot's GP, record events,
-  arm the round deadline, repartition when it has surfaced);
+  arm the round deadline, repartition when it has surfaced); the final surfacing ends once the
+  fleet has reconciled (comms/protocol.py), or at `reconcile_wait_s`;
 - the end: the final report (dataset digest, samples, own estimate, comms counters).
 
 An endpoint is comms/link.py's `MissionLink` or comms/memnet.py's `MemoryEndpoint`: both have
 `publish(kind, body, t)`, `comms_counters()` and `alive`.
 
-Restart (issue 4): a node built with `recovered` (from `recover_from_records` on its previous
+Restart: a node built with `recovered` (from `recover_from_records` on its previous
 incarnation's log) takes incarnation `inc`, mission time T2, its own samples, its last position
 and heading and the fleet positions it knew; the budget between the crash and T2 is lost; it
 rejoins at the first surfacing after T2, where its peers wait for it (the schedule is in every
@@ -34,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.outdir import log_paths  # noqa: F401 - the output layout lives there
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
 from comms.faults import FaultModel, faults_from_dict
@@ -58,7 +60,8 @@ class RobotNode:
     log: a logs.robotlog.RobotLog (an MCAP file, or an in-memory sink)."""
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, field, setups, log, connect, arm,
-                 recovered: dict | None = None, final_wait_s: float | None = None):
+                 recovered: dict | None = None, final_wait_s: float | None = None,
+                 reconcile_wait_s: float | None = None):
         self.t_created = time.perf_counter()
         self.cfg, self.rid, self.inc, self.field = cfg, rid, inc, field
         self.setups = setups
@@ -80,7 +83,7 @@ class RobotNode:
         self.protocol = SurfacingProtocol(rid, cfg.robots, self.faults, self.schedule, cfg.barrier_timeout,
                                           resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
                                           first_epoch=self.epoch + 1, rejoining=recovered is not None,
-                                          final_wait_s=final_wait_s)
+                                          final_wait_s=final_wait_s, reconcile_wait_s=reconcile_wait_s)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         # wall seconds (perf_counter) and, as *_cpu_s, this process's CPU seconds (process_time:
@@ -181,6 +184,8 @@ class RobotNode:
                 self.timing["merge_cpu_s"] += time.process_time() - c
             elif isinstance(a, Record):
                 self.event(a.kind, link=a.link, epoch=a.epoch, detail=a.detail)
+                if a.kind == "reconcile_wait":  # out now: the supervisor reads a growing log as progress
+                    self.log.flush()
             elif isinstance(a, ArmDeadline):
                 self.arm(a)
             elif isinstance(a, Surfaced):
@@ -309,6 +314,38 @@ def step_hypers(records) -> dict[int, dict]:
     return {int(obj["t"]): obj["hyper"] for topic, obj in records if topic.endswith("/step")}
 
 
+def file_log_states(out: Path, rid: int, on_error=None) -> list[dict]:
+    """Per log file of robot rid in the output directory `out` (every incarnation, earliest
+    first): its incarnation and `log_state`. An unreadable file counts as empty, and `on_error`
+    (if given) is told why."""
+    from logs.reader import RecordingError
+
+    states = []
+    for n, f in enumerate(p for p in log_paths(out, rid) if p.exists()):
+        try:
+            records = file_records(f, robot_topics(rid))[0]
+        except RecordingError as e:
+            if on_error is not None:
+                on_error(f"  cannot read {f}: {e}")
+            records = []
+        states.append(dict(log_state(records, rid), inc=n))
+    return states
+
+
+def last_logged_t(path: Path, rid: int) -> int | None:
+    """The mission time of robot rid's last step in one log file (read tolerantly; None: no step,
+    no file, or unreadable)."""
+    from logs.reader import RecordingError
+
+    if not Path(path).exists():
+        return None
+    try:
+        records = file_records(path, [f"/robot/{rid}/step"])[0]
+    except (RecordingError, OSError):
+        return None
+    return max((int(o["t"]) for _, o in records), default=None)
+
+
 def file_records(path, topics):
     """(topic, obj) of the JSON records on `topics` in an MCAP file (finished or not), and the
     reader's report (complete? bytes lost?). An unreadable file raises RecordingError."""
@@ -336,7 +373,3 @@ def robot_topics(rid: int) -> list[str]:
     p = f"/robot/{rid}"
     return [f"{p}/sample", f"{p}/step", f"{p}/surface"]
 
-
-def log_paths(out: Path, rid: int) -> list[Path]:
-    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]

@@ -48,6 +48,13 @@ def test_tables_are_generic_over_new_keys_and_mark_wins():
     assert 'floor: {"1": 6, "2": 25}' in md  # an unknown top-level key is shown, not dropped
     t = text(d)
     assert "-1.00 [-1.50, -0.50] p=0.25 p_holm=0.5 *" in t and "A - B" in t
+    # the provenance is one line naming the BLAS kernel the numbers were made on, not a JSON dump
+    d["provenance"] = {"versions": {"numpy": "2.4.6"}, "numerics": {
+        "blas": [{"internal_api": "openblas", "version": "0.3.31", "architecture": "Haswell"}],
+        "numpy_simd": {"found": ["X86_V3"]}, "numba_cpu": "znver3", "cpu": "AMD EPYC", "machine": "x86_64"}}
+    md = markdown(d)
+    assert "- made on: openblas 0.3.31 (Haswell kernels); numpy SIMD X86_V3; numba CPU znver3" in md
+    assert '"numerics"' not in md
 
 
 def test_experiment_show_prints_any_result_file_and_refuses_what_is_not_one(tmp_path):

@@ -27,7 +27,7 @@ from agents.programs.metric_names import metric_label
 MAX_PAIRS = 6
 #: top-level keys drawn as tables or shown in the heading
 KNOWN = {"experiment", "trials", "seeds", "fields", "results", "paired", "paper", "failures", "wall_s", "runs",
-         "command"}
+         "command", "provenance"}
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -95,9 +95,24 @@ def tables(doc: dict, with_paper: bool = True, keys=None) -> list[tuple[str, lis
 def extras(doc: dict) -> list[str]:
     """Top-level keys no table shows (e.g. `floor`), one line each, and the failures."""
     lines = [f"{k}: {json.dumps(v, sort_keys=True)}" for k, v in doc.items() if k not in KNOWN]
+    if isinstance(doc.get("provenance"), dict):
+        lines.append(made_on(doc["provenance"]))
     for f in doc.get("failures") or []:
         lines.append(f"failed: {f.get('method')} seed {f.get('seed')}: {f.get('error')}")
     return lines
+
+
+def made_on(prov: dict) -> str:
+    """One line from an experiment's `provenance` (logs/provenance.py): the BLAS libraries and the
+    kernels they selected, numpy's SIMD levels, numba's CPU, the processor, the numerical
+    packages' versions. The numbers are bit-identical only where these match (docs/fields.md)."""
+    num, ver = prov.get("numerics") or {}, prov.get("versions") or {}
+    blas = ", ".join(f"{b.get('internal_api', '?')} {b.get('version', '?')} ({b.get('architecture', '?')} kernels)"
+                     for b in num.get("blas") or [] if isinstance(b, dict))
+    simd = ", ".join((num.get("numpy_simd") or {}).get("found") or []) or "baseline only"
+    pk = ", ".join(f"{k} {ver[k]}" for k in ("numpy", "scipy", "numba") if k in ver)
+    return (f"made on: {blas or 'BLAS unknown'}; numpy SIMD {simd}; numba CPU {num.get('numba_cpu', '?')}; "
+            f"{num.get('cpu', '?')} ({num.get('machine', '?')}); {pk}")
 
 
 def heading(doc: dict) -> str:

@@ -9,7 +9,7 @@ Every message on the wire is one UTF-8 JSON object (compact, keys sorted, ASCII 
 counter within the incarnation, ``t`` its mission time. A sample inside a body is
 ``[origin, seq, t, lon, lat, value]``; ``(origin, seq)`` is its identity.
 
-Signing (issue 6): with a mission key, ``sig = HMAC-SHA256(key, b"hotspot-swarm/sig/v1\\0" +
+Signing: with a mission key, ``sig = HMAC-SHA256(key, b"hotspot-swarm/sig/v1\\0" +
 key_expr + b"\\0" + C)`` in hex, where ``C`` is the canonical JSON of the envelope without ``sig``
 (``sort_keys``, separators ``,`` ``:``, ASCII). The wire form is ``C`` with ``,"sig":"<hex>"``
 appended as its last member, so the receiver verifies the bytes that crossed the wire without

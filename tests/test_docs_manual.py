@@ -6,9 +6,6 @@ import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: a module docstring its owner rewords (the wire format's)
-PENDING = {"comms/messages.py"}
-
 
 def test_readme_is_short_and_its_commands_are_what_ci_runs():
     text = (ROOT / "README.md").read_text()
@@ -38,7 +35,7 @@ def test_every_relative_link_in_the_docs_resolves():
 def test_no_file_speaks_of_sessions_or_issue_numbers():
     p = subprocess.run(["git", "grep", "-nliE", r"thi[s] session|las[t] session|previou[s] session|"  # [s]: this file does not match itself
                         r"earlie[r] session|sto[p] note|issue[ -]?[0-9]"], capture_output=True, text=True, cwd=ROOT)
-    hits = set(p.stdout.split()) - PENDING
+    hits = set(p.stdout.split())
     assert not hits, sorted(hits)
 
 

@@ -19,12 +19,22 @@ robot runs three rounds; each round is a barrier over the peers it expects (`exp
              restart is forgotten before the floor is computed) or that was not expected when
              the floor was computed (a laggard).
 
+4. sync (after the final surfacing only: the reconciliation): publish {epoch, have, synced: the
+           peers last heard holding exactly what I hold, samples a peer's last sync lacked} when
+           `sync_due`, until `reconciled`: every peer of `reconcile_peers` (not scheduled down,
+           not declared lost by the supervisor: `gone`; away or not) was last heard holding what
+           I hold and listing me; or until `reconcile_wait_s`. No injected fault touches a sync:
+           it is what makes a faulty final surfacing, a stall at it, or a real cut that
+           outlasts the mission survivable (docs/faults.md, "At the edges").
+
 Why nothing is lost. Every copy of a sample extends its holder's contiguous prefix (an origin
 sends from floor + 1, and the floor never exceeds what a peer really holds; a relay sends from the
 peer's acked prefix), so have-vectors describe datasets exactly. A sample is lost for good only
 if no holder is ever heard by the peer that lacks it: the final surfacing is fault-free by
 default, so there every survivor hears every survivor, gets every origin's own samples in round 1
-(floors are lower bounds) and every other sample some survivor holds in round 3.
+(floors are lower bounds) and every other sample some survivor holds in round 3; where a fault
+hits the final surfacing all the same, the reconciliation (round 4) goes on until every peer
+holds an identical have-vector, i.e. the same dataset.
 
 Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
 each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack

@@ -375,3 +375,28 @@ def test_in_process_equals_processes_for_every_gp_mode_and_replay_agrees(tmp, gp
     assert rep.returncode == 0, rep.stderr.decode()[-2000:]
     r = json.loads(rep.stdout)
     assert r["metrics"] == s["metrics"] and r["curves"] == s["curves"] and r["detect_times"] == s["detect_times"]
+
+
+def test_agreement_names_what_each_survivor_lacks_and_a_disagreement_exits_1():
+    """summary.json `agreement` from the survivors' reports, and the exit rule built on it."""
+    from agents.programs.runner import mission_outcome
+    from agents.programs.summary import agreement
+
+    def rep(rid, have):  # a report holding seqs 0..n-1 of each origin
+        rows = [[o, q, 1, -150.0, 20.0, 0.0] for o, n in have.items() for q in range(n)]
+        return {"samples": rows, "dataset_digest": "d" + "".join(f"{o}{n}" for o, n in sorted(have.items()))}
+
+    a = agreement({0: rep(0, {0: 3, 1: 3, 2: 2}), 1: rep(1, {0: 3, 1: 3, 2: 2})})
+    assert a == {"agree": True, "digests": {"0": "d031322", "1": "d031322"}, "lacking": {"0": 0, "1": 0}}
+    assert mission_outcome({"agreement": a, "lost": []}) == (0, "")
+    # the halves of a cut that outlasted the mission, unreconciled: each lacks the other's
+    a = agreement({0: rep(0, {0: 3, 1: 3}), 1: rep(1, {0: 3, 1: 3}), 2: rep(2, {2: 4, 3: 4}), 3: rep(3, {2: 4, 3: 4})})
+    assert not a["agree"] and a["lacking"] == {"0": 8, "1": 8, "2": 6, "3": 6}  # the other half's own samples
+    code, line = mission_outcome({"agreement": a, "lost": []})
+    assert code == 1 and "robot 0 lacks 8; robot 1 lacks 8; robot 2 lacks 6; robot 3 lacks 6" in line
+    assert "(robots 0, 1)" in line and "(robots 2, 3)" in line and "\n" not in line
+    # a dead robot's samples (origin 2, not a survivor) that only robot 0 got: nobody lacks a
+    # survivor's sample, but the datasets differ all the same
+    a = agreement({0: rep(0, {0: 3, 1: 3, 2: 2}), 1: rep(1, {0: 3, 1: 3})})
+    assert not a["agree"] and a["lacking"] == {"0": 0, "1": 0}
+    assert mission_outcome({"agreement": a, "lost": []})[0] == 1

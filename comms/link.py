@@ -94,7 +94,13 @@ class MissionLink:
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
         self._stop_hellos()
-        self.session.close()  # its liveliness token and subscribers go with it
+        try:
+            self.session.close()  # its liveliness token and subscribers go with it
+        except zenoh.ZError as e:
+            # after a cut, closing the links of peers that are gone can outlast Zenoh's own close
+            # timeout (their sockets linger): what the robot had to say was said, so say so and end
+            sys.stderr.write(f"robot {self.rid}: its Zenoh session did not close in time ({str(e).split(' at ')[0]}); "
+                             f"ending anyway\n")
 
     def wake(self) -> None:
         """Wake whoever waits on the link (a robot that is stopping looks at its stop flag)."""

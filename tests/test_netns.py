@@ -522,27 +522,29 @@ def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_pa
 
 
 # ---------------------------------------------------------------------------- cuts at random moments
-#: one seeded schedule per phase (seeds whose cuts last longer than the lease: real partitions)
-CUT_SEEDS = {"join": 7, "epochs": 4, "final": 6, "reports": 7}
+#: seeded schedules (tools/random_cuts.py), cuts longer than the lease (real partitions): one
+#: between surfacings, one near the end that outlasts the mission (reconciled after the final
+#: surfacing), one in the final surfacing, one while the robots reconcile and report; and one in
+#: the join, which is not absorbed yet (docs/notes/lifecycle-edges.md: peers cut while they mesh
+#: may never dial each other), so it runs only with HOTSPOT_NETNS_JOIN_CUT=1 (the benchmark,
+#: benchmarks/random_cuts.py, draws join cuts every run)
+CUT_SCHEDULES = [("epochs", 4), ("epochs", 11), ("final", 6), ("reports", 7), ("join", 7)]
 
 
-@pytest.mark.parametrize("phase", random_cuts.PHASES)
-def test_a_cut_at_a_random_moment_of_any_phase_is_absorbed(tmp_path, phase):
-    """tools/random_cuts.py: a seeded cut of 1 to 20 s in the join, between surfacings, during
-    the final surfacing or while the robots reconcile and report; every one within the remote
-    deadline, so each must end as if nothing had happened to the data: exit 0, nobody lost,
-    one digest, every robot holding every sample (benchmarks/random_cuts.py runs 30, longer
-    cuts included)."""
-    s = random_cuts.draw(CUT_SEEDS[phase], phase=phase)
-    o = random_cuts.run(s, tmp_path)
+@pytest.mark.parametrize("phase, seed", CUT_SCHEDULES, ids=[f"{p}-{k}" for p, k in CUT_SCHEDULES])
+def test_a_cut_at_a_random_moment_of_any_phase_is_absorbed(tmp_path, phase, seed):
+    """A seeded cut of 1 to 20 s, within the remote deadline, so each must end as if nothing
+    had happened to the data: exit 0, nobody lost, one digest, every robot holding every
+    sample."""
+    if phase == "join" and not os.environ.get("HOTSPOT_NETNS_JOIN_CUT"):
+        pytest.skip("a cut while the fleet meshes is not absorbed yet (docs/notes/lifecycle-edges.md); "
+                    "HOTSPOT_NETNS_JOIN_CUT=1 runs it")
+    s = random_cuts.draw(seed, phase=phase)
+    # a start deadline of 40 s (above every cut drawn here): a join that fails, fails sooner
+    o = random_cuts.run(s, tmp_path, extra=["--start-timeout", "40"])
     print(f"{s}: {o}")
     assert o["cut"], f"{s}: the mission ended before the moment of the cut"
     assert o["predicted"] == "absorbed", o
     lines = [o["run_line"], *o["robot_lines"]]
     assert not any("internal error" in line for line in lines), lines
-    if phase == "join" and o["run_exit"] != 0:
-        # Not absorbed yet (docs/notes/lifecycle-edges.md): peers cut while they mesh may never
-        # dial each other; then every robot says in one line who never joined, and exits 1
-        assert all("never joined" in line for line in o["robot_lines"] if line), lines
-        pytest.xfail(f"{s}: a cut while the fleet meshes is not absorbed yet: {o['run_line']}")
     assert random_cuts.check(o) == [], (str(s), o)

@@ -132,8 +132,9 @@ def _triggered(s: CutSchedule, log: Path, launched: float, n_surf: int) -> bool:
     return any(r["epoch"] >= n_surf for r in _records(log, 2, "surface"))
 
 
-def run(s: CutSchedule, tmp: Path, mission: str = "cuts") -> dict:
-    """Run one schedule in a fresh two-host lab; returns its outcome."""
+def run(s: CutSchedule, tmp: Path, mission: str = "cuts", extra=()) -> dict:
+    """Run one schedule in a fresh two-host lab (`extra`: more `hotspot run` flags); returns its
+    outcome."""
     sys.path.insert(0, str(ROOT))
     from agents.programs.config import MissionConfig, n_surfacings
     from tools.netns import Lab
@@ -146,7 +147,7 @@ def run(s: CutSchedule, tmp: Path, mission: str = "cuts") -> dict:
         t0 = time.monotonic()
         run_p = _Proc(lab, "a", _cli("run", "--robots", "4", "--external", "2", "3", "--mission", mission,
                                      "--listen", f"tcp/0.0.0.0:{PORT}", "--zenoh-config", "fleet.json5", *MISSION,
-                                     "--json"), tmp / "a")
+                                     *extra, "--json"), tmp / "a")
         while not any("waiting for robot 3 to join" in line for line in run_p.err):
             if run_p.p.poll() is not None or time.monotonic() - t0 > WAIT_S:
                 raise RuntimeError("the runner did not start: " + "".join(run_p.err)[-2000:])

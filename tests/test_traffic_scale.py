@@ -89,7 +89,9 @@ def test_three_envelopes_and_formula_bytes(n, budget):
         assert set(s["per_robot"]) == set(range(n))
         for rid, kinds in s["per_robot"].items():
             assert sum(kinds[k] for k in ROUND_KINDS) <= 3, (t, rid, dict(kinds))
-            assert set(kinds) <= set(ROUND_KINDS), (t, rid, dict(kinds))  # no faults: no events
+            assert set(kinds) <= set(ROUND_KINDS) | {"sync"}, (t, rid, dict(kinds))  # no faults: no events
+            # the reconciliation after the final surfacing: one sync each, nothing to repair
+            assert kinds["sync"] == (1 if t == cfg.n_steps else 0), (t, rid, dict(kinds))
         assert s["rows"] == n * m  # every new sample once, nothing repaired
         assert s["bytes"] <= SLACK * formula, (t, s["bytes"], formula)
         assert s["bytes"] >= formula / SLACK, (t, s["bytes"], formula)  # the formula is not loose either

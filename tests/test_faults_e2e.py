@@ -400,3 +400,25 @@ def test_agreement_names_what_each_survivor_lacks_and_a_disagreement_exits_1():
     a = agreement({0: rep(0, {0: 3, 1: 3, 2: 2}), 1: rep(1, {0: 3, 1: 3})})
     assert not a["agree"] and a["lacking"] == {"0": 0, "1": 0}
     assert mission_outcome({"agreement": a, "lost": []})[0] == 1
+
+
+def test_the_runners_lost_verdict_reaches_a_robots_link_and_is_withdrawn_with_its_token():
+    """A `lost/<id>` liveliness token (agents/programs/runner.py `_declare_lost`) is what ends a
+    survivor's wait for that robot in the reconciliation (comms/link.py `MissionLink.lost`, fed
+    to the protocol as `gone`); real Zenoh sessions on loopback."""
+    from comms import keys
+    from comms.link import MissionLink
+    from comms.session import free_tcp_port, open_session
+    from field.box import PAPER_BOX
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with open_session([ep], None, None, peers=3) as run:
+        link = MissionLink("m-lost", 0, 3, 0, PAPER_BOX, 100, connect=[ep])
+        try:
+            tok = run.liveliness().declare_token(keys.key("m-lost", "lost", 2))
+            assert link.wait_for(lambda: link.lost == {2}, 30), link.lost
+            run.liveliness().declare_token(keys.key("m-lost", "lost", 7))  # not a robot of the mission
+            tok.undeclare()
+            assert link.wait_for(lambda: link.lost == set(), 30), link.lost
+        finally:
+            link.close()

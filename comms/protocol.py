@@ -683,14 +683,24 @@ class SurfacingProtocol:
         if not reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
             return [self._surfaced()]  # alone (or every peer down or lost): nothing to reconcile
         self.round = "sync"
-        self.sync = {"latest": dict(self.heard), "synced_by": {}, "state": None, "alive": set(self.alive),
+        # `latest`: each peer's last sync; until a peer's first sync, a peer heard in the final
+        # ack round is taken to hold what I hold (without a fault the repair round made it so),
+        # so a fault-free reconciliation is one sync per robot, whatever the arrival order
+        self.sync = {"latest": {}, "final_heard": set(self.heard), "synced_by": {}, "state": None,
+                     "alive": set(self.alive),
                      "departed": set(), "published": 0, "repaired": 0, "waited_s": 0.0, "complete": False,
                      "missing": set(), "peers": set(), "armed": False, "sent": 0}
         return self._publish_sync() + self._run_sync()
 
+    def _claimed(self) -> set:
+        """Whom my sync lists: the peers whose last sync showed what I hold, and those heard in
+        the final ack round that have not sent a sync yet (see _start_sync)."""
+        sy = self.sync
+        return in_sync(self.have, sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
+
     def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync
-        synced = in_sync(self.have, sy["latest"])
+        synced = self._claimed()
         sy["state"] = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
         sy["alive"] = set(self.alive)
         sy["departed"] = set()
@@ -746,7 +756,7 @@ class SurfacingProtocol:
         if tick:
             sy["waited_s"] += max(min(self.barrier_timeout, self.reconcile_wait_s - sy["waited_s"]), 0.0)
         synced = in_sync(self.have, sy["latest"])
-        state = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
+        state = (tuple(sorted(self.have.items())), tuple(sorted(self._claimed())))
         returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
         unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
         waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}

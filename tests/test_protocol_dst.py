@@ -152,6 +152,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
     problems = obs.problems
     fleet.start()
     for t in range(1, cfg.n_steps + 1):
+        fleet.t_reached = t  # as InProcessFleet.run: the step reached (report() asks)
         for node, rec in fleet.step(t):
             taken[(node.rid, rec["seq"])] = (rec["t"], *rec["pos"], rec["measurement"])
         fleet.surface(t)

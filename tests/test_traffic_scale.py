@@ -49,6 +49,7 @@ def run_fleet(n, budget, epoch, seed=0, faults=None):
     fleet = InProcessFleet(cfg, load_field(cfg.field), tap=tap)
     fleet.start()
     for t in range(1, cfg.n_steps + 1):
+        fleet.t_reached = t  # as InProcessFleet.run: the step reached (report() asks)
         fleet.step(t)
         tap.t = t
         fleet.surface(t)

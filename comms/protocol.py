@@ -19,12 +19,22 @@ robot runs three rounds; each round is a barrier over the peers it expects (`exp
              restart is forgotten before the floor is computed) or that was not expected when
              the floor was computed (a laggard).
 
+4. sync (after the final surfacing only: the reconciliation): publish {epoch, have, synced: the
+           peers last heard holding exactly what I hold, samples a peer's last sync lacked} when
+           `sync_due`, until `reconciled`: every peer of `reconcile_peers` (not scheduled down,
+           not declared lost by the supervisor: `gone`; away or not) was last heard holding what
+           I hold and listing me; or until `reconcile_wait_s`. No injected fault touches a sync:
+           it is what makes a faulty final surfacing, a stall at it, or a real cut that
+           outlasts the mission survivable (docs/faults.md, "At the edges").
+
 Why nothing is lost. Every copy of a sample extends its holder's contiguous prefix (an origin
 sends from floor + 1, and the floor never exceeds what a peer really holds; a relay sends from the
 peer's acked prefix), so have-vectors describe datasets exactly. A sample is lost for good only
 if no holder is ever heard by the peer that lacks it: the final surfacing is fault-free by
 default, so there every survivor hears every survivor, gets every origin's own samples in round 1
-(floors are lower bounds) and every other sample some survivor holds in round 3.
+(floors are lower bounds) and every other sample some survivor holds in round 3; where a fault
+hits the final surfacing all the same, the reconciliation (round 4) goes on until every peer
+holds an identical have-vector, i.e. the same dataset.
 
 Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
 each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack
@@ -673,14 +683,24 @@ class SurfacingProtocol:
         if not reconcile_peers(self.me, self.n, self.schedule, self.t, self.gone):
             return [self._surfaced()]  # alone (or every peer down or lost): nothing to reconcile
         self.round = "sync"
-        self.sync = {"latest": dict(self.heard), "synced_by": {}, "state": None, "alive": set(self.alive),
+        # `latest`: each peer's last sync; until a peer's first sync, a peer heard in the final
+        # ack round is taken to hold what I hold (without a fault the repair round made it so),
+        # so a fault-free reconciliation is one sync per robot, whatever the arrival order
+        self.sync = {"latest": {}, "final_heard": set(self.heard), "synced_by": {}, "state": None,
+                     "alive": set(self.alive),
                      "departed": set(), "published": 0, "repaired": 0, "waited_s": 0.0, "complete": False,
                      "missing": set(), "peers": set(), "armed": False, "sent": 0}
         return self._publish_sync() + self._run_sync()
 
+    def _claimed(self) -> set:
+        """Whom my sync lists: the peers whose last sync showed what I hold, and those heard in
+        the final ack round that have not sent a sync yet (see _start_sync)."""
+        sy = self.sync
+        return in_sync(self.have, sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
+
     def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync
-        synced = in_sync(self.have, sy["latest"])
+        synced = self._claimed()
         sy["state"] = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
         sy["alive"] = set(self.alive)
         sy["departed"] = set()
@@ -736,7 +756,7 @@ class SurfacingProtocol:
         if tick:
             sy["waited_s"] += max(min(self.barrier_timeout, self.reconcile_wait_s - sy["waited_s"]), 0.0)
         synced = in_sync(self.have, sy["latest"])
-        state = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
+        state = (tuple(sorted(self.have.items())), tuple(sorted(self._claimed())))
         returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
         unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
         waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}

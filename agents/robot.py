@@ -64,6 +64,9 @@ class RobotSetup:
     bst_angle: float = 0.0
     bst_region: Region | None = None  # fleet BST: this robot's strip
     mcts_kernel: str = "auto"  # the search loop: compiled (numba) where it applies, or the numpy reference
+    epoch_steps: int = 10  # steps between surfacings
+    rollout_horizon: str = "mission"  # rollouts of the mission's remaining budget, or of the epoch's steps
+    rollout_boundary: str = "redraw"  # a rollout step leaving the region: redrawn, or the rollout's end
 
 
 def initial_heading(start, box) -> float:
@@ -106,7 +109,8 @@ class Robot:
         self.known_positions: dict[int, np.ndarray] = {self.rid: self.pos.copy()}
         self.generators: np.ndarray | None = None
         # MCTS robots only: building a planner loads the compiled search (numba)
-        self.planner = (MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations), kernel=setup.mcts_kernel)
+        self.planner = (MCTSPlanner(MCTSParams(step=setup.step, iterations=setup.iterations,
+                                               boundary=setup.rollout_boundary), kernel=setup.mcts_kernel)
                         if setup.planner == "mcts" else None)
         self._bst_path = None
         if setup.planner == "bst":
@@ -158,7 +162,18 @@ class Robot:
             return nxt, heading, {"mode": "bst"}
         ucb = self.ucb_map(t)
         steps_left = self.s.n_steps - t + 1
-        return self.planner.plan(self.pos, self.heading, ucb, self.region, steps_left, self.rng)
+        return self.planner.plan(self.pos, self.heading, ucb, self.region, steps_left, self.rng,
+                                 rollout_left=self.rollout_left(t))
+
+    def rollout_left(self, t: int) -> int:
+        """The rollouts' horizon when planning step t: the mission's remaining steps, or (horizon
+        "epoch") the steps up to and including the next surfacing (every epoch_steps, and the
+        budget's last step), t itself counted."""
+        steps_left = self.s.n_steps - t + 1
+        if self.s.rollout_horizon != "epoch":
+            return steps_left
+        e = self.s.epoch_steps
+        return min(-(-t // e) * e, self.s.n_steps) - t + 1
 
     def step(self, sensor) -> dict:
         """Take one step: plan, move, measure with `sensor(pos) -> value`, learn. Returns the record."""

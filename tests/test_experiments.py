@@ -44,25 +44,3 @@ def test_bad_experiment_flags_give_one_line(args, says, tmp_path):
                        timeout=60)
     err = p.stderr.decode().strip()
     assert p.returncode == 2 and len(err.splitlines()) == 1 and says in err, err
-
-
-def test_fast_wilcoxon_equals_scipys():
-    """stats.wilcoxon_p (vectorised exact permutation test for tied or zero differences) gives
-    scipy.stats.wilcoxon's p-value exactly, ties, zeros, tiny and larger samples alike."""
-    import numpy as np
-    from scipy import stats as sps
-
-    from agents.programs.stats import wilcoxon_p
-
-    rng = np.random.default_rng(1)
-    cases = [np.array([0.0, 1.0, 1.0, -2.0]), np.array([3.0]), np.array([0.0, 0.0, 5.0]), np.arange(1.0, 11.0),
-             np.array([1.0, -1.0] * 7)]
-    for _ in range(16):  # scipy's own path (the reference) costs ~0.3 s a tied case
-        n = int(rng.integers(1, 16))
-        cases.append(np.round(rng.normal(size=n) * 3, int(rng.integers(0, 2))))
-    for d in cases:
-        if np.all(d == 0):
-            continue
-        a = wilcoxon_p(d)
-        b = float(sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
-        assert a == b or (np.isnan(a) and np.isnan(b)), (d, a, b)

@@ -142,6 +142,51 @@ def test_rollouts_last_the_remaining_budget_inside_the_region(owner):
     assert st["rollout_mean_len"] == pytest.approx(sizes.mean() - 1)
 
 
+@pytest.mark.parametrize("kernel", ["numpy", "auto"])
+def test_an_epoch_horizon_caps_the_rollouts(kernel):
+    """rollout_left = E: a rollout from depth d has E - d steps (the epoch's remaining steps),
+    whatever the mission's budget; the tree may still grow below it."""
+    region = Region(BOX, GENS, owner=0)
+    rec = Recorder(region, bump([-140.0, 20.0]))
+    _, _, st = MCTSPlanner(kernel=kernel).plan(GENS[0], 0.7, rec, region, 300, np.random.default_rng(1),
+                                               rollout_left=8)
+    assert st["rollout_len_max"] == 7
+    if kernel == "numpy":
+        assert max(rec.sizes) == 8 and rec.outside == 0
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "auto"])
+def test_stopping_rollouts_end_at_their_first_exit(kernel):
+    """boundary="stop": no redraws; a rollout ends at the last position before it would leave
+    the cell, so in a cell rollouts are shorter than the budget; the points stay inside."""
+    region = Region(BOX, GENS, owner=3)
+    rec = Batches(region)
+    planner = MCTSPlanner(MCTSParams(boundary="stop"), kernel=kernel)
+    _, _, st = planner.plan(GENS[3], 2.0, rec, region, 350, np.random.default_rng(2))
+    assert st["boundary_redraws"] == 0
+    assert st["rollout_len_max"] < 349
+    redraw = MCTSPlanner(kernel=kernel).plan(GENS[3], 2.0, Recorder(region), region, 350, np.random.default_rng(2))[2]
+    assert redraw["boundary_redraws"] > 0 and redraw["rollout_mean_len"] > st["rollout_mean_len"]
+    if kernel == "numpy":
+        assert rec.outside == 0
+        for pts in rec.batches:  # each rollout's next free step would have left the cell
+            d = np.diff(pts, axis=0)
+            np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 1.0, rtol=1e-9)
+
+
+def test_a_robot_s_epoch_horizon_runs_to_the_next_surfacing():
+    from agents.programs.config import MissionConfig
+    from agents.programs.setups import make_robots
+    from field.spec import load_field
+
+    fld = load_field("synthetic")
+    for horizon, want in (("mission", {1: 25, 9: 17, 10: 16, 11: 15, 25: 1}),
+                          ("epoch", {1: 10, 9: 2, 10: 1, 11: 10, 21: 5, 25: 1})):
+        cfg = MissionConfig(robots=2, budget=25, epoch_steps=10, rollout_horizon=horizon, mission="h").validated()
+        robot = make_robots(cfg, fld)[0][0]
+        assert {t: robot.rollout_left(t) for t in want} == want
+
+
 def test_rollout_steps_are_motion_primitives():
     """Each rollout step moves `step` with a turn of one primitive offset, or pi + one after a
     boundary redraw that found no forward primitive inside (the tree's turn-around rule)."""
@@ -240,7 +285,8 @@ def test_visits_choice_is_a_valid_primitive():
 
 
 @pytest.mark.parametrize("kw", [dict(n_primitives=0), dict(iterations=0), dict(step=0.0), dict(spread=-1.0),
-                                dict(c=float("nan")), dict(max_rollout=-1), dict(choice="best")])
+                                dict(c=float("nan")), dict(max_rollout=-1), dict(choice="best"),
+                                dict(boundary="bounce")])
 def test_bad_params_raise(kw):
     with pytest.raises(ValueError):
         MCTSParams(**kw)

@@ -42,7 +42,7 @@ def test_pairwise_sum_is_numpys_sum():
     assert mcts_kernel.pairwise_sum(a, 7, 300) == a[7:307].sum()
 
 
-def both(planner, pos, heading, reward, region, steps_left, seed):
+def both(planner, pos, heading, reward, region, steps_left, seed, rollout_left=None):
     """The root's children (x, y, h, Q, n) and stats from the reference and from the kernel,
     on the same random numbers."""
     out = []
@@ -51,14 +51,15 @@ def both(planner, pos, heading, reward, region, steps_left, seed):
         root = _Node(float(pos[0]), float(pos[1]), float(heading), 0, None)
         planner._candidates(root, region, steps_left)
         assert root.unvisited, "the scenario must build a tree"
-        max_len = max(steps_left - 1 if p.max_rollout is None else min(steps_left - 1, p.max_rollout), 0)
+        rl = steps_left if rollout_left is None else rollout_left
+        max_len = max(rl - 1 if p.max_rollout is None else min(rl - 1, p.max_rollout), 0)
         draws = planner._draw(np.random.default_rng(seed), p.iterations, max_len)
         if compiled:
             args = planner._kernel_args(reward, region)
             assert args is not None
-            kids, size, depth, roll = planner._search_compiled(root, steps_left, max_len, draws, args)
+            kids, size, depth, roll = planner._search_compiled(root, steps_left, max_len, draws, args, rl)
         else:
-            kids, size, depth, roll = planner._search(root, reward, region, steps_left, max_len, draws)
+            kids, size, depth, roll = planner._search(root, reward, region, steps_left, max_len, draws, rl)
         out.append(([(k.x, k.y, k.h, k.Q, k.n) for k in kids], size, depth, roll))
     return out
 
@@ -78,16 +79,23 @@ SCENARIOS = [
     (MCTSParams(n_primitives=4, spread=1.0), 2, tuple(GENS[2] - [1.0, 2.0]), 0.5, 100),
     (MCTSParams(n_primitives=1), None, (-140.0, 20.0), 0.4, 50),
     (MCTSParams(n_primitives=7, spread=math.pi / 2, step=0.5), 1, tuple(GENS[1]), -0.7, 250),
+    # the fleet's rollout readings: rollouts ending at the cell's edge, horizons of an epoch
+    (MCTSParams(boundary="stop"), 0, tuple(GENS[0]), 1.0, 200),
+    (MCTSParams(boundary="stop"), None, (BOX.lon_max - 0.2, BOX.lat_max - 0.2), math.pi / 4, 120),
+    (MCTSParams(), 3, (-136.0, 29.0), -2.0, 90, 7),
+    (MCTSParams(boundary="stop"), 1, tuple(GENS[1] + [2.0, 1.0]), 2.5, 150, 10),
+    (MCTSParams(), 2, tuple(GENS[2]), 0.0, 40, 1),
 ]
 
 
 @pytest.mark.parametrize("k", range(len(SCENARIOS)))
 def test_the_kernel_builds_the_reference_tree(k):
-    params, owner, start, heading, steps_left = SCENARIOS[k]
+    params, owner, start, heading, steps_left, *rollout_left = SCENARIOS[k]
     region = Region.whole(BOX) if owner is None else Region(BOX, GENS, owner=owner)
     planner = MCTSPlanner(params, kernel="numba")
     for seed in range(3):
-        ref, got = both(planner, np.array(start), heading, ucb(seed + 10 * k), region, steps_left, seed)
+        ref, got = both(planner, np.array(start), heading, ucb(seed + 10 * k), region, steps_left, seed,
+                        *rollout_left)
         assert got == ref  # exact: children's poses, Q and n; tree size, depth, rollout statistics
 
 

@@ -20,7 +20,10 @@ One build iteration (``iterations`` = 50 in the paper), Algorithm 2:
    ``heading + pi + o_k`` if no forward one does), the tree's own rule below. Drawing first and
    redrawing only on a rejection is the uniform choice among the valid primitives: with n_v of
    the m valid, P(k) = 1/m + ((m - n_v)/m)(1/n_v) = 1/n_v. Only if no primitive at all stays
-   inside (a region thinner than a step there) does the rollout end early. The reward is the
+   inside (a region thinner than a step there) does the rollout end early. With
+   ``boundary="stop"`` a rollout instead ends at its first exit (at P_{l-1}). The horizon is the
+   mission's remaining budget by default; ``plan(..., rollout_left=E)`` makes L = E - depth (a
+   fleet robot's epoch: ``--rollout-horizon epoch``). The reward is the
    AVERAGE of ``reward(pts)`` (the GP-UCB map ``mu + beta_t^(1/2) sigma``) over the rollout's
    L + 1 positions, the new node's own position included.
 4. Backpropagation: the reward and a count are added to ``Q`` and ``n`` of every node from the new
@@ -69,9 +72,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MCTSParams", "MCTSPlanner", "KERNELS", "warm_kernel"]
+__all__ = ["MCTSParams", "MCTSPlanner", "KERNELS", "BOUNDARIES", "warm_kernel"]
 
 _CHOICES = ("mean", "visits")
+#: What a rollout does at the region's edge: redraw the step among the primitives that stay
+#: inside ("redraw"), or end there ("stop", the rollout's reward averages what it saw inside).
+BOUNDARIES = ("redraw", "stop")
 #: Search-loop implementations: "auto" (compiled where it applies and numba imports), "numba"
 #: (numba required), "numpy" (the reference). Default "auto" (a mission's `mcts_kernel` setting).
 KERNELS = ("auto", "numba", "numpy")
@@ -134,8 +140,9 @@ class MCTSParams:
     step: float = 1.0
     iterations: int = 50
     c: float = 2.0
-    max_rollout: int | None = None  # cap on rollout length (None: only steps_left - depth)
+    max_rollout: int | None = None  # cap on rollout length (None: only the horizon minus depth)
     choice: str = "mean"  # final root child: highest Q/n ("mean") or most visits ("visits")
+    boundary: str = "redraw"  # a rollout step that leaves the region: redrawn ("redraw") or the end ("stop")
 
     def __post_init__(self):
         def _int(name, lo):
@@ -153,6 +160,8 @@ class MCTSParams:
                 raise ValueError(f"MCTSParams.{name} must be a finite {'positive' if positive else 'non-negative'} number, got {v!r}")
         if self.choice not in _CHOICES:
             raise ValueError(f"MCTSParams.choice must be one of {_CHOICES}, got {self.choice!r}")
+        if self.boundary not in BOUNDARIES:
+            raise ValueError(f"MCTSParams.boundary must be one of {BOUNDARIES}, got {self.boundary!r}")
 
     @property
     def half_step(self) -> float:
@@ -274,8 +283,14 @@ class MCTSPlanner:
         return nxt, h
 
     # ------------------------------------------------------------------ the search
-    def plan(self, pos, heading, reward, region, steps_left: int, rng: np.random.Generator):
+    def plan(self, pos, heading, reward, region, steps_left: int, rng: np.random.Generator,
+             rollout_left: int | None = None):
         """Next pose from ``pos``/``heading`` with ``steps_left`` steps of budget left (>= 1).
+
+        ``rollout_left`` (default ``steps_left``): the horizon of the rollouts, a node at depth d
+        rolling out ``rollout_left - d`` steps (capped by ``max_rollout``). A fleet robot that
+        replans in a new cell every epoch may pass the epoch's remaining steps here
+        (``--rollout-horizon epoch``); the tree's terminal depth stays ``steps_left``.
 
         ``reward``: callable float[N, 2] -> float[N] (the GP-UCB map); ``region``: a
         :class:`agents.planning.region.Region`. Returns ``(next_pos float[2], next_heading, stats)`` with
@@ -292,6 +307,11 @@ class MCTSPlanner:
         if isinstance(steps_left, bool) or not isinstance(steps_left, (int, np.integer)) or steps_left < 1:
             raise ValueError(f"steps_left must be an integer >= 1, got {steps_left!r}")
         steps_left = int(steps_left)
+        if rollout_left is None:
+            rollout_left = steps_left
+        if isinstance(rollout_left, bool) or not isinstance(rollout_left, (int, np.integer)) or rollout_left < 1:
+            raise ValueError(f"rollout_left must be an integer >= 1, got {rollout_left!r}")
+        rollout_left = min(int(rollout_left), steps_left)
 
         root = _Node(float(pos[0]), float(pos[1]), heading, 0, None)
         self._candidates(root, region, steps_left)
@@ -302,14 +322,16 @@ class MCTSPlanner:
             return nxt, h, stats
 
         n_it = p.iterations
-        max_len = steps_left - 1 if p.max_rollout is None else min(steps_left - 1, p.max_rollout)
+        max_len = rollout_left - 1 if p.max_rollout is None else min(rollout_left - 1, p.max_rollout)
         max_len = max(max_len, 0)
         draws = self._draw(rng, n_it, max_len)
         args = self._kernel_args(reward, region)
         if args is None:
-            kids, size, max_depth, roll = self._search(root, reward, region, steps_left, max_len, draws)
+            kids, size, max_depth, roll = self._search(root, reward, region, steps_left, max_len, draws,
+                                                       rollout_left)
         else:
-            kids, size, max_depth, roll = self._search_compiled(root, steps_left, max_len, draws, args)
+            kids, size, max_depth, roll = self._search_compiled(root, steps_left, max_len, draws, args,
+                                                                rollout_left)
 
         means = [ch.Q / ch.n for ch in kids]
         if p.choice == "mean":
@@ -335,14 +357,16 @@ class MCTSPlanner:
             return None
         return (*lut, *form)
 
-    def _search_compiled(self, root, steps_left, max_len, draws, args):
+    def _search_compiled(self, root, steps_left, max_len, draws, args, rollout_left=None):
         """``_search`` through agents/planning/mcts_kernel.py (same arguments, same result)."""
+        rollout_left = steps_left if rollout_left is None else rollout_left
         u_roll, u_expand = draws
         u, lut, box, gx, gy, owner = args
         ctab, stab, amax = self._table(max_len)
         cand = np.array(root.unvisited, dtype=np.float64).reshape(-1, 3)
         kids, st = _compiled.search(
-            np.array([root.x, root.y, root.h]), cand, steps_left, max_len, u_roll, u_expand,
+            np.array([root.x, root.y, root.h]), cand, steps_left, rollout_left, self.params.boundary == "stop",
+            max_len, u_roll, u_expand,
             self._m, self._half, float(self.params.c), self._dx, self._dy, self._all_off, ctab, stab, amax,
             box, gx, gy, owner, u, lut)
         children = []
@@ -354,12 +378,14 @@ class MCTSPlanner:
         size, max_depth, roll_max, roll_sum, redraws = st.tolist()
         return children, size, max_depth, (roll_max, roll_sum, redraws)
 
-    def _search(self, root, reward, region, steps_left, max_len, draws):
+    def _search(self, root, reward, region, steps_left, max_len, draws, rollout_left=None):
         """The 50 iterations of Algorithm 2 on numpy arrays (the reference implementation).
 
         Returns (root's children, tree size, max depth, (longest rollout, total rollout steps,
         boundary redraws))."""
         u_roll, u_expand = draws
+        rollout_left = steps_left if rollout_left is None else rollout_left
+        stop = self.params.boundary == "stop"
         n_it, m, m2, half = len(u_expand), self._m, 2 * self._m, self._half
         mu = u_roll * m
         turns = mu.astype(np.int64)  # floor(m u): the free turns
@@ -413,7 +439,7 @@ class MCTSPlanner:
                 if ch.depth > max_depth:
                     max_depth = ch.depth
             # 3. simulation: a new node's candidates are checked in the first segment's call
-            L = min(max(steps_left - v.depth, 0), max_len)
+            L = min(max(rollout_left - v.depth, 0), max_len)
             fresh = v.children is None and v.pending is None and v.depth < steps_left
             if not fresh and v.children is None:
                 v.children, v.unvisited = [], []  # terminal
@@ -436,7 +462,7 @@ class MCTSPlanner:
                 hb = v.h  # the heading that rotates the free path's S into the current segment
                 Ai = A[it]
                 sx, sy = EX[it, m2:], EY[it, m2:]
-                while n <= L:
+                while n <= L and not stop:
                     # free step n leaves the region: redraw it among the primitives from P_{n-1}
                     px, py = float(buf[n - 1, 0]), float(buf[n - 1, 1])
                     h = hb + Ai[n - 1] * half

@@ -168,11 +168,13 @@ def pairwise_sum(a, lo, n):
 
 
 @njit(cache=True)
-def search(root, root_cand, steps_left, max_len, u_roll, u_expand, m, half, c,
+def search(root, root_cand, steps_left, roll_left, stop, max_len, u_roll, u_expand, m, half, c,
            dxc, dyc, all_off, ctab, stab, amax, box, gx, gy, owner, u, lut):
     """The iterations of Algorithm 2 (selection, expansion, rollout, backpropagation).
 
-    root: (x, y, h); root_cand: (k, 3) the root's valid candidates (x, y, h) in order. The other
+    root: (x, y, h); root_cand: (k, 3) the root's valid candidates (x, y, h) in order; roll_left:
+    the rollouts' horizon (a node at depth d rolls out roll_left - d steps, at most max_len);
+    stop: a rollout ends at its first exit from the region instead of redrawing. The other
     arguments are those of ``MCTSPlanner._search`` in array form (see ``mcts.py``). Returns
     ``(children (nc, 5) rows x, y, h, Q, n of the root's children in creation order,
     stats int64[5] = size, max_depth, longest rollout, total rollout steps, boundary redraws)``.
@@ -235,7 +237,7 @@ def search(root, root_cand, steps_left, max_len, u_roll, u_expand, m, half, c,
                 max_depth = depth[w]
             fresh = depth[w] < steps_left  # else terminal: no candidates, no children
         # 3. simulation
-        L = min(max(steps_left - depth[v], 0), max_len)
+        L = min(max(roll_left - depth[v], 0), max_len)
         if not fresh and L == 0:
             r = _ucb(nx[v], ny[v], u, lut)
             n = 1
@@ -276,6 +278,8 @@ def search(root, root_cand, steps_left, max_len, u_roll, u_expand, m, half, c,
                     px, py = X, Y
                     l += 1
                     continue
+                if stop:
+                    break  # the rollout ends at P_{l-1}, its first exit
                 # free step l leaves the region: redraw it among the primitives from P_{l-1}
                 h = hb + a_prev * half
                 nv = _valid_primitives(px, py, math.cos(h), math.sin(h), m, dxc, dyc, box, gx, gy, owner,

@@ -11,8 +11,8 @@ import argparse
 import os
 import sys
 
-from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
-                                    MissionConfig)
+from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS,
+                                    ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
 
@@ -82,7 +82,8 @@ def _at(text: str):
 
 #: argparse names of the flags that make up a mission's configuration (and faults)
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
-                 "noise_pct", "step", "eta", "iterations", "mcts_kernel", "starts", "bst_angle", "detect_radius",
+                 "noise_pct", "step", "eta", "iterations", "mcts_kernel", "rollout_horizon",
+                 "rollout_boundary", "starts", "bst_angle", "detect_radius",
                  "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
                  "faulty_final", "no_record")
 
@@ -110,6 +111,7 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mcts-kernel", choices=MCTS_KERNELS, default=d.mcts_kernel,
                    help="MCTS search loop: compiled (numba) where it applies, or the numpy reference; "
                         f"both plan the same paths (default {d.mcts_kernel})")
+    add_rollout_flags(g, d.rollout_horizon, d.rollout_boundary)
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
     g.add_argument("--detect-radius", type=float, default=None, help="hotspot detection radius (degrees)")
@@ -122,6 +124,16 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
+
+
+def add_rollout_flags(g, horizon, boundary) -> None:
+    """--rollout-horizon and --rollout-boundary (docs/science.md: the fleet's rollout reading)."""
+    g.add_argument("--rollout-horizon", choices=ROLLOUT_HORIZONS, default=horizon,
+                   help="GP-MCTS rollouts last the mission's remaining budget or the epoch's remaining steps, "
+                        f"minus the node's depth (default {horizon or 'the configuration default'})")
+    g.add_argument("--rollout-boundary", choices=ROLLOUT_BOUNDARIES, default=boundary,
+                   help="a rollout step that leaves the robot's region is redrawn among those inside, or the "
+                        f"rollout stops there (default {boundary or 'the configuration default'})")
 
 
 def _default_barrier(a) -> float:
@@ -143,6 +155,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
+        rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )
@@ -311,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--budget", type=int, default=None)
     ex.add_argument("--epoch-steps", type=int, default=None)
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")
+    add_rollout_flags(ex, None, None)
+    ex.add_argument("--starts", type=_starts, default=None,
+                    help="fleet tables: start positions 'lon,lat;lon,lat;...' (default: the table's)")
     ex.add_argument("--json", action="store_true")
     ex.add_argument("--out", default=None)
 

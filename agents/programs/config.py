@@ -19,6 +19,12 @@ GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
 GENERATOR_RULES = ("positions", "centroids", "lloyd")
 MCTS_KERNELS = ("auto", "numba", "numpy")
+#: GP-MCTS rollouts of "the remaining time budget minus the node's depth" (paper section V): the
+#: mission's remaining budget, or the epoch's remaining steps (a fleet robot replans in a new cell
+#: every epoch); at the region's edge a rollout step is redrawn among those that stay inside, or
+#: the rollout ends there. docs/science.md has the study behind the defaults.
+ROLLOUT_HORIZONS = ("mission", "epoch")
+ROLLOUT_BOUNDARIES = ("redraw", "stop")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
 #: chlorophyll; the chlorophyll fleet at the four given points.
@@ -62,6 +68,8 @@ class MissionConfig:
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
+    rollout_horizon: str = "mission"  # rollouts last the mission's remaining budget or the epoch's steps
+    rollout_boundary: str = "redraw"  # a rollout step leaving the region: redrawn, or the rollout stops
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -111,6 +119,8 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
+        _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)

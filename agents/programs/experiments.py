@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.programs.config import ConfigError, MissionConfig
+from agents.programs.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig
 from agents.programs.outcome import METRIC_KEYS
 from agents.programs.paper import PAPER
 from agents.programs.stats import aggregate, paired
@@ -50,38 +50,43 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
     """{METHOD: config overrides}, default trials, whether trials need robot processes."""
     fld = a.field
     if name == "table1":
-        base = {"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350}
+        base = _rollout_options({"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350}, a)
         return {"BST": dict(base, planner="bst"), "TrueGP-MCTS": dict(base, planner="mcts")}, 10, False
     if name == "table2":
-        base = {"robots": 1, "field": fld or BUILTIN_CHLOROPHYLL, "budget": a.budget or 350}
+        base = _rollout_options({"robots": 1, "field": fld or BUILTIN_CHLOROPHYLL, "budget": a.budget or 350}, a)
         return {"BST": dict(base, planner="bst"), "TrueGP-MCTS": dict(base, planner="mcts")}, 10, False
     if name == "table3":
-        base = {"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350, "planner": "mcts"}
+        base = _rollout_options({"robots": 1, "field": fld or "synthetic", "budget": a.budget or 350,
+                                 "planner": "mcts"}, a)
         return {"AdaptGP-MCTS": dict(base, gp="adapt"), "OptGP-MCTS": dict(base, gp="opt"),
                 "TrueGP-MCTS": dict(base, gp="true")}, 20, False
     if name in ("table4", "table5"):
         base = {"robots": 4 if name == "table4" else 3, "field": fld or "synthetic", "budget": a.budget or 130}
-        if a.epoch_steps:
-            base["epoch_steps"] = a.epoch_steps
+        _fleet_options(base, a)
         return {"No Partition": dict(base, partition="none"), "Voronoi": dict(base, partition="voronoi")}, 15, True
     if name == "table6":
         base = {"robots": 4, "field": fld or BUILTIN_CHLOROPHYLL, "budget": a.budget or 130}
-        if a.epoch_steps:
-            base["epoch_steps"] = a.epoch_steps
+        _fleet_options(base, a)
         return {"BST": dict(base, planner="bst"), "No Partition": dict(base, partition="none"),
                 "Voronoi": dict(base, partition="voronoi")}, 10, True
+    if name == "rollouts":
+        base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130}
+        _fleet_options(base, a, rollout=False)
+        out = {}
+        for part, label in (("none", "No Partition"), ("voronoi", "Voronoi")):
+            for h, b in ROLLOUT_READINGS:
+                out[f"{label} ({h}, {b})"] = dict(base, partition=part, rollout_horizon=h, rollout_boundary=b)
+        return out, 15, True
     if name == "partitions":
         base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130, "partition": "voronoi"}
-        if a.epoch_steps:
-            base["epoch_steps"] = a.epoch_steps
+        _fleet_options(base, a)
         return {"No Partition": dict(base, partition="none"),
                 "Voronoi (positions)": dict(base, generators="positions"),
                 "Voronoi (centroids)": dict(base, generators="centroids"),
                 "Voronoi (lloyd)": dict(base, generators="lloyd")}, 15, True
     if name == "faults":
         base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130, "partition": "voronoi"}
-        if a.epoch_steps:
-            base["epoch_steps"] = a.epoch_steps
+        _fleet_options(base, a)
         n_epochs = -(-base["budget"] // base.get("epoch_steps", MissionConfig.epoch_steps))
         mid = (n_epochs // 4, n_epochs // 4 + n_epochs // 2 - 1)  # the middle half of the surfacings
         conds = {f"dropout {p:g}": {"dropout": p} for p in (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)}
@@ -90,8 +95,53 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
         conds["blackout"] = {"blackout": {"1": list(range(mid[0], mid[1] + 1))}}
         conds["crash at half time"] = {"crash": {"1": base["budget"] // 2}}
         return {k: dict(base, faults=v) for k, v in conds.items()}, 10, True
-    raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, partitions, "
-                      f"faults")
+    raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, rollouts, "
+                      f"partitions, faults")
+
+
+#: the four readings of "the remaining time budget minus the node's depth" (horizon, boundary)
+ROLLOUT_READINGS = tuple((h, b) for h in ROLLOUT_HORIZONS for b in ROLLOUT_BOUNDARIES)
+
+
+def _rollout_options(base: dict, a) -> dict:
+    """--rollout-horizon / --rollout-boundary into a table's configuration (only when given, so
+    that a table's configuration, and its trials' hash, stays what it was without them)."""
+    for k in ("rollout_horizon", "rollout_boundary"):
+        if getattr(a, k, None):
+            base[k] = getattr(a, k)
+    return base
+
+
+def _fleet_options(base: dict, a, rollout: bool = True) -> dict:
+    """A fleet table's --epoch-steps and rollout flags, where given."""
+    if a.epoch_steps:
+        base["epoch_steps"] = a.epoch_steps
+    if rollout:
+        _rollout_options(base, a)
+    elif getattr(a, "rollout_horizon", None) or getattr(a, "rollout_boundary", None):
+        raise ConfigError("the rollouts experiment runs every rollout reading: drop --rollout-horizon/--rollout-boundary")
+    return base
+
+
+def pairs_of(name: str, methods) -> list[tuple[str, str]] | None:
+    """The method pairs an experiment compares (None: every pair). The rollout study compares,
+    per reading, Voronoi with No Partition, and per partition each reading with the current
+    default (mission, redraw): the family a Holm correction runs over."""
+    if name != "rollouts":
+        return None
+    ms = list(methods)
+    out = []
+    for h, b in ROLLOUT_READINGS:
+        a_, b_ = f"Voronoi ({h}, {b})", f"No Partition ({h}, {b})"
+        if a_ in ms and b_ in ms:
+            out.append((a_, b_))
+    for label in ("Voronoi", "No Partition"):
+        ref = f"{label} (mission, redraw)"
+        for h, b in ROLLOUT_READINGS[1:]:
+            m = f"{label} ({h}, {b})"
+            if m in ms and ref in ms:
+                out.append((m, ref))
+    return out
 
 
 def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
@@ -182,6 +232,45 @@ def plot_faults(agg: dict, path: Path, trials: int) -> None:
     plt.close(fig)
 
 
+def fleet_floor(overrides: dict, fields: list[str]) -> dict:
+    """`floor` {k: fewest steps to detect k hotspots from the fleet's starts} at the detection
+    radius (field/floor.py), `floor_at` {radius: {k: steps}} at the radii of `detect_times_at`,
+    and `floor_basis` (starts, radius, step, hotspots). Over a field family: the mean over the
+    trials' fields (`floor_by_field` has each)."""
+    from agents.programs.setups import default_starts
+    from agents.programs.summary import DETECT_RADII
+    from field.floor import detection_floor
+    from field.metrics import DEFAULT_DETECT_RADIUS
+    from field.spec import load_field
+
+    cfg = MissionConfig(**dict(overrides, mission="floor")).validated()
+    radius = cfg.detect_radius or DEFAULT_DETECT_RADIUS
+    radii = sorted({radius, *DETECT_RADII})
+    per = {}
+    for spec in dict.fromkeys(fields):
+        fld = load_field(spec)
+        starts = default_starts(MissionConfig(**dict(overrides, field=spec, mission="floor")).validated(), fld.box)
+        hs = fld.hotspots(4)
+        per[spec] = {"starts": [list(p) for p in starts], "hotspots": hs.tolist(),
+                     "at": {f"{r:g}": detection_floor(starts, hs, r, cfg.step) for r in radii}}
+
+    def mean_over(r):
+        ks = sorted({k for p in per.values() for k in p["at"][f"{r:g}"]})
+        vals = {k: [p["at"][f"{r:g}"][k] for p in per.values() if k in p["at"][f"{r:g}"]] for k in ks}
+        return {str(k): (v[0] if len(per) == 1 else float(np.mean(v))) for k, v in vals.items()}
+
+    out = {"floor": mean_over(radius), "floor_at": {f"{r:g}": mean_over(r) for r in radii},
+           "floor_basis": {"radius": radius, "step": cfg.step, "fields": len(per),
+                           "what": "fewest mission steps for any robot, from the fleet's starts at one step per "
+                                   "mission time, to come within the radius of k distinct hotspots (field/floor.py)"}}
+    if len(per) == 1:
+        p = next(iter(per.values()))
+        out["floor_basis"].update(starts=p["starts"], hotspots=p["hotspots"])
+    else:
+        out["floor_by_field"] = {s: p["at"][f"{radius:g}"] for s, p in per.items()}
+    return out
+
+
 def trial_fields(a, n_trials: int, default_field) -> list[str] | None:
     """The field of each trial under `--fields FAMILY:A-B` (None without it); exit 2 if it
     disagrees with `--trials` or comes with `--field`."""
@@ -209,6 +298,8 @@ def experiment_main(a) -> int:
         if unknown:
             raise ConfigError(f"--methods: {unknown[0]!r} is not a method of {name} ({', '.join(methods)})")
         methods = {m: methods[m] for m in a.methods}
+    if getattr(a, "starts", None):  # the same starts for every method (checked with the configuration)
+        methods = {m: dict(o, starts=[list(p) for p in a.starts]) for m, o in methods.items()}
     fields = trial_fields(a, a.trials, None)
     trials = len(fields) if fields else (default_trials if a.trials is None else a.trials)
     if trials < 1:
@@ -274,9 +365,12 @@ def experiment_main(a) -> int:
            "fields": [{"trial": i, "field": f, "digest": d} for i, f, d in
                       sorted({(r["trial"], r["field"], r["field_digest"]) for r in results})],
            "results": aggregate(results, windows, points) if results else {},
-           "paired": paired(results, seed=a.seed, windows=windows, points=points) if results else {},
+           "paired": paired(results, seed=a.seed, windows=windows, points=points,
+                            pairs=pairs_of(name, methods)) if results else {},
            "paper": PAPER.get(name, {}), "failures": failures,
            "wall_s": time.perf_counter() - t0}
+    if needs_processes:  # fleet tables: the geometric floor of the detect times (field/floor.py)
+        doc.update(fleet_floor(next(iter(methods.values())), fields or [next(iter(methods.values()))["field"]]))
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
     if results:
@@ -332,7 +426,7 @@ class Progress:
 
 def _rows(name, agg):
     first = next(iter(agg.values()))
-    if name in ("table4", "table5", "faults"):
+    if name in ("table4", "table5", "faults", "rollouts"):
         return [k for k in first if k.startswith("detect_time")] + ["terminal_regret_pct"]
     if name == "partitions":
         return [k for k in first if k.startswith("detect_time")] + list(METRIC_KEYS)

@@ -95,6 +95,9 @@ def build_setups(cfg: MissionConfig, field) -> list[RobotSetup]:
                 bst_angle=angle,
                 bst_region=None if strips is None else strips[rid],
                 mcts_kernel=cfg.mcts_kernel,
+                epoch_steps=cfg.epoch_steps,
+                rollout_horizon=cfg.rollout_horizon,
+                rollout_boundary=cfg.rollout_boundary,
             )
         )
     return setups

@@ -9,9 +9,12 @@ deviation (ddof 1) and n, and for detect times `n_censored`.
 `paired` compares every pair of methods on the trials they share (same seed and field: every
 method runs on the same ones): per metric, the mean of the paired differences A - B, a 95%
 percentile bootstrap interval of that mean (10,000 resamples, from a seeded generator), and the
-Wilcoxon signed-rank p-value (scipy.stats.wilcoxon, two-sided; null when every difference is
-zero, where the test is undefined). A difference is called a win only where the interval
-excludes zero (README).
+Wilcoxon signed-rank p-value (two-sided, exact over the sign flips with ties and zeros handled;
+`wilcoxon_p`; null when every difference is zero, where the test is undefined), and `p_holm`,
+that p adjusted by Holm-Bonferroni over the family of the comparisons of one metric in one
+table (every pair of methods compared on it). A difference is called a win only where the
+Holm-adjusted p is below 0.05 and the interval excludes zero (`win`): with 10 trials the
+smallest exact two-sided signed-rank p is 2/1024, so a family of more than 25 pairs cannot win.
 """
 
 from __future__ import annotations
@@ -33,10 +36,12 @@ def _stat(values) -> dict:
 
 
 def trial_metrics(t: dict, windows=(), points=()) -> dict[str, float]:
-    """Every metric of one trial result (see the module docstring), as plain floats."""
+    """Every metric of one trial result (see the module docstring), as plain floats; with
+    curves, always the mission average NAME@1-T (T the mission's steps)."""
     out = {k: float(t["metrics"][k]) for k in METRIC_KEYS}
     n = t["n_steps"]
     if t.get("curves"):
+        windows = tuple(dict.fromkeys([(1, n), *windows]))
         for a, b in windows:
             if b <= n:
                 for k in METRIC_KEYS:
@@ -77,16 +82,20 @@ def aggregate(trials: list[dict], windows=(), points=()) -> dict:
 
 
 def paired(trials: list[dict], seed: int = 0, windows=(), points=(),
-           resamples: int = BOOTSTRAP_RESAMPLES) -> dict:
-    """{"A vs B": {METRIC: {mean_diff, ci95 [lo, hi], wilcoxon_p, n}}} for every pair of methods
-    (in first-seen order), over the trials both have (matched by trial index)."""
+           resamples: int = BOOTSTRAP_RESAMPLES, pairs=None) -> dict:
+    """{"A vs B": {METRIC: {mean_diff, ci95 [lo, hi], wilcoxon_p, p_holm, win, n}}} for every
+    pair of methods (in first-seen order), or only `pairs` [(A, B)], over the trials both have
+    (matched by trial index). `p_holm` is Holm-Bonferroni over the family of one metric: every
+    pair of this table compared on it (`holm`)."""
     by = {}
     for t in trials:
         by.setdefault(t["method"], {})[t["trial"]] = trial_metrics(t, windows, points)
     methods = list(by)
+    todo = list(itertools.combinations(methods, 2)) if pairs is None else [
+        (a, b) for a, b in pairs if a in by and b in by]
     rng_seed = int(seed)
     out = {}
-    for a, b in itertools.combinations(methods, 2):
+    for a, b in todo:
         shared = sorted(set(by[a]) & set(by[b]))
         if not shared:
             continue
@@ -98,7 +107,32 @@ def paired(trials: list[dict], seed: int = 0, windows=(), points=(),
             rng = np.random.default_rng([rng_seed, len(out), j])
             res[k] = compare(d, rng, resamples)
         out[f"{a} vs {b}"] = res
+    holm_families(out)
     return out
+
+
+def holm(pvalues) -> list:
+    """Holm-Bonferroni adjusted p-values (None stays None and does not count in the family):
+    sorted ascending p_(1) <= ... <= p_(m), adjusted p_(i) = max_{j <= i} min(1, (m - j + 1) p_(j))."""
+    idx = [i for i, p in enumerate(pvalues) if p is not None]
+    out = [None] * len(pvalues)
+    m = len(idx)
+    running = 0.0
+    for rank, i in enumerate(sorted(idx, key=lambda i: pvalues[i])):
+        running = max(running, min(1.0, (m - rank) * pvalues[i]))
+        out[i] = running
+    return out
+
+
+def holm_families(paired_doc: dict) -> None:
+    """Add `p_holm` and `win` to every entry of a `paired` document, a family being one metric
+    over every pair of the table."""
+    metrics = dict.fromkeys(k for res in paired_doc.values() for k in res)
+    for k in metrics:
+        cells = [res[k] for res in paired_doc.values() if k in res]
+        for c, p in zip(cells, holm([c["wilcoxon_p"] for c in cells])):
+            c["p_holm"] = p
+            c["win"] = win(c)
 
 
 def compare(d: np.ndarray, rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES) -> dict:
@@ -116,31 +150,71 @@ def compare(d: np.ndarray, rng: np.random.Generator, resamples: int = BOOTSTRAP_
     return {"mean_diff": float(d.mean()), "ci95": [float(lo), float(hi)], "wilcoxon_p": p, "n": int(n)}
 
 
-def wilcoxon_p(d: np.ndarray) -> float:
-    """Two-sided Wilcoxon signed-rank p of the paired differences ``d`` (zeros dropped), exactly
-    ``scipy.stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue``.
+#: the exact sign-flip enumeration runs up to this many non-zero differences (2**20 flips)
+EXACT_MAX_N = 20
 
-    With ties or zeros and n <= 13 scipy runs an exact permutation test over the 2**n sign
-    flips, evaluating its statistic one flip at a time (~0.3 s a call: the fault study's 45
-    pairs x 20 metrics spent minutes there). Here the same test is run with the same statistic
-    (scipy's own), the same flips and the same p-value rule, but vectorised over the flips;
-    anything else goes to scipy as before. tests/test_experiments.py checks the equality."""
+
+def wilcoxon_p(d: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of the paired differences ``d``, zeros dropped
+    (``zero_method="wilcox"``), ties given their average rank.
+
+    The test is exact: the signed-rank statistic T+ = sum of the ranks of |d| over the positive
+    differences, against its distribution over all 2**n sign flips, p = min(1, 2 min(P(T+ <=
+    t), P(T+ >= t))), which is ``scipy.stats.wilcoxon(d, zero_method="wilcox",
+    method=scipy.stats.PermutationMethod(n_resamples=inf)).pvalue`` (the test that handles ties
+    and zeros; tests/test_experiments.py checks the equality), enumerated here as one matrix
+    product per 65,536 flips instead of scipy's slower loop. Above EXACT_MAX_N differences, or
+    on any failure of that path, scipy.stats.wilcoxon(d, zero_method="wilcox") (exact without
+    ties, tie-corrected normal approximation with them) answers."""
     d = np.asarray(d, dtype=float)
     try:
-        from scipy.stats._wilcoxon import _wilcoxon_statistic
-    except ImportError:  # another scipy layout: its own path, slower, same answer
-        _wilcoxon_statistic = None
-    if _wilcoxon_statistic is not None and d.ndim == 1 and 0 < d.size <= 13:
-        r_plus, _, _, _, _, has_ties = _wilcoxon_statistic(d, "auto", "wilcox", xp=np)
-        if has_ties or np.any(d == 0):
-            res = sps.permutation_test(
-                (d,), lambda x, axis: _wilcoxon_statistic(x, "auto", "wilcox", xp=np)[0], vectorized=True,
-                permutation_type="samples", n_resamples=9999, alternative="two-sided", axis=-1)
-            return float(res.pvalue)
+        nz = d[d != 0]
+        n = nz.size
+        if d.ndim == 1 and 0 < n <= EXACT_MAX_N:
+            return _exact_signed_rank_p(nz)
+    except Exception:  # noqa: BLE001 - the fast path failed: scipy answers, whatever went wrong
+        pass
     return float(sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
 
 
+def _exact_signed_rank_p(nz: np.ndarray) -> float:
+    r = sps.rankdata(np.abs(nz))
+    n = r.size
+    t_obs = float(r[nz > 0].sum())
+    tol = 1e-9 * max(1.0, abs(t_obs))
+    less = greater = 0
+    total = 1 << n
+    chunk = 1 << min(n, 16)
+    bits = np.arange(n, dtype=np.int64)
+    for lo in range(0, total, chunk):
+        codes = np.arange(lo, min(lo + chunk, total), dtype=np.int64)
+        t = ((codes[:, None] >> bits) & 1).astype(float) @ r
+        less += int(np.count_nonzero(t <= t_obs + tol))
+        greater += int(np.count_nonzero(t >= t_obs - tol))
+    return float(min(1.0, 2.0 * min(less, greater) / total))
+
+
+#: a win needs the Holm-adjusted p below this and a 95% interval that excludes zero
+ALPHA = 0.05
+#: fewer trials than this: the table says its intervals and tests are weak
+FEW_TRIALS = 10
+
+
 def win(cmp: dict) -> bool:
-    """A difference is a win (either way) only where its interval excludes zero."""
+    """A difference is a win (either way) only where its interval excludes zero and its
+    Holm-adjusted signed-rank p (the unadjusted one where no family was formed) is below ALPHA."""
     lo, hi = cmp["ci95"]
-    return lo > 0 or hi < 0
+    p = cmp.get("p_holm", cmp.get("wilcoxon_p"))
+    return (lo > 0 or hi < 0) and p is not None and p < ALPHA
+
+
+def mean_interval(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pointwise 95% t interval of the mean over trials (rows) of curves (trials, T): the band a
+    study's curves draw (a mean +- std band says where trials lie, not where the mean does)."""
+    c = np.asarray(curves, dtype=float)
+    m = c.mean(axis=0)
+    n = c.shape[0]
+    if n < 2:
+        return m, m
+    half = sps.t.ppf(0.975, n - 1) * c.std(axis=0, ddof=1) / math.sqrt(n)
+    return m - half, m + half

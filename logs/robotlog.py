@@ -118,6 +118,9 @@ class RobotLog:
         rec = {"epoch": info["epoch"], "t": info["t"], "generators": [] if gens is None else gens.tolist(),
                "owner": owner, "centroid": centroid,
                "positions": {str(k): [float(v[0]), float(v[1])] for k, v in robot.known_positions.items()},
+               # per origin the highest contiguous seq held after this surfacing: the fleet's
+               # combined GP as this robot holds it (agents/programs/outcome.py held_times)
+               "have": {str(k): int(v) for k, v in sorted(robot.have.items())},
                "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),
                       "std_mean": float(np.mean(robot.gp.std))},
                "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t")}}

@@ -90,4 +90,8 @@ def test_single_robot_curves_cover_every_step(field):
     res = simulate(small(robots=1, budget=15), field)
     for k, v in res["curves"].items():
         assert len(v) == 15 and all(np.isfinite(v))
-    assert set(res["metrics"]) == {"terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct"}
+    keys = {"terminal_regret_pct", "avg_cumulative_regret_pct", "rmse_pct", "distance_pct"}
+    assert set(res["metrics"]) == keys | {f"{k}@1-15" for k in keys}  # values at T and mission averages
+    for k in keys:
+        assert res["metrics"][f"{k}@1-15"] == np.mean(res["curves"][k])
+    assert res["curves_basis"] == "the robot's own GP at each mission time"

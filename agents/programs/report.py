@@ -15,7 +15,8 @@ import numpy as np
 from agents.gp.hyper import Hyper
 from agents.planning.partition import voronoi_labels
 from agents.programs.config import MissionConfig
-from agents.programs.outcome import METRIC_KEYS, mission_outcome, pooled_curve
+from agents.programs.outcome import METRIC_KEYS, held_times, mission_outcome, pooled_curve
+from agents.programs.summary import mission_averages
 from field import samples
 from logs.info import info
 from logs.mission_record import MissionRecord, RecordedField, load_mission
@@ -42,7 +43,13 @@ def rebuild(mr: MissionRecord) -> dict:
     used = last
     if cfg.gp != "true":
         used = {int(s["t"]): Hyper.from_dict(s["hyper"]) for s in mr.steps.get(base_id, [])} or last
-    res["curves"] = pooled_curve(fld, rows, tv, used, cfg.n_steps, cfg.grid_n)
+    held = None
+    if cfg.robots > 1:  # as the live run: the combined GP as the reporting robot held it
+        held = held_times(rows, cfg.n_steps, cfg.epoch_steps, mr.surfaces.get(base_id, []) if cfg.faults else None)
+    res["curves"] = pooled_curve(fld, rows, tv, used, cfg.n_steps, cfg.grid_n, held)
+    res["curves_basis"] = (f"combined GP held by robot {base_id} after each surfacing" if held is not None
+                           else "the robot's own GP at each mission time")
+    res["metrics"].update(mission_averages(res["curves"]))
     res["robots"] = [{"id": rid, "alive": True, "samples_taken": f.get("samples_taken"),
                       "dataset_size": f.get("dataset_size"), "dataset_digest": f.get("dataset_digest"),
                       "hotspot": f.get("hotspot")} for rid, f in sorted(mr.finals.items())]

@@ -293,15 +293,18 @@ def recover_from_records(records, rid: int) -> dict:
 
 def log_state(records, rid: int) -> dict:
     """From one incarnation's log records: the seqs of its own /sample records, the `exchange`
-    of its last /surface record (its counters at its last surfacing) and the hyperparameters it
-    used after each step (`step_hypers`)."""
-    seqs, exchange = set(), {}
+    of its last /surface record (its counters at its last surfacing), the hyperparameters it
+    used after each step (`step_hypers`) and `surfaces` [{t, have}] (what it held after each
+    surfacing)."""
+    seqs, exchange, surfaces = set(), {}, []
     for topic, obj in records:
         if topic.endswith("/sample"):
             seqs.add(int(obj["seq"]))
         elif topic.endswith("/surface"):
             exchange = obj.get("exchange") or {}
-    return {"seqs": seqs, "exchange": exchange, "hypers": step_hypers(records)}
+            if "have" in obj:
+                surfaces.append({"t": int(obj["t"]), "have": obj["have"]})
+    return {"seqs": seqs, "exchange": exchange, "hypers": step_hypers(records), "surfaces": surfaces}
 
 
 def step_hypers(records) -> dict[int, dict]:

@@ -252,7 +252,12 @@ def print_summary(s: dict, out: Path) -> None:
     print(f"mission {s['mission']}: hotspot ({s['hotspot'][0]:.2f}, {s['hotspot'][1]:.2f}), "
           f"true ({s['true_hotspot'][0]:.2f}, {s['true_hotspot'][1]:.2f})")
     print(f"  terminal regret {m['terminal_regret_pct']:.2f}%  avg cumulative regret "
-          f"{m['avg_cumulative_regret_pct']:.2f}%  RMSE {m['rmse_pct']:.2f}%  distance {m['distance_pct']:.2f}%")
+          f"{m['avg_cumulative_regret_pct']:.2f}%  RMSE {m['rmse_pct']:.2f}%  distance {m['distance_pct']:.2f}% (at T)")
+    avg = {k.split("@")[0]: v for k, v in m.items() if "@1-" in k}
+    if avg:  # the basis of the paper's Tables I, II and VI
+        print(f"  mission averages (t = 1..T): terminal regret {avg['terminal_regret_pct']:.2f}%  avg cumulative "
+              f"regret {avg['avg_cumulative_regret_pct']:.2f}%  RMSE {avg['rmse_pct']:.2f}%  "
+              f"distance {avg['distance_pct']:.2f}%")
     print(f"  detect times (1..{len(s['detect_times'])} hotspots): {s['detect_times']}")
     links = s["comms"].get("links") or {}
     if links:

@@ -23,7 +23,7 @@ import json
 import numpy as np
 
 from agents.gp.hyper import Hyper
-from agents.programs.outcome import empty_comms, mission_outcome, pooled_curve, truth_at
+from agents.programs.outcome import empty_comms, held_times, mission_outcome, pooled_curve, truth_at
 from field.metrics import detect_times
 
 #: detection radii (degrees) of the sensitivity study: summary.json's `detect_times_at`
@@ -77,6 +77,16 @@ def union_rows(reports: list[dict]) -> list:
     return [rows[k] for k in sorted(rows)]
 
 
+def mission_averages(curves: dict) -> dict:
+    """Every metric's mission average NAME@1-T: its curve averaged over t = 1..T (the basis of
+    the paper's Tables I, II and VI)."""
+    out = {}
+    for k, c in curves.items():
+        if c:
+            out[f"{k}@1-{len(c)}"] = float(np.mean(c))
+    return out
+
+
 def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
     """The summary.json document (BRIEF's contract keys first)."""
     return {
@@ -90,11 +100,12 @@ def summary_doc(cfg, res: dict, robots: list, comms: dict) -> dict:
         "comms": comms,
         "final_fit": res.get("final_fit"),
         "curves": res.get("curves"),
+        "curves_basis": res.get("curves_basis"),
         "paths": res.get("paths"),
     }
 
 
-def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std) -> dict:
+def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std, held=None) -> dict:
     """The final fit and estimate, and the metric curves, at once on two threads: they are
     independent (the curves use the hyperparameters the robots used, not the final fit), each is
     the same sequence of single-threaded BLAS/LAPACK calls as when run alone (numpy releases the
@@ -106,7 +117,7 @@ def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std) -> dict:
     field.argmax, field.f_max, field.f_min, field.hotspots(4)  # noqa: B018 - fills the caches
     field.truth(cfg.grid_n), field.grid(cfg.grid_n)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="curves") as pool:
-        fut = pool.submit(pooled_curve, field, rows, tv, used, cfg.n_steps, cfg.grid_n)
+        fut = pool.submit(pooled_curve, field, rows, tv, used, cfg.n_steps, cfg.grid_n, held)
         res = mission_outcome(field, rows, tv, last, noise_std, cfg.grid_n, cfg.detect_radius)
         res["curves"] = fut.result()
     return res
@@ -139,12 +150,20 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
             res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
         else:
             used = last
+            states = log_states(alive[0]) if (cfg.gp != "true" or cfg.robots > 1) else []
             if cfg.gp != "true":
                 steps: dict = {}
-                for st in log_states(alive[0]):
+                for st in states:
                     steps.update(st["hypers"])
                 used = {t: Hyper.from_dict(h) for t, h in steps.items()} or last
-            res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std)
+            held = None
+            if cfg.robots > 1:  # the combined GP as the lowest-id survivor held it (outcome.py)
+                held = held_times(rows, cfg.n_steps, cfg.epoch_steps,
+                                  [s for st in states for s in st.get("surfaces", [])] if cfg.faults else None)
+            res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std, held)
+            res["curves_basis"] = (f"combined GP held by robot {alive[0]} after each surfacing" if held is not None
+                                   else "the robot's own GP at each mission time")
+            res["metrics"].update(mission_averages(res["curves"]))
     else:
         res = {"hotspot": None, "true_hotspot": [float(v) for v in field.argmax], "metrics": None,
                "detect_times": None, "final_fit": None}

@@ -1,0 +1,42 @@
+"""Fleet curves from what the fleet holds (agents/programs/outcome.py): the combined GP as the
+reporting robot held it after each surfacing, constant between surfacings."""
+
+import numpy as np
+
+from agents.programs.outcome import held_times
+
+
+def rows(*spec):
+    """(origin, seq, t) -> sample rows at made-up positions."""
+    return np.array([[o, s, t, -140.0 + o, 20.0 + s, 0.5] for o, s, t in spec], dtype=float)
+
+
+def test_held_times_by_hand():
+    r = rows((0, 0, 1), (0, 1, 10), (1, 0, 11), (1, 1, 25))
+    # epochs of 10 over 25 steps: surfacings at 10, 20 and the budget's end 25
+    assert held_times(r, 25, 10).tolist() == [10, 10, 20, 25]
+    # robot 0's records: it held (1, 0) from t = 20 on and (1, 1) never (the last step counts)
+    surf = [{"t": 10, "have": {"0": 1, "1": -1}}, {"t": 20, "have": {"0": 1, "1": 0}}]
+    assert held_times(r, 25, 10, surf).tolist() == [10, 10, 20, 25]
+    # a lost exchange: robot 1's seq 0 reached robot 0 only at the final surfacing
+    late = [{"t": 10, "have": {"0": 1, "1": -1}}, {"t": 20, "have": {"0": 1, "1": -1}},
+            {"t": 25, "have": {"0": 1, "1": 1}}]
+    assert held_times(r, 25, 10, late).tolist() == [10, 10, 25, 25]
+
+
+def test_fleet_curves_change_only_at_surfacings():
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import simulate
+    from field.spec import load_field
+
+    fld = load_field("synthetic")
+    cfg = MissionConfig(robots=3, budget=25, epoch_steps=10, seed=1, mission="c").validated()
+    s = simulate(cfg, fld)
+    assert s["curves_basis"].startswith("combined GP held by robot 0")
+    for k in ("terminal_regret_pct", "rmse_pct", "distance_pct"):
+        c = np.array(s["curves"][k])
+        for a, b in ((0, 9), (9, 19), (19, 24)):  # t = 1..9 (the prior), 10..19, 20..24
+            assert np.all(c[a:b] == c[a]), (k, a)
+    assert s["metrics"]["rmse_pct@1-25"] == np.mean(s["curves"]["rmse_pct"])
+    c = np.array(s["curves"]["avg_cumulative_regret_pct"])
+    assert np.all(np.diff(c) != 0)  # the path's regret moves every step: it is not a model's

@@ -28,8 +28,8 @@ import numpy as np
 
 from agents.programs.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig
 from agents.programs.outcome import METRIC_KEYS
-from agents.programs.paper import PAPER
-from agents.programs.stats import aggregate, paired
+from agents.programs.paper import PAPER, basis
+from agents.programs.stats import FEW_TRIALS, aggregate, mean_interval, paired
 from agents.programs.trials import TrialStore, carry_kernel, config_hash, make_task, trial_key
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
@@ -144,12 +144,21 @@ def pairs_of(name: str, methods) -> list[tuple[str, str]] | None:
     return out
 
 
-def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
+def format_table(name: str, results: dict, paper: dict, rows=None, floor=None, n_steps=None) -> str:
+    """The table as text: per row its basis (value at T, mission average, window, detect time),
+    mean ± std (n) per method, the paper's number in brackets only where it is keyed to the same
+    metric (agents/programs/paper.py), the floor beside detect times, a warning under
+    FEW_TRIALS trials."""
     methods = list(results)
     rows = rows or [k for k in results[methods[0]] if k != "wall_s"]
     w = max(len(r) for r in rows) + 2
-    lines = [f"{name}: mean ± std over trials (paper's in brackets)",
-             " " * w + "".join(f"{m:>34s}" for m in methods)]
+    bw = max(len(basis(r, n_steps)) for r in rows) + 2
+    ns = sorted({s["n"] for res in results.values() for s in res.values() if isinstance(s, dict) and "n" in s})
+    lines = [f"{name}: mean ± std over trials (n = {', '.join(map(str, ns))}); the paper's in brackets, "
+             f"only beside a value of the same basis"]
+    if ns and ns[0] < FEW_TRIALS:
+        lines.append(f"WARNING: only {ns[0]} trials: intervals and tests are weak under {FEW_TRIALS}")
+    lines.append(" " * (w + bw) + "".join(f"{m:>34s}" for m in methods) + ("   floor" if floor else ""))
     for r in rows:
         cells = []
         for m in methods:
@@ -161,7 +170,29 @@ def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
             ps = f" [{p['mean']:.2f}±{p['std']:.2f}]" if p else ""
             cens = f" ({s['n_censored']} cens.)" if s.get("n_censored") else ""
             cells.append(f"{s['mean']:8.2f} ± {s['std']:6.2f}{cens}{ps}".rjust(34))
-        lines.append(f"{r:<{w}s}" + "".join(cells))
+        fl = ""
+        if floor and r.startswith("detect_time_"):
+            k, _, rad = r[len("detect_time_"):].partition("@r")
+            f = (floor.get("floor_at", {}).get(rad) if rad else floor.get("floor")) or {}
+            fl = f"   {f[k]:g}" if k in f else ""
+        lines.append(f"{r:<{w}s}{basis(r, n_steps):<{bw}s}" + "".join(cells) + fl)
+    return "\n".join(lines)
+
+
+def format_paired(doc: dict, rows) -> str:
+    """Paired differences A - B: mean [95% interval] p_holm, a win marked '*' (Holm-adjusted p <
+    0.05 and an interval excluding zero); families are one metric over the table's pairs."""
+    lines = ["paired differences A - B: mean [95% CI] p (Holm); * a win (p_holm < 0.05, CI excludes 0)"]
+    for pair, res in doc.items():
+        lines.append(f"  {pair}")
+        for r in rows:
+            c = res.get(r)
+            if c is None:
+                continue
+            p = c.get("p_holm")
+            ps = "   -  " if p is None else f"{p:.3g}"
+            lines.append(f"    {r:<34s}{c['mean_diff']:9.2f} [{c['ci95'][0]:8.2f}, {c['ci95'][1]:8.2f}]  "
+                         f"p_holm {ps}{' *' if c.get('win') else ''}  (n {c['n']})")
     return "\n".join(lines)
 
 
@@ -179,9 +210,10 @@ def plot_curves(trials: list[dict], path: Path, title: str) -> None:
         for ax, k in zip(axes, METRIC_KEYS):
             c = np.array([t["curves"][k] for t in ts])
             x = np.arange(1, c.shape[1] + 1)
-            m, s = c.mean(0), c.std(0)
+            m = c.mean(0)
+            lo, hi = mean_interval(c)  # the 95% interval of the mean, not mean ± std
             ax.plot(x, m, label=method)
-            ax.fill_between(x, m - s, m + s, alpha=0.2)
+            ax.fill_between(x, lo, hi, alpha=0.2)
             ax.set_title(k.replace("_pct", " (%)").replace("_", " "))
             ax.set_xlabel("mission time")
     axes[0].legend()
@@ -371,18 +403,32 @@ def experiment_main(a) -> int:
            "wall_s": time.perf_counter() - t0}
     if needs_processes:  # fleet tables: the geometric floor of the detect times (field/floor.py)
         doc.update(fleet_floor(next(iter(methods.values())), fields or [next(iter(methods.values()))["field"]]))
+    n_steps = results[0]["n_steps"] if results else None
+    doc["basis"] = {k: basis(k, n_steps) for k in dict.fromkeys(
+        k for res in doc["results"].values() for k in res)}  # what each metric's value is
+    doc["n_steps"] = n_steps
+    few = sorted({s["n"] for res in doc["results"].values() for s in res.values()
+                  if isinstance(s, dict) and "n" in s})
+    doc["warnings"] = ([f"only {few[0]} trials: intervals and tests are weak under {FEW_TRIALS}"]
+                       if few and few[0] < FEW_TRIALS else [])
+    doc["statistics"] = ("paired: mean of A - B over shared trials, 95% percentile bootstrap interval, exact two-sided "
+                         "Wilcoxon signed-rank p (ties and zeros handled), p_holm Holm-Bonferroni over one metric's "
+                         "pairs in this table; win = p_holm < 0.05 and an interval excluding zero")
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
     if results:
         if name == "faults":
             plot_faults(doc["results"], out / "faults.png", trials)
         elif any(r["curves"] for r in results):
-            plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
+            plot_curves(results, out / "curves.png", f"{name}: mean and its 95% interval over {trials} trials")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:
         print(format_faults(doc["results"]) if name == "faults" else
-              format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
+              format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"]),
+                           floor=doc if "floor" in doc else None, n_steps=n_steps))
+        if name != "faults" and doc["paired"]:
+            print(format_paired(doc["paired"], _rows(name, doc["results"])))
         print(f"wrote {out}/results.json")
     if failures:
         log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "
@@ -427,7 +473,8 @@ class Progress:
 def _rows(name, agg):
     first = next(iter(agg.values()))
     if name in ("table4", "table5", "faults", "rollouts"):
-        return [k for k in first if k.startswith("detect_time")] + ["terminal_regret_pct"]
+        return ([k for k in first if k.startswith("detect_time")] + ["terminal_regret_pct"]
+                + [k for k in first if k.startswith("terminal_regret_pct@1-")])
     if name == "partitions":
         return [k for k in first if k.startswith("detect_time")] + list(METRIC_KEYS)
     if name == "table3":

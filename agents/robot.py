@@ -122,12 +122,14 @@ class Robot:
         if self.s.gp_mode == "true":
             return self.s.true_hyper
         # AdaptGP / OptGP start from sigma_0 = 1, l_0 = the environment's diagonal (Algorithm 1).
-        return Hyper(ADAPT_SIGMA0, (self.s.box.diagonal, self.s.box.diagonal), self.s.noise_std)
+        return Hyper(ADAPT_SIGMA0, (self.s.box.diagonal, self.s.box.diagonal), self.s.noise_std,
+                     self.s.true_hyper.kernel)
 
     def advance_hyper(self) -> None:
         """Algorithm 1 line 7 (adapt) or a per-step maximum-likelihood fit (opt)."""
         if self.s.gp_mode == "adapt":
-            self.hyper = adapt_hyper(self.t, self.s.box.diagonal, self.s.noise_std, sigma0=ADAPT_SIGMA0)
+            self.hyper = adapt_hyper(self.t, self.s.box.diagonal, self.s.noise_std, sigma0=ADAPT_SIGMA0,
+                                     kernel=self.s.true_hyper.kernel)
             self.gp.set_hyper(self.hyper)
         elif self.s.gp_mode == "opt" and self.gp.n >= 2:
             new, (ok, msg) = fit_hyper(self.gp.X, self.gp.y, init=self.hyper, noise_std=self.s.noise_std,

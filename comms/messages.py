@@ -407,9 +407,13 @@ def _check_cells(c: Any, where: str, ctx: _Ctx) -> None:
 
 
 def _check_hyper(h: Any, where: str) -> None:
-    """The SE-kernel hyperparameters a robot used last: positive finite numbers."""
-    if type(h) is not dict or set(h) != {"signal_std", "lengthscales", "noise_std"}:
-        _fail("bad_body", f"{where} must be {{signal_std, lengthscales, noise_std}}, got {_short(h)}")
+    """The kernel hyperparameters a robot used last: positive finite numbers, and the kernel's
+    name where it is not the SE kernel ("matern32", "matern52")."""
+    base = {"signal_std", "lengthscales", "noise_std"}
+    if type(h) is not dict or not (set(h) == base or set(h) == base | {"kernel"}):
+        _fail("bad_body", f"{where} must be {{signal_std, lengthscales, noise_std[, kernel]}}, got {_short(h)}")
+    if "kernel" in h and h["kernel"] not in ("matern32", "matern52"):
+        _fail("bad_body", f"{where}.kernel must be matern32 or matern52 (absent for SE), got {_short(h['kernel'])}")
     ls = h["lengthscales"]
     if type(ls) is not list or len(ls) != 2:
         _fail("bad_body", f"{where}.lengthscales must be 2 numbers, got {_short(ls)}")

@@ -76,11 +76,11 @@ def _truncated(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Q[:, :r], Rr
 
 
-def _axis_basis(axis: np.ndarray, lengthscale: float) -> np.ndarray:
+def _axis_basis(axis: np.ndarray, lengthscale: float, kind: str = "se") -> np.ndarray:
     """Orthonormal rows spanning the factor rows exp(-(x - axis_j)^2 / (2 l^2)) of points x on
     the axis's span: the eigenvectors of the axis's own factor with eigenvalues above
     _BASIS_RTOL of the largest, (k, len(axis))."""
-    w, V = np.linalg.eigh(axis_factor(axis, axis, lengthscale))
+    w, V = np.linalg.eigh(axis_factor(axis, axis, lengthscale, kind))
     return np.ascontiguousarray(V[:, w > _BASIS_RTOL * w.max()].T)
 
 
@@ -130,9 +130,10 @@ class TensorCross:
         """Store the factors of samples P (m, 2) as rows lo..lo+m."""
         l0, l1 = hyper.lengthscales
         hi = lo + P.shape[0]
-        self._ex[lo:hi] = axis_factor(P[:, 0], self.lon, l0)
-        self._ey[lo:hi] = axis_factor(P[:, 1], self.lat, l1) * hyper.signal_std ** 2
-        key = (float(l0), float(l1), float(hyper.signal_std))
+        kind = getattr(hyper, "kernel", "se")
+        self._ex[lo:hi] = axis_factor(P[:, 0], self.lon, l0, kind)
+        self._ey[lo:hi] = axis_factor(P[:, 1], self.lat, l1, kind) * hyper.signal_std ** 2
+        key = (float(l0), float(l1), float(hyper.signal_std), kind)
         if key != self._lr_key:  # new hyperparameters: new bases, every coordinate is stale
             self._lr_key, self._bx, self._by, self._ax, self._ay = key, None, None, None, None
             self._lr_n, self._lr_bad, self._wz, self._wz_n = 0, False, None, 0
@@ -241,8 +242,8 @@ class TensorCross:
         if n < _LOWRANK_MIN_N or self._lr_bad:
             return None
         if self._bx is None:
-            l0, l1, s = self._lr_key
-            self._bx, self._by = _axis_basis(self.lon, l0), _axis_basis(self.lat, l1)
+            l0, l1, s, kind = self._lr_key
+            self._bx, self._by = _axis_basis(self.lon, l0, kind), _axis_basis(self.lat, l1, kind)
             cap = self._ex.shape[0]
             self._ax, self._ay = np.empty((cap, self._bx.shape[0])), np.empty((cap, self._by.shape[0]))
             self._lr_n = 0
@@ -343,9 +344,9 @@ class DenseCross:
         self._k = k
 
     def set(self, lo: int, P: np.ndarray, hyper) -> None:
-        from agents.gp.kernel import se_kernel
+        from agents.gp.kernel import cov
 
-        self._k[lo:lo + P.shape[0]] = se_kernel(P, self.grid, hyper)
+        self._k[lo:lo + P.shape[0]] = cov(P, self.grid, hyper)
 
     def combine(self, C: np.ndarray) -> np.ndarray:
         return C.T @ self._k[:C.shape[0]]

@@ -1,4 +1,4 @@
-"""SE-kernel hyperparameters, their maximum-likelihood fit and AdaptGP's schedule.
+"""Kernel hyperparameters (SE or product Matern), their maximum-likelihood fit and AdaptGP's schedule.
 
 ``Hyper`` holds (sigma, (l_lon, l_lat), omega); ``fit_hyper`` maximises the log marginal likelihood
 (GPML eq. 2.30, Alg. 2.1; gradient GPML eq. 5.9) with L-BFGS-B; ``adapt_hyper`` is AdaptGP's
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from agents.gp.kernel import as_points, se_from_sq_diff, sq_diff
+from agents.gp.kernel import KERNELS, as_points, axis_dlogl_sq, axis_factor_sq, se_from_sq_diff, sq_diff
 from agents.gp.linalg import JITTER, chol_jitter
 
 __all__ = ["Hyper", "HyperBounds", "log_marginal_likelihood", "fit_hyper", "adapt_hyper", "minimize_scaled"]
@@ -25,11 +25,14 @@ FIT_FTOL, FIT_GTOL = 1e-6, 1e-3
 
 @dataclass(frozen=True)
 class Hyper:
-    """SE-kernel hyperparameters: signal std sigma, per-axis lengthscales (l_lon, l_lat), noise std omega."""
+    """Kernel hyperparameters: signal std sigma, per-axis lengthscales (l_lon, l_lat), noise std
+    omega, and the kernel ("se", the paper's; "matern32", "matern52": product Matern,
+    agents/gp/kernel.py)."""
 
     signal_std: float
     lengthscales: tuple[float, float]
     noise_std: float
+    kernel: str = "se"
 
     def __post_init__(self) -> None:
         try:
@@ -46,10 +49,14 @@ class Hyper:
         object.__setattr__(self, "signal_std", s)
         object.__setattr__(self, "lengthscales", ls)
         object.__setattr__(self, "noise_std", w)
+        if self.kernel not in KERNELS:
+            raise ValueError(f"Hyper: kernel must be one of {KERNELS}, got {self.kernel!r}")
 
     def to_dict(self) -> dict:
-        return {"signal_std": self.signal_std, "lengthscales": list(self.lengthscales),
-                "noise_std": self.noise_std}
+        d = {"signal_std": self.signal_std, "lengthscales": list(self.lengthscales), "noise_std": self.noise_std}
+        if self.kernel != "se":  # SE records stay what they always were
+            d["kernel"] = self.kernel
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Hyper":
@@ -61,10 +68,11 @@ class Hyper:
         ls = d["lengthscales"]
         if not isinstance(ls, (list, tuple)):
             raise ValueError("Hyper.from_dict: lengthscales must be a list of 2 numbers")
-        return cls(d["signal_std"], tuple(ls), d["noise_std"])
+        return cls(d["signal_std"], tuple(ls), d["noise_std"], d.get("kernel", "se"))
 
     def replace(self, **kw) -> "Hyper":
-        d = {"signal_std": self.signal_std, "lengthscales": self.lengthscales, "noise_std": self.noise_std}
+        d = {"signal_std": self.signal_std, "lengthscales": self.lengthscales, "noise_std": self.noise_std,
+             "kernel": self.kernel}
         d.update(kw)
         return Hyper(**d)
 
@@ -109,7 +117,8 @@ class _LML:
     dK/dlog sigma = 2 Kf, dK/dlog l_d = Kf * (x_d - x'_d)^2 / l_d^2, dK/dlog omega = 2 omega^2 I.
     The pairwise squared differences are computed once per fit."""
 
-    def __init__(self, X: np.ndarray, y: np.ndarray, noise_std: float | None):
+    def __init__(self, X: np.ndarray, y: np.ndarray, noise_std: float | None, kernel: str = "se"):
+        self.kernel = kernel
         self.y = y
         self.n = y.shape[0]
         self.D0 = sq_diff(X[:, 0], X[:, 0])
@@ -124,7 +133,11 @@ class _LML:
     def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         s, l0, l1, w = self.unpack(theta)
         n = self.n
-        Kf = se_from_sq_diff(self.D0, self.D1, l0, l1)
+        if self.kernel == "se":
+            Kf = se_from_sq_diff(self.D0, self.D1, l0, l1)
+        else:  # product Matern: the two axes' factors, and their log-lengthscale derivatives below
+            F0, F1 = axis_factor_sq(self.D0, l0, self.kernel), axis_factor_sq(self.D1, l1, self.kernel)
+            Kf = F0 * F1
         Kf *= s * s
         K = Kf.copy()
         K[np.diag_indices(n)] += w * w
@@ -140,11 +153,17 @@ class _LML:
         Kinv[np.diag_indices(n)] = dKinv
         lml = -0.5 * float(self.y @ a) - float(np.sum(np.log(np.diag(L)))) - 0.5 * n * _LOG_2PI
         # 1/2 tr((a a^T - K^{-1}) dK) = 1/2 (a^T dK a - tr(K^{-1} dK)), dK = Kf * M, M in {2, D0/l0^2, D1/l1^2}
-        KD0 = Kf * self.D0
-        KD1 = Kf * self.D1
+        if self.kernel == "se":
+            KD0 = Kf * self.D0
+            KD1 = Kf * self.D1
+            c0, c1 = 1.0 / l0 ** 2, 1.0 / l1 ** 2
+        else:  # dK/dlog l_d = sigma^2 (d F_d / dlog l_d) F_other
+            KD0 = axis_dlogl_sq(self.D0, l0, self.kernel) * F1 * (s * s)
+            KD1 = axis_dlogl_sq(self.D1, l1, self.kernel) * F0 * (s * s)
+            c0 = c1 = 1.0
         g = [float(a @ Kf @ a) - float(np.vdot(Kinv, Kf)),
-             0.5 * (float(a @ KD0 @ a) - float(np.vdot(Kinv, KD0))) / l0 ** 2,
-             0.5 * (float(a @ KD1 @ a) - float(np.vdot(Kinv, KD1))) / l1 ** 2]
+             0.5 * (float(a @ KD0 @ a) - float(np.vdot(Kinv, KD0))) * c0,
+             0.5 * (float(a @ KD1 @ a) - float(np.vdot(Kinv, KD1))) * c1]
         if self.fixed_noise is None:
             g.append((float(a @ a) - float(np.sum(dKinv))) * w * w)
         return -lml, -np.asarray(g)
@@ -190,7 +209,7 @@ def log_marginal_likelihood(X, y, hyper: Hyper, eval_gradient: bool = False):
     X, y = _check_data(X, y)
     if X.shape[0] == 0:
         return (0.0, np.zeros(4)) if eval_gradient else 0.0
-    f = _LML(X, y, None)
+    f = _LML(X, y, None, hyper.kernel)
     neg, g = f(np.log([hyper.signal_std, *hyper.lengthscales, hyper.noise_std]))
     return (-neg, -g) if eval_gradient else -neg
 
@@ -245,7 +264,7 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
     if restarts:
         rng = np.random.default_rng(0) if rng is None else rng
         starts += [rng.uniform(logb[:, 0], logb[:, 1]) for _ in range(int(restarts))]
-    f = _LML(X, y, noise_std)
+    f = _LML(X, y, noise_std, init.kernel)
     best = None
     for th0 in starts:
         th, val, ok, msg = minimize_scaled(f, th0, logb, ftol=ftol, gtol=gtol)
@@ -254,7 +273,7 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
     if best is None:
         raise np.linalg.LinAlgError("fit_hyper: the marginal likelihood was not finite at any start")
     s, l0, l1, w = f.unpack(best[1])
-    return _fit_result(Hyper(s, (l0, l1), w), -best[0], best[2], return_lml, return_status)
+    return _fit_result(Hyper(s, (l0, l1), w, init.kernel), -best[0], best[2], return_lml, return_status)
 
 
 def _fit_result(h: Hyper, lml: float, status: tuple[bool, str], return_lml: bool, return_status: bool):
@@ -263,7 +282,7 @@ def _fit_result(h: Hyper, lml: float, status: tuple[bool, str], return_lml: bool
 
 
 # ---------------------------------------------------------------------------------------- schedules
-def adapt_hyper(t: int, l0, noise_std: float, sigma0: float = 1.0) -> Hyper:
+def adapt_hyper(t: int, l0, noise_std: float, sigma0: float = 1.0, kernel: str = "se") -> Hyper:
     """AdaptGP schedule (paper Alg. 1, line 7): sigma_t = sigma0 log t, l_t = l0 / log t.
 
     t is the mission step (1-based); t_eff = max(t, 2) is used because log 1 = 0 would give a
@@ -275,4 +294,4 @@ def adapt_hyper(t: int, l0, noise_std: float, sigma0: float = 1.0) -> Hyper:
     l0s = (float(l0), float(l0)) if np.ndim(l0) == 0 else tuple(float(v) for v in l0)
     if len(l0s) != 2:
         raise ValueError(f"adapt_hyper: l0 must be a scalar or a pair, got {l0!r}")
-    return Hyper(float(sigma0) * lt, (l0s[0] / lt, l0s[1] / lt), noise_std)
+    return Hyper(float(sigma0) * lt, (l0s[0] / lt, l0s[1] / lt), noise_std, kernel)

@@ -1,11 +1,21 @@
-"""The squared-exponential kernel, in the forms the GP code needs (paper eq. 1, per-axis l).
+"""The GP's kernels, in the forms the GP code needs (paper eq. 1, per-axis l).
 
-    k(a, b) = sigma^2 exp(-1/2 sum_d ((a_d - b_d) / l_d)^2)
+The squared-exponential kernel of the paper, and product Matern kernels (nu = 3/2, 5/2) for
+fields rougher than SE assumes (real chlorophyll):
 
-It separates over the axes, k(a, b) = sigma^2 k_lon(a, b) k_lat(a, b) with
-k_d = exp(-1/2 ((a_d - b_d) / l_d)^2), which the tensor-grid code uses (per-axis factors, Kronecker
-products). Every form lives here so the formula is written once; each keeps its own order of
-floating-point operations, because missions are reproduced bit for bit.
+    SE:           k(a, b) = sigma^2 exp(-1/2 sum_d ((a_d - b_d) / l_d)^2)
+    product Matern: k(a, b) = sigma^2 prod_d m_nu(|a_d - b_d| / l_d),
+        m_3/2(r) = (1 + sqrt(3) r) exp(-sqrt(3) r),
+        m_5/2(r) = (1 + sqrt(5) r + 5 r^2 / 3) exp(-sqrt(5) r)   (GPML eq. 4.17, one dimension).
+
+Each separates over the axes, k(a, b) = sigma^2 k_lon(a, b) k_lat(a, b), which the tensor-grid
+code uses (per-axis factors, Kronecker products); for SE the product is the usual 2-D kernel, for
+Matern it is NOT scikit-learn's 2-D Matern (a function of the Euclidean distance, not separable):
+ours is the product of 1-D Matern factors (tests/test_gp.py checks each factor against
+scikit-learn's Matern in one dimension). ``Hyper.kernel`` says which ("se", "matern32",
+"matern52"). Every form lives here so the formula is written once; each keeps its own order of
+floating-point operations, because missions are reproduced bit for bit (the SE forms are the
+ones they always were).
 
 - ``se_kernel(A, B, h)``: the dense N x M matrix between two point sets;
 - ``axis_factor(a, b, l)``: the per-axis factor exp(-1/2 ((a_i - b_j) / l)^2), (N, M);
@@ -16,7 +26,37 @@ floating-point operations, because missions are reproduced bit for bit.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+#: kernel names (``Hyper.kernel``, ``--kernel``)
+KERNELS = ("se", "matern32", "matern52")
+_SQRT3, _SQRT5 = math.sqrt(3.0), math.sqrt(5.0)
+
+
+def matern_of_r(r: np.ndarray, kind: str) -> np.ndarray:
+    """The 1-D Matern correlation m_nu(r) at scaled distances r = |a - b| / l >= 0."""
+    if kind == "matern32":
+        s = _SQRT3 * r
+        return (1.0 + s) * np.exp(-s)
+    if kind == "matern52":
+        s = _SQRT5 * r
+        return (1.0 + s + s * s / 3.0) * np.exp(-s)
+    raise ValueError(f"kernel must be one of {KERNELS}, got {kind!r}")
+
+
+def _dlogl_of_r(r: np.ndarray, kind: str) -> np.ndarray:
+    """d m(r) / d log l = -r m'(r): SE r^2 exp(-r^2 / 2), Matern 3/2 3 r^2 exp(-sqrt3 r),
+    Matern 5/2 (5/3) r^2 (1 + sqrt5 r) exp(-sqrt5 r)."""
+    if kind == "se":
+        return r * r * np.exp(-0.5 * r * r)
+    if kind == "matern32":
+        return 3.0 * r * r * np.exp(-_SQRT3 * r)
+    if kind == "matern52":
+        s = _SQRT5 * r
+        return (s * s / 3.0) * (1.0 + s) * np.exp(-s)
+    raise ValueError(f"kernel must be one of {KERNELS}, got {kind!r}")
 
 
 def as_points(P, name: str) -> np.ndarray:
@@ -50,14 +90,39 @@ def se_kernel(A, B, hyper: Hyper) -> np.ndarray:
     return d
 
 
-def axis_factor(a, b, lengthscale: float) -> np.ndarray:
-    """exp(-1/2 ((a_i - b_j) / l)^2) for 1-D arrays a (N,), b (M,): one axis of the SE kernel."""
-    return np.exp(-0.5 * np.square(np.subtract.outer(a, b) / lengthscale))
+def cov(A, B, hyper) -> np.ndarray:
+    """K[i, j] = k(A[i], B[j]) under ``hyper.kernel`` (SE: ``se_kernel``, bit for bit as ever;
+    product Matern: sigma^2 times the two axes' factors)."""
+    kind = getattr(hyper, "kernel", "se")
+    if kind == "se":
+        return se_kernel(A, B, hyper)
+    A = as_points(A, "A")
+    B = as_points(B, "B")
+    l0, l1 = hyper.lengthscales
+    K = axis_factor(A[:, 0], B[:, 0], l0, kind)
+    K *= axis_factor(A[:, 1], B[:, 1], l1, kind)
+    K *= hyper.signal_std ** 2
+    return K
 
 
-def axis_factor_sq(d2: np.ndarray, lengthscale: float) -> np.ndarray:
-    """exp(-1/2 d2 / l^2) from squared differences d2 (one axis; the Kronecker fit)."""
-    return np.exp(-0.5 * d2 / lengthscale ** 2)
+def axis_factor(a, b, lengthscale: float, kind: str = "se") -> np.ndarray:
+    """One axis's factor for 1-D arrays a (N,), b (M,): SE exp(-1/2 ((a_i - b_j) / l)^2), or
+    the Matern m_nu(|a_i - b_j| / l)."""
+    if kind == "se":
+        return np.exp(-0.5 * np.square(np.subtract.outer(a, b) / lengthscale))
+    return matern_of_r(np.abs(np.subtract.outer(a, b)) / lengthscale, kind)
+
+
+def axis_factor_sq(d2: np.ndarray, lengthscale: float, kind: str = "se") -> np.ndarray:
+    """One axis's factor from squared differences d2 (the Kronecker fit): SE exp(-1/2 d2 / l^2)."""
+    if kind == "se":
+        return np.exp(-0.5 * d2 / lengthscale ** 2)
+    return matern_of_r(np.sqrt(d2) / lengthscale, kind)
+
+
+def axis_dlogl_sq(d2: np.ndarray, lengthscale: float, kind: str = "se") -> np.ndarray:
+    """d (axis factor) / d log l from squared differences d2 (the marginal-likelihood gradients)."""
+    return _dlogl_of_r(np.sqrt(d2) / lengthscale, kind)
 
 
 def sq_diff(a, b) -> np.ndarray:

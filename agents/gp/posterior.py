@@ -28,7 +28,7 @@ from scipy.linalg import solve_triangular
 
 from agents.gp.crosscov import TensorCross, make_cross
 from agents.gp.hyper import Hyper
-from agents.gp.kernel import as_points, se_kernel
+from agents.gp.kernel import as_points, cov
 from agents.gp.linalg import JITTER, chol_jitter, tri_inverse
 
 __all__ = ["GridGP"]
@@ -183,7 +183,7 @@ class GridGP:
         h, n = self._hyper, self._n
         X = self._X[:n]
         self._cross.set(0, X, h)
-        S = se_kernel(X, X, h)
+        S = cov(X, X, h)
         S[np.diag_indices(n)] += h.noise_std ** 2
         L = chol_jitter(S, JITTER * h.signal_std ** 2)
         w = solve_triangular(L, self._y[:n], lower=True, check_finite=False)
@@ -196,7 +196,7 @@ class GridGP:
         h, n = self._hyper, self._nf
         s2, tiny = h.signal_std ** 2, JITTER * h.signal_std ** 2
         L = self._L[:n, :n]
-        k = se_kernel(self._X[:n], x, h)[:, 0]
+        k = cov(self._X[:n], x, h)[:, 0]
         l = solve_triangular(L, k, lower=True, check_finite=False)
         d2 = s2 + h.noise_std ** 2 - float(l @ l)
         d = math.sqrt(d2 if d2 > tiny else tiny)  # jitter, see JITTER
@@ -216,9 +216,9 @@ class GridGP:
     def _add_block(self, Xn: np.ndarray, yn: np.ndarray) -> None:
         h, n, m = self._hyper, self._nf, Xn.shape[0]
         L11 = self._L[:n, :n]
-        S = se_kernel(Xn, Xn, h)
+        S = cov(Xn, Xn, h)
         S[np.diag_indices(m)] += h.noise_std ** 2
-        L21 = solve_triangular(L11, se_kernel(self._X[:n], Xn, h), lower=True, check_finite=False).T
+        L21 = solve_triangular(L11, cov(self._X[:n], Xn, h), lower=True, check_finite=False).T
         S -= L21 @ L21.T
         r = yn - L21 @ self._w[:n]
         self._cross.set(n, Xn, h)
@@ -268,7 +268,7 @@ class GridGP:
         h, n = self._hyper, self._n
         if n == 0:
             return np.zeros(P.shape[0]), np.full(P.shape[0], h.signal_std)
-        A = solve_triangular(self._L[:n, :n], se_kernel(self._X[:n], P, h), lower=True, check_finite=False)
+        A = solve_triangular(self._L[:n, :n], cov(self._X[:n], P, h), lower=True, check_finite=False)
         mu = A.T @ self._w[:n]
         var = h.signal_std ** 2 - np.einsum("ij,ij->j", A, A)
         return mu, np.sqrt(np.maximum(var, 0.0))

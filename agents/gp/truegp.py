@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from agents.gp.hyper import HyperBounds, minimize_scaled
-from agents.gp.kernel import axis_factor_sq, sq_diff
+from agents.gp.kernel import axis_dlogl_sq, axis_factor_sq, sq_diff
 
 __all__ = ["fit_field_hyper", "FIT_VERSION", "INIT_FRACTIONS"]
 
@@ -51,7 +51,8 @@ class _KronLML:
     tr(K^{-1} dK) = c sum(diag(Q1^T P Q1) diag(Q2^T R Q2)^T / D) (GPML eq. 5.9). O(H^3 + W^3)
     per evaluation instead of O((HW)^3)."""
 
-    def __init__(self, lon: np.ndarray, lat: np.ndarray, Y: np.ndarray):
+    def __init__(self, lon: np.ndarray, lat: np.ndarray, Y: np.ndarray, kernel: str = "se"):
+        self.kernel = kernel
         self.dlon = sq_diff(lon, lon)
         self.dlat = sq_diff(lat, lat)
         self.Y = Y
@@ -60,8 +61,8 @@ class _KronLML:
     def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         s, l_lon, l_lat, w = np.exp(theta)
         s2, w2 = s * s, w * w
-        Klon = axis_factor_sq(self.dlon, l_lon)
-        Klat = axis_factor_sq(self.dlat, l_lat)
+        Klon = axis_factor_sq(self.dlon, l_lon, self.kernel)
+        Klat = axis_factor_sq(self.dlat, l_lat, self.kernel)
         a, Q1 = np.linalg.eigh(Klat)
         b, Q2 = np.linalg.eigh(Klon)
         a, b = np.maximum(a, 0.0), np.maximum(b, 0.0)  # round-off can make them slightly < 0
@@ -70,8 +71,12 @@ class _KronLML:
         At = Yt / D
         A = Q1 @ At @ Q2.T
         lml = -0.5 * float(np.sum(Yt * At)) - 0.5 * float(np.sum(np.log(D))) - 0.5 * self.N * math.log(2 * math.pi)
-        dlon = Klon * self.dlon / l_lon ** 2  # dK_lon / dlog l_lon
-        dlat = Klat * self.dlat / l_lat ** 2
+        if self.kernel == "se":
+            dlon = Klon * self.dlon / l_lon ** 2  # dK_lon / dlog l_lon
+            dlat = Klat * self.dlat / l_lat ** 2
+        else:
+            dlon = axis_dlogl_sq(self.dlon, l_lon, self.kernel)
+            dlat = axis_dlogl_sq(self.dlat, l_lat, self.kernel)
         e_lon = np.einsum("ij,ik,kj->j", Q2, dlon, Q2)  # diag(Q2^T dlon Q2)
         e_lat = np.einsum("ij,ik,kj->j", Q1, dlat, Q1)
         g_s = 2 * s2 * (float(np.sum(A * (Klat @ A @ Klon))) - float(np.sum(np.outer(a, b) / D)))
@@ -91,10 +96,11 @@ def _grid_data(field, n: int):
     return lon, lat, X, y, diag
 
 
-def fit_field_hyper(field, n: int = 30) -> tuple[float, tuple[float, float], float, float]:
-    """Fit (signal_std, lengthscales, noise_std, lml) to the field's noise-free values on an
-    n x n grid spanning its box edge to edge, by L-BFGS-B on the exact log marginal likelihood
-    (Kronecker form, ``_KronLML``) from the starts ``INIT_FRACTIONS``. No caching."""
+def fit_field_hyper(field, n: int = 30, kernel: str = "se") -> tuple[float, tuple[float, float], float, float]:
+    """Fit (signal_std, lengthscales, noise_std, lml) of the kernel (SE, or product Matern: it
+    factorises over the axes as SE does, so the Kronecker form holds) to the field's noise-free
+    values on an n x n grid spanning its box edge to edge, by L-BFGS-B on the exact log
+    marginal likelihood (``_KronLML``) from the starts ``INIT_FRACTIONS``. No caching."""
     n = int(n)
     if n < 2:
         raise ValueError(f"true_hyper: n must be >= 2, got {n}")
@@ -104,7 +110,7 @@ def fit_field_hyper(field, n: int = 30) -> tuple[float, tuple[float, float], flo
         raise ValueError("true_hyper: the field is identically zero on the fit grid")
     b = HyperBounds(lengthscale=(1e-2, 10.0 * diag), noise_std=(math.sqrt(NOISE_VAR_FLOOR), 1e4))
     logb = np.log(np.array([b.signal_std, b.lengthscale, b.lengthscale, b.noise_std]))
-    f = _KronLML(lon, lat, y.reshape(n, n))
+    f = _KronLML(lon, lat, y.reshape(n, n), kernel)
     best = None
     for frac in INIT_FRACTIONS:
         th0 = np.clip(np.log([rms, frac * diag, frac * diag, max(1e-2 * rms, math.sqrt(NOISE_VAR_FLOOR))]),

@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 
-from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS,
+from agents.programs.config import (GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS, PLANNERS,
                                     ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
@@ -83,7 +83,7 @@ def _at(text: str):
 #: argparse names of the flags that make up a mission's configuration (and faults)
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
                  "noise_pct", "step", "eta", "iterations", "mcts_kernel", "rollout_horizon",
-                 "rollout_boundary", "starts", "bst_angle", "detect_radius",
+                 "rollout_boundary", "kernel", "starts", "bst_angle", "detect_radius",
                  "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
                  "faulty_final", "no_record")
 
@@ -112,6 +112,7 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
                    help="MCTS search loop: compiled (numba) where it applies, or the numpy reference; "
                         f"both plan the same paths (default {d.mcts_kernel})")
     add_rollout_flags(g, d.rollout_horizon, d.rollout_boundary)
+    add_kernel_flag(g, d.kernel)
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
     g.add_argument("--detect-radius", type=float, default=None, help="hotspot detection radius (degrees)")
@@ -136,6 +137,12 @@ def add_rollout_flags(g, horizon, boundary) -> None:
                         f"rollout stops there (default {boundary or 'the configuration default'})")
 
 
+def add_kernel_flag(g, default) -> None:
+    g.add_argument("--kernel", choices=KERNELS, default=default,
+                   help="the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's squared exponential or a product "
+                        f"Matern (nu 3/2, 5/2; docs/science.md) (default {default or 'the configuration default'})")
+
+
 def _default_barrier(a) -> float:
     """A fleet of robot processes (`hotspot run` without --in-process) waits longer at its barriers
     the more processes share a core (agents/programs/deadlines.py barrier_timeout_for); in process
@@ -155,7 +162,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
-        rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary,
+        rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary, kernel=a.kernel,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )
@@ -325,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--epoch-steps", type=int, default=None)
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")
     add_rollout_flags(ex, None, None)
+    add_kernel_flag(ex, None)
     ex.add_argument("--starts", type=_starts, default=None,
                     help="fleet tables: start positions 'lon,lat;lon,lat;...' (default: the table's)")
     ex.add_argument("--json", action="store_true")

@@ -25,6 +25,9 @@ MCTS_KERNELS = ("auto", "numba", "numpy")
 #: the rollout ends there. docs/science.md has the study behind the defaults.
 ROLLOUT_HORIZONS = ("mission", "epoch")
 ROLLOUT_BOUNDARIES = ("redraw", "stop")
+#: the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's SE, or product Matern 3/2, 5/2
+#: (agents/gp/kernel.py)
+KERNELS = ("se", "matern32", "matern52")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
 #: chlorophyll; the chlorophyll fleet at the four given points.
@@ -70,6 +73,7 @@ class MissionConfig:
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
     rollout_horizon: str = "mission"  # rollouts last the mission's remaining budget or the epoch's steps
     rollout_boundary: str = "redraw"  # a rollout step leaving the region: redrawn, or the rollout stops
+    kernel: str = "se"  # the GP's kernel: se | matern32 | matern52 (product Matern)
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -121,6 +125,7 @@ class MissionConfig:
         _choice(self, "mcts_kernel", MCTS_KERNELS)
         _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
         _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
+        _choice(self, "kernel", KERNELS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)

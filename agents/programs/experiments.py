@@ -332,6 +332,8 @@ def experiment_main(a) -> int:
         methods = {m: methods[m] for m in a.methods}
     if getattr(a, "starts", None):  # the same starts for every method (checked with the configuration)
         methods = {m: dict(o, starts=[list(p) for p in a.starts]) for m, o in methods.items()}
+    if getattr(a, "kernel", None):  # the GP's kernel of every method (BST's curves and final fit too)
+        methods = {m: dict(o, kernel=a.kernel) for m, o in methods.items()}
     fields = trial_fields(a, a.trials, None)
     trials = len(fields) if fields else (default_trials if a.trials is None else a.trials)
     if trials < 1:

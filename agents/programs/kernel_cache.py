@@ -21,7 +21,11 @@ from agents.gp.truegp import FIT_VERSION, fit_field_hyper
 
 __all__ = ["true_hyper", "fitted", "prime", "cache_path"]
 
-_MEMO: dict[tuple[str, int], tuple[float, tuple[float, float], float]] = {}
+_MEMO: dict[tuple, tuple[float, tuple[float, float], float]] = {}
+
+
+def _key(digest: str, n: int, kernel: str) -> tuple:
+    return (digest, int(n)) if kernel == "se" else (digest, int(n), kernel)
 
 
 def _cache_dir(cache_dir) -> Path:
@@ -33,17 +37,19 @@ def _cache_dir(cache_dir) -> Path:
     return Path.home() / ".cache" / "hotspot-swarm"
 
 
-def cache_path(digest: str, n: int = 30, cache_dir=None) -> Path:
-    """Where the fit of a field with this digest is cached."""
+def cache_path(digest: str, n: int = 30, cache_dir=None, kernel: str = "se") -> Path:
+    """Where the fit of a field with this digest (and kernel, when not SE) is cached."""
     safe = digest if re.fullmatch(r"[A-Za-z0-9_.-]{1,80}", digest) else \
         hashlib.sha256(digest.encode()).hexdigest()[:32]
-    return _cache_dir(cache_dir) / f"true_hyper-v{FIT_VERSION}-{safe}-n{int(n)}.json"
+    k = "" if kernel == "se" else f"-{kernel}"
+    return _cache_dir(cache_dir) / f"true_hyper-v{FIT_VERSION}{k}-{safe}-n{int(n)}.json"
 
 
-def _read(path: Path, digest: str, n: int):
+def _read(path: Path, digest: str, n: int, kernel: str = "se"):
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
-        if d.get("version") != FIT_VERSION or d.get("digest") != digest or d.get("n") != n:
+        if (d.get("version") != FIT_VERSION or d.get("digest") != digest or d.get("n") != n
+                or d.get("kernel", "se") != kernel):
             return None
         h = Hyper(d["signal_std"], tuple(d["lengthscales"]), d["fit_noise_std"])
         return h.signal_std, h.lengthscales, h.noise_std
@@ -69,28 +75,35 @@ def _write(path: Path, record: dict) -> None:
         pass  # a cache we cannot write only costs a refit next time
 
 
-def fitted(field, n: int = 30) -> tuple[float, tuple[float, float], float]:
+def _record(digest, n, kernel, s, ls, w, lml) -> dict:
+    rec = {"version": FIT_VERSION, "digest": digest, "n": int(n), "signal_std": s, "lengthscales": list(ls),
+           "fit_noise_std": w, "lml": lml}
+    if kernel != "se":
+        rec["kernel"] = kernel
+    return rec
+
+
+def fitted(field, n: int = 30, kernel: str = "se") -> tuple[float, tuple[float, float], float]:
     """The fit behind `true_hyper` (signal std, lengthscales, fit noise std), as a task carries it."""
-    true_hyper(field, 1.0, n)
-    return _MEMO[(str(field.digest()), int(n))]
+    true_hyper(field, 1.0, n, kernel=kernel)
+    return _MEMO[_key(str(field.digest()), n, kernel)]
 
 
-def prime(field, fit, n: int = 30, cache_dir=None) -> None:
+def prime(field, fit, n: int = 30, cache_dir=None, kernel: str = "se") -> None:
     """Take a fit computed elsewhere (an experiment's client, for its workers): this process,
     and the robot processes it starts (through the disk cache), use it instead of fitting."""
     digest = str(field.digest())
     s, ls, w = float(fit[0]), (float(fit[1][0]), float(fit[1][1])), float(fit[2])
-    _MEMO[(digest, int(n))] = (s, ls, w)
-    path = cache_path(digest, n, cache_dir)
-    if _read(path, digest, int(n)) is None:
-        _write(path, {"version": FIT_VERSION, "digest": digest, "n": int(n), "signal_std": s,
-                      "lengthscales": list(ls), "fit_noise_std": w, "lml": None})
+    _MEMO[_key(digest, n, kernel)] = (s, ls, w)
+    path = cache_path(digest, n, cache_dir, kernel)
+    if _read(path, digest, int(n), kernel) is None:
+        _write(path, _record(digest, n, kernel, s, ls, w, None))
 
 
-def true_hyper(field, noise_std: float, n: int = 30, cache_dir=None) -> Hyper:
-    """TrueGP hyperparameters of ``field``: the SE kernel fitted by maximum marginal likelihood
-    on its noise-free n x n grid (noise variance floored at 1e-5), returned with the sensor's
-    ``noise_std`` as the likelihood noise.
+def true_hyper(field, noise_std: float, n: int = 30, cache_dir=None, kernel: str = "se") -> Hyper:
+    """TrueGP hyperparameters of ``field``: the kernel (SE by default, or product Matern)
+    fitted by maximum marginal likelihood on its noise-free n x n grid (noise variance floored
+    at 1e-5), returned with the sensor's ``noise_std`` as the likelihood noise.
 
     field: any object with ``box`` (lon_min, lon_max, lat_min, lat_max, diagonal),
     ``values(pts) -> float[N]`` and ``digest() -> str``."""
@@ -99,16 +112,15 @@ def true_hyper(field, noise_std: float, n: int = 30, cache_dir=None) -> Hyper:
         raise ValueError(f"true_hyper: noise_std must be positive and finite, got {noise_std}")
     n = int(n)
     digest = str(field.digest())
-    key = (digest, n)
+    key = _key(digest, n, kernel)
     fit = _MEMO.get(key)
     if fit is None:
-        path = cache_path(digest, n, cache_dir)
-        fit = _read(path, digest, n)
+        path = cache_path(digest, n, cache_dir, kernel)
+        fit = _read(path, digest, n, kernel)
         if fit is None:
-            s, ls, w, lml = fit_field_hyper(field, n)
+            s, ls, w, lml = fit_field_hyper(field, n, kernel)
             fit = (s, ls, w)
-            _write(path, {"version": FIT_VERSION, "digest": digest, "n": n, "signal_std": s,
-                          "lengthscales": list(ls), "fit_noise_std": w, "lml": lml})
+            _write(path, _record(digest, n, kernel, s, ls, w, lml))
         _MEMO[key] = fit
     s, ls, _ = fit
-    return Hyper(s, ls, noise_std)
+    return Hyper(s, ls, noise_std, kernel)

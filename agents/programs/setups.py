@@ -69,7 +69,7 @@ def bst_angle(cfg: MissionConfig) -> float:
 def build_setups(cfg: MissionConfig, field) -> list[RobotSetup]:
     grid = field.grid(cfg.grid_n)
     sn = noise_std(cfg, field)
-    th = true_hyper(field, sn)
+    th = true_hyper(field, sn, kernel=cfg.kernel)
     starts = default_starts(cfg, field.box)
     angle = bst_angle(cfg)
     strips = fleet_strips(field.box, np.array(starts), angle) if (cfg.planner == "bst" and cfg.robots > 1) else None

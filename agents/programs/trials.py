@@ -58,14 +58,14 @@ def carry_kernel(tasks: list[dict]) -> dict[str, str]:
 
     fits, errors = {}, {}
     for t in tasks:
-        f = t["field"]
-        if f not in fits and f not in errors:
+        f, kernel = t["field"], t["overrides"].get("kernel", "se")
+        if (f, kernel) not in fits and f not in errors:
             try:
-                fits[f] = fitted(load_field(f))
+                fits[(f, kernel)] = fitted(load_field(f), kernel=kernel)
             except Exception as e:  # noqa: BLE001 - a trial's failure: recorded, the others go on
                 errors[f] = f"{type(e).__name__}: {e}"
-        if f in fits:
-            s, ls, w = fits[f]
+        if (f, kernel) in fits:
+            s, ls, w = fits[(f, kernel)]
             t["true_hyper"] = [s, list(ls), w]
     return errors
 
@@ -85,7 +85,7 @@ def _run(task: dict) -> dict:
     cfg = MissionConfig(**dict(task["overrides"], mission=fresh_mission_name())).validated()
     fld = load_field(cfg.field)
     if task.get("true_hyper") is not None:
-        prime(fld, task["true_hyper"])
+        prime(fld, task["true_hyper"], kernel=task["overrides"].get("kernel", "se"))
     t0 = time.perf_counter()
     if task["in_process"]:
         from agents.programs.inprocess import simulate

@@ -30,6 +30,11 @@ def run(*args, timeout=120):
     (["experiment", "table4", "--fields", "gp:0-4", "--trials", "3"], "disagrees"),
     (["experiment", "table4", "--fields", "gauss:0-4"], "--fields expects"),
     (["experiment", "table4", "--scheduler", "tcp://127.0.0.1:9", "--jobs", "2"], "--jobs and --scheduler"),
+    (["run", "--rollout-horizon", "forever"], "rollout-horizon"),
+    (["run", "--rollout-boundary", "bounce"], "rollout-boundary"),
+    (["run", "--kernel", "rbf"], "kernel"),
+    (["experiment", "rollouts", "--rollout-horizon", "epoch"], "every rollout reading"),
+    (["experiment", "table4", "--starts", "-149,16", "--in-process"], "starts"),
     (["replay", "info", "/no/such.mcap"], "such.mcap"),
     (["field", "show", "bogus", "--out", "/tmp/x.png"], "bogus"),
 ])
@@ -58,6 +63,7 @@ def test_in_process_single_robot_json(tmp_path):
     s = json.loads(p.stdout)
     for k in ("config", "mission", "hotspot", "true_hotspot", "metrics", "detect_times", "robots", "comms"):
         assert k in s
+    assert "terminal_regret_pct@1-20" in s["metrics"]  # the mission average beside the value at T
     assert (tmp_path / "r" / "summary.json").exists()
     assert (tmp_path / "r" / "mission.png").exists()
 

@@ -44,3 +44,22 @@ def test_bad_experiment_flags_give_one_line(args, says, tmp_path):
                        timeout=60)
     err = p.stderr.decode().strip()
     assert p.returncode == 2 and len(err.splitlines()) == 1 and says in err, err
+
+
+def test_a_fleet_table_carries_the_floor_the_basis_and_holm_adjusted_p(tmp_path):
+    p = subprocess.run(hotspot_cmd("experiment", "table4", "--trials", "2", "--budget", "12", "--in-process",
+                                   "--rollout-horizon", "epoch", "--rollout-boundary", "stop",
+                                   "--out", str(tmp_path / "t4"), "--json"), capture_output=True, timeout=600)
+    assert p.returncode == 0, p.stderr.decode()[-3000:]
+    doc = json.loads(p.stdout)
+    assert doc["floor"] == {"1": 6, "2": 16, "3": 17, "4": 23}  # tests/test_floor.py, by hand
+    assert doc["floor_at"]["2"] == {"1": 5, "2": 15, "3": 16, "4": 22}
+    assert doc["basis"]["terminal_regret_pct@1-12"] == "mission average t = 1..12"
+    assert doc["basis"]["terminal_regret_pct"] == "value at T"
+    assert doc["warnings"] and "2 trials" in doc["warnings"][0]
+    cell = doc["paired"]["No Partition vs Voronoi"]["detect_time_1"]
+    assert {"mean_diff", "ci95", "wilcoxon_p", "p_holm", "n", "win"} <= set(cell)
+    trials = json.loads((tmp_path / "t4" / "trials.json").read_text())
+    assert {t["n_steps"] for t in trials} == {12}
+    cfg = json.loads(next((tmp_path / "t4").glob("results.json")).read_text())
+    assert cfg["experiment"] == "table4"

@@ -357,7 +357,8 @@ def experiment_main(a) -> int:
     ident = {"experiment": name, "tasks": [t["overrides"] | {"method": t["method"], "in_process": in_process}
                                            for t in tasks], "curves": curves}
     store = TrialStore(out, config_hash(ident), resume=a.resume)
-    todo = [t for t in tasks if trial_key(t) not in store.done]
+    # seed-major: a study cut short (or resumed) holds every method on its first trials, paired
+    todo = sorted((t for t in tasks if trial_key(t) not in store.done), key=lambda t: t["trial"])
     where = f"Dask scheduler {a.scheduler}" if a.scheduler else (
         "in process" if in_process else "robot processes over Zenoh") + (f", {a.jobs} at a time" if a.jobs > 1 else "")
     log(f"experiment {name}: {len(methods)} methods x {trials} trials ({where})"

@@ -92,6 +92,10 @@ SURFACE = _obj(
                      "description": "UCB-weighted centroid of the robot's own cell (eq. 2)"},
         "positions": {"type": "object", "description": "positions known: robot id -> [lon, lat]",
                       "patternProperties": {"^(0|[1-9][0-9]*)$": _POINT}, "additionalProperties": False},
+        "have": {"type": "object", "description": "per origin robot id, the highest contiguous sample seq held "
+                                                  "after this surfacing (-1: none)",
+                 "patternProperties": {"^(0|[1-9][0-9]*)$": {"type": "integer", "minimum": -1}},
+                 "additionalProperties": False},
         "gp": {"type": "object", "required": ["n", "mean_max", "std_mean"],
                "properties": {"n": {"type": "integer", "minimum": 0}, "mean_max": _NUM, "std_mean": _NUM}},
     },

@@ -12,7 +12,8 @@ import os
 import sys
 
 from agents.programs.config import (GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS, PLANNERS,
-                                    ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig)
+                                    ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
+                                    ROLLOUT_HORIZONS, ConfigError, MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
 
@@ -111,7 +112,7 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mcts-kernel", choices=MCTS_KERNELS, default=d.mcts_kernel,
                    help="MCTS search loop: compiled (numba) where it applies, or the numpy reference; "
                         f"both plan the same paths (default {d.mcts_kernel})")
-    add_rollout_flags(g, d.rollout_horizon, d.rollout_boundary)
+    add_rollout_flags(g, None, None)
     add_kernel_flag(g, d.kernel)
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
@@ -131,10 +132,12 @@ def add_rollout_flags(g, horizon, boundary) -> None:
     """--rollout-horizon and --rollout-boundary (docs/science.md: the fleet's rollout reading)."""
     g.add_argument("--rollout-horizon", choices=ROLLOUT_HORIZONS, default=horizon,
                    help="GP-MCTS rollouts last the mission's remaining budget or the epoch's remaining steps, "
-                        f"minus the node's depth (default {horizon or 'the configuration default'})")
+                        f"minus the node's depth (default: {ROLLOUT_DEFAULT_SINGLE[0]} for one robot, "
+                        f"{ROLLOUT_DEFAULT_FLEET[0]} for a fleet)")
     g.add_argument("--rollout-boundary", choices=ROLLOUT_BOUNDARIES, default=boundary,
                    help="a rollout step that leaves the robot's region is redrawn among those inside, or the "
-                        f"rollout stops there (default {boundary or 'the configuration default'})")
+                        f"rollout stops there (default: {ROLLOUT_DEFAULT_SINGLE[1]} for one robot, "
+                        f"{ROLLOUT_DEFAULT_FLEET[1]} for a fleet)")
 
 
 def add_kernel_flag(g, default) -> None:

@@ -25,6 +25,9 @@ MCTS_KERNELS = ("auto", "numba", "numpy")
 #: the rollout ends there. docs/science.md has the study behind the defaults.
 ROLLOUT_HORIZONS = ("mission", "epoch")
 ROLLOUT_BOUNDARIES = ("redraw", "stop")
+#: (horizon, boundary) when not given: one robot, and a fleet (docs/science.md: the choice study)
+ROLLOUT_DEFAULT_SINGLE = ("mission", "redraw")
+ROLLOUT_DEFAULT_FLEET = ("mission", "redraw")
 #: the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's SE, or product Matern 3/2, 5/2
 #: (agents/gp/kernel.py)
 KERNELS = ("se", "matern32", "matern52")
@@ -71,8 +74,10 @@ class MissionConfig:
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
-    rollout_horizon: str = "mission"  # rollouts last the mission's remaining budget or the epoch's steps
-    rollout_boundary: str = "redraw"  # a rollout step leaving the region: redrawn, or the rollout stops
+    # rollouts last the mission's remaining budget or the epoch's steps; a rollout step leaving the
+    # region is redrawn or the rollout stops; None: ROLLOUT_DEFAULT_SINGLE or ROLLOUT_DEFAULT_FLEET
+    rollout_horizon: str | None = None
+    rollout_boundary: str | None = None
     kernel: str = "se"  # the GP's kernel: se | matern32 | matern52 (product Matern)
 
     # ------------------------------------------------------------------ derived values
@@ -123,6 +128,11 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        dflt = ROLLOUT_DEFAULT_SINGLE if self.robots == 1 else ROLLOUT_DEFAULT_FLEET
+        if self.rollout_horizon is None:
+            self.rollout_horizon = dflt[0]
+        if self.rollout_boundary is None:
+            self.rollout_boundary = dflt[1]
         _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
         _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
         _choice(self, "kernel", KERNELS)

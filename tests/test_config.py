@@ -40,3 +40,18 @@ def test_valid_configs_round_trip(robots, budget, epoch, seed):
     cfg = MissionConfig(robots=robots, budget=budget, epoch_steps=epoch, seed=seed).validated()
     assert MissionConfig.from_json(cfg.to_json()) == cfg
     assert json.loads(cfg.to_json())["robots"] == robots
+
+
+def test_rollout_defaults_per_mission_kind():
+    """The fleet's rollout reading chosen by the study on seeds 0..14 (docs/science.md): rollouts
+    of the epoch's remaining steps, redrawn at the cell's walls; one robot keeps the mission's
+    remaining budget. Given values are kept."""
+    from agents.programs.config import MissionConfig
+
+    one = MissionConfig(robots=1).validated()
+    fleet = MissionConfig(robots=4).validated()
+    assert (one.rollout_horizon, one.rollout_boundary) == ("mission", "redraw")
+    assert (fleet.rollout_horizon, fleet.rollout_boundary) == ("epoch", "redraw")
+    given = MissionConfig(robots=4, rollout_horizon="mission", rollout_boundary="stop").validated()
+    assert (given.rollout_horizon, given.rollout_boundary) == ("mission", "stop")
+    assert MissionConfig.from_json(fleet.to_json()).rollout_horizon == "epoch"

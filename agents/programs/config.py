@@ -27,7 +27,7 @@ ROLLOUT_HORIZONS = ("mission", "epoch")
 ROLLOUT_BOUNDARIES = ("redraw", "stop")
 #: (horizon, boundary) when not given: one robot, and a fleet (docs/science.md: the choice study)
 ROLLOUT_DEFAULT_SINGLE = ("mission", "redraw")
-ROLLOUT_DEFAULT_FLEET = ("mission", "redraw")
+ROLLOUT_DEFAULT_FLEET = ("epoch", "redraw")
 #: the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's SE, or product Matern 3/2, 5/2
 #: (agents/gp/kernel.py)
 KERNELS = ("se", "matern32", "matern52")

@@ -1,0 +1,54 @@
+"""Paired comparisons across experiment outputs: `python tools/pair_trials.py LABEL=DIR ... --ref LABEL`.
+
+Each DIR is an experiment's output (its trials.json). Trials are matched across the labels by
+(method, field, seed), so runs that differ only in one option (e.g. `--kernel`) pair trial by
+trial; every label is compared with the reference label on every metric the trials share, with
+agents/programs/stats.py's paired statistics (mean difference, 95% bootstrap interval, exact
+signed-rank p) and Holm-Bonferroni over one metric's comparisons. Prints JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agents.programs.stats import compare, holm_families, trial_metrics  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", metavar="LABEL=DIR")
+    p.add_argument("--ref", required=True, help="the label every other one is compared with")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    a = p.parse_args(argv)
+    by = {}
+    for spec in a.runs:
+        label, _, d = spec.partition("=")
+        for t in json.loads((Path(d) / "trials.json").read_text()):
+            by.setdefault(label, {})[(t["method"], t["field"], t["seed"])] = trial_metrics(t)
+    if a.ref not in by:
+        sys.exit(f"--ref {a.ref!r} is not one of the labels {sorted(by)}")
+    out = {}
+    for j, label in enumerate(k for k in by if k != a.ref):
+        shared = sorted(set(by[label]) & set(by[a.ref]))
+        keys = [k for k in by[a.ref][shared[0]] if all(k in by[label][i] and k in by[a.ref][i] for i in shared)]
+        res = {}
+        for m, k in enumerate(keys):
+            d = np.array([by[label][i][k] - by[a.ref][i][k] for i in shared])
+            res[k] = compare(d, np.random.default_rng([a.seed, j, m]))
+        out[f"{label} vs {a.ref}"] = res
+    holm_families(out)
+    doc = {"pairs_over": "trials matched by (method, field, seed)", "n_by_label": {k: len(v) for k, v in by.items()},
+           "paired": out}
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -57,6 +57,20 @@ _positive = _float_in(lambda v: 0 < v < float("inf"), "a positive number")
 _non_negative = _float_in(lambda v: 0 <= v < float("inf"), "a number >= 0")
 
 
+def _method_list(text: str) -> list[str]:
+    """--methods 'A,B (x, y),C': names split at commas outside parentheses."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth <= 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur)
+    return [m.strip() for m in out if m.strip()]
+
+
 def _regex(text: str) -> str:
     import re
 
@@ -321,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex = command(sub, "experiment", help="reproduce a table of the paper over many trials")
     ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults")
     ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")
-    ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
+    ex.add_argument("--methods", type=_method_list, default=None,
                     help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")
     ex.add_argument("--jobs", type=int, default=1, help="parallel in-process trials (default 1)")
     ex.add_argument("--fields", default=None, metavar="FAMILY:A-B",

@@ -25,9 +25,14 @@ def cell(r: dict, paper: dict | None) -> str:
 
 
 def diff(p: dict) -> str:
+    """Mean difference [95% CI] (p_holm), bold where it is a win: with `win` in the entry (a
+    Holm-adjusted p < 0.05 and an interval excluding zero), else (older files) the interval alone."""
     lo, hi = p["ci95"]
     s = f"{p['mean_diff']:+.2f} [{lo:+.2f}, {hi:+.2f}]"
-    return f"**{s}**" if lo > 0 or hi < 0 else s
+    if p.get("p_holm") is not None:
+        s += f" (p {p['p_holm']:.2g})"
+    won = p["win"] if "win" in p else (lo > 0 or hi < 0)
+    return f"**{s}**" if won else s
 
 
 def table(doc: dict, rows=None, pairs=None, with_paper=False) -> str:

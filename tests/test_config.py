@@ -44,13 +44,13 @@ def test_valid_configs_round_trip(robots, budget, epoch, seed):
 
 def test_rollout_defaults_per_mission_kind():
     """The fleet's rollout reading chosen by the study on seeds 0..14 (docs/science.md): rollouts
-    of the epoch's remaining steps, redrawn at the cell's walls; one robot keeps the mission's
-    remaining budget. Given values are kept."""
+    of the epoch's remaining steps, redrawn at the cell's walls; one robot's (Table I under each
+    reading): the mission's remaining budget, ending at the box's edge. Given values are kept."""
     from agents.programs.config import MissionConfig
 
     one = MissionConfig(robots=1).validated()
     fleet = MissionConfig(robots=4).validated()
-    assert (one.rollout_horizon, one.rollout_boundary) == ("mission", "redraw")
+    assert (one.rollout_horizon, one.rollout_boundary) == ("mission", "stop")
     assert (fleet.rollout_horizon, fleet.rollout_boundary) == ("epoch", "redraw")
     given = MissionConfig(robots=4, rollout_horizon="mission", rollout_boundary="stop").validated()
     assert (given.rollout_horizon, given.rollout_boundary) == ("mission", "stop")

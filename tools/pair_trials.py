@@ -26,11 +26,14 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", metavar="LABEL=DIR")
     p.add_argument("--ref", required=True, help="the label every other one is compared with")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.add_argument("--method", default=None, help="only the trials of this method")
     a = p.parse_args(argv)
     by = {}
     for spec in a.runs:
         label, _, d = spec.partition("=")
         for t in json.loads((Path(d) / "trials.json").read_text()):
+            if a.method is not None and t["method"] != a.method:
+                continue
             by.setdefault(label, {})[(t["method"], t["field"], t["seed"])] = trial_metrics(t)
     if a.ref not in by:
         sys.exit(f"--ref {a.ref!r} is not one of the labels {sorted(by)}")

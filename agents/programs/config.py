@@ -26,7 +26,7 @@ MCTS_KERNELS = ("auto", "numba", "numpy")
 ROLLOUT_HORIZONS = ("mission", "epoch")
 ROLLOUT_BOUNDARIES = ("redraw", "stop")
 #: (horizon, boundary) when not given: one robot, and a fleet (docs/science.md: the choice study)
-ROLLOUT_DEFAULT_SINGLE = ("mission", "redraw")
+ROLLOUT_DEFAULT_SINGLE = ("mission", "stop")
 ROLLOUT_DEFAULT_FLEET = ("epoch", "redraw")
 #: the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's SE, or product Matern 3/2, 5/2
 #: (agents/gp/kernel.py)

@@ -16,8 +16,8 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from logs.reader import ReadReport, Recording, RecordingError, scan_records
-from logs.writer import McapLog
+from logs.reader import ReadReport, Recording, RecordingError
+from logs.writer import RECHUNK_BYTES, McapLog, copy_into  # noqa: F401 (copy_into: part of this API)
 
 
 def _same_file(a, b) -> bool:
@@ -31,30 +31,12 @@ def _same_file(a, b) -> bool:
         return False
 
 
-def copy_into(log: McapLog, src) -> ReadReport:
-    """Append every readable record of recording `src` (finished or not) to `log`: channels with
-    their topic, encodings, schema and metadata; messages with their times and bytes, in `src`'s
-    file order; metadata records. Returns `src`'s ReadReport."""
-    ids: dict[int, int] = {}
-    scan = scan_records(src)
-    for kind, rec, schema in scan:
-        if kind == "channel":
-            ids[rec.id] = log.raw_channel(rec.topic, rec.message_encoding, schema, rec.metadata)
-        elif kind == "message":
-            log.raw_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
-        elif kind == "metadata":
-            log.metadata(rec.name, rec.metadata)
-        elif kind == "attachment":
-            log.attachment(rec.name, rec.data, rec.media_type, rec.log_time, rec.create_time)
-    return scan.report
-
-
 def recover(src, dst) -> ReadReport:
     """Write to `dst` a well-formed, indexed copy of everything readable in `src`."""
     if _same_file(src, dst):
         raise RecordingError(f"recover needs a destination other than its source {src}")
     rec = Recording(src)
-    with McapLog(dst, profile=rec.profile or "hotspot") as log:
+    with McapLog(dst, profile=rec.profile or "hotspot", rechunk=False, chunk_size=RECHUNK_BYTES) as log:
         return copy_into(log, src)
 
 
@@ -71,7 +53,7 @@ def merge(paths: Iterable, dst) -> list[ReadReport]:
         for schema, channel, message in rec.records(None):
             yield message.log_time, schema, channel, message
 
-    with McapLog(dst) as log:
+    with McapLog(dst, rechunk=False, chunk_size=RECHUNK_BYTES) as log:
         seen = []
         for rec in recs:
             for meta in rec.metadata_records:

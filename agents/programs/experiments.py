@@ -12,7 +12,10 @@ fails is recorded (`failures`) while the others go on (exit 1 after writing).
 The experiment JSON (BRIEF's contract): experiment, trials, seeds, fields (each trial's field
 spec and digest), results {METHOD: {METRIC: {mean, std, n[, n_censored]}}}, paired
 {"A vs B": {METRIC: {mean_diff, ci95, wilcoxon_p, n}}} (agents/programs/stats.py), paper,
-failures [{method, seed, error}]. Timings (wall_s) stay apart from the science.
+failures [{method, seed, error}], provenance {versions, numerics} (logs/provenance.py: the
+package versions and the BLAS library and kernel, numpy SIMD levels and processor of the process
+that ran the trials; docs/fields.md says which results are bit-identical only on the same kernel).
+Timings (wall_s) stay apart from the science.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import numpy as np
 from agents.programs.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig
 from agents.programs.outcome import METRIC_KEYS
 from agents.programs.paper import PAPER, basis
-from agents.programs.stats import FEW_TRIALS, aggregate, mean_interval, paired
+from agents.programs.stats import FEW_TRIALS, aggregate, paired
 from agents.programs.trials import TrialStore, carry_kernel, config_hash, make_task, trial_key
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
@@ -196,13 +199,25 @@ def format_paired(doc: dict, rows) -> str:
     return "\n".join(lines)
 
 
+def mean_interval(c: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """95 % percentile-bootstrap interval of the mean over trials (rows of `c`, one column per
+    mission time), all columns at once and seeded. A percentile interval stays inside the values
+    the trials took (a regret curve's band never dips below 0 %), unlike mean +- t s / sqrt(n)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, c.shape[0], size=(resamples, c.shape[0]))
+    means = c[idx].mean(axis=1)  # (resamples, T)
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
 def plot_curves(trials: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    from agents.programs.metric_names import metric_label
+
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.4))
     for method in dict.fromkeys(t["method"] for t in trials):
         ts = [t for t in trials if t["method"] == method and t["curves"]]
         if not ts:
@@ -211,11 +226,13 @@ def plot_curves(trials: list[dict], path: Path, title: str) -> None:
             c = np.array([t["curves"][k] for t in ts])
             x = np.arange(1, c.shape[1] + 1)
             m = c.mean(0)
-            lo, hi = mean_interval(c)  # the 95% interval of the mean, not mean ± std
-            ax.plot(x, m, label=method)
-            ax.fill_between(x, lo, hi, alpha=0.2)
-            ax.set_title(k.replace("_pct", " (%)").replace("_", " "))
-            ax.set_xlabel("mission time")
+            ax.plot(x, m, label=f"{method} (n = {len(ts)})")
+            if len(ts) > 1:  # the 95 % interval of the mean, not the trials' spread
+                lo, hi = mean_interval(c)
+                ax.fill_between(x, lo, hi, alpha=0.2)
+            ax.set_title(metric_label(k))
+            ax.set_xlabel("mission time (steps)")
+            ax.set_ylabel("percent")
     axes[0].legend()
     fig.suptitle(title)
     fig.tight_layout()
@@ -354,8 +371,11 @@ def experiment_main(a) -> int:
              for m, o in methods.items() for i, s in enumerate(seeds)]
     for t in tasks[::trials]:  # every method's configuration is checked before any time is spent
         MissionConfig(**dict(t["overrides"], mission="check")).validated()
-    ident = {"experiment": name, "tasks": [t["overrides"] | {"method": t["method"], "in_process": in_process}
-                                           for t in tasks], "curves": curves}
+    # the experiment's identity leaves out how many trials it has (each trial's own key names its
+    # seed, field and configuration), so `--resume --trials K` with a larger K runs only the new ones
+    ident = {"experiment": name, "methods": {m: {k: v for k, v in o.items() if k not in ("seed", "field")}
+                                             for m, o in methods.items()},
+             "in_process": in_process, "curves": curves}
     store = TrialStore(out, config_hash(ident), resume=a.resume)
     # seed-major: a study cut short (or resumed) holds every method on its first trials, paired
     todo = sorted((t for t in tasks if trial_key(t) not in store.done), key=lambda t: t["trial"])
@@ -403,6 +423,7 @@ def experiment_main(a) -> int:
            "paired": paired(results, seed=a.seed, windows=windows, points=points,
                             pairs=pairs_of(name, methods)) if results else {},
            "paper": PAPER.get(name, {}), "failures": failures,
+           "provenance": provenance(a),
            "wall_s": time.perf_counter() - t0}
     if needs_processes:  # fleet tables: the geometric floor of the detect times (field/floor.py)
         doc.update(fleet_floor(next(iter(methods.values())), fields or [next(iter(methods.values()))["field"]]))
@@ -423,21 +444,39 @@ def experiment_main(a) -> int:
         if name == "faults":
             plot_faults(doc["results"], out / "faults.png", trials)
         elif any(r["curves"] for r in results):
-            plot_curves(results, out / "curves.png", f"{name}: mean and its 95% interval over {trials} trials")
+            plot_curves(results, out / "curves.png", f"{name}: mean over {trials} trials, 95 % bootstrap interval of the mean")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:
         print(format_faults(doc["results"]) if name == "faults" else
               format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"]),
                            floor=doc if "floor" in doc else None, n_steps=n_steps))
-        if name != "faults" and doc["paired"]:
-            print(format_paired(doc["paired"], _rows(name, doc["results"])))
+        if doc["paired"]:
+            from agents.programs.results_tables import text as result_text
+
+            print(result_text(doc, keys=_rows(name, doc["results"]), paired_only=True))
         print(f"wrote {out}/results.json")
     if failures:
         log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "
             f"first: {failures[0]['method']} seed {failures[0]['seed']}: {failures[0]['error']}")
         return 1
     return 0
+
+
+def provenance(a) -> dict:
+    """Where the numbers were made: versions and numerics (logs/provenance.py). With
+    --scheduler the trials ran on the cluster's workers, whose kernels this process cannot see."""
+    import scipy.linalg  # noqa: F401  (loaded, so that scipy's own OpenBLAS is named too)
+
+    try:  # and numba, which compiled the planner's kernels in the trials, for its CPU name
+        import numba  # noqa: F401
+    except ImportError:
+        pass
+
+    from logs import provenance as prov
+
+    return {"versions": prov.versions(), "numerics": prov.numerics(),
+            "where": f"Dask workers of {a.scheduler} (numerics: this client's)" if a.scheduler else "this host"}
 
 
 class Progress:

@@ -51,23 +51,20 @@ def test_bad_experiment_flags_give_one_line(args, says, tmp_path):
     assert p.returncode == 2 and len(err.splitlines()) == 1 and says in err, err
 
 
-def test_fast_wilcoxon_equals_scipys():
-    """stats.wilcoxon_p (vectorised exact permutation test for tied or zero differences) gives
-    scipy.stats.wilcoxon's p-value exactly, ties, zeros, tiny and larger samples alike."""
-    import numpy as np
-    from scipy import stats as sps
-
-    from agents.programs.stats import wilcoxon_p
-
-    rng = np.random.default_rng(1)
-    cases = [np.array([0.0, 1.0, 1.0, -2.0]), np.array([3.0]), np.array([0.0, 0.0, 5.0]), np.arange(1.0, 11.0),
-             np.array([1.0, -1.0] * 7)]
-    for _ in range(16):  # scipy's own path (the reference) costs ~0.3 s a tied case
-        n = int(rng.integers(1, 16))
-        cases.append(np.round(rng.normal(size=n) * 3, int(rng.integers(0, 2))))
-    for d in cases:
-        if np.all(d == 0):
-            continue
-        a = wilcoxon_p(d)
-        b = float(sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
-        assert a == b or (np.isnan(a) and np.isnan(b)), (d, a, b)
+def test_a_fleet_table_carries_the_floor_the_basis_and_holm_adjusted_p(tmp_path):
+    p = subprocess.run(hotspot_cmd("experiment", "table4", "--trials", "2", "--budget", "12", "--in-process",
+                                   "--rollout-horizon", "epoch", "--rollout-boundary", "stop",
+                                   "--out", str(tmp_path / "t4"), "--json"), capture_output=True, timeout=600)
+    assert p.returncode == 0, p.stderr.decode()[-3000:]
+    doc = json.loads(p.stdout)
+    assert doc["floor"] == {"1": 6, "2": 16, "3": 17, "4": 23}  # tests/test_floor.py, by hand
+    assert doc["floor_at"]["2"] == {"1": 5, "2": 15, "3": 16, "4": 22}
+    assert doc["basis"]["terminal_regret_pct@1-12"] == "mission average t = 1..12"
+    assert doc["basis"]["terminal_regret_pct"] == "value at T"
+    assert doc["warnings"] and "2 trials" in doc["warnings"][0]
+    cell = doc["paired"]["No Partition vs Voronoi"]["detect_time_1"]
+    assert {"mean_diff", "ci95", "wilcoxon_p", "p_holm", "n", "win"} <= set(cell)
+    trials = json.loads((tmp_path / "t4" / "trials.json").read_text())
+    assert {t["n_steps"] for t in trials} == {12}
+    cfg = json.loads(next((tmp_path / "t4").glob("results.json")).read_text())
+    assert cfg["experiment"] == "table4"

@@ -11,8 +11,9 @@ import argparse
 import os
 import sys
 
-from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS,
-                                    ConfigError, MissionConfig)
+from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS,
+                                    PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
+                                    ROLLOUT_HORIZONS, ConfigError, MissionConfig)
 from comms.session import DEFAULT_LISTEN
 
 
@@ -56,6 +57,20 @@ _positive = _float_in(lambda v: 0 < v < float("inf"), "a positive number")
 _non_negative = _float_in(lambda v: 0 <= v < float("inf"), "a number >= 0")
 
 
+def _method_list(text: str) -> list[str]:
+    """--methods 'A,B (x, y),C': names split at commas outside parentheses."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth <= 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur)
+    return [m.strip() for m in out if m.strip()]
+
+
 def _regex(text: str) -> str:
     import re
 
@@ -82,7 +97,8 @@ def _at(text: str):
 
 #: argparse names of the flags that make up a mission's configuration (and faults)
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
-                 "noise_pct", "step", "eta", "iterations", "mcts_kernel", "starts", "bst_angle", "detect_radius",
+                 "noise_pct", "step", "eta", "iterations", "mcts_kernel", "rollout_horizon",
+                 "rollout_boundary", "kernel", "starts", "bst_angle", "detect_radius",
                  "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
                  "faulty_final", "no_record", "compression")
 
@@ -110,6 +126,8 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mcts-kernel", choices=MCTS_KERNELS, default=d.mcts_kernel,
                    help="MCTS search loop: compiled (numba) where it applies, or the numpy reference; "
                         f"both plan the same paths (default {d.mcts_kernel})")
+    add_rollout_flags(g, None, None)
+    add_kernel_flag(g, d.kernel)
     g.add_argument("--starts", type=_starts, default=None, help="start positions 'lon,lat;lon,lat;...'")
     g.add_argument("--bst-angle", type=float, default=None, help="fix the boustrophedon orientation (radians)")
     g.add_argument("--detect-radius", type=float, default=None, help="hotspot detection radius (degrees)")
@@ -124,6 +142,24 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
     g.add_argument("--compression", choices=COMPRESSIONS, default=d.compression,
                    help=f"chunk compression of the recordings (default {d.compression}; docs/recording.md)")
+
+
+def add_rollout_flags(g, horizon, boundary) -> None:
+    """--rollout-horizon and --rollout-boundary (docs/science.md: the fleet's rollout reading)."""
+    g.add_argument("--rollout-horizon", choices=ROLLOUT_HORIZONS, default=horizon,
+                   help="GP-MCTS rollouts last the mission's remaining budget or the epoch's remaining steps, "
+                        f"minus the node's depth (default: {ROLLOUT_DEFAULT_SINGLE[0]} for one robot, "
+                        f"{ROLLOUT_DEFAULT_FLEET[0]} for a fleet)")
+    g.add_argument("--rollout-boundary", choices=ROLLOUT_BOUNDARIES, default=boundary,
+                   help="a rollout step that leaves the robot's region is redrawn among those inside, or the "
+                        f"rollout stops there (default: {ROLLOUT_DEFAULT_SINGLE[1]} for one robot, "
+                        f"{ROLLOUT_DEFAULT_FLEET[1]} for a fleet)")
+
+
+def add_kernel_flag(g, default) -> None:
+    g.add_argument("--kernel", choices=KERNELS, default=default,
+                   help="the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's squared exponential or a product "
+                        f"Matern (nu 3/2, 5/2; docs/science.md) (default {default or 'the configuration default'})")
 
 
 def _default_barrier(a) -> float:
@@ -145,6 +181,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
+        rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary, kernel=a.kernel,
         compression=a.compression,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
@@ -372,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "or show FILE.json (print a result file's tables)")
     ex.add_argument("file", nargs="?", default=None, help="with show: the experiment's JSON (its --json or result.json)")
     ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")
-    ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
+    ex.add_argument("--methods", type=_method_list, default=None,
                     help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")
     ex.add_argument("--jobs", type=int, default=1, help="parallel in-process trials (default 1)")
     ex.add_argument("--fields", default=None, metavar="FAMILY:A-B",
@@ -385,6 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--budget", type=int, default=None, help="time budget of every trial (default: the table's)")
     ex.add_argument("--epoch-steps", type=int, default=None, help="steps between surfacings (default: the table's)")
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")
+    add_rollout_flags(ex, None, None)
+    add_kernel_flag(ex, None)
+    ex.add_argument("--starts", type=_starts, default=None,
+                    help="fleet tables: start positions 'lon,lat;lon,lat;...' (default: the table's)")
     ex.add_argument("--json", action="store_true", help="print the result as one JSON document and nothing else")
     ex.add_argument("--out", default=None, help="directory for trials.jsonl, the result and the curves")
 

@@ -19,6 +19,18 @@ GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
 GENERATOR_RULES = ("positions", "centroids", "lloyd")
 MCTS_KERNELS = ("auto", "numba", "numpy")
+#: GP-MCTS rollouts of "the remaining time budget minus the node's depth" (paper section V): the
+#: mission's remaining budget, or the epoch's remaining steps (a fleet robot replans in a new cell
+#: every epoch); at the region's edge a rollout step is redrawn among those that stay inside, or
+#: the rollout ends there. docs/science.md has the study behind the defaults.
+ROLLOUT_HORIZONS = ("mission", "epoch")
+ROLLOUT_BOUNDARIES = ("redraw", "stop")
+#: (horizon, boundary) when not given: one robot, and a fleet (docs/science.md: the choice study)
+ROLLOUT_DEFAULT_SINGLE = ("mission", "stop")
+ROLLOUT_DEFAULT_FLEET = ("epoch", "redraw")
+#: the GP's kernel for TrueGP, AdaptGP and OptGP: the paper's SE, or product Matern 3/2, 5/2
+#: (agents/gp/kernel.py)
+KERNELS = ("se", "matern32", "matern52")
 COMPRESSIONS = ("zstd", "lz4", "none")
 
 #: Paper section V: the single robot starts at (-149, 16) on the synthetic field and (-142, 18) on
@@ -68,6 +80,11 @@ class MissionConfig:
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
+    # rollouts last the mission's remaining budget or the epoch's steps; a rollout step leaving the
+    # region is redrawn or the rollout stops; None: ROLLOUT_DEFAULT_SINGLE or ROLLOUT_DEFAULT_FLEET
+    rollout_horizon: str | None = None
+    rollout_boundary: str | None = None
+    kernel: str = "se"  # the GP's kernel: se | matern32 | matern52 (product Matern)
     compression: str = "zstd"  # the recordings' chunk compression: none | lz4 | zstd (logs/writer.py)
 
     # ------------------------------------------------------------------ derived values
@@ -135,6 +152,14 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        dflt = ROLLOUT_DEFAULT_SINGLE if self.robots == 1 else ROLLOUT_DEFAULT_FLEET
+        if self.rollout_horizon is None:
+            self.rollout_horizon = dflt[0]
+        if self.rollout_boundary is None:
+            self.rollout_boundary = dflt[1]
+        _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
+        _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
+        _choice(self, "kernel", KERNELS)
         _choice(self, "compression", COMPRESSIONS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130

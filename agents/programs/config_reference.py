@@ -45,6 +45,13 @@ MISSION = {
     "record": ("", "start the mission recorder (mission.mcap)"),
     "resend_all": ("", "traffic baseline: every robot resends all its samples at every surfacing"),
     "mcts_kernel": ("", "MCTS search loop: auto, numba or numpy (the same plans)"),
+    "rollout_horizon": ("", "GP-MCTS rollouts last the mission's remaining budget (mission) or the epoch's remaining "
+                            "steps (epoch), minus the node's depth; null: mission for one robot, epoch for a fleet "
+                            "(docs/science.md)"),
+    "rollout_boundary": ("", "a rollout step that would leave the robot's region is redrawn (redraw) or ends the "
+                             "rollout (stop); null: stop for one robot, redraw for a fleet (docs/science.md)"),
+    "kernel": ("", "the GP's kernel for TrueGP, AdaptGP and OptGP: se (the paper's), matern32 or matern52 "
+                   "(product Matern, docs/science.md)"),
     "compression": ("", "chunk compression of every recording: zstd, lz4 or none"),
 }
 

@@ -50,6 +50,8 @@ def mean_cell(r: dict, paper: dict | None) -> str:
 
 
 def is_win(p: dict) -> bool:
+    if "win" in p:  # the file's own call: Holm-adjusted p < 0.05 and an interval excluding zero
+        return bool(p["win"])
     lo, hi = p.get("ci95", (0.0, 0.0))
     return lo > 0 or hi < 0
 

@@ -85,6 +85,13 @@ FAULTS = [
     ("stall.\"ID\"", "list of int >= 1", "surfacing indices", "none",
      "robot ID reaches these surfacings after the others' round deadline", {"1": [3]}),
     ("faulty_final", "bool", "", "false", "let faults hit the final surfacing too", True),
+    ("supervision[].event", "hang, kill, freeze or interrupt", "", "required",
+     "a supervision event: robot hangs (blocked), is SIGKILLed, is SIGSTOPped; or the mission is asked to stop",
+     [{"event": "hang", "robot": 1, "t": 30}]),
+    ("supervision[].t", "int >= 1", "mission time", "required", "when the event happens",
+     [{"event": "interrupt", "t": 40}]),
+    ("supervision[].robot", "int", "robot id", "required (none for interrupt)", "whom the event concerns",
+     [{"event": "kill", "robot": 2, "t": 25}]),
 ]
 
 

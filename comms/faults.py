@@ -63,6 +63,30 @@ class Delay:
     p: float = 1.0
 
 
+#: named link budgets in wire bytes per directed link and surfacing (docs/faults.md gives the sources)
+#: - iridium-sbd: one Short Burst Data exchange: a robot-to-robot message goes up as a mobile-originated
+#:   message (at most 340 bytes) and down as a mobile-terminated one (at most 270 bytes), so 270 bytes
+#:   pass end to end (Iridium SBD service: MO 340 bytes, MT 270 bytes for the 9602/9603 transceivers);
+#: - radio: a line-of-sight telemetry radio (SiK firmware, default air rate 64 kbit/s) for about two
+#:   seconds of a surfacing per link: 16,384 bytes
+PRESETS = {"iridium-sbd": 270, "radio": 16384}
+
+
+@dataclass(frozen=True)
+class Bandwidth:
+    """A byte budget per directed link and surfacing: the wire bytes of every data, ack and repair
+    message on link i -> j at one surfacing, counted by the receiver j (``None``: unlimited).
+    ``links`` overrides per link; ``preset`` names where ``bytes`` came from; ``after`` keeps the
+    budget at the final surfacing (fault-free and unbudgeted by default: the robots are recovered)."""
+    bytes: int | None = None
+    links: Mapping[tuple[int, int], int] = field(default_factory=dict)
+    preset: str | None = None
+    after: bool = False
+
+    def budget(self, src: int, dst: int) -> int | None:
+        return self.links.get((src, dst), self.bytes)
+
+
 @dataclass(frozen=True)
 class FaultConfig:
     """Every fault a mission injects. Build it with :func:`faults_from_dict`,
@@ -80,13 +104,15 @@ class FaultConfig:
     restart: Mapping[int, int] = field(default_factory=dict)
     stall: Mapping[int, frozenset[int]] = field(default_factory=dict)
     faulty_final: bool = False
+    bandwidth: Bandwidth | None = None
 
     @property
     def active(self) -> bool:
         """True if any link fault is configured (crash and restart do not count)."""
         return bool(self.dropout or any(self.dropout_links.values()) or self.burst
                     or any(self.blackout_p.values()) or any(self.blackout_at.values())
-                    or self.partitions or self.delay or self.delay_links or self.range is not None)
+                    or self.partitions or self.delay or self.delay_links or self.range is not None
+                    or self.bandwidth is not None)
 
     def to_dict(self) -> dict:
         """The TOML-shaped dict (what :func:`faults_from_dict` reads back; JSON-serialisable)."""
@@ -118,6 +144,16 @@ class FaultConfig:
             d["restart"] = {str(r): t for r, t in sorted(self.restart.items())}
         if self.stall:
             d["stall"] = {str(r): sorted(e) for r, e in sorted(self.stall.items())}
+        if self.bandwidth is not None:
+            bw = self.bandwidth
+            b: dict[str, Any] = {"after": bw.after}
+            if bw.preset is not None:
+                b["preset"] = bw.preset
+            if bw.bytes is not None and (bw.preset is None or PRESETS[bw.preset] != bw.bytes):
+                b["bytes"] = bw.bytes
+            if bw.links:
+                b["links"] = {f"{i}->{j}": v for (i, j), v in sorted(bw.links.items())}
+            d["bandwidth"] = b
         return d
 
     def check_robots(self, n_robots: int) -> None:
@@ -132,6 +168,10 @@ class FaultConfig:
             for r in (i, j):
                 if r >= n_robots:
                     bad(f"delay.links.'{i}->{j}'", r)
+        for (i, j) in (self.bandwidth.links if self.bandwidth is not None else {}):
+            for r in (i, j):
+                if r >= n_robots:
+                    bad(f"bandwidth.links.'{i}->{j}'", r)
         for name, m in (("blackout", self.blackout_p), ("blackout", self.blackout_at),
                         ("crash", self.crash), ("restart", self.restart), ("stall", self.stall)):
             for r in m:
@@ -197,7 +237,28 @@ def _delay(x: Any, where: str, default_p: float = 1.0) -> Delay:
     return Delay(_nonneg_int(x, where, 1), 1.0)
 
 
-_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "stall", "faulty_final")
+_TOP = ("dropout", "burst", "blackout", "partitions", "delay", "range", "crash", "restart", "stall", "faulty_final",
+        "bandwidth")
+
+
+def _bandwidth(x: Any) -> Bandwidth:
+    """``[bandwidth]``: ``bytes`` (>= 1), ``preset`` (a name of :data:`PRESETS`), ``links``
+    {"i->j": bytes}, ``after`` (bool). ``bytes`` beside a preset overrides the preset's figure."""
+    x = _table(x, "bandwidth", ("bytes", "preset", "links", "after"))
+    preset = x.get("preset")
+    if preset is not None and (not isinstance(preset, str) or preset not in PRESETS):
+        _err("bandwidth.preset", f"must be one of {sorted(PRESETS)}, got {preset!r:.40}")
+    nbytes = PRESETS[preset] if preset is not None else None
+    if "bytes" in x:
+        nbytes = _nonneg_int(x["bytes"], "bandwidth.bytes", 1)
+    links = {_link_key(k, "bandwidth.links"): _nonneg_int(v, f"bandwidth.links.'{k}'", 1)
+             for k, v in _table(x.get("links", {}), "bandwidth.links").items()}
+    after = x.get("after", False)
+    if not isinstance(after, bool):
+        _err("bandwidth.after", f"must be true or false, got {after!r:.40}")
+    if nbytes is None and not links:
+        _err("bandwidth", "needs bytes, a preset or links")
+    return Bandwidth(nbytes, links, preset, after)
 
 
 def faults_from_dict(d: Mapping) -> FaultConfig:
@@ -291,6 +352,8 @@ def faults_from_dict(d: Mapping) -> FaultConfig:
         if not isinstance(d["faulty_final"], bool):
             _err("faulty_final", f"must be true or false, got {d['faulty_final']!r:.40}")
         kw["faulty_final"] = d["faulty_final"]
+    if "bandwidth" in d:
+        kw["bandwidth"] = _bandwidth(d["bandwidth"])
     return FaultConfig(**kw)
 
 
@@ -379,6 +442,11 @@ links = { "0->2" = 2, "1->3" = { k = 1, p = 0.5 } }
 
 [restart]                     # robot id = mission time it comes back
 "1" = 90
+
+[bandwidth]                   # wire bytes per directed link and surfacing (data, ack and repair)
+bytes = 340                   # or preset = "iridium-sbd" (270) / "radio" (16384)
+links = { "0->1" = 1024 }     # per-link overrides
+after = false                 # true: the final surfacing is budgeted too (robots[].undelivered)
 """
 
 
@@ -392,6 +460,8 @@ def to_toml(fc: FaultConfig) -> str:
             return "true" if v else "false"
         if isinstance(v, (int, float)):
             return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
         if isinstance(v, list):
             return "[" + ", ".join(val(x) for x in v) + "]"
         if isinstance(v, dict):
@@ -516,6 +586,14 @@ class FaultModel:
         if dl is not None and dl.p > 0 and self._u("delay", src, dst, epoch) < dl.p:
             return Decision("late", dl.k, f"delayed {dl.k} surfacing{'s' if dl.k > 1 else ''}")
         return _DELIVER
+
+    def budget(self, src: int, dst: int, final: bool = False) -> int | None:
+        """Wire bytes link ``src -> dst`` carries at one surfacing (None: unlimited); the final
+        surfacing is unbudgeted unless ``[bandwidth] after = true``."""
+        bw = self.config.bandwidth
+        if bw is None or (final and not bw.after):
+            return None
+        return bw.budget(src, dst)
 
     def _distance(self, src: int, dst: int, positions) -> float:
         if positions is None:

@@ -40,6 +40,9 @@ REPUBLISH_MAX_S = 8.0
 
 
 class MissionLink:
+    #: envelope format of what this link publishes (comms/messages.py WIRES); it reads both
+    wire = "json"
+
     def __init__(self, mission: str, rid: int, n_robots: int, inc: int, box, t_max: int,
                  connect=None, listen=None, zenoh_config=None, key: bytes | None = None,
                  on_envelope=None, on_reject=None, on_sent=None):
@@ -219,7 +222,7 @@ class MissionLink:
             self.ctr += 1
             self.t = max(self.t, t)
             raw = encode(kind, body, mission=self.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t,
-                         key=self.key, key_expr=key_expr)
+                         key=self.key, key_expr=key_expr, wire=self.wire)
             put_reliable(self.session, key_expr, raw)
             self.traffic.sent(raw)
         if self.on_sent:

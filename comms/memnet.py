@@ -33,6 +33,9 @@ from comms.traffic import Traffic
 class MemoryEndpoint:
     """One robot's connection to a MemoryNetwork (the interface of MissionLink the robot uses)."""
 
+    #: envelope format of what this endpoint publishes (comms/messages.py WIRES); it reads both
+    wire = "json"
+
     def __init__(self, net: "MemoryNetwork", rid: int, inc: int, on_envelope=None, on_reject=None, on_sent=None):
         self.net, self.rid, self.inc = net, rid, inc
         self.on_envelope, self.on_reject, self.on_sent = on_envelope, on_reject, on_sent
@@ -54,7 +57,8 @@ class MemoryEndpoint:
     def publish(self, kind: str, body: dict, t: int) -> tuple[str, bytes]:
         key_expr = keys.key(self.net.mission, kind, self.rid)
         self.ctr += 1
-        raw = encode(kind, body, mission=self.net.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t)
+        raw = encode(kind, body, mission=self.net.mission, sender=self.rid, inc=self.inc, ctr=self.ctr, t=t,
+                     wire=self.wire)
         self.traffic.sent(raw)
         if self.on_sent:
             self.on_sent(key_expr, raw)

@@ -36,17 +36,20 @@ from dataclasses import dataclass
 from typing import Any
 
 
+from comms import wire_binary
 from comms.keys import RUNNER_ID, parse_key, validate_mission_name
 from field import samples
 
 VERSION = 1
+#: the envelope formats: JSON (version 1, every type) and binary (version 2, comms/wire_binary.py)
+WIRES = ("binary", "json")
 TYPES = ("data", "ack", "repair", "report", "event", "hello")
 #: envelope version each type is currently spoken in
 VERSIONS = {t: VERSION for t in TYPES}
 #: types the mission runner (sender -1) may send; every other type comes from a robot
 RUNNER_TYPES = frozenset({"event"})
 EVENT_KINDS = ("drop", "late", "late_delivered", "partition", "blackout", "range", "repair", "barrier_timeout",
-               "reject", "crash", "restart")
+               "reject", "crash", "restart", "held_back")
 
 MAX_BYTES = 4 * 1024 * 1024
 MAX_SAMPLES = 100_000
@@ -171,10 +174,7 @@ class Rejected:
     detail: str
 
 
-class _Reject(Exception):
-    def __init__(self, reason: str, detail: str):
-        super().__init__(reason, detail)
-        self.reason, self.detail = reason, detail
+_Reject = wire_binary.Malformed  # one exception for a rejection, whichever the format
 
 
 def _fail(reason: str, detail: str):
@@ -516,21 +516,36 @@ def _as_int(x: Any, name: str, lo: int) -> int:
 
 
 def encode(type: str, body: dict, *, mission: str, sender: int, inc: int, ctr: int, t: int,
-           key: bytes | None = None, key_expr: str | None = None, check: bool = True) -> bytes:
+           key: bytes | None = None, key_expr: str | None = None, check: bool = True,
+           wire: str = "json") -> bytes:
     """The wire bytes of one envelope; signed when ``key`` is given (then ``key_expr`` is required).
 
+    ``wire="binary"`` writes the types comms/wire_binary.py speaks (data, ack, repair, report) in
+    its compact version-2 form; every other type, and ``wire="json"``, is the JSON envelope.
     Raises ValueError on an unknown type, a bad envelope field, a non-finite number or (with
     ``check``) a body that :func:`decode` would refuse for its structure or its times (ids and
     bounds are the receiver's to check). numpy scalars and arrays are written as numbers and lists.
     """
     if type not in VERSIONS:
         raise ValueError(f"unknown message type {type!r}; expected one of {TYPES}")
+    if wire not in WIRES:
+        raise ValueError(f"unknown wire format {wire!r}; expected one of {WIRES}")
     validate_mission_name(mission)
     sender, inc, ctr, t = (_as_int(x, name, lo) for x, name, lo in (
         (sender, "sender", RUNNER_ID), (inc, "inc", 0), (ctr, "ctr", 0), (t, "t", 0)))
     if sender == RUNNER_ID and type not in RUNNER_TYPES:
         raise ValueError(f"sender -1 (the runner) may not send {type!r} messages")
     _check_key_args(key, key_expr)
+    if wire == "binary" and type in wire_binary.CODES:
+        raw = wire_binary.encode(type, body, mission=mission, sender=sender, inc=inc, ctr=ctr, t=t,
+                                 key=key, key_expr=key_expr)
+        if check:
+            try:
+                parsed = wire_binary.read_body(raw, wire_binary.parse(raw), _json_part)
+                _BODY_CHECKS[type](parsed, _Ctx(None, None, t, None, sender))
+            except _Reject as r:
+                raise ValueError(f"bad {type} body: {r.detail}") from None
+        return raw
     env = {"type": type, "v": VERSIONS[type], "mission": mission, "sender": sender,
            "inc": inc, "ctr": ctr, "t": t, "body": body}
     canonical = json.dumps(env, sort_keys=True, separators=(",", ":"), allow_nan=False,
@@ -600,6 +615,8 @@ def _decode(raw, mission, key_expr, robots, box, t_max, key, max_bytes) -> Envel
         raw = bytes(raw)
     if len(raw) > max_bytes:
         _fail("oversized", f"{len(raw)} bytes > {max_bytes}")
+    if wire_binary.is_binary(raw):
+        return _decode_binary(raw, mission, key_expr, robots, box, t_max, key)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -642,6 +659,50 @@ def _decode(raw, mission, key_expr, robots, box, t_max, key, max_bytes) -> Envel
     _BODY_CHECKS[type_](obj["body"], _Ctx(robots, box, t, t_max, sender))
     return Envelope(type_, obj["v"], obj["mission"], sender, obj["inc"], obj["ctr"], t,
                     obj["body"], raw)
+
+
+def _json_part(b: bytes) -> Any:
+    """A JSON part inside a binary envelope (a report's fields), parsed as strictly as an envelope."""
+    try:
+        return _DECODER.decode(b.decode("utf-8"))
+    except _Reject:
+        raise
+    except UnicodeDecodeError as e:
+        _fail("not_json", f"report fields: bad UTF-8 at byte {e.start}")
+    except (ValueError, RecursionError) as e:
+        _fail("not_json", f"report fields: {e}" if not isinstance(e, RecursionError) else "nested too deeply")
+
+
+def _decode_binary(raw, mission, key_expr, robots, box, t_max, key) -> Envelope:
+    """A binary envelope (comms/wire_binary.py), checked in the JSON envelope's order: header
+    (``bad_envelope``), signature, type, version, mission, sender, key expression, time, body."""
+    h = wire_binary.parse(raw)
+    if key is not None:
+        if not h.signed:
+            _fail("unsigned", "no sig with a mission key in force")
+        if not wire_binary.verify(raw, h, key, key_expr):
+            _fail("bad_signature", "HMAC does not verify")
+    type_ = h.type
+    if type_ is None:
+        _fail("unknown_type", f"binary type code {h.code}")
+    if h.version != wire_binary.VERSION:
+        _fail("bad_version", f"{type_} binary v{h.version} (speaks v{wire_binary.VERSION})")
+    if h.mission != mission:
+        _fail("wrong_mission", f"mission {_short(h.mission)}")
+    sender, t = h.sender, h.t
+    if not 0 <= sender < robots:
+        _fail("unknown_sender", f"sender {sender} of a {type_} (mission has robots 0..{robots - 1})")
+    if key_expr is not None:
+        parsed = parse_key(key_expr)
+        if parsed is None:
+            _fail("key_mismatch", f"key {_short(key_expr)} is outside the key space")
+        if parsed != (mission, type_, sender):
+            _fail("key_mismatch", f"{type_} from {sender} on key {_short(key_expr)}")
+    if not 0 <= t <= t_max:
+        _fail("bad_time", f"t {t} outside [0, {t_max}]")
+    body = wire_binary.read_body(raw, h, _json_part)
+    _BODY_CHECKS[type_](body, _Ctx(robots, box, t, t_max, sender))
+    return Envelope(type_, h.version, h.mission, sender, h.inc, h.ctr, t, body, raw)
 
 
 # --------------------------------------------------------------------------- replay guard
@@ -687,3 +748,50 @@ class ReplayGuard:
         """The newest incarnation seen from ``sender``, or ``None``."""
         cur = self._state.get(sender)
         return None if cur is None else cur[0]
+
+
+# --------------------------------------------------------------------------- sizes
+
+def wire_format(raw: bytes) -> str:
+    """``'binary'`` or ``'json'``: the format of an envelope's bytes (by its first byte)."""
+    return "binary" if wire_binary.is_binary(raw) else "json"
+
+
+def sample_costs(env: Envelope) -> tuple[int, list[int]]:
+    """``(fixed, costs)`` of an accepted envelope: the wire bytes that are not its samples', and
+    each sample's, in message order, so that ``fixed + sum(costs[:k])`` is the size of the message
+    cut after its first k samples (a byte budget keeps such a prefix). In JSON a sample costs its
+    text and the comma before it (none before the first); an ack has no samples."""
+    raw = env.raw
+    if wire_binary.is_binary(raw):
+        return wire_binary.sample_costs(raw)
+    rows = env.body.get("samples") if env.type in ("data", "repair", "report") else None
+    if not rows:
+        return len(raw), []
+    dumps = json.dumps
+    costs = [len(dumps(r, separators=(",", ":"))) + 1 for r in rows]
+    costs[0] -= 1
+    return len(raw) - sum(costs), costs
+
+
+
+#: a number whose JSON text is as long as any float's (the sign, 17 digits, the point, e-100)
+_LONGEST_FLOAT = -1.2345678901234567e-100
+#: counters an ack may be ahead of the data before it (the events published in between)
+_CTR_SLACK = 1000
+
+
+def ack_bound(data: Envelope, n_robots: int) -> int:
+    """An upper bound on the wire bytes of the ack that follows ``data`` from the same sender at the
+    same surfacing, in the same format, signed alike: every origin listed with a seq up to the
+    data's ``t`` (a robot takes at most one sample a step), a position as long as a float can be,
+    the counter up to :data:`_CTR_SLACK` ahead. A byte budget leaves this much room for the ack."""
+    raw = data.raw
+    binary = wire_binary.is_binary(raw)
+    body = {"epoch": data.body["epoch"], "pos": [_LONGEST_FLOAT, _LONGEST_FLOAT],
+            "have": [[o, data.t] for o in range(n_robots)]}
+    size = len(encode("ack", body, mission=data.mission, sender=data.sender, inc=data.inc,
+                      ctr=data.ctr + _CTR_SLACK, t=data.t, check=False, wire=wire_format(raw)))
+    if binary:
+        return size + (wire_binary.SIG_LEN if raw[2] & 1 else 0)
+    return size + (len(',"sig":""') + 64 if raw.endswith(b'"}') and b',"sig":"' in raw[-80:] else 0)

@@ -26,6 +26,14 @@ if no holder is ever heard by the peer that lacks it: the final surfacing is fau
 default, so there every survivor hears every survivor, gets every origin's own samples in round 1
 (floors are lower bounds) and every other sample some survivor holds in round 3.
 
+Byte budgets (comms/faults.py ``[bandwidth]``) are decided by the receiver too (`admit`): on each
+link and surfacing it keeps, of the data, ack and repair messages in that order, the longest prefix
+of each that the link's budget still admits (an envelope's own bytes first, then its samples in the
+order the sender put them, `send_order`), leaving room in the data round for the ack that follows
+(`messages.ack_bound`). What is cut is counted as held back and waits: it lies above what the
+receiver acks, so the sender's floor keeps it in the next data message, until it arrives or the
+unbudgeted final surfacing carries it.
+
 Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
 each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack
 and repair are used then, or at the final surfacing, never lost), or cut by a partition, a
@@ -71,6 +79,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from comms.messages import ack_bound, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
 ROUND_KINDS = ("data", "ack", "repair")
@@ -128,9 +138,11 @@ class Surfaced:
 # ---------------------------------------------------------------------------- bookkeeping
 class LinkStats:
     """Per directed link i->j, counted at the receiver j: exchanges sent (arrived on the wire),
-    delivered, dropped (any fault), late, and samples repaired (relayed by i, new to j)."""
+    delivered, dropped (any fault), late, and samples repaired (relayed by i, new to j); the wire
+    bytes of i's data, ack and repair messages that reached j (`bytes_offered`) and those a byte
+    budget let through (`bytes_delivered`), and the samples it held back."""
 
-    FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
+    FIELDS = ("sent", "delivered", "dropped", "late", "repaired", "bytes_offered", "bytes_delivered", "held_back")
 
     def __init__(self):
         self.links: dict[str, dict[str, int]] = defaultdict(lambda: dict.fromkeys(self.FIELDS, 0))
@@ -257,6 +269,22 @@ def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, dict[int, i
     return False
 
 
+def admit(budget: int | None, spent: int, fixed: int, costs: list[int], reserve: int = 0) -> tuple[int, int]:
+    """Byte budget: of a message of `fixed` bytes of its own and samples costing `costs` bytes each
+    (in the order sent), the receiver keeps the longest prefix that fits in what is left of the
+    link's `budget` for this surfacing after `spent` bytes and a `reserve` (room for a later
+    message of the same surfacing). Returns (samples kept, bytes kept); (-1, 0) when not even the
+    message's own bytes fit (it is held back whole). `budget` None: everything passes."""
+    if budget is None:
+        return len(costs), fixed + sum(costs)
+    left = budget - spent - reserve
+    if fixed > left:
+        return -1, 0
+    room = left - fixed
+    k = int(np.searchsorted(np.cumsum(costs), room, side="right")) if costs else 0
+    return k, fixed + sum(costs[:k])
+
+
 def late_due(queue: list[LateExchange], epoch: int, final: bool) -> tuple[list[LateExchange], list[LateExchange]]:
     """Late delivery: the queued exchanges due at `epoch` (all of them at the final surfacing,
     which is fault-free), and those still waiting."""
@@ -279,8 +307,11 @@ class SurfacingProtocol:
 
     def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
                  resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False,
-                 final_wait_s: float | None = None):
+                 final_wait_s: float | None = None, send_order=None):
         self.me, self.n = me, n_robots
+        # send_order(seqs, known) -> seqs: the order of my samples `seqs` in a data message, given
+        # the ones my peers are known to hold (`known`); None: ascending (comms/send_order.py)
+        self.send_order = send_order
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
         self.first_epoch = first_epoch
@@ -347,6 +378,7 @@ class SurfacingProtocol:
         self.known = {int(k): np.asarray(v, dtype=float) for k, v in known_positions.items()}
         self.positions: dict[int, list] = {}
         self.decisions: dict[tuple[int, int], object] = {}
+        self.spent: dict[tuple[int, int], int] = {}  # (src, its epoch) -> bytes its link has carried
         self.joining = {j for j in range(self.n) if j != self.me and self.schedule.joins(j, t, self.last_t)}
         self.joined = bool(self.joining)
         for j in self.joining:
@@ -477,8 +509,36 @@ class SurfacingProtocol:
             if s > ph.get(o, -1):
                 ph[o] = s
 
-    def _queue_late(self, src: int, e, d, kind: str) -> None:
-        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc, e.body))
+    def _queue_late(self, src: int, e, d, kind: str, body=None) -> None:
+        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc,
+                                      e.body if body is None else body))
+
+    def _admit(self, src: int, e, out: list, reserve_ack: bool = False):
+        """The byte budget of link src->me at e's surfacing (see `admit`): returns e's body as far
+        as it got through (samples cut to the prefix kept), or None if held back whole; counts
+        bytes and held-back samples and records what was held back."""
+        ep = e.body["epoch"]
+        self.stats.bump(src, self.me, "bytes_offered", len(e.raw))
+        budget = self.faults.budget(src, self.me, final=self.final)
+        if budget is None:
+            self.stats.bump(src, self.me, "bytes_delivered", len(e.raw))
+            return e.body
+        fixed, costs = sample_costs(e)
+        reserve = ack_bound(e, self.n) if reserve_ack else 0
+        k, used = admit(budget, self.spent.get((src, ep), 0), fixed, costs, reserve)
+        self.spent[(src, ep)] = self.spent.get((src, ep), 0) + used
+        self.stats.bump(src, self.me, "bytes_delivered", used)
+        held = len(costs) - max(k, 0)
+        if k < 0 or held:
+            self.stats.bump(src, self.me, "held_back", held)
+            out.append(Record("held_back", (src, self.me), ep,
+                              {"kind": e.type, "samples": held, "bytes": len(e.raw) - used, "budget": budget,
+                               "whole": k < 0}))
+        if k < 0:
+            return None
+        if held:
+            return dict(e.body, samples=e.body["samples"][:k])
+        return e.body
 
     def _close_join(self) -> list:
         return self._start_data()
@@ -486,9 +546,13 @@ class SurfacingProtocol:
     def _start_data(self) -> list:
         """Round 1: my own samples that some expected peer lacks."""
         self.floor = send_floor(self.peer_have, self.me, self.expected(), self.resend_all)
-        self.sent_own = [s for s in self.held.get(self.me, ()) if s > self.floor]
+        self.sent_own = sorted(s for s in self.held.get(self.me, ()) if s > self.floor)
+        if self.send_order is not None and len(self.sent_own) > 1:
+            known = [s for s in self.held.get(self.me, ()) if s <= self.floor]
+            self.sent_own = [int(s) for s in self.send_order(self.sent_own, known)]
+        me, rows = self.me, self.rows
         body = {"epoch": self.epoch, "final": self.final, "pos": list(self.pos), "heading": self.heading,
-                "samples": self.sample_rows((self.me, s) for s in self.sent_own)}
+                "samples": [[me, s, *rows[(me, s)]] for s in self.sent_own]}
         return [Publish("data", body)] + self._enter("data")
 
     def _close_data(self) -> list:
@@ -501,12 +565,16 @@ class SurfacingProtocol:
                 d = self._decide(src, ep, e.body["pos"])
                 if d.outcome == "deliver":
                     self.stats.bump(src, self.me, "delivered")
-                    rows.extend(e.body["samples"])
-                    if ep == self.epoch:
-                        self.positions[src] = e.body["pos"]
+                    body = self._admit(src, e, out, reserve_ack=True)
+                    if body is not None:
+                        rows.extend(body["samples"])
+                        if ep == self.epoch:
+                            self.positions[src] = e.body["pos"]
                 elif d.outcome == "late":
                     self.stats.bump(src, self.me, "late")
-                    self._queue_late(src, e, d, "data")
+                    body = self._admit(src, e, out, reserve_ack=True)
+                    if body is not None:
+                        self._queue_late(src, e, d, "data", body)
                     out.append(Record("late", (src, self.me), ep, {"delay": d.delay, "reason": d.reason}))
                 else:
                     self.stats.bump(src, self.me, "dropped")
@@ -519,9 +587,12 @@ class SurfacingProtocol:
         return out + [Publish("ack", body)] + self._enter("ack")
 
     def _close_ack(self) -> list:
+        out: list = []
         for src, envs in self._take("ack").items():
             for e in envs:
                 d = self._decide(src, e.body["epoch"], e.body["pos"])
+                if d.outcome in ("deliver", "late") and self._admit(src, e, out) is None:
+                    continue
                 if d.outcome == "late":
                     self._queue_late(src, e, d, "ack")
                 if d.outcome != "deliver":
@@ -536,7 +607,7 @@ class SurfacingProtocol:
         send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
         self.sent_repair = len(send)
         body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
-        return [Publish("repair", body)] + self._enter("repair")
+        return out + [Publish("repair", body)] + self._enter("repair")
 
     def _close_repair(self) -> list:
         out: list = []
@@ -548,12 +619,17 @@ class SurfacingProtocol:
                 d = self._decide(src, e.body["epoch"], None)
                 if self.me not in e.body["to"]:
                     continue
+                body = e.body
+                if d.outcome in ("deliver", "late"):
+                    body = self._admit(src, e, out)
+                    if body is None:
+                        continue
                 if d.outcome == "late":
-                    self._queue_late(src, e, d, "repair")
+                    self._queue_late(src, e, d, "repair", body)
                 if d.outcome != "deliver":
                     continue
-                rows.extend(e.body["samples"])
-                fresh = {(int(o), int(q)) for o, q, *_ in e.body["samples"]} - seen
+                rows.extend(body["samples"])
+                fresh = {(int(o), int(q)) for o, q, *_ in body["samples"]} - seen
                 seen |= fresh
                 if fresh:
                     repaired_from[src] = repaired_from.get(src, 0) + len(fresh)

@@ -13,6 +13,8 @@ import sys
 
 from agents.programs.config import (GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError,
                                     MissionConfig)
+from comms.messages import WIRES
+from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
 
 
@@ -83,7 +85,7 @@ def _at(text: str):
 #: argparse names of the flags that make up a mission's configuration (and faults)
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
                  "noise_pct", "step", "eta", "iterations", "mcts_kernel", "starts", "bst_angle", "detect_radius",
-                 "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
+                 "grid_n", "barrier_timeout", "resend_all", "wire", "send_order", "mission", "faults", "dropout", "crash", "restart",
                  "faulty_final", "no_record")
 
 
@@ -121,6 +123,12 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
                         f"agents/programs/deadlines.py)")
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
+    g.add_argument("--wire", choices=WIRES, default=d.wire,
+                   help=f"envelope format of data, ack, repair and report messages (default {d.wire}; "
+                        "docs/messages.md)")
+    g.add_argument("--send-order", choices=ORDERS, default=d.send_order,
+                   help="which own samples a data message carries first when a byte budget cuts it: "
+                        f"oldest, newest, spread (farthest-point), ucb (default {d.send_order}; docs/faults.md)")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
 
 
@@ -143,6 +151,7 @@ def config_from_args(a) -> MissionConfig:
         generators=a.generators, budget=a.budget, epoch_steps=a.epoch_steps, seed=a.seed, noise_pct=a.noise_pct,
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
+        wire=a.wire, send_order=a.send_order,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
     )

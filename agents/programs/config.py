@@ -61,6 +61,8 @@ class MissionConfig:
     faults: dict[str, Any] = dataclasses.field(default_factory=dict)
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
+    wire: str = "binary"  # envelope format of data, ack, repair and report: binary | json (docs/messages.md)
+    send_order: str = "oldest"  # which own samples go first in a data message (comms/send_order.py)
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
 
     # ------------------------------------------------------------------ derived values
@@ -111,6 +113,11 @@ class MissionConfig:
         _choice(self, "partition", PARTITIONS)
         _choice(self, "generators", GENERATOR_RULES)
         _choice(self, "mcts_kernel", MCTS_KERNELS)
+        from comms.messages import WIRES
+        from comms.send_order import ORDERS
+
+        _choice(self, "wire", WIRES)
+        _choice(self, "send_order", ORDERS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
         _int(self, "budget", lo=1, hi=100_000)

@@ -37,6 +37,7 @@ from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
 from comms.faults import FaultModel, faults_from_dict
+from comms import send_order
 from comms.messages import EVENT_KINDS
 from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
 from logs.viz import NoViz
@@ -80,8 +81,9 @@ class RobotNode:
         self.protocol = SurfacingProtocol(rid, cfg.robots, self.faults, self.schedule, cfg.barrier_timeout,
                                           resend_all=cfg.resend_all, last_t=done[-1] if done else 0,
                                           first_epoch=self.epoch + 1, rejoining=recovered is not None,
-                                          final_wait_s=final_wait_s)
+                                          final_wait_s=final_wait_s, send_order=self._send_order)
         self.endpoint = connect(on_envelope=log.rx, on_reject=log.rejected, on_sent=log.tx)
+        self.endpoint.wire = cfg.wire
         self.viz = NoViz()  # a live view's telemetry (logs/viz.py), set by the driver if one watches
         # wall seconds (perf_counter) and, as *_cpu_s, this process's CPU seconds (process_time:
         # all its threads, Zenoh's included); surface_cpu_s holds merge_cpu_s (the GP update with
@@ -94,6 +96,21 @@ class RobotNode:
         self.crashed = False
         self.last_surfaced: Surfaced | None = None
         self._surface_t0 = self._arrive_ns = 0
+
+    def _send_order(self, seqs: list[int], known: list[int]) -> list[int]:
+        """The order of my samples `seqs` in a data message (`--send-order`, comms/send_order.py);
+        `known`: my samples every expected peer is known to hold."""
+        rule = self.cfg.send_order
+        if rule == "oldest":
+            return seqs
+        rows = self.protocol.rows
+        xy = np.array([rows[(self.rid, s)][1:3] for s in seqs], dtype=float).reshape(-1, 2)
+        kxy = np.array([rows[(self.rid, s)][1:3] for s in known], dtype=float).reshape(-1, 2)
+        score = None
+        if rule == "ucb":
+            score = self.robot.ucb_map(max(self.robot.t, 1))(xy)
+        perm = send_order.order(rule, seqs, xy=xy, known_xy=kxy, score=score)
+        return [seqs[i] for i in perm]
 
     # ------------------------------------------------------------------ events
     def event(self, kind: str, link=None, epoch=None, detail=None) -> None:

@@ -174,6 +174,8 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         if rid in lost and rid not in crash:
             dead_incs[rid] = [st for st in log_states(rid) if not (rep and st["inc"] == rep.get("inc", 0))]
         robots.append(entry)
+    if (cfg.faults or {}).get("bandwidth") is not None:
+        _undelivered(robots, {r: reports[r] for r in alive})
     comms = empty_comms()
     for rep in (reports[r] for r in alive):
         c = rep["comms"]
@@ -214,6 +216,28 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
                           "by_origin": {str(k): v for k, v in by_origin.items()}}
     _supervision_keys(summary, supervision)
     return summary
+
+
+def undelivered(held: set, union: set) -> dict[str, list[list[int]]]:
+    """What a robot lacks of `union` (sample identities (origin, seq) some survivor holds), as
+    {origin: [[first seq, last seq], ...]} runs (empty: it holds every sample)."""
+    out: dict[str, list[list[int]]] = {}
+    for o, s in sorted(union - held):
+        runs = out.setdefault(str(o), [])
+        if runs and runs[-1][1] == s - 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return out
+
+
+def _undelivered(robots: list[dict], reports: dict[int, dict]) -> None:
+    """robots[].undelivered under a byte budget: the samples a survivor took that never reached it."""
+    held = {r: {(int(row[0]), int(row[1])) for row in rep["samples"]} for r, rep in reports.items()}
+    union = set().union(*held.values()) if held else set()
+    for entry in robots:
+        if entry["id"] in held:
+            entry["undelivered"] = undelivered(held[entry["id"]], union)
 
 
 def stopped_summary(cfg, field, reports: dict[int, dict], pids: dict[int, int | None], rec_info: dict,

@@ -795,3 +795,23 @@ def ack_bound(data: Envelope, n_robots: int) -> int:
     if binary:
         return size + (wire_binary.SIG_LEN if raw[2] & 1 else 0)
     return size + (len(',"sig":""') + 64 if raw.endswith(b'"}') and b',"sig":"' in raw[-80:] else 0)
+
+
+def peek(raw: bytes) -> dict | None:
+    """The fields of an envelope of either format, ``{type, v, mission, sender, inc, ctr, t, body}``,
+    without any check beyond its framing (for reading recordings; a receiver uses :func:`decode`);
+    None for bytes that are not an envelope."""
+    raw = bytes(raw)
+    if wire_binary.is_binary(raw):
+        try:
+            h = wire_binary.parse(raw)
+            body = wire_binary.read_body(raw, h, _json_part)
+        except _Reject:
+            return None
+        return {"type": h.type, "v": h.version, "mission": h.mission, "sender": h.sender, "inc": h.inc,
+                "ctr": h.ctr, "t": h.t, "body": body}
+    try:
+        obj = json.loads(raw)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    return obj if isinstance(obj, dict) else None

@@ -169,7 +169,10 @@ def _body(out: bytearray, type_: str, b: dict) -> None:
             have = list(b["have"])
             _u(out, len(have))
             for i, h in enumerate(have):
-                o, s = h
+                try:
+                    o, s = h
+                except (TypeError, ValueError):
+                    raise ValueError(f"have[{i}] must be [origin, seq], got {h!r:.40}") from None
                 _u(out, _int(o, f"have[{i}].origin"))
                 _u(out, _int(s, f"have[{i}].seq") + 1)
         elif type_ == "repair":
@@ -188,6 +191,8 @@ def _body(out: bytearray, type_: str, b: dict) -> None:
             _samples(out, b.get("samples", []))
     except KeyError as e:
         raise ValueError(f"{type_} body lacks {e.args[0]!r}") from None
+    except TypeError as e:  # a number where a list belongs, a list where a pair belongs, ...
+        raise ValueError(f"{type_} body cannot be written: {e}") from None
     extra = set(b) - FIELDS.get(type_, set(b))
     if extra:
         raise ValueError(f"{type_} body: unexpected fields {sorted(map(str, extra))[:3]}")

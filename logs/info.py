@@ -22,6 +22,8 @@ from __future__ import annotations
 import json
 import re
 
+from comms import wire_binary
+from logs import schemas
 from logs.reader import open_recording
 
 LINK_FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
@@ -86,7 +88,7 @@ def _links(rec, robots: list[int], n: int | None) -> dict:
     peers = list(range(n)) if n else robots
     for m in rec.messages(rx + ev):
         j = robot_of(m.topic)
-        obj = _json(m.data)
+        obj = _json(m.data) if not wire_binary.is_binary(m.data) else wire_binary.header(m.data)
         if not isinstance(obj, dict):
             continue
         if m.topic in rx:
@@ -124,6 +126,13 @@ def _links(rec, robots: list[int], n: int | None) -> dict:
     return {f"{i}->{j}": counts[(i, j)] for i, j in sorted(counts)}
 
 
+def wire_formats(rec) -> dict[str, int]:
+    """Envelopes recorded per wire format ({"binary": n, "json": m}; a format absent is left out)."""
+    c = rec.schema_counts
+    out = {"binary": c.get(schemas.BINARY_ENVELOPE_NAME, 0), "json": c.get(schemas.ENVELOPE_NAME, 0)}
+    return {k: v for k, v in out.items() if v}
+
+
 def info(path) -> dict:
     """Summary of one recording: ``file``, ``duration_s``, ``message_count``, ``channels``
     {topic: {``count``, ``schema``}}, ``robots`` (ids below the recorded fleet size N),
@@ -142,6 +151,7 @@ def info(path) -> dict:
         "duration_s": rec.duration_s,
         "message_count": rec.report.messages,
         "channels": {t: {"count": count, "schema": s} for t, (s, count) in sorted(rec.channels.items())},
+        "wire": wire_formats(rec),
         "robots": robots,
         "foreign_ids": sorted(ids - set(robots)),
         "links": _links(rec, robots, n),
@@ -176,6 +186,8 @@ def format_info(d: dict) -> str:
     ]
     if d.get("foreign_ids"):
         lines.append(f"Not robots: {', '.join(map(str, d['foreign_ids']))} (topic ids outside the configured fleet)")
+    if d.get("wire"):
+        lines.append("Wire:       " + ", ".join(f"{k} ({v} envelopes)" for k, v in d["wire"].items()))
     lines.append(f"Channels:   {len(d['channels'])}")
     if d["channels"]:
         lines += _table(["topic", "schema", "count"],

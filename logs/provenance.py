@@ -69,6 +69,7 @@ def mission(cfg: dict) -> dict[str, str]:
     """From the configuration as a dict (MissionConfig.to_json, or its asdict)."""
     return {"mission": str(cfg.get("mission", "")), "robots": str(cfg.get("robots", "")),
             "seed": str(cfg.get("seed", "")), "field": str(cfg.get("field", "")),
+            "wire": str(cfg.get("wire", "json")),
             "config": json.dumps(cfg, sort_keys=True, default=str)}
 
 

@@ -322,14 +322,20 @@ class Recording:
         self.attachment_records: list[Attachment] = []
         self.profile = self.library = ""
         self.start_ns = self.end_ns = None
+        schema_of: dict[int, str] = {}
+        #: messages per schema name, over every channel (a topic may have a JSON and a binary one)
+        self.schema_counts: dict[str, int] = {}
         for kind, rec, schema in scan:
             if kind == "message":
                 counts[topic_of[rec.channel_id]][1] += 1
+                sn = schema_of.get(rec.channel_id, "")
+                self.schema_counts[sn] = self.schema_counts.get(sn, 0) + 1
                 t = rec.log_time
                 self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
                 self.end_ns = t if self.end_ns is None else max(self.end_ns, t)
             elif kind == "channel":
                 topic_of[rec.id] = rec.topic
+                schema_of[rec.id] = schema.name if schema else ""
                 counts.setdefault(rec.topic, [schema.name if schema else "", 0])
             elif kind == "metadata":
                 self.metadata[rec.name] = dict(rec.metadata)

@@ -316,6 +316,20 @@ def envelope_schema() -> dict:
 
 
 ENVELOPE_NAME = "hotspot.Envelope"
+#: the binary envelope (comms/wire_binary.py): its MCAP message encoding, schema name and schema
+#: encoding; the schema's data is the layout in words (no standard schema language describes it)
+BINARY_ENCODING = "hotspot-wire-v2"
+BINARY_ENVELOPE_NAME = "hotspot.EnvelopeBinary"
+BINARY_SCHEMA_ENCODING = "hotspot-wire"
+
+
+def binary_envelope_schema() -> bytes:
+    """The binary envelope's layout (comms/wire_binary.py's docstring), as the schema's data."""
+    try:
+        from comms import wire_binary
+    except ImportError:
+        return b"hotspot-swarm binary envelope v2 (comms/wire_binary.py)"
+    return (wire_binary.__doc__ or "").encode("utf-8")
 
 _ID = r"(0|[1-9][0-9]*)"
 _KIND = r"[A-Za-z0-9_-]+"

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from comms import wire_binary
+from logs import schemas
 from logs.reader import RecordingError, open_recording
 from logs.view import FieldInfo, MissionView
 
@@ -100,7 +102,8 @@ def raw_timeline(paths) -> list[Item]:
         last_t = 0
         for schema, channel, message in rec.records(None):
             data = bytes(message.data)
-            obj = _json(data) if channel.message_encoding == "json" else None
+            obj = (_json(data) if channel.message_encoding == "json"
+                   else wire_binary.header(data) if channel.message_encoding == schemas.BINARY_ENCODING else None)
             t = _t(obj)
             last_t = t if t is not None else last_t
             topic = channel.topic

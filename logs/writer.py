@@ -27,7 +27,9 @@ from typing import Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from comms.wire_binary import MAGIC as _BINARY_MAGIC
 from logs import schemas
+
 
 LIBRARY = "hotspot-swarm logs/writer.py"
 _COMPRESSION = {None: CompressionType.NONE, "": CompressionType.NONE,
@@ -95,6 +97,7 @@ class McapLog:
         self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[tuple, int] = {}  # (topic, encoding, schema id, metadata) -> channel id
         self._by_topic: dict[str, int] = {}
+        self._binary_by_topic: dict[str, int] = {}
         self._topic_schema: dict[str, str] = {}
         self._seq: dict[int, int] = {}
         self.closed = False
@@ -139,6 +142,19 @@ class McapLog:
         self._topic_schema[topic] = schema_name
         return cid
 
+    def _binary_channel(self, topic: str) -> int:
+        """The channel of binary envelopes on an envelope topic (beside its JSON one, if any):
+        message encoding and schema name say the format (logs/schemas.py)."""
+        cid = self._binary_by_topic.get(topic)
+        if cid is None:
+            self._check_open()
+            if schemas.for_topic(topic)[0] != schemas.ENVELOPE_NAME:
+                raise ValueError(f"binary bytes on {topic!r:.80}, which is not an envelope topic")
+            sid = self._schema_id(schemas.BINARY_ENVELOPE_NAME, schemas.BINARY_SCHEMA_ENCODING,
+                                  schemas.binary_envelope_schema())
+            cid = self._binary_by_topic[topic] = self._channel_id(topic, schemas.BINARY_ENCODING, sid)
+        return cid
+
     # ------------------------------------------------------------------ writing
     def write(self, topic: str, obj, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Write one message; ``obj`` is a JSON-able object (encoded compactly) or the exact bytes.
@@ -146,10 +162,14 @@ class McapLog:
         An unregistered topic is registered with `logs.schemas.for_topic`. Nothing is durable
         before the next `flush()`.
         """
-        cid = self._by_topic.get(topic)
-        if cid is None:
-            cid = self.channel(topic)
-        data = bytes(obj) if isinstance(obj, (bytes, bytearray, memoryview)) else encode_json(obj)
+        raw = isinstance(obj, (bytes, bytearray, memoryview))
+        if raw and len(obj) and obj[0] == _BINARY_MAGIC:
+            cid = self._binary_channel(topic)
+        else:
+            cid = self._by_topic.get(topic)
+            if cid is None:
+                cid = self.channel(topic)
+        data = bytes(obj) if raw else encode_json(obj)
         seq = self._seq[cid] = (self._seq.get(cid, 0) + 1) % 2**32  # per-channel counter, from 1
         self._add(cid, int(log_time_ns), data, int(log_time_ns if publish_time_ns is None else publish_time_ns), seq)
 

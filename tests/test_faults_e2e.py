@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from comms.messages import peek
 from logs.info import info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd, proc_argv
@@ -96,7 +97,7 @@ def shared(out: Path, rid: int) -> set:
     for f in _files(out, rid):
         if f.exists():
             for m in read_messages(f, f"/robot/{rid}/tx/data"):
-                ids.update((r[0], r[1]) for r in json.loads(m.data)["body"]["samples"])
+                ids.update((r[0], r[1]) for r in peek(m.data)["body"]["samples"])
     return ids
 
 
@@ -301,7 +302,7 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
     surfaced, timed_out = threading.Event(), threading.Event()
 
     def on_data(sample: zenoh.Sample):
-        if json.loads(sample.payload.to_bytes())["body"]["epoch"] >= 1:
+        if peek(sample.payload.to_bytes())["body"]["epoch"] >= 1:
             surfaced.set()
 
     def on_event(sample: zenoh.Sample):

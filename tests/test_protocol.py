@@ -151,8 +151,12 @@ def test_a_fault_free_surfacing_moves_each_epochs_samples_once_and_everyone_agre
     assert all(p.protocol.have == {0: 5, 1: 5, 2: 5} for p in peers)
     assert all(p.protocol.barrier_timeouts == 0 for p in peers)
     links = peers[0].protocol.stats.as_dict()
-    assert links == {"1->0": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0, "repaired": 0},
-                     "2->0": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0, "repaired": 0}}
+    counts = ("sent", "delivered", "dropped", "late", "repaired", "held_back")
+    assert {k: {f: v[f] for f in counts} for k, v in links.items()} == {
+        "1->0": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0, "repaired": 0, "held_back": 0},
+        "2->0": {"sent": 2, "delivered": 2, "dropped": 0, "late": 0, "repaired": 0, "held_back": 0}}
+    # without a budget every byte that arrived is delivered: two data and two acks on each link
+    assert all(v["bytes_delivered"] == v["bytes_offered"] > 0 for v in links.values())
 
 
 def test_a_dropped_exchange_is_repaired_by_the_elected_relay_in_the_same_surfacing():
@@ -166,7 +170,8 @@ def test_a_dropped_exchange_is_repaired_by_the_elected_relay_in_the_same_surfaci
     assert rep0.body["to"] == [2] and [r[:2] for r in rep0.body["samples"]] == [[1, 0], [1, 1]]
     assert [a for a in p1.log if isinstance(a, Publish) and a.kind == "repair"][-1].body["samples"] == []
     assert p2.protocol.stats.as_dict()["1->2"] == {"sent": 1, "delivered": 0, "dropped": 1, "late": 0,
-                                                   "repaired": 0}
+                                                   "repaired": 0, "bytes_offered": 0, "bytes_delivered": 0,
+                                                   "held_back": 0}
     assert p2.protocol.stats.as_dict()["0->2"]["repaired"] == 2
     assert p2.protocol.have == {0: 1, 1: 1, 2: 1}
     drops = [a for a in p2.log if isinstance(a, Record) and a.kind == "drop"]

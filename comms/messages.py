@@ -815,3 +815,11 @@ def peek(raw: bytes) -> dict | None:
     except (ValueError, UnicodeDecodeError, RecursionError):
         return None
     return obj if isinstance(obj, dict) else None
+
+
+def envelope_of(raw: bytes) -> Envelope | None:
+    """An :class:`Envelope` of bytes this robot itself encoded (unchecked: :func:`peek`), for sizing."""
+    d = peek(raw)
+    if d is None or not isinstance(d.get("body"), dict):
+        return None
+    return Envelope(d["type"], d["v"], d["mission"], d["sender"], d["inc"], d["ctr"], d["t"], d["body"], bytes(raw))

@@ -80,7 +80,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comms.messages import ack_bound, sample_costs
+from comms.messages import ack_bound, envelope_of, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
 ROUND_KINDS = ("data", "ack", "repair")
@@ -312,6 +312,10 @@ class SurfacingProtocol:
         # send_order(seqs, known) -> seqs: the order of my samples `seqs` in a data message, given
         # the ones my peers are known to hold (`known`); None: ascending (comms/send_order.py)
         self.send_order = send_order
+        # own samples that fitted in a data message's budgeted prefix on every link it went to
+        # (`published`): later data messages put them after the rest (they have likely arrived,
+        # although the ack, which names only a contiguous prefix, cannot say so)
+        self.presumed: set[int] = set()
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
         self.first_epoch = first_epoch
@@ -548,12 +552,33 @@ class SurfacingProtocol:
         self.floor = send_floor(self.peer_have, self.me, self.expected(), self.resend_all)
         self.sent_own = sorted(s for s in self.held.get(self.me, ()) if s > self.floor)
         if self.send_order is not None and len(self.sent_own) > 1:
-            known = [s for s in self.held.get(self.me, ()) if s <= self.floor]
+            known = [s for s in self.held.get(self.me, ()) if s <= self.floor or s in self.presumed]
             self.sent_own = [int(s) for s in self.send_order(self.sent_own, known)]
+        if self.presumed:  # a stable partition: what has likely arrived goes last
+            self.sent_own = ([s for s in self.sent_own if s not in self.presumed]
+                             + [s for s in self.sent_own if s in self.presumed])
+        self.data_peers = sorted(self.expected())
         me, rows = self.me, self.rows
         body = {"epoch": self.epoch, "final": self.final, "pos": list(self.pos), "heading": self.heading,
                 "samples": [[me, s, *rows[(me, s)]] for s in self.sent_own]}
         return [Publish("data", body)] + self._enter("data")
+
+    def published(self, kind: str, raw: bytes) -> None:
+        """The driver's word that my `kind` message went out as `raw`: under a byte budget, the
+        own samples of a data message that every expected peer's link admits (`admit`, as the
+        receiver will decide it, the room for my ack included) are presumed delivered."""
+        if kind != "data" or not self.sent_own:
+            return
+        budgets = [self.faults.budget(self.me, j, final=self.final) for j in self.data_peers]
+        if not budgets or all(b is None for b in budgets):
+            return
+        env = envelope_of(raw)
+        if env is None:
+            return
+        fixed, costs = sample_costs(env)
+        reserve = ack_bound(env, self.n)
+        k = min(admit(b, 0, fixed, costs, reserve)[0] if b is not None else len(costs) for b in budgets)
+        self.presumed.update(self.sent_own[:max(k, 0)])
 
     def _close_data(self) -> list:
         out: list = []

@@ -38,7 +38,9 @@ def test_a_budget_is_the_same_in_process_and_with_processes_and_loses_nothing(tm
         assert held and sum(e["detail"]["samples"] for e in held if e["detail"]["kind"] == "data") > 0
         # the recording says its format and holds exactly the bytes that crossed the wire
         d = info(out / "mission.mcap")
-        assert set(d["wire"]) == {"binary"} and d["metadata"]["hotspot.mission"]["wire"] == "binary"
+        assert d["wire"]["binary"] > 0 and d["metadata"]["hotspot.mission"]["wire"] == "binary"
+        n_events = sum(c["count"] for t, c in d["channels"].items() if "/event/" in t)
+        assert d["wire"].get("json", 0) == n_events  # events (and hellos) are JSON in either format
         tx = [m.data for m in read_messages(out / "robot-0.mcap", "/robot/0/tx/data")]
         assert tx and all(peek(raw)["body"]["epoch"] >= 1 for raw in tx)
         wire = [m.data for m in read_messages(out / "mission.mcap", "hotspot/m-bw3/data/0")]

@@ -191,7 +191,8 @@ class RobotNode:
         """Carry out the protocol's actions, in order."""
         for a in actions:
             if isinstance(a, Publish):
-                self.endpoint.publish(a.kind, a.body, self.robot.t)
+                _, raw = self.endpoint.publish(a.kind, a.body, self.robot.t)
+                self.protocol.published(a.kind, raw)
             elif isinstance(a, Merge):
                 c = time.process_time()
                 self.robot.merge(a.rows)

@@ -1,12 +1,12 @@
 """The compact binary envelope (version 2) for the messages that carry samples.
 
-``data``, ``ack``, ``repair`` and ``report`` may be spoken in this form; ``event`` and ``hello``
+``data``, ``ack``, ``repair``, ``report`` and ``sync`` may be spoken in this form; ``event`` and ``hello``
 are JSON only (comms/messages.py, version 1). A receiver tells the two apart by the first byte:
 JSON text starts with ``{`` (or whitespace), a binary envelope with :data:`MAGIC`, which is not
 ASCII. The bytes, all integers LEB128 varints (``u``: unsigned; ``z``: zigzag-signed), floats
 IEEE-754 float64 little-endian (bit-exact, so the datasets are the same under both formats)::
 
-    MAGIC(0xB7) VERSION(2) flags(bit 0: signed) type(1 data, 2 ack, 3 repair, 4 report)
+    MAGIC(0xB7) VERSION(2) flags(bit 0: signed) type(1 data, 2 ack, 3 repair, 4 report, 5 sync)
     u8 len + mission (ASCII)  u sender  u inc  u ctr  u t
     body                                       [32-byte HMAC-SHA256, only when flags bit 0]
 
@@ -14,6 +14,8 @@ IEEE-754 float64 little-endian (bit-exact, so the datasets are the same under bo
     ack     u epoch, f64 lon, f64 lat, u count, count x (u origin, u seq + 1)
     repair  u epoch, u count, count x u robot id, SAMPLES
     report  u length + compact JSON object (every field but samples), SAMPLES
+    sync    u epoch, HAVE, u count, count x u robot id (synced), u count, count x u robot id (to), SAMPLES
+    HAVE    u count, count x (u origin, u seq + 1)      (the ack's have is written the same way)
     SAMPLES u n, then n x (z d_origin, z d_seq, z d_t), then n x f64 lon, n x f64 lat, n x f64 value
 
 The integers of a sample are deltas from the sample before (origin from 0, seq from the previous
@@ -45,7 +47,7 @@ import numpy as np
 MAGIC = 0xB7
 VERSION = 2
 #: the types this format speaks, by their one-byte code
-CODES = {"data": 1, "ack": 2, "repair": 3, "report": 4}
+CODES = {"data": 1, "ack": 2, "repair": 3, "report": 4, "sync": 5}
 TYPES_BY_CODE = {c: t for t, c in CODES.items()}
 SIG_LEN = 32
 _SIGNED = 0x01
@@ -58,7 +60,8 @@ INT64_MAX = 2**63 - 1
 #: the body fields of each type (comms/messages.py's schemas say the same)
 FIELDS = {"data": frozenset({"epoch", "final", "pos", "heading", "samples"}),
           "ack": frozenset({"epoch", "pos", "have"}),
-          "repair": frozenset({"epoch", "samples", "to"})}
+          "repair": frozenset({"epoch", "samples", "to"}),
+          "sync": frozenset({"epoch", "have", "synced", "samples", "to"})}
 
 
 class Malformed(Exception):
@@ -150,6 +153,25 @@ def _samples(out: bytearray, rows) -> None:
     out += floats.tobytes()
 
 
+def _have(out: bytearray, have) -> None:
+    have = list(have)
+    _u(out, len(have))
+    for i, h in enumerate(have):
+        try:
+            o, s = h
+        except (TypeError, ValueError):
+            raise ValueError(f"have[{i}] must be [origin, seq], got {h!r:.40}") from None
+        _u(out, _int(o, f"have[{i}].origin"))
+        _u(out, _int(s, f"have[{i}].seq") + 1)
+
+
+def _ids(out: bytearray, ids, where: str) -> None:
+    ids = list(ids)
+    _u(out, len(ids))
+    for i, r in enumerate(ids):
+        _u(out, _int(r, f"{where}[{i}]"))
+
+
 def _body(out: bytearray, type_: str, b: dict) -> None:
     if not isinstance(b, dict):
         raise ValueError(f"{type_} body must be a dict, got {type(b).__name__}")
@@ -166,21 +188,16 @@ def _body(out: bytearray, type_: str, b: dict) -> None:
         elif type_ == "ack":
             _u(out, _int(b["epoch"], "epoch"))
             out += _pos(b["pos"], "pos")
-            have = list(b["have"])
-            _u(out, len(have))
-            for i, h in enumerate(have):
-                try:
-                    o, s = h
-                except (TypeError, ValueError):
-                    raise ValueError(f"have[{i}] must be [origin, seq], got {h!r:.40}") from None
-                _u(out, _int(o, f"have[{i}].origin"))
-                _u(out, _int(s, f"have[{i}].seq") + 1)
+            _have(out, b["have"])
         elif type_ == "repair":
             _u(out, _int(b["epoch"], "epoch"))
-            to = list(b["to"])
-            _u(out, len(to))
-            for i, r in enumerate(to):
-                _u(out, _int(r, f"to[{i}]"))
+            _ids(out, b["to"], "to")
+            _samples(out, b["samples"])
+        elif type_ == "sync":
+            _u(out, _int(b["epoch"], "epoch"))
+            _have(out, b["have"])
+            _ids(out, b["synced"], "synced")
+            _ids(out, b["to"], "to")
             _samples(out, b["samples"])
         else:  # report
             rest = {k: v for k, v in b.items() if k != "samples"}
@@ -284,6 +301,20 @@ def _read_samples(r: _Reader) -> tuple[list, list]:
     return [[o, q, t, x, y, v] for (o, q, t), x, y, v in zip(ints, xs, ys, vs)], costs
 
 
+def _read_have(r: _Reader) -> list:
+    n = r.u("have count")
+    if n > r.end - r.i:
+        _fail("bad_body", f"truncated: {n} have entries")
+    return [[r.u("have origin"), r.u("have seq") - 1] for _ in range(n)]
+
+
+def _read_ids(r: _Reader, what: str) -> list:
+    n = r.u(f"{what} count")
+    if n > r.end - r.i:
+        _fail("bad_body", f"truncated: {n} {what} ids")
+    return [r.u(what) for _ in range(n)]
+
+
 def _read_body(type_: str, r: _Reader, json_loads) -> dict:
     if type_ == "data":
         epoch = r.u("epoch")
@@ -297,19 +328,19 @@ def _read_body(type_: str, r: _Reader, json_loads) -> dict:
     if type_ == "ack":
         epoch = r.u("epoch")
         pos = r.f64(2, "pos")
-        n = r.u("have count")
-        if n > r.end - r.i:
-            _fail("bad_body", f"truncated: {n} have entries")
-        have = [[r.u("have origin"), r.u("have seq") - 1] for _ in range(n)]
-        return {"epoch": epoch, "have": have, "pos": pos}
+        return {"epoch": epoch, "have": _read_have(r), "pos": pos}
     if type_ == "repair":
         epoch = r.u("epoch")
-        n = r.u("to count")
-        if n > r.end - r.i:
-            _fail("bad_body", f"truncated: {n} addressees")
-        to = [r.u("to") for _ in range(n)]
+        to = _read_ids(r, "to")
         rows, _ = _read_samples(r)
         return {"epoch": epoch, "samples": rows, "to": to}
+    if type_ == "sync":
+        epoch = r.u("epoch")
+        have = _read_have(r)
+        synced = _read_ids(r, "synced")
+        to = _read_ids(r, "to")
+        rows, _ = _read_samples(r)
+        return {"epoch": epoch, "have": have, "synced": synced, "samples": rows, "to": to}
     # report
     n = r.u("report JSON length")
     i = r.need(n, "report JSON")
@@ -404,7 +435,7 @@ def header(raw: bytes) -> dict | None:
 
 
 def sample_costs(raw: bytes) -> tuple[int, list[int]]:
-    """``(fixed, costs)``: the wire bytes of a data, repair or report envelope that are not its
+    """``(fixed, costs)``: the wire bytes of a data, repair, report or sync envelope that are not its
     samples' own, and each sample's (three varints and 24 bytes of floats), in message order, so
     that ``fixed + sum(costs[:k])`` is what a receiver keeps of the first k samples."""
     signed = bool(raw[2] & _SIGNED)
@@ -424,6 +455,11 @@ def sample_costs(raw: bytes) -> tuple[int, list[int]]:
             r.u("to")
     elif type_ == "report":
         r.need(r.u("report JSON length"), "report JSON")
+    elif type_ == "sync":
+        r.u("epoch")
+        _read_have(r)
+        _read_ids(r, "synced")
+        _read_ids(r, "to")
     else:
         return len(raw), []
     _, costs = _read_samples(r)

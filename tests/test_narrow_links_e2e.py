@@ -2,13 +2,15 @@
 the same fault in process and with processes, holds samples back, and loses none of them."""
 
 import json
+import subprocess
 
 import pytest
 
 from comms.messages import peek
 from logs.info import info
 from logs.reader import read_messages
-from tests.test_faults_e2e import N, assert_equal_worlds, assert_no_loss, run_mission, science
+from tests.conftest import hotspot_cmd
+from tests.test_faults_e2e import FLEET, N, assert_equal_worlds, assert_no_loss, run_mission, science
 
 #: 2 of a surfacing's 5 new samples fit on a link (binary: data ~50 bytes of its own, ack ~50, 27 a sample)
 BUDGET_TOML = '[bandwidth]\nbytes = 160\nlinks = { "0->1" = 120, "2->3" = 4096 }\n'
@@ -24,7 +26,7 @@ def test_a_budget_is_the_same_in_process_and_with_processes_and_loses_nothing(tm
     s, out = run_mission(tmp, f"bw{seed}", faults=BUDGET_TOML, seed=seed)
     si, outi = run_mission(tmp, f"bw{seed}", faults=BUDGET_TOML, seed=seed, in_process=True)
     assert_equal_worlds(s, si)  # science, every link counter (bytes and held back included), bytes sent
-    assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # the unbudgeted final surfacing carries the rest
+    assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # the unbudgeted reconciliation carries the rest
     links = s["comms"]["links"]
     assert sum(v["held_back"] for v in links.values()) > 0
     assert links["2->3"]["held_back"] == 0  # its override admits everything
@@ -48,10 +50,20 @@ def test_a_budget_is_the_same_in_process_and_with_processes_and_loses_nothing(tm
 
 
 def test_a_budget_kept_after_the_mission_names_what_never_arrived(tmp):
-    s, _ = run_mission(tmp, "after", "--send-order", "newest",
-                       faults='[bandwidth]\nbytes = 120\nafter = true\n', seed=3, in_process=True)
+    f = tmp / "after.toml"
+    f.write_text("[bandwidth]\nbytes = 120\nafter = true\n")
+    p = subprocess.run(hotspot_cmd("run", *FLEET, "--seed", "3", "--in-process", "--send-order", "newest",
+                                   "--faults", str(f), "--out", str(tmp / "after"), "--json"),
+                       capture_output=True, timeout=300)
+    assert p.returncode == 1, p.stderr.decode()[-2000:]  # the survivors disagree: the lifecycle's rule
+    assert b"datasets differ" in p.stderr
+    s = json.loads(p.stdout)
+    assert not s["agreement"]["agree"]
     missing = {r["id"]: r["undelivered"] for r in s["robots"]}
-    assert any(missing.values())
+    assert all(missing.values())
+    for r in s["robots"]:  # the agreement's count of the survivors' own samples it lacks, by name
+        assert sum(b - a + 1 for runs in r["undelivered"].values() for a, b in runs) == \
+            s["agreement"]["lacking"][str(r["id"])]
     # a robot lacks exactly the others' samples it does not hold: counts agree with the dataset
     for r in s["robots"]:
         n_missing = sum(b - a + 1 for runs in r["undelivered"].values() for a, b in runs)

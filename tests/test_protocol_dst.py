@@ -7,7 +7,9 @@ range limits, crashes with and without restart, stalls; at least one robot that 
 end). The edges are drawn too: faults at the first surfacing and at a restart's join, and, in
 half the schedules (`faulty_final = true`), at the final surfacing itself, which the
 reconciliation after it (the `sync` round) must make good; a stall may fall on the final
-surfacing in any schedule. Each runs in process: the real robot
+surfacing in any schedule. Byte budgets too, in half the schedules (`[bandwidth]`: 20 bytes to
+8 KiB a link and surfacing, below one sample's 27 bytes included, per-link overrides, and `after`
+in half of those), with a random send order and wire format. Each runs in process: the real robot
 nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
 Checked, for every schedule:
 
@@ -19,9 +21,13 @@ Checked, for every schedule:
   as measured;
 - agreement: the survivors' datasets (and digests) are equal, and every survivor's reconciliation
   completed (nobody gave up at its deadline: in memory no peer is away for good);
+- with a budget kept after the mission (`after = true`) the last two give way to: no sample is
+  lost to everyone (the survivors' union is still all of the above), and each survivor's
+  `undelivered` (summary.json's rule) names exactly what it lacks of it;
 - have-vectors never go back within an incarnation;
-- a data message carries only its sender's own samples, exactly those above its send floor,
-  and a repair message only samples that an addressee's last ack (this surfacing) lacked.
+- a data message carries only its sender's own samples, exactly those above its send floor (in
+  its send order), and a repair message only samples that an addressee's last ack (this
+  surfacing) lacked.
 
 Runs repeat (`derandomize=True`). A failing schedule prints the `hotspot run --in-process`
 command, with its faults file written beside it, that replays it exactly.
@@ -38,8 +44,10 @@ from hypothesis import strategies as st
 
 from agents.programs.config import MissionConfig, n_surfacings
 from agents.programs.inprocess import InProcessFleet
+from agents.programs.summary import undelivered
 from comms.faults import faults_from_dict, to_toml
-from comms.messages import decode
+from comms.messages import WIRES, decode
+from comms.send_order import ORDERS
 from field.spec import load_field
 
 SCHEDULES = int(os.environ.get("HOTSPOT_DST_SCHEDULES", "1000"))
@@ -97,6 +105,15 @@ def schedules(draw):
         del crash[dead_for_good[0]]
     if crash:
         f["crash"], f["restart"] = crash, restart
+    if draw(st.booleans()):  # a byte budget, down to less than one sample
+        bw = {"bytes": draw(st.integers(20, 8192)), "after": draw(st.booleans())}
+        links = draw(st.dictionaries(st.tuples(robots, robots).filter(lambda l: l[0] != l[1]),
+                                     st.integers(20, 8192), max_size=3))
+        if links:
+            bw["links"] = {f"{i}->{j}": b for (i, j), b in links.items()}
+        f["bandwidth"] = bw
+    cfg["send_order"] = draw(st.sampled_from(ORDERS))
+    cfg["wire"] = draw(st.sampled_from(WIRES))
     if draw(st.booleans()):  # a stall is a real fault: at the final surfacing too, always
         every = list(range(1, n_surf + 1))
         f["stall"] = {str(r): sorted(draw(st.sets(st.sampled_from(every), min_size=1, max_size=2)))
@@ -126,7 +143,7 @@ class Observer:
         ids = [(s[0], s[1]) for s in env.body["samples"]]
         if env.type == "data":
             want = [(p.me, s) for s in sorted(p.held.get(p.me, ())) if s > p.floor]
-            if ids != want:
+            if sorted(ids) != want or ids != [(p.me, s) for s in p.sent_own]:
                 self.problems.append(f"robot {p.me}'s data at surfacing {p.epoch} carries {ids}, not its own "
                                      f"samples above its floor {p.floor} ({want})")
         else:  # a repair, or a sync's repairs: only what an addressee's last ack (or sync) lacked
@@ -174,17 +191,30 @@ def run_schedule(cfg_kw: dict, field) -> None:
     # what a survivor's last incarnation ever held (an earlier incarnation's merges died with it)
     expected_ids = set().union(*(merged[(r, incs[r])] for r in survivors))
     expected_ids |= {k for k in taken if k[0] in survivors}
+    kept_after = (cfg.faults.get("bandwidth") or {}).get("after", False)
+    if kept_after:  # the reconciliation was budgeted: nothing lost to all, and what each lacks named
+        union = set().union(*(set(finals[r]) for r in survivors))
+        if union != expected_ids:
+            problems.append(f"samples lost to every survivor: {sorted(expected_ids - union)[:8]}")
+        for rid in survivors:
+            named = {(int(o), s) for o, runs in undelivered(set(finals[rid]), union).items()
+                     for a, b in runs for s in range(a, b + 1)}
+            if named != expected_ids - set(finals[rid]):
+                problems.append(f"robot {rid}'s undelivered does not name what it lacks")
     for rid in survivors:
         got = finals[rid]
-        if set(got) != expected_ids:
+        if kept_after:
+            if not set(got) <= expected_ids:
+                problems.append(f"robot {rid} holds samples nobody took: {sorted(set(got) - expected_ids)[:8]}")
+        elif set(got) != expected_ids:
             problems.append(f"robot {rid} ends with {len(got)} samples; missing {sorted(expected_ids - set(got))[:8]}, "
                             f"extra {sorted(set(got) - expected_ids)[:8]}")
         wrong = [k for k, v in got.items() if taken.get(k) != v]
         if wrong:
             problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
-    if len({reports[r]["dataset_digest"] for r in survivors}) != 1:
+    if not kept_after and len({reports[r]["dataset_digest"] for r in survivors}) != 1:
         problems.append("the survivors' dataset digests differ")
-    for rid in survivors:  # reconciled, not given up on: in memory nobody is away for good
+    for rid in survivors if not kept_after else ():  # reconciled, not given up on: nobody is away for good
         info = fleet.nodes[rid].last_surfaced.info.get("sync")
         if len(survivors) > 1 and not (info and info["complete"]):
             problems.append(f"robot {rid}'s reconciliation did not complete: {info}")
@@ -199,7 +229,7 @@ def replay_command(cfg: MissionConfig) -> str:
     faults.write_text(to_toml(faults_from_dict(cfg.faults)))
     return (f"replay: hotspot run --in-process --robots {cfg.robots} --budget {cfg.budget} --epoch-steps "
             f"{cfg.epoch_steps} --seed {cfg.seed} --planner {cfg.planner} --grid {cfg.grid_n} --faults {faults} "
-            f"--mission {cfg.mission} --out {d / 'run'}")
+            f"--send-order {cfg.send_order} --wire {cfg.wire} --mission {cfg.mission} --out {d / 'run'}")
 
 
 @pytest.fixture(scope="module")

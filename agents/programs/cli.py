@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     rrec.add_argument("--out", required=True)
 
     ex = command(sub, "experiment", help="reproduce a table of the paper over many trials")
-    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults")
+    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults | bandwidth")
     ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")
     ex.add_argument("--methods", type=lambda t: [m.strip() for m in t.split(",") if m.strip()], default=None,
                     help="only these methods (or fault conditions), comma-separated, e.g. 'dropout 0.3,burst'")

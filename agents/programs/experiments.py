@@ -90,8 +90,15 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
         conds["blackout"] = {"blackout": {"1": list(range(mid[0], mid[1] + 1))}}
         conds["crash at half time"] = {"crash": {"1": base["budget"] // 2}}
         return {k: dict(base, faults=v) for k, v in conds.items()}, 10, True
+    if name == "bandwidth":  # agents/programs/bandwidth_study.py
+        from agents.programs import bandwidth_study
+
+        base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130, "partition": "voronoi"}
+        if a.epoch_steps:
+            base["epoch_steps"] = a.epoch_steps
+        return bandwidth_study.methods(base), 10, True
     raise ConfigError(f"unknown experiment {name!r}: table1, table2, table3, table4, table5, table6, partitions, "
-                      f"faults")
+                      f"faults, bandwidth")
 
 
 def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
@@ -270,6 +277,8 @@ def experiment_main(a) -> int:
                      key=lambda r: (order[r["method"]], r["trial"]))
     failures.sort(key=lambda f: (order[f["method"]], f["seed"]))
     windows, points = (WINDOWS, POINTS) if methods and next(iter(methods.values())).get("robots", 4) == 1 else ((), ())
+    if name == "bandwidth" and results:  # the mission averages the budget shows in
+        windows = ((1, results[0]["n_steps"]),)
     doc = {"experiment": name, "trials": trials, "seeds": seeds,
            "fields": [{"trial": i, "field": f, "digest": d} for i, f, d in
                       sorted({(r["trial"], r["field"], r["field_digest"]) for r in results})],
@@ -277,18 +286,31 @@ def experiment_main(a) -> int:
            "paired": paired(results, seed=a.seed, windows=windows, points=points) if results else {},
            "paper": PAPER.get(name, {}), "failures": failures,
            "wall_s": time.perf_counter() - t0}
+    if name == "bandwidth":
+        from agents.programs import bandwidth_study
+
+        doc["bytes"] = bandwidth_study.byte_counts(results)
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
     if results:
         if name == "faults":
             plot_faults(doc["results"], out / "faults.png", trials)
+        elif name == "bandwidth":
+            from agents.programs import bandwidth_study
+
+            bandwidth_study.plot_bandwidth(doc["results"], out / "bandwidth.png", trials)
         elif any(r["curves"] for r in results):
             plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:
-        print(format_faults(doc["results"]) if name == "faults" else
-              format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
+        if name == "bandwidth":
+            from agents.programs import bandwidth_study
+
+            print(bandwidth_study.format_bandwidth(doc["results"], doc["bytes"]))
+        else:
+            print(format_faults(doc["results"]) if name == "faults" else
+                  format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
         print(f"wrote {out}/results.json")
     if failures:
         log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "

@@ -110,6 +110,12 @@ def _clean(o):
 
 
 def _payload(schema: str, data: bytes):
+    from comms.messages import peek
+    from comms.wire_binary import is_binary
+
+    if is_binary(data):  # a binary envelope: its fields, cleaned like a JSON one's (a report's pid, timing)
+        env = peek(data)
+        return [schema, _clean(env) if env is not None else hashlib.sha256(data).hexdigest()]
     try:
         return [schema, _clean(json.loads(data))]
     except (ValueError, UnicodeDecodeError):  # not JSON: the bytes themselves

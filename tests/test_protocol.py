@@ -474,3 +474,28 @@ def test_the_reconciliation_ends_at_its_deadline_or_when_the_missing_peer_is_dec
     net.declare_lost(2)
     done = _final(peers[:2], net)
     assert net.clock == 0.0 and all(done[r].info["sync"]["complete"] for r in (0, 1))
+
+
+def test_a_byte_budget_keeps_a_prefix_counts_the_rest_and_the_rest_comes_later():
+    """JSON envelopes here (the endpoint's default): a data envelope ~130 bytes of its own, an ack
+    ~140, a sample ~40. A budget of 360 bytes leaves room for the ack and two samples of five."""
+    budget = {"bandwidth": {"bytes": 360, "links": {"0->2": 5000}}}
+    net, peers = fleet(3, faults=budget)
+    for p in peers:
+        p.take_samples(5)
+    net.run_surfacing(peers)
+    p0, p1, p2 = peers
+    l1 = p1.protocol.stats.as_dict()["0->1"]
+    assert 0 < l1["held_back"] < 5 and l1["bytes_delivered"] <= 360 < l1["bytes_offered"]
+    assert p2.protocol.stats.as_dict()["0->2"]["held_back"] == 0  # its override admits everything
+    assert p1.protocol.have[0] < 4 and p2.protocol.have[0] == 4  # 1 lacks some of 0's samples, 2 none
+    held = [a for a in p1.log if isinstance(a, Record) and a.kind == "held_back" and a.link == (0, 1)]
+    assert held and held[0].detail["kind"] == "data" and held[0].detail["budget"] == 360
+    # the next surfacing's data starts where robot 1's ack left off: nothing is skipped
+    for p in peers:
+        p.take_samples(1)
+    before = p1.protocol.have[0]
+    net.run_surfacing(peers)
+    data = [a for a in p0.log if isinstance(a, Publish) and a.kind == "data"][-1]
+    assert data.body["samples"][0][1] == before + 1  # the floor: what robot 1 acknowledged
+    assert p1.protocol.have[0] > before

@@ -125,7 +125,15 @@ def _num(x, where: str) -> float:
     return v
 
 
+def _seq(x, where: str):
+    """A list where the wire has one (a dict or a string is not one, though it iterates)."""
+    if not isinstance(x, (list, tuple, np.ndarray)):
+        raise ValueError(f"{where} must be a list, got {type(x).__name__}")
+    return x
+
+
 def _pos(p, where: str) -> bytes:
+    _seq(p, where)
     try:
         x, y = p
     except (TypeError, ValueError):
@@ -134,11 +142,12 @@ def _pos(p, where: str) -> bytes:
 
 
 def _samples(out: bytearray, rows) -> None:
-    rows = list(rows)
+    rows = list(_seq(rows, "samples"))
     _u(out, len(rows))
     po, pq, pt = 0, -1, 0
     floats = np.empty((3, len(rows)), dtype="<f8")
     for i, r in enumerate(rows):
+        _seq(r, f"samples[{i}]")
         try:
             o, q, t, x, y, v = r
         except (TypeError, ValueError):
@@ -154,9 +163,10 @@ def _samples(out: bytearray, rows) -> None:
 
 
 def _have(out: bytearray, have) -> None:
-    have = list(have)
+    have = list(_seq(have, "have"))
     _u(out, len(have))
     for i, h in enumerate(have):
+        _seq(h, f"have[{i}]")
         try:
             o, s = h
         except (TypeError, ValueError):
@@ -166,7 +176,7 @@ def _have(out: bytearray, have) -> None:
 
 
 def _ids(out: bytearray, ids, where: str) -> None:
-    ids = list(ids)
+    ids = list(_seq(ids, where))
     _u(out, len(ids))
     for i, r in enumerate(ids):
         _u(out, _int(r, f"{where}[{i}]"))

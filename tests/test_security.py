@@ -36,7 +36,7 @@ import pytest
 import zenoh
 
 from agents.programs.config import MissionConfig
-from comms import keys
+from comms import keys, wire_binary
 from comms.keyfile import read_key_file
 from comms.link import MissionLink
 from comms.messages import MAX_BYTES, Rejected, decode, encode
@@ -218,7 +218,11 @@ def forged(m: str, epoch: int, captured: list[tuple[str, bytes]]) -> list[tuple[
         out += [(kx, d), (kx, _sign(d, wrong, kx))]
         out.append((kx, d[:-1] + b',"sig":"zz"}'))                                   # malformed sig
     for kx, raw in captured[-2:]:
-        out.append((kx, raw.replace(b'"ctr":', b'"ctr":1', 1)))                     # altered, sig kept
+        if wire_binary.is_binary(raw):  # one bit of the body flipped (the MAC is the last 32 bytes)
+            i = len(raw) - wire_binary.SIG_LEN - 1
+            out.append((kx, raw[:i] + bytes([raw[i] ^ 1]) + raw[i + 1:]))           # altered, sig kept
+        else:
+            out.append((kx, raw.replace(b'"ctr":', b'"ctr":1', 1)))                 # altered, sig kept
         parsed = keys.parse_key(kx)
         other = keys.key(m, parsed[1], (parsed[2] + 1) % N)
         out.append((other, raw))                                                     # moved to another key

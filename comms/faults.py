@@ -76,9 +76,9 @@ PRESETS = {"iridium-sbd": 270, "radio": 16384}
 class Bandwidth:
     """A byte budget per directed link and surfacing: the wire bytes of every data, ack and repair
     message on link i -> j at one surfacing, counted by the receiver j (``None``: unlimited).
-    ``links`` overrides per link; ``preset`` names where ``bytes`` came from; ``after`` keeps a
-    budget for the reconciliation after the final surfacing (unbudgeted by default: the robots are
-    recovered, comms/protocol.py)."""
+    ``links`` overrides per link; ``preset`` names where ``bytes`` came from; ``after`` keeps the
+    budget after the mission: at the final surfacing and the reconciliation after it (unbudgeted
+    by default: the robots are recovered, comms/protocol.py)."""
     bytes: int | None = None
     links: Mapping[tuple[int, int], int] = field(default_factory=dict)
     preset: str | None = None
@@ -447,7 +447,7 @@ links = { "0->2" = 2, "1->3" = { k = 1, p = 0.5 } }
 [bandwidth]                   # wire bytes per directed link and surfacing (data, ack and repair)
 bytes = 340                   # or preset = "iridium-sbd" (270) / "radio" (16384)
 links = { "0->1" = 1024 }     # per-link overrides
-after = false                 # true: the reconciliation after the mission is budgeted too
+after = false                 # true: the final surfacing and the reconciliation are budgeted too
 """
 
 
@@ -588,12 +588,14 @@ class FaultModel:
             return Decision("late", dl.k, f"delayed {dl.k} surfacing{'s' if dl.k > 1 else ''}")
         return _DELIVER
 
-    def budget(self, src: int, dst: int, reconcile: bool = False) -> int | None:
-        """Wire bytes link ``src -> dst`` carries at one surfacing (None: unlimited). The
-        reconciliation after the final surfacing (``reconcile``) is unbudgeted (the robots are
-        recovered) unless ``[bandwidth] after = true``, which gives it one budget of its own."""
+    def budget(self, src: int, dst: int, after: bool = False) -> int | None:
+        """Wire bytes link ``src -> dst`` carries at one surfacing (None: unlimited). After the
+        mission (``after``: the final surfacing, once the budget of steps is spent, and the
+        reconciliation that follows it) the robots are recovered: unbudgeted unless
+        ``[bandwidth] after = true``, which keeps the budget there (the reconciliation gets one of
+        its own)."""
         bw = self.config.bandwidth
-        if bw is None or (reconcile and not bw.after):
+        if bw is None or (after and not bw.after):
             return None
         return bw.budget(src, dst)
 

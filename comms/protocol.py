@@ -32,7 +32,8 @@ of each that the link's budget still admits (an envelope's own bytes first, then
 order the sender put them, `send_order`), leaving room in the data round for the ack that follows
 (`messages.ack_bound`). What is cut is counted as held back and waits: it lies above what the
 receiver acks, so the sender's floor keeps it in the next data message, until it arrives or the
-unbudgeted final surfacing carries it.
+final surfacing carries it (after the mission, like the reconciliation that follows it,
+unbudgeted unless `[bandwidth] after = true`).
 
 Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
 each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack
@@ -581,13 +582,18 @@ class SurfacingProtocol:
                                       e.body if body is None else body))
 
     def _admit(self, src: int, e, out: list, reserve_ack: bool = False, reconcile: bool = False):
-        """The byte budget of link src->me at e's surfacing (see `admit`), or at the reconciliation
-        after the final one (`reconcile`: a budget of its own, only with `[bandwidth] after`):
+        """The byte budget of link src->me at e's surfacing (see `admit`; the final surfacing only
+        with `[bandwidth] after`), or at the reconciliation after it (`reconcile`: a budget of its
+        own, only with `after` too):
         returns e's body as far as it got through (samples cut to the prefix kept), or None if
         held back whole; counts bytes and held-back samples and records what was held back."""
         ep = (e.body["epoch"], "sync") if reconcile else e.body["epoch"]
+        budget = self.faults.budget(src, self.me, after=reconcile or self.final)
+        if budget is None and reconcile:
+            # not counted: how many syncs a reconciliation takes depends on timing over Zenoh, and
+            # the link counters are the same in process and with processes (the budget's are not)
+            return e.body
         self.stats.bump(src, self.me, "bytes_offered", len(e.raw))
-        budget = self.faults.budget(src, self.me, reconcile=reconcile)
         if budget is None:
             self.stats.bump(src, self.me, "bytes_delivered", len(e.raw))
             return e.body
@@ -633,7 +639,7 @@ class SurfacingProtocol:
         receiver will decide it, the room for my ack included) are presumed delivered."""
         if kind != "data" or not self.sent_own:
             return
-        budgets = [self.faults.budget(self.me, j) for j in self.data_peers]
+        budgets = [self.faults.budget(self.me, j, after=self.final) for j in self.data_peers]
         if not budgets or all(b is None for b in budgets):
             return
         env = envelope_of(raw)

@@ -26,7 +26,7 @@ def test_a_budget_is_the_same_in_process_and_with_processes_and_loses_nothing(tm
     s, out = run_mission(tmp, f"bw{seed}", faults=BUDGET_TOML, seed=seed)
     si, outi = run_mission(tmp, f"bw{seed}", faults=BUDGET_TOML, seed=seed, in_process=True)
     assert_equal_worlds(s, si)  # science, every link counter (bytes and held back included), bytes sent
-    assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # the unbudgeted reconciliation carries the rest
+    assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # the unbudgeted final surfacing carries the rest
     links = s["comms"]["links"]
     assert sum(v["held_back"] for v in links.values()) > 0
     assert links["2->3"]["held_back"] == 0  # its override admits everything

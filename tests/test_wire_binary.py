@@ -293,9 +293,9 @@ def test_admit_keeps_the_longest_prefix_that_fits():
 def test_bandwidth_presets_links_and_after():
     fm = FaultModel(faults_from_dict({"bandwidth": {"preset": "iridium-sbd", "links": {"0->1": 1024}}}), 0, 3)
     assert fm.budget(1, 0) == 270 and fm.budget(0, 1) == 1024
-    assert fm.budget(1, 0, reconcile=True) is None  # the robots are recovered: unbudgeted
+    assert fm.budget(1, 0, after=True) is None  # after the mission the robots are recovered: unbudgeted
     fm = FaultModel(faults_from_dict({"bandwidth": {"bytes": 340, "after": True}}), 0, 3)
-    assert fm.budget(2, 1, reconcile=True) == 340
+    assert fm.budget(2, 1, after=True) == 340
     assert faults_from_dict({"bandwidth": {"preset": "radio", "bytes": 500}}).bandwidth.bytes == 500
     with pytest.raises(FaultConfigError, match="bandwidth.links"):
         FaultModel(faults_from_dict({"bandwidth": {"bytes": 9, "links": {"0->7": 10}}}), 0, 3)

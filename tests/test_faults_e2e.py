@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from comms.messages import peek
-from logs.info import info
+from logs.info import LINK_FIELDS, info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd, proc_argv
 
@@ -182,7 +182,9 @@ def test_every_fault_decision_crossed_the_network_and_was_recorded(missions):
     """The recorder's file alone (the robots' event envelopes) gives the same link table."""
     s, out = missions("dropout")
     assert s["comms"]["event_messages"] > 0
-    assert info(out / "mission.mcap")["links"] == s["comms"]["links"]
+    # the recording's table has the exchange counts (bytes are counted by the receivers only)
+    counted = {k: {f: v[f] for f in LINK_FIELDS} for k, v in s["comms"]["links"].items()}
+    assert info(out / "mission.mcap")["links"] == counted
 
 
 def test_same_seed_same_faults_same_science(missions, tmp):

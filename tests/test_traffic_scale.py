@@ -18,6 +18,7 @@ import pytest
 
 from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.inprocess import InProcessFleet
+from comms.messages import peek
 from field.spec import load_field
 
 ROUND_KINDS = ("data", "ack", "repair")
@@ -42,9 +43,10 @@ class Tap:
         return {}
 
 
-def run_fleet(n, budget, epoch, seed=0, faults=None):
+def run_fleet(n, budget, epoch, seed=0, faults=None, wire="json"):
+    """The formula's constants are the JSON envelope's (docs/faults.md, Traffic)."""
     cfg = MissionConfig(robots=n, budget=budget, epoch_steps=epoch, seed=seed, mission=f"traffic{n}",
-                        faults=faults or {}).validated()
+                        faults=faults or {}, wire=wire).validated()
     tap = Tap()
     fleet = InProcessFleet(cfg, load_field(cfg.field), tap=tap)
     fleet.start()
@@ -73,7 +75,7 @@ def surfacing_traffic(cfg, tap):
             if kind in ROUND_KINDS:
                 nbytes += len(raw)
                 if kind in ("data", "repair"):
-                    rows += len(json.loads(raw)["body"]["samples"])
+                    rows += len(peek(raw)["body"]["samples"])
         out[t] = {"per_robot": per_robot, "bytes": nbytes, "rows": rows}
     return out
 
@@ -89,7 +91,8 @@ def test_three_envelopes_and_formula_bytes(n, budget):
         assert set(s["per_robot"]) == set(range(n))
         for rid, kinds in s["per_robot"].items():
             assert sum(kinds[k] for k in ROUND_KINDS) <= 3, (t, rid, dict(kinds))
-            assert set(kinds) <= set(ROUND_KINDS), (t, rid, dict(kinds))  # no faults: no events
+            # no faults: no events; the final surfacing's reconciliation adds its sync
+            assert set(kinds) <= set(ROUND_KINDS) | {"sync"}, (t, rid, dict(kinds))
         assert s["rows"] == n * m  # every new sample once, nothing repaired
         assert s["bytes"] <= SLACK * formula, (t, s["bytes"], formula)
         assert s["bytes"] >= formula / SLACK, (t, s["bytes"], formula)  # the formula is not loose either

@@ -22,6 +22,8 @@ condition variable, so pausing, seeking or a new speed takes effect at once.
 from __future__ import annotations
 
 import bisect
+import dataclasses
+import json
 import signal
 import sys
 import threading
@@ -31,6 +33,8 @@ import foxglove
 from foxglove import Schema
 from foxglove.websocket import Capability, PlaybackCommand, PlaybackState, PlaybackStatus, ServerListener
 
+from comms.messages import peek
+from logs import schemas
 from logs.live import ServerSink, parse_endpoint, start_server, to_sdk
 from logs.reader import RecordingError
 from logs.timeline import Item, mission_timeline
@@ -42,6 +46,21 @@ def _clamp(speed: float) -> float:
     return MIN_SPEED if not speed == speed else max(MIN_SPEED, min(float(speed), MAX_SPEED))  # NaN -> min
 
 
+def as_foxglove(it: Item) -> Item:
+    """A binary envelope (comms/wire_binary.py) as its JSON twin for a Foxglove viewer, which
+    decodes only the well-known encodings: the same fields, on the same topic, with the JSON
+    envelope's schema (`replay play` onto Zenoh republishes the recorded bytes themselves)."""
+    if it.view or it.encoding != schemas.BINARY_ENCODING:
+        return it
+    env = peek(it.data)
+    if env is None:
+        return it
+    schema = json.dumps(schemas.envelope_schema(), sort_keys=True, separators=(",", ":")).encode()
+    return dataclasses.replace(it, schema_name=schemas.ENVELOPE_NAME, encoding=schemas.JSON,
+                               schema_encoding=schemas.JSONSCHEMA, schema=schema,
+                               data=json.dumps(env, separators=(",", ":")).encode())
+
+
 class Player:
     """The timeline, a position in it and the play state; `serve()` runs the playback loop."""
 
@@ -49,7 +68,7 @@ class Player:
                  loop: bool = False):
         if not items:
             raise RecordingError("nothing to play")
-        self.items = items
+        self.items = [as_foxglove(it) for it in items]
         self.times = [it.t_ns for it in items]
         self.start_ns, self.end_ns = self.times[0], self.times[-1]
         self.context = context

@@ -192,7 +192,9 @@ def test_same_seed_same_faults_same_science(missions, tmp):
     s2, _ = run_mission(tmp, "dropout-again", faults=FAULTS["dropout"])
     assert s1["mission"] != s2["mission"]
     assert s1["hotspot"] == s2["hotspot"] and s1["metrics"] == s2["metrics"]
-    assert s1["comms"]["links"] == s2["comms"]["links"]
+    # the exchange counts (a link's bytes depend on the mission name's length in every envelope)
+    assert {k: {f: v[f] for f in LINK_FIELDS} for k, v in s1["comms"]["links"].items()} == \
+        {k: {f: v[f] for f in LINK_FIELDS} for k, v in s2["comms"]["links"].items()}
     assert [r["dataset_digest"] for r in s1["robots"]] == [r["dataset_digest"] for r in s2["robots"]]
 
 

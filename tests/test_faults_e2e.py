@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.programs.outdir import log_file, log_paths
 from comms.messages import peek
 from logs.info import LINK_FIELDS, info
 from logs.reader import open_recording, read_messages
@@ -75,9 +76,7 @@ def assert_equal_worlds(proc: dict, inproc: dict) -> None:
 
 
 # ------------------------------------------------------------------ what the logs say
-def _files(out: Path, rid: int) -> list[Path]:
-    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]
+_files = log_paths  # every log of robot rid: earlier incarnations first (agents/programs/outdir.py)
 
 
 def logged(out: Path, rid: int) -> dict:
@@ -102,7 +101,7 @@ def shared(out: Path, rid: int) -> set:
 
 
 def final_dataset(out: Path, rid: int) -> dict:
-    (m,) = list(read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/final"))
+    (m,) = list(read_messages(log_file(out, rid), f"/robot/{rid}/final"))
     return {(r[0], r[1]): tuple(r[2:]) for r in json.loads(m.data)["samples"]}
 
 
@@ -147,7 +146,7 @@ def missions(tmp):
 
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_in_process_equals_processes_under_each_fault_model(missions, kind):
-    """Issue 10: the same protocol and faults over the in-memory network give the same mission."""
+    """The same protocol and faults over the in-memory network give the same mission."""
     (s, out), (si, outi) = missions(kind), missions(kind, in_process=True)
     assert_equal_worlds(s, si)
     assert assert_no_loss(s, out) == assert_no_loss(si, outi)  # nobody is lost for good, even in 'combined'
@@ -213,7 +212,7 @@ def crashed_in_process(tmp):
 
 
 def test_a_killed_robot_loses_nothing_it_measured(crashed, crashed_in_process):
-    """Issue 5: SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
+    """SIGKILL mid-epoch, then every sample it took is recovered from its own log."""
     s, out = crashed
     rec = open_recording(out / "robot-2.mcap")
     assert not rec.report.complete and rec.report.lost_bytes == 0  # unfinished, nothing cut off
@@ -350,13 +349,13 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
     # the peers left it behind (their own logs say so too) and heard it again later, and at the end
     left = []
     for rid in (0, 1):
-        for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/event"):
+        for m in read_messages(log_file(out, rid), f"/robot/{rid}/event"):
             ev = json.loads(m.data)
             if ev["kind"] == "barrier_timeout" and 2 in ev["detail"]["missing"]:
                 left.append((rid, ev["epoch"]))
     assert left
     for rid, epoch in left:
-        surf = [json.loads(m.data) for m in read_messages(out / f"robot-{rid}.mcap", f"/robot/{rid}/surface")]
+        surf = [json.loads(m.data) for m in read_messages(log_file(out, rid), f"/robot/{rid}/surface")]
         later = [x["exchange"]["heard"] for x in surf if x["epoch"] > epoch]
         assert later and all(2 in h for h in later[-1:]) and any(2 in h for h in later)
 
@@ -364,7 +363,7 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
 # ------------------------------------------------------------------ every GP mode, no oracle
 @pytest.mark.parametrize("gp", ["adapt", "opt"])
 def test_in_process_equals_processes_for_every_gp_mode_and_replay_agrees(tmp, gp):
-    """Issue 11: the final fit starts from what the reporting robot used last and the curves use
+    """The final fit starts from what the reporting robot used last and the curves use
     what it used at each t (from its logs), so both worlds and replay agree for AdaptGP and
     OptGP too, and no number comes from the TrueGP kernel."""
     s, out = run_mission(tmp, f"gp-{gp}", "--gp", gp, "--dropout", "0.3")

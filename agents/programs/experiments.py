@@ -12,7 +12,10 @@ fails is recorded (`failures`) while the others go on (exit 1 after writing).
 The experiment JSON (BRIEF's contract): experiment, trials, seeds, fields (each trial's field
 spec and digest), results {METHOD: {METRIC: {mean, std, n[, n_censored]}}}, paired
 {"A vs B": {METRIC: {mean_diff, ci95, wilcoxon_p, n}}} (agents/programs/stats.py), paper,
-failures [{method, seed, error}]. Timings (wall_s) stay apart from the science.
+failures [{method, seed, error}], provenance {versions, numerics} (logs/provenance.py: the
+package versions and the BLAS library and kernel, numpy SIMD levels and processor of the process
+that ran the trials; docs/fields.md says which results are bit-identical only on the same kernel).
+Timings (wall_s) stay apart from the science.
 """
 
 from __future__ import annotations
@@ -122,13 +125,25 @@ def format_table(name: str, results: dict, paper: dict, rows=None) -> str:
     return "\n".join(lines)
 
 
+def mean_interval(c: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """95 % percentile-bootstrap interval of the mean over trials (rows of `c`, one column per
+    mission time), all columns at once and seeded. A percentile interval stays inside the values
+    the trials took (a regret curve's band never dips below 0 %), unlike mean +- t s / sqrt(n)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, c.shape[0], size=(resamples, c.shape[0]))
+    means = c[idx].mean(axis=1)  # (resamples, T)
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
 def plot_curves(trials: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    from agents.programs.metric_names import metric_label
+
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.4))
     for method in dict.fromkeys(t["method"] for t in trials):
         ts = [t for t in trials if t["method"] == method and t["curves"]]
         if not ts:
@@ -136,11 +151,14 @@ def plot_curves(trials: list[dict], path: Path, title: str) -> None:
         for ax, k in zip(axes, METRIC_KEYS):
             c = np.array([t["curves"][k] for t in ts])
             x = np.arange(1, c.shape[1] + 1)
-            m, s = c.mean(0), c.std(0)
-            ax.plot(x, m, label=method)
-            ax.fill_between(x, m - s, m + s, alpha=0.2)
-            ax.set_title(k.replace("_pct", " (%)").replace("_", " "))
-            ax.set_xlabel("mission time")
+            m = c.mean(0)
+            ax.plot(x, m, label=f"{method} (n = {len(ts)})")
+            if len(ts) > 1:  # the 95 % interval of the mean, not the trials' spread
+                lo, hi = mean_interval(c)
+                ax.fill_between(x, lo, hi, alpha=0.2)
+            ax.set_title(metric_label(k))
+            ax.set_xlabel("mission time (steps)")
+            ax.set_ylabel("percent")
     axes[0].legend()
     fig.suptitle(title)
     fig.tight_layout()
@@ -236,8 +254,11 @@ def experiment_main(a) -> int:
              for m, o in methods.items() for i, s in enumerate(seeds)]
     for t in tasks[::trials]:  # every method's configuration is checked before any time is spent
         MissionConfig(**dict(t["overrides"], mission="check")).validated()
-    ident = {"experiment": name, "tasks": [t["overrides"] | {"method": t["method"], "in_process": in_process}
-                                           for t in tasks], "curves": curves}
+    # the experiment's identity leaves out how many trials it has (each trial's own key names its
+    # seed, field and configuration), so `--resume --trials K` with a larger K runs only the new ones
+    ident = {"experiment": name, "methods": {m: {k: v for k, v in o.items() if k not in ("seed", "field")}
+                                             for m, o in methods.items()},
+             "in_process": in_process, "curves": curves}
     store = TrialStore(out, config_hash(ident), resume=a.resume)
     todo = [t for t in tasks if trial_key(t) not in store.done]
     where = f"Dask scheduler {a.scheduler}" if a.scheduler else (
@@ -285,6 +306,7 @@ def experiment_main(a) -> int:
            "results": aggregate(results, windows, points) if results else {},
            "paired": paired(results, seed=a.seed, windows=windows, points=points) if results else {},
            "paper": PAPER.get(name, {}), "failures": failures,
+           "provenance": provenance(a),
            "wall_s": time.perf_counter() - t0}
     if name == "bandwidth":
         from agents.programs import bandwidth_study
@@ -300,7 +322,7 @@ def experiment_main(a) -> int:
 
             bandwidth_study.plot_bandwidth(doc["results"], out / "bandwidth.png", trials)
         elif any(r["curves"] for r in results):
-            plot_curves(results, out / "curves.png", f"{name}: mean ± std over {trials} trials")
+            plot_curves(results, out / "curves.png", f"{name}: mean over {trials} trials, 95 % bootstrap interval of the mean")
     if a.json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:
@@ -311,12 +333,32 @@ def experiment_main(a) -> int:
         else:
             print(format_faults(doc["results"]) if name == "faults" else
                   format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"])))
+        if doc["paired"]:
+            from agents.programs.results_tables import text as result_text
+
+            print(result_text(doc, keys=_rows(name, doc["results"]), paired_only=True))
         print(f"wrote {out}/results.json")
     if failures:
         log(f"experiment {name}: {len(failures)} of {len(tasks)} trials failed (see 'failures' in {out}/results.json); "
             f"first: {failures[0]['method']} seed {failures[0]['seed']}: {failures[0]['error']}")
         return 1
     return 0
+
+
+def provenance(a) -> dict:
+    """Where the numbers were made: versions and numerics (logs/provenance.py). With
+    --scheduler the trials ran on the cluster's workers, whose kernels this process cannot see."""
+    import scipy.linalg  # noqa: F401  (loaded, so that scipy's own OpenBLAS is named too)
+
+    try:  # and numba, which compiled the planner's kernels in the trials, for its CPU name
+        import numba  # noqa: F401
+    except ImportError:
+        pass
+
+    from logs import provenance as prov
+
+    return {"versions": prov.versions(), "numerics": prov.numerics(),
+            "where": f"Dask workers of {a.scheduler} (numerics: this client's)" if a.scheduler else "this host"}
 
 
 class Progress:

@@ -17,7 +17,7 @@ with comms/memnet.py). The node holds everything those drivers share:
 An endpoint is comms/link.py's `MissionLink` or comms/memnet.py's `MemoryEndpoint`: both have
 `publish(kind, body, t)`, `comms_counters()` and `alive`.
 
-Restart (issue 4): a node built with `recovered` (from `recover_from_records` on its previous
+Restart: a node built with `recovered` (from `recover_from_records` on its previous
 incarnation's log) takes incarnation `inc`, mission time T2, its own samples, its last position
 and heading and the fleet positions it knew; the budget between the crash and T2 is lost; it
 rejoins at the first surfacing after T2, where its peers wait for it (the schedule is in every
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.outdir import log_paths  # noqa: F401 - the output layout lives there
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
 from comms.faults import FaultModel, faults_from_dict
@@ -332,6 +333,38 @@ def step_hypers(records) -> dict[int, dict]:
     return {int(obj["t"]): obj["hyper"] for topic, obj in records if topic.endswith("/step")}
 
 
+def file_log_states(out: Path, rid: int, on_error=None) -> list[dict]:
+    """Per log file of robot rid in the output directory `out` (every incarnation, earliest
+    first): its incarnation and `log_state`. An unreadable file counts as empty, and `on_error`
+    (if given) is told why."""
+    from logs.reader import RecordingError
+
+    states = []
+    for n, f in enumerate(p for p in log_paths(out, rid) if p.exists()):
+        try:
+            records = file_records(f, robot_topics(rid))[0]
+        except RecordingError as e:
+            if on_error is not None:
+                on_error(f"  cannot read {f}: {e}")
+            records = []
+        states.append(dict(log_state(records, rid), inc=n))
+    return states
+
+
+def last_logged_t(path: Path, rid: int) -> int | None:
+    """The mission time of robot rid's last step in one log file (read tolerantly; None: no step,
+    no file, or unreadable)."""
+    from logs.reader import RecordingError
+
+    if not Path(path).exists():
+        return None
+    try:
+        records = file_records(path, [f"/robot/{rid}/step"])[0]
+    except (RecordingError, OSError):
+        return None
+    return max((int(o["t"]) for _, o in records), default=None)
+
+
 def file_records(path, topics):
     """(topic, obj) of the JSON records on `topics` in an MCAP file (finished or not), and the
     reader's report (complete? bytes lost?). An unreadable file raises RecordingError."""
@@ -359,7 +392,3 @@ def robot_topics(rid: int) -> list[str]:
     p = f"/robot/{rid}"
     return [f"{p}/sample", f"{p}/step", f"{p}/surface"]
 
-
-def log_paths(out: Path, rid: int) -> list[Path]:
-    """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(out.glob(f"robot-{rid}.inc*.mcap")) + [out / f"robot-{rid}.mcap"]

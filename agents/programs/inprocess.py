@@ -79,6 +79,7 @@ class InProcessFleet:
                               schedule_dead=Schedule(fc.crash, fc.restart).dead, last_t=self.last_step.get,
                               interrupt_at=fc.interrupt_at)
         self.interrupted = False
+        self.t_reached = 0  # the last step taken (run, or a driver calling step itself)
         self.stuck: set[int] = set()  # hung or frozen: no steps, no surfacings, until the supervisor kills it
         self.view = view  # a live view (logs/live.py) fed directly by the robots
         self.tap = tap  # sees every publication: the mission recording, or an observer's
@@ -202,6 +203,7 @@ class InProcessFleet:
     def step(self, t: int) -> list:
         """Every live robot takes step t (a restarted one only after its restart time); a robot
         whose scheduled crash strikes leaves. Returns [(node, record)]."""
+        self.t_reached = max(self.t_reached, t)
         out = []
         self.clock += 1.0
         for rid in sorted(self.nodes):

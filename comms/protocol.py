@@ -36,6 +36,15 @@ default, so there every survivor hears every survivor, gets every origin's own s
 hits the final surfacing all the same, the reconciliation (round 4) goes on until every peer
 holds an identical have-vector, i.e. the same dataset.
 
+Byte budgets (comms/faults.py ``[bandwidth]``) are decided by the receiver too (`admit`): on each
+link and surfacing it keeps, of the data, ack and repair messages in that order, the longest prefix
+of each that the link's budget still admits (an envelope's own bytes first, then its samples in the
+order the sender put them, `send_order`), leaving room in the data round for the ack that follows
+(`messages.ack_bound`). What is cut is counted as held back and waits: it lies above what the
+receiver acks, so the sender's floor keeps it in the next data message, until it arrives or the
+final surfacing carries it (after the mission, like the reconciliation that follows it,
+unbudgeted unless `[bandwidth] after = true`).
+
 Faults are decided by the receiver (comms/faults.py) from the seed, the link and the surfacing:
 each peer's exchange is delivered, dropped, late by k surfacings (`LateExchange`: its data, ack
 and repair are used then, or at the final surfacing, never lost), or cut by a partition, a
@@ -81,6 +90,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from comms.messages import ack_bound, envelope_of, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
 ROUND_KINDS = ("data", "ack", "repair", "sync")
@@ -139,9 +150,11 @@ class Surfaced:
 # ---------------------------------------------------------------------------- bookkeeping
 class LinkStats:
     """Per directed link i->j, counted at the receiver j: exchanges sent (arrived on the wire),
-    delivered, dropped (any fault), late, and samples repaired (relayed by i, new to j)."""
+    delivered, dropped (any fault), late, and samples repaired (relayed by i, new to j); the wire
+    bytes of i's data, ack and repair messages that reached j (`bytes_offered`) and those a byte
+    budget let through (`bytes_delivered`), and the samples it held back."""
 
-    FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
+    FIELDS = ("sent", "delivered", "dropped", "late", "repaired", "bytes_offered", "bytes_delivered", "held_back")
 
     def __init__(self):
         self.links: dict[str, dict[str, int]] = defaultdict(lambda: dict.fromkeys(self.FIELDS, 0))
@@ -268,6 +281,22 @@ def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, dict[int, i
     return False
 
 
+def admit(budget: int | None, spent: int, fixed: int, costs: list[int], reserve: int = 0) -> tuple[int, int]:
+    """Byte budget: of a message of `fixed` bytes of its own and samples costing `costs` bytes each
+    (in the order sent), the receiver keeps the longest prefix that fits in what is left of the
+    link's `budget` for this surfacing after `spent` bytes and a `reserve` (room for a later
+    message of the same surfacing). Returns (samples kept, bytes kept); (-1, 0) when not even the
+    message's own bytes fit (it is held back whole). `budget` None: everything passes."""
+    if budget is None:
+        return len(costs), fixed + sum(costs)
+    left = budget - spent - reserve
+    if fixed > left:
+        return -1, 0
+    room = left - fixed
+    k = int(np.searchsorted(np.cumsum(costs), room, side="right")) if costs else 0
+    return k, fixed + sum(costs[:k])
+
+
 def reconcile_peers(me: int, n: int, schedule: Schedule, t: int, gone) -> set:
     """Reconciliation membership: the peers the reconciliation after the final surfacing (mission
     time t) waits for. Every robot but me that is not scheduled down at t and that the mission's
@@ -339,8 +368,15 @@ class SurfacingProtocol:
 
     def __init__(self, me: int, n_robots: int, faults, schedule: Schedule, barrier_timeout: float,
                  resend_all: bool = False, last_t: int = 0, first_epoch: int = 1, rejoining: bool = False,
-                 final_wait_s: float | None = None, reconcile_wait_s: float | None = None):
+                 final_wait_s: float | None = None, reconcile_wait_s: float | None = None, send_order=None):
         self.me, self.n = me, n_robots
+        # send_order(seqs, known) -> seqs: the order of my samples `seqs` in a data message, given
+        # the ones my peers are known to hold (`known`); None: ascending (comms/send_order.py)
+        self.send_order = send_order
+        # own samples that fitted in a data message's budgeted prefix on every link it went to
+        # (`published`): later data messages put them after the rest (they have likely arrived,
+        # although the ack, which names only a contiguous prefix, cannot say so)
+        self.presumed: set[int] = set()
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
         self.first_epoch = first_epoch
@@ -412,6 +448,7 @@ class SurfacingProtocol:
         self.known = {int(k): np.asarray(v, dtype=float) for k, v in known_positions.items()}
         self.positions: dict[int, list] = {}
         self.decisions: dict[tuple[int, int], object] = {}
+        self.spent: dict[tuple[int, int], int] = {}  # (src, its epoch) -> bytes its link has carried
         self.joining = {j for j in range(self.n) if j != self.me and self.schedule.joins(j, t, self.last_t)}
         self.joined = bool(self.joining)
         for j in self.joining:
@@ -550,8 +587,42 @@ class SurfacingProtocol:
             if s > ph.get(o, -1):
                 ph[o] = s
 
-    def _queue_late(self, src: int, e, d, kind: str) -> None:
-        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc, e.body))
+    def _queue_late(self, src: int, e, d, kind: str, body=None) -> None:
+        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc,
+                                      e.body if body is None else body))
+
+    def _admit(self, src: int, e, out: list, reserve_ack: bool = False, reconcile: bool = False):
+        """The byte budget of link src->me at e's surfacing (see `admit`; the final surfacing only
+        with `[bandwidth] after`), or at the reconciliation after it (`reconcile`: a budget of its
+        own, only with `after` too):
+        returns e's body as far as it got through (samples cut to the prefix kept), or None if
+        held back whole; counts bytes and held-back samples and records what was held back."""
+        ep = (e.body["epoch"], "sync") if reconcile else e.body["epoch"]
+        budget = self.faults.budget(src, self.me, after=reconcile or self.final)
+        if budget is None and reconcile:
+            # not counted: how many syncs a reconciliation takes depends on timing over Zenoh, and
+            # the link counters are the same in process and with processes (the budget's are not)
+            return e.body
+        self.stats.bump(src, self.me, "bytes_offered", len(e.raw))
+        if budget is None:
+            self.stats.bump(src, self.me, "bytes_delivered", len(e.raw))
+            return e.body
+        fixed, costs = sample_costs(e)
+        reserve = ack_bound(e, self.n) if reserve_ack else 0
+        k, used = admit(budget, self.spent.get((src, ep), 0), fixed, costs, reserve)
+        self.spent[(src, ep)] = self.spent.get((src, ep), 0) + used
+        self.stats.bump(src, self.me, "bytes_delivered", used)
+        held = len(costs) - max(k, 0)
+        if k < 0 or held:
+            self.stats.bump(src, self.me, "held_back", held)
+            out.append(Record("held_back", (src, self.me), e.body["epoch"],
+                              {"kind": e.type, "samples": held, "bytes": len(e.raw) - used, "budget": budget,
+                               "whole": k < 0}))
+        if k < 0:
+            return None
+        if held:
+            return dict(e.body, samples=e.body["samples"][:k])
+        return e.body
 
     def _close_join(self) -> list:
         return self._start_data()
@@ -559,10 +630,35 @@ class SurfacingProtocol:
     def _start_data(self) -> list:
         """Round 1: my own samples that some expected peer lacks."""
         self.floor = send_floor(self.peer_have, self.me, self.expected(), self.resend_all)
-        self.sent_own = [s for s in self.held.get(self.me, ()) if s > self.floor]
+        self.sent_own = sorted(s for s in self.held.get(self.me, ()) if s > self.floor)
+        if self.send_order is not None and len(self.sent_own) > 1:
+            known = [s for s in self.held.get(self.me, ()) if s <= self.floor or s in self.presumed]
+            self.sent_own = [int(s) for s in self.send_order(self.sent_own, known)]
+        if self.presumed:  # a stable partition: what has likely arrived goes last
+            self.sent_own = ([s for s in self.sent_own if s not in self.presumed]
+                             + [s for s in self.sent_own if s in self.presumed])
+        self.data_peers = sorted(self.expected())
+        me, rows = self.me, self.rows
         body = {"epoch": self.epoch, "final": self.final, "pos": list(self.pos), "heading": self.heading,
-                "samples": self.sample_rows((self.me, s) for s in self.sent_own)}
+                "samples": [[me, s, *rows[(me, s)]] for s in self.sent_own]}
         return [Publish("data", body)] + self._enter("data")
+
+    def published(self, kind: str, raw: bytes) -> None:
+        """The driver's word that my `kind` message went out as `raw`: under a byte budget, the
+        own samples of a data message that every expected peer's link admits (`admit`, as the
+        receiver will decide it, the room for my ack included) are presumed delivered."""
+        if kind != "data" or not self.sent_own:
+            return
+        budgets = [self.faults.budget(self.me, j, after=self.final) for j in self.data_peers]
+        if not budgets or all(b is None for b in budgets):
+            return
+        env = envelope_of(raw)
+        if env is None:
+            return
+        fixed, costs = sample_costs(env)
+        reserve = ack_bound(env, self.n)
+        k = min(admit(b, 0, fixed, costs, reserve)[0] if b is not None else len(costs) for b in budgets)
+        self.presumed.update(self.sent_own[:max(k, 0)])
 
     def _close_data(self) -> list:
         out: list = []
@@ -587,12 +683,16 @@ class SurfacingProtocol:
                 d = self._decide(src, ep, e.body["pos"])
                 if d.outcome == "deliver":
                     self.stats.bump(src, self.me, "delivered")
-                    rows.extend(e.body["samples"])
-                    if ep == self.epoch:
-                        self.positions[src] = e.body["pos"]
+                    body = self._admit(src, e, out, reserve_ack=True)
+                    if body is not None:
+                        rows.extend(body["samples"])
+                        if ep == self.epoch:
+                            self.positions[src] = e.body["pos"]
                 elif d.outcome == "late":
                     self.stats.bump(src, self.me, "late")
-                    self._queue_late(src, e, d, "data")
+                    body = self._admit(src, e, out, reserve_ack=True)
+                    if body is not None:
+                        self._queue_late(src, e, d, "data", body)
                     out.append(Record("late", (src, self.me), ep, {"delay": d.delay, "reason": d.reason}))
                 else:
                     self.stats.bump(src, self.me, "dropped")
@@ -600,18 +700,22 @@ class SurfacingProtocol:
         return rows, out
 
     def _close_ack(self) -> list:
-        self._receive_acks()
+        out = self._receive_acks()
         # Round 3: what a heard peer still lacks.
         send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
         self.sent_repair = len(send)
         body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
-        return [Publish("repair", body)] + self._enter("repair")
+        return out + [Publish("repair", body)] + self._enter("repair")
 
-    def _receive_acks(self) -> None:
-        """The queued acks, each decided by the link's fault: what each peer holds."""
+    def _receive_acks(self) -> list:
+        """The queued acks, each decided by the link's fault and budget: what each peer holds
+        (returns the records of what a budget held back)."""
+        out: list = []
         for src, envs in self._take("ack").items():
             for e in envs:
                 d = self._decide(src, e.body["epoch"], e.body["pos"])
+                if d.outcome in ("deliver", "late") and self._admit(src, e, out) is None:
+                    continue
                 if d.outcome == "late":
                     self._queue_late(src, e, d, "ack")
                 if d.outcome != "deliver":
@@ -622,6 +726,7 @@ class SurfacingProtocol:
                     self.heard[src] = have
                     self.positions.setdefault(src, e.body["pos"])
                     self.reconciling.discard(src)  # a full exchange with it: repaired both ways now
+        return out
 
     def _close_repair(self) -> list:
         out, rows = self._receive_repairs()
@@ -644,12 +749,17 @@ class SurfacingProtocol:
                 d = self._decide(src, e.body["epoch"], None)
                 if self.me not in e.body["to"]:
                     continue
+                body = e.body
+                if d.outcome in ("deliver", "late"):
+                    body = self._admit(src, e, out)
+                    if body is None:
+                        continue
                 if d.outcome == "late":
-                    self._queue_late(src, e, d, "repair")
+                    self._queue_late(src, e, d, "repair", body)
                 if d.outcome != "deliver":
                     continue
-                rows.extend(e.body["samples"])
-                fresh = {(int(o), int(q)) for o, q, *_ in e.body["samples"]} - seen
+                rows.extend(body["samples"])
+                fresh = {(int(o), int(q)) for o, q, *_ in body["samples"]} - seen
                 seen |= fresh
                 if fresh:
                     repaired_from[src] = repaired_from.get(src, 0) + len(fresh)
@@ -724,21 +834,26 @@ class SurfacingProtocol:
         out: list = []
         got, recs = self._receive_data()
         out += recs
-        self._receive_acks()
+        out += self._receive_acks()
         recs, rows = self._receive_repairs()
         out += recs
         got += rows
         fresh: dict[int, dict[int, int]] = {}
         seen = set(self.rows)
         for src, envs in self._take("sync").items():
-            e = envs[-1]  # its newest (sorted by counter)
+            # no injected fault: the reconciliation is what makes them survivable; a byte budget
+            # only with [bandwidth] after = true (then a sync may be cut, or held back whole)
+            kept = [(x, b) for x in envs if (b := self._admit(src, x, out, reconcile=True)) is not None]
+            if not kept:
+                continue
+            e = kept[-1][0]  # its newest (sorted by counter)
             h = {int(o): int(q) for o, q in e.body["have"]}
             self._merge_have(src, h)
             sy["latest"][src] = fresh[src] = self.heard[src] = h
             sy["synced_by"][src] = {int(j) for j in e.body["synced"]}
-            for x in envs:  # no injected fault: the reconciliation is what makes them survivable
-                got.extend(x.body["samples"])
-                new = {(int(o), int(q)) for o, q, *_ in x.body["samples"]} - seen
+            for x, body in kept:
+                got.extend(body["samples"])
+                new = {(int(o), int(q)) for o, q, *_ in body["samples"]} - seen
                 seen |= new
                 if new:
                     self.stats.bump(src, self.me, "repaired", len(new))

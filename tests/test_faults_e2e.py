@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from agents.programs.outdir import log_file, log_paths
-from logs.info import info
+from comms.messages import peek
+from logs.info import LINK_FIELDS, info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd, proc_argv
 
@@ -95,7 +96,7 @@ def shared(out: Path, rid: int) -> set:
     for f in _files(out, rid):
         if f.exists():
             for m in read_messages(f, f"/robot/{rid}/tx/data"):
-                ids.update((r[0], r[1]) for r in json.loads(m.data)["body"]["samples"])
+                ids.update((r[0], r[1]) for r in peek(m.data)["body"]["samples"])
     return ids
 
 
@@ -180,7 +181,9 @@ def test_every_fault_decision_crossed_the_network_and_was_recorded(missions):
     """The recorder's file alone (the robots' event envelopes) gives the same link table."""
     s, out = missions("dropout")
     assert s["comms"]["event_messages"] > 0
-    assert info(out / "mission.mcap")["links"] == s["comms"]["links"]
+    # the recording's table has the exchange counts (bytes are counted by the receivers only)
+    counted = {k: {f: v[f] for f in LINK_FIELDS} for k, v in s["comms"]["links"].items()}
+    assert info(out / "mission.mcap")["links"] == counted
 
 
 def test_same_seed_same_faults_same_science(missions, tmp):
@@ -188,7 +191,9 @@ def test_same_seed_same_faults_same_science(missions, tmp):
     s2, _ = run_mission(tmp, "dropout-again", faults=FAULTS["dropout"])
     assert s1["mission"] != s2["mission"]
     assert s1["hotspot"] == s2["hotspot"] and s1["metrics"] == s2["metrics"]
-    assert s1["comms"]["links"] == s2["comms"]["links"]
+    # the exchange counts (a link's bytes depend on the mission name's length in every envelope)
+    assert {k: {f: v[f] for f in LINK_FIELDS} for k, v in s1["comms"]["links"].items()} == \
+        {k: {f: v[f] for f in LINK_FIELDS} for k, v in s2["comms"]["links"].items()}
     assert [r["dataset_digest"] for r in s1["robots"]] == [r["dataset_digest"] for r in s2["robots"]]
 
 
@@ -300,7 +305,7 @@ def test_a_stopped_robot_is_left_behind_then_catches_up(tmp):
     surfaced, timed_out = threading.Event(), threading.Event()
 
     def on_data(sample: zenoh.Sample):
-        if json.loads(sample.payload.to_bytes())["body"]["epoch"] >= 1:
+        if peek(sample.payload.to_bytes())["body"]["epoch"] >= 1:
             surfaced.set()
 
     def on_event(sample: zenoh.Sample):

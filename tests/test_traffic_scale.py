@@ -18,6 +18,7 @@ import pytest
 
 from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.inprocess import InProcessFleet
+from comms.messages import peek
 from field.spec import load_field
 
 ROUND_KINDS = ("data", "ack", "repair")
@@ -42,9 +43,10 @@ class Tap:
         return {}
 
 
-def run_fleet(n, budget, epoch, seed=0, faults=None):
+def run_fleet(n, budget, epoch, seed=0, faults=None, wire="json"):
+    """The formula's constants are the JSON envelope's (docs/faults.md, Traffic)."""
     cfg = MissionConfig(robots=n, budget=budget, epoch_steps=epoch, seed=seed, mission=f"traffic{n}",
-                        faults=faults or {}).validated()
+                        faults=faults or {}, wire=wire).validated()
     tap = Tap()
     fleet = InProcessFleet(cfg, load_field(cfg.field), tap=tap)
     fleet.start()
@@ -74,7 +76,7 @@ def surfacing_traffic(cfg, tap):
             if kind in ROUND_KINDS:
                 nbytes += len(raw)
                 if kind in ("data", "repair"):
-                    rows += len(json.loads(raw)["body"]["samples"])
+                    rows += len(peek(raw)["body"]["samples"])
         out[t] = {"per_robot": per_robot, "bytes": nbytes, "rows": rows}
     return out
 

@@ -14,6 +14,8 @@ import sys
 from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS,
                                     PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
                                     ROLLOUT_HORIZONS, ConfigError, MissionConfig)
+from comms.messages import WIRES
+from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
 
 
@@ -99,8 +101,8 @@ def _at(text: str):
 MISSION_ATTRS = ("robots", "field", "planner", "gp", "partition", "generators", "budget", "epoch_steps", "seed",
                  "noise_pct", "step", "eta", "iterations", "mcts_kernel", "rollout_horizon",
                  "rollout_boundary", "kernel", "starts", "bst_angle", "detect_radius",
-                 "grid_n", "barrier_timeout", "resend_all", "mission", "faults", "dropout", "crash", "restart",
-                 "faulty_final", "no_record", "compression")
+                 "grid_n", "barrier_timeout", "resend_all", "wire", "send_order", "mission", "faults", "dropout",
+                 "crash", "restart", "faulty_final", "no_record", "compression")
 
 
 def add_mission_flags(p: argparse.ArgumentParser) -> None:
@@ -139,6 +141,12 @@ def add_mission_flags(p: argparse.ArgumentParser) -> None:
                         f"agents/programs/deadlines.py)")
     g.add_argument("--resend-all", action="store_true",
                    help="traffic baseline: every robot resends all its samples at every surfacing")
+    g.add_argument("--wire", choices=WIRES, default=d.wire,
+                   help=f"envelope format of data, ack, repair and report messages (default {d.wire}; "
+                        "docs/messages.md)")
+    g.add_argument("--send-order", choices=ORDERS, default=d.send_order,
+                   help="which own samples a data message carries first when a byte budget cuts it: "
+                        f"oldest, newest, spread (farthest-point), ucb (default {d.send_order}; docs/faults.md)")
     g.add_argument("--mission", default="", help="mission name (default: a fresh unique name)")
     g.add_argument("--compression", choices=COMPRESSIONS, default=d.compression,
                    help=f"chunk compression of the recordings (default {d.compression}; docs/recording.md)")
@@ -182,6 +190,7 @@ def config_from_args(a) -> MissionConfig:
         step=a.step, eta=a.eta, iterations=a.iterations, starts=a.starts, bst_angle=a.bst_angle,
         detect_radius=a.detect_radius, grid_n=a.grid_n, resend_all=a.resend_all, mcts_kernel=a.mcts_kernel,
         rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary, kernel=a.kernel,
+        wire=a.wire, send_order=a.send_order,
         compression=a.compression,
         barrier_timeout=_default_barrier(a) if a.barrier_timeout is None else a.barrier_timeout,
         start_timeout=getattr(a, "start_timeout", None),
@@ -405,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     rrec.add_argument("--out", required=True, help="the well-formed copy to write (never the input)")
 
     ex = command(sub, "experiment", help="reproduce a table of the paper over many trials")
-    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults, "
+    ex.add_argument("name", help="table1 | table2 | table3 | table4 | table5 | table6 | partitions | faults | bandwidth, "
                                  "or show FILE.json (print a result file's tables)")
     ex.add_argument("file", nargs="?", default=None, help="with show: the experiment's JSON (its --json or result.json)")
     ex.add_argument("--trials", type=int, default=None, help="trials per method (default: the table's)")

@@ -79,6 +79,8 @@ class MissionConfig:
     faults: dict[str, Any] = dataclasses.field(default_factory=dict)
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
+    wire: str = "binary"  # envelope format of data, ack, repair and report: binary | json (docs/messages.md)
+    send_order: str = "oldest"  # which own samples go first in a data message (comms/send_order.py)
     mcts_kernel: str = "auto"  # MCTS search loop: auto | numba | numpy (the same plans bit for bit)
     # rollouts last the mission's remaining budget or the epoch's steps; a rollout step leaving the
     # region is redrawn or the rollout stops; None: ROLLOUT_DEFAULT_SINGLE or ROLLOUT_DEFAULT_FLEET
@@ -160,6 +162,12 @@ class MissionConfig:
         _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
         _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
         _choice(self, "kernel", KERNELS)
+
+        from comms.messages import WIRES
+        from comms.send_order import ORDERS
+
+        _choice(self, "wire", WIRES)
+        _choice(self, "send_order", ORDERS)
         _choice(self, "compression", COMPRESSIONS)
         if self.budget is None:
             self.budget = 350 if self.robots == 1 else 130
@@ -201,7 +209,8 @@ class MissionConfig:
                 fc = faults_from_dict(self.faults)
                 fc.check_robots(self.robots)
             except ValueError as e:
-                raise ConfigError(str(e).splitlines()[0] if str(e) else "bad faults") from None
+                # split on newlines only: str.splitlines also splits on \x1c-\x1e, \x85, ... (a key may hold them)
+                raise ConfigError(str(e).split("\n")[0] or "bad faults") from None
             self.faults = fc.to_dict()  # one spelling of each configuration
             for rid, t in sorted(fc.crash.items()):
                 if t > self.n_steps:

@@ -53,6 +53,10 @@ MISSION = {
     "kernel": ("", "the GP's kernel for TrueGP, AdaptGP and OptGP: se (the paper's), matern32 or matern52 "
                    "(product Matern, docs/science.md)"),
     "compression": ("", "chunk compression of every recording: zstd, lz4 or none"),
+    "wire": ("", "envelope format of data, ack, repair, report and sync: binary (about 27 bytes a sample) or json "
+                 "(docs/messages.md)"),
+    "send_order": ("", "which own samples a data message carries first when a byte budget cuts it: oldest, newest, "
+                       "spread (farthest-point) or ucb (highest mu + beta^1/2 sigma first)"),
 }
 
 #: (key path, type, units, default, meaning, an example value the parser accepts)
@@ -85,6 +89,14 @@ FAULTS = [
     ("stall.\"ID\"", "list of int >= 1", "surfacing indices", "none",
      "robot ID reaches these surfacings after the others' round deadline", {"1": [3]}),
     ("faulty_final", "bool", "", "false", "let faults hit the final surfacing too", True),
+    ("bandwidth.bytes", "int >= 1", "wire bytes per directed link per surfacing", "none (unlimited)",
+     "a link's byte budget: each receiver keeps the longest prefix that fits, the rest waits", {"bytes": 340}),
+    ("bandwidth.preset", "iridium-sbd or radio", "", "none",
+     "a named budget: iridium-sbd = 270 bytes (the mobile-terminated hop), radio = 16384", {"preset": "iridium-sbd"}),
+    ("bandwidth.links", "table \"i->j\" = int >= 1", "bytes per surfacing", "{}", "per directed link budgets",
+     {"bytes": 340, "links": {"0->1": 1024}}),
+    ("bandwidth.after", "bool", "", "false", "keep the budget for the reconciliation after the mission too",
+     {"bytes": 340, "after": True}),
     ("supervision[].event", "hang, kill, freeze or interrupt", "", "required",
      "a supervision event: robot hangs (blocked), is SIGKILLed, is SIGSTOPped; or the mission is asked to stop",
      [{"event": "hang", "robot": 1, "t": 30}]),

@@ -338,10 +338,10 @@ def test_a_second_signal_cuts_the_orderly_stop_short(tmp_path):
 
 
 def test_in_process_missions_stop_in_order_too(tmp_path):
-    m = Mission(tmp_path, "inproc-int", "--in-process", fleet=["--robots", "2", "--budget", "400", "--epoch-steps", "10",
-                                                                "--iterations", "10"])
+    m = Mission(tmp_path, "inproc-int", "--in-process", "--progress",
+                fleet=["--robots", "2", "--budget", "400", "--epoch-steps", "10", "--iterations", "10"])
     try:
-        assert m.wait_line("t = 80/400")
+        assert m.wait_line("mission time 80/400")
         m.proc.send_signal(signal.SIGINT)
         s = m.finish(130)
         assert s["complete"] is False and s["stopped_by"]["signal"] == "SIGINT"

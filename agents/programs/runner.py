@@ -187,9 +187,12 @@ def _stopped(pid: int) -> bool:
 
 
 def _progress(cfg, args=None):
-    """An in-process mission's progress on stderr: on a terminal one line rewritten in place
-    (mission time, surfacings, time left); quiet with --json or when stderr is not a terminal."""
-    if getattr(args, "json", False) or not sys.stderr.isatty():
+    """An in-process mission's progress on stderr (mission time, surfacings, time left): on a
+    terminal one line rewritten in place; elsewhere only with --progress, one line per surfacing
+    (logs keep every line); never with --json unless --progress is given."""
+    asked = bool(getattr(args, "progress", False))
+    tty = sys.stderr.isatty()
+    if not asked and (getattr(args, "json", False) or not tty):
         return None
     from agents.programs.config import n_surfacings
 
@@ -197,9 +200,11 @@ def _progress(cfg, args=None):
 
     def cb(t, n):
         done = t // cfg.epoch_steps + (t == n and n % cfg.epoch_steps != 0)
+        if not tty and t % cfg.epoch_steps and t != n:
+            return
         left = (time.monotonic() - t0) / t * (n - t)
-        sys.stderr.write(f"\r  mission time {t}/{n}, surfacings {done}/{total}, ~{left:.0f} s left "
-                         + ("\n" if t == n else ""))
+        line = f"  mission time {t}/{n}, surfacings {done}/{total}, ~{left:.0f} s left"
+        sys.stderr.write(f"\r{line} " + ("\n" if t == n else "") if tty else line + "\n")
         sys.stderr.flush()
     return cb
 

@@ -222,7 +222,9 @@ def results_md(docs: Path = ROOT / "docs") -> str:
            "table runs on the same trials, so the paired differences A - B are over trials (95 % percentile",
            "bootstrap interval, Wilcoxon signed-rank p); **bold**: a win, the interval excludes zero. Metrics and",
            "units: README \"Metrics\". What the tables mean against the paper:",
-           "[notes/paper-comparison.md](notes/paper-comparison.md).", ""]
+           "[notes/paper-comparison.md](notes/paper-comparison.md); like for like: [science.md](science.md).", "",
+           "Files made under the current defaults carry Holm-adjusted p (`p_holm`); there a win needs",
+           "p_holm < 0.05 and an interval excluding zero. Files made before them say so in their section.", ""]
     seen = set()
     entries = commands(docs / "results-commands.txt")
     for name, cmd in entries:
@@ -238,12 +240,28 @@ def results_md(docs: Path = ROOT / "docs") -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
+#: what a result file made before the current science defaults stands for
+EARLIER_DEFAULTS = ("Made under the earlier defaults (GP-MCTS rollouts of the mission's remaining budget, "
+                    "redrawn at the walls, for one robot and fleets alike; fleet curves pooled from every "
+                    "robot's samples; no Holm correction, so a bold win is an interval excluding zero): "
+                    "not yet regenerated (python tools/regenerate.py).")
+
+
+def earlier_defaults(doc: dict) -> bool:
+    """A result file made before the rollout readings and Holm's correction existed: its
+    statistics carry no `p_holm` and its methods name no rollout reading."""
+    text = json.dumps(doc)
+    return "p_holm" not in text and "rollout" not in text
+
+
 def _section(name: str, path: Path, cmd: str | None) -> list[str]:
     doc = json.loads(path.read_text(encoding="utf-8"))
     out = [f"## {name}", ""]
     if cmd:
         out += ["```", cmd, "```", ""]
     out += [f"`{path.name}`", ""]
+    if earlier_defaults(doc):
+        out += [f"*{EARLIER_DEFAULTS}*", ""]
     for sub, d in _subdocs(doc):
         if sub:
             out += [f"### {sub}", ""]

@@ -85,6 +85,8 @@ def test_restart_plan_and_restart_due():
 def test_surfacing_over_and_planned_crash():
     assert sv.surfacing_over(0, {0, 1}, set())
     assert sv.surfacing_over(10, {0, 1}, {0, 1, 2}) and not sv.surfacing_over(10, {0, 1}, {0})
+    assert sv.surfacing_over(10, set(), set())  # nobody left to hold it
+    assert not sv.surfacing_over(10, set(), set(), reached=False)  # the driver's clock is not there yet
     assert sv.planned_crash(1, 0, -9, 7, {1: 7})
     assert not sv.planned_crash(1, 0, -9, 6, {1: 7})  # killed before its crash step: not the plan
     assert not sv.planned_crash(1, 1, -9, 9, {1: 7})  # a later incarnation never crashes as planned
@@ -161,6 +163,44 @@ def test_a_planned_crash_then_its_restart_after_the_fleets_surfacing():
     for rid in (0, 1, 2):
         sup.report(rid, {"final_t": 20, "inc": 1 if rid == 1 else 0}, 20.0)
     assert sup.tick(20.0) == [Finish()]
+
+
+def crash_all(sup, last, crash):
+    for rid, t in sorted(crash.items(), key=lambda kv: kv[1]):
+        last[rid] = t
+        sup.exited(rid, -9, float(t))
+
+
+def test_with_nobody_running_a_later_restart_waits_for_the_surfacing_an_earlier_one_holds():
+    """Everybody down (robots 1-3 at t = 2, robot 0 at t = 12); robot 0 is back after the
+    surfacing at t = 10 (restart 13), robot 3 after the one at t = 15 (restart 16). With nobody
+    running, the surfacing at 15 is not over just because nobody is there: robot 0, coming back
+    first, holds it; robot 3 comes back once it has (otherwise it would be back before the surfacing
+    it is planned after, and join it)."""
+    crash = {0: 12, 1: 2, 2: 2, 3: 2}
+    sup, last = machine(n=4, crash=crash, restart={0: 13, 3: 16})
+    join_all(sup)
+    crash_all(sup, last, crash)
+    assert sup.tick(13.0) == [Spawn(0, 1)]
+    sup.spawned(0, 1, 13.0)
+    assert sup.tick(14.0) == []
+    sup.repair_seen(0, 15)
+    assert sup.tick(15.0) == [Spawn(3, 1)] and sup.restarted == {0: 13, 3: 16}
+
+
+def test_with_nobody_running_a_restart_waits_for_the_drivers_clock():
+    """Everybody down at t = 1 and only robot 3 back (restart 12, after the surfacing at t = 10):
+    nobody will hold that surfacing, but in process a robot back before the loop reaches it would
+    wait there in its joining phase (and be taken for hung), so it comes back once the driver's
+    clock has reached it."""
+    crash = {0: 1, 1: 1, 2: 1, 3: 1}
+    clock = {"t": 1}
+    sup, last = machine(n=4, crash=crash, restart={3: 12}, reached=lambda t: clock["t"] >= t)
+    join_all(sup)
+    crash_all(sup, last, crash)
+    assert sup.tick(2.0) == []
+    clock["t"] = 10
+    assert sup.tick(10.0) == [Spawn(3, 1)]
 
 
 def test_an_unplanned_death_and_a_reporter_that_does_not_exit():
@@ -281,3 +321,24 @@ def test_a_restarted_robot_waiting_for_its_restart_time_is_not_hung_in_process()
     cfg = MissionConfig(**FLEET, faults={"crash": {"1": 3}, "restart": {"1": 9}}).validated()
     s = InProcessFleet(cfg, load_field(cfg.field)).run(curves=False)
     assert s["lost"] == [] and s["robots"][1]["restarted_at"] == 9 and sv.mission_outcome(s)[0] == 0
+
+
+#: restarts at the end of the budget with the fleet all down (4 robots, epochs of 2, the
+#: boustrophedon): (budget, crash, restart, {robot: restarted_at})
+LATE_RESTARTS = [
+    # robot 0 back after the surfacing at 18, robot 3 after robot 0 has held the one at 20
+    (21, {"0": 18, "1": 1, "2": 1, "3": 1}, {"0": 19, "3": 20}, {0: 19, 3: 20}),
+    # everybody down at 1; robot 3 back alone once the loop has reached the surfacing at 4
+    (5, {"0": 1, "1": 1, "2": 1, "3": 1}, {"3": 4}, {3: 4}),
+]
+
+
+@pytest.mark.parametrize("budget,crash,restart,back", LATE_RESTARTS, ids=["two-restarts-in-turn", "alone-at-the-end"])
+def test_restarts_with_the_fleet_all_down_in_process(budget, crash, restart, back):
+    cfg = MissionConfig(robots=4, budget=budget, epoch_steps=2, planner="bst", partition="none", grid_n=10, seed=0,
+                        faults={"crash": crash, "restart": restart}).validated()
+    s = InProcessFleet(cfg, load_field(cfg.field)).run(curves=False)
+    assert s["lost"] == [] and sv.mission_outcome(s)[0] == 0
+    assert {r["id"]: r["restarted_at"] for r in s["robots"] if r.get("restarted_at") is not None} == back
+    survivors = [r for r in s["robots"] if r["alive"]]
+    assert [r["id"] for r in survivors] == sorted(back) and len({r["dataset_digest"] for r in survivors}) == 1

@@ -11,7 +11,8 @@ per-link counters (tests/test_equal_worlds.py).
 The loop: every live robot takes step t (in id order); at a surfacing time the whole fleet
 surfaces (`MemoryNetwork.run_surfacing`); a crashed robot leaves the network at its crash step;
 a restarted one comes back, recovered from its own log, once the fleet has finished its last
-surfacing at or before the restart time (as the mission runner restarts a process). Then every
+surfacing at or before the restart time (as the mission runner restarts a process) and the loop
+has reached it (the supervisor's `reached`: a robot back earlier would wait there). Then every
 survivor reports and the summary is built as for processes (agents/programs/summary.py).
 
 Supervision is the same state machine as a fleet of processes' (agents/programs/supervisor.py),
@@ -74,9 +75,11 @@ class InProcessFleet:
         self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
         self.clock = 0.0  # logical seconds (LogicalDeadlines)
         self.last_step: dict[int, int] = {}
+        self.mission_t = 0  # the step the loop has reached: the fleet's mission clock
         self.sup = Supervisor(cfg.n_steps, cfg.robots, LogicalDeadlines(cfg), crash=fc.crash, restart=fc.restart,
                               surfacings=lambda t: surfacing_times(cfg, t),
                               schedule_dead=Schedule(fc.crash, fc.restart).dead, last_t=self.last_step.get,
+                              reached=lambda t: self.mission_t >= t,
                               interrupt_at=fc.interrupt_at)
         self.interrupted = False
         self.stuck: set[int] = set()  # hung or frozen: no steps, no surfacings, until the supervisor kills it
@@ -204,6 +207,7 @@ class InProcessFleet:
         whose scheduled crash strikes leaves. Returns [(node, record)]."""
         out = []
         self.clock += 1.0
+        self.mission_t = t
         for rid in sorted(self.nodes):
             node = self.nodes[rid]
             if node.robot.t >= t or rid in self.stuck:

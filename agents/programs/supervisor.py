@@ -172,10 +172,14 @@ def unreachable(now: float, gone_at: float | None, remote_progress_s: float) -> 
     return overdue(now, gone_at, remote_progress_s)
 
 
-def surfacing_over(t: int, live: set, repaired: set) -> bool:
-    """Every robot taking part in the surfacing at t has published its repair round (nothing of it
-    is left for a newcomer to hear); t = 0 (no surfacing) is over."""
-    return t == 0 or live <= repaired
+def surfacing_over(t: int, live: set, repaired: set, reached: bool = True) -> bool:
+    """The fleet's mission has reached t and every robot taking part in the surfacing at t has
+    published its repair round (nothing of it is left for a newcomer to hear); t = 0 (no surfacing)
+    is over. `live` counts a robot still to come back before t (it will take part), so that a fleet
+    with nobody running does not count a later surfacing as over before an earlier restart has held
+    it; `reached` is the driver's clock (in process, a robot back before its fleet reaches t would
+    wait there)."""
+    return t == 0 or reached and live <= repaired
 
 
 def interrupt_due(interrupt_at: int | None, fleet_t: int) -> bool:
@@ -269,7 +273,8 @@ class Supervisor:
     """One mission's supervision (module docstring). `n_steps` the budget; `deadlines` an
     agents.programs.deadlines.Deadlines (or anything with its attributes); `crash` and `restart`
     the faults' schedule; `surfacings(t)` the surfacing times up to t; `schedule_dead(rid, t)`
-    whether rid is scheduled down at t (comms.protocol.Schedule.dead); `record` whether a
+    whether rid is scheduled down at t (comms.protocol.Schedule.dead); `reached(t)` whether the
+    driver's mission clock has reached t (None: always; a robot process paces itself); `record` whether a
     recorder takes part; `last_t(rid)` the driver's answer to "the mission time of rid's last
     logged step" (None: none), asked only when a verdict needs it; `stopped(rid)` whether rid's
     process is stopped (SIGSTOP)."""
@@ -281,6 +286,7 @@ class Supervisor:
     restart: dict = field(default_factory=dict)
     surfacings: object = None
     schedule_dead: object = None
+    reached: object = None
     external: set = field(default_factory=set)
     record: bool = False
     last_t: object = None
@@ -308,6 +314,8 @@ class Supervisor:
         self.stop_began: float | None = None
         self.stop_signal: str | None = None
         self.schedule_dead = self.schedule_dead or (lambda rid, t: False)
+        self.reached = self.reached or (lambda t: True)
+        self._coming: set[int] = set()  # restarted in this pass, not yet spawned by the driver
         self.last_t = self.last_t or (lambda rid: None)
         self.stopped = self.stopped or (lambda rid: False)
         self.log = self.log or (lambda msg: None)
@@ -520,13 +528,18 @@ class Supervisor:
         return []
 
     def _fleet_past(self, t: int) -> bool:
+        """The fleet's surfacing at t is over: a robot coming back before t (restarted, or due to be
+        after an earlier surfacing) takes part in it too."""
+        coming = self._coming | {r for r in self.pending_restart if self.restart_when[r] < t}
         live = {rid for rid, r in self.robots.items()
-                if rid not in self.lost and (r.external or r.running) and not self.schedule_dead(rid, t)}
-        return surfacing_over(t, live, self.repaired_at.get(t, set()))
+                if rid not in self.lost and (r.external or r.running or rid in coming)
+                and not self.schedule_dead(rid, t)}
+        return surfacing_over(t, live, self.repaired_at.get(t, set()), self.reached(t))
 
     def _maybe_restart(self, now: float) -> list:
         acts = []
-        for rid, t2 in sorted(self.pending_restart.items()):
+        self._coming = set()
+        for rid, t2 in sorted(self.pending_restart.items(), key=lambda kv: (self.restart_when[kv[0]], kv[0])):
             r = self.robots[rid]
             if rid in self.lost:
                 del self.pending_restart[rid]
@@ -538,7 +551,9 @@ class Supervisor:
                      f"after the fleet's surfacing at t = {self.restart_when[rid]}; it resumes at t = {t2}")
             r.crashed = False
             self.restarted[rid] = t2
+            self._coming.add(rid)
             acts.append(Spawn(rid, r.inc + 1))
+        self._coming = set()
         return acts
 
     def _check_stop(self, now: float) -> list:

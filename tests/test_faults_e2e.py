@@ -404,6 +404,11 @@ def test_agreement_names_what_each_survivor_lacks_and_a_disagreement_exits_1():
     a = agreement({0: rep(0, {0: 3, 1: 3, 2: 2}), 1: rep(1, {0: 3, 1: 3})})
     assert not a["agree"] and a["lacking"] == {"0": 0, "1": 0}
     assert mission_outcome({"agreement": a, "lost": []})[0] == 1
+    # nobody survived: nothing to disagree about; the losses alone make the exit 1
+    assert agreement({}) == {"agree": True, "digests": {}, "lacking": {}}
+    lost = [{"who": "robot 0", "reason": "hung", "detail": "no step", "at": 1}]
+    code, line = mission_outcome({"agreement": agreement({}), "lost": lost, "metrics": None})
+    assert code == 1 and "differ" not in line and "no survivor" in line
 
 
 def test_the_runners_lost_verdict_reaches_a_robots_link_and_is_withdrawn_with_its_token():

@@ -91,14 +91,15 @@ def agreement(survivors: dict[int, dict]) -> dict:
     """summary.json `agreement` (BRIEF): do the survivors (robots that reported and were not
     lost) hold one dataset? `digests` {id: dataset digest}; `lacking` {id: how many of the
     samples some survivor took (its own, origin = that survivor) it does not hold}; `agree`:
-    one digest, so nobody lacks anything (a dataset holds its own robot's samples, and what
-    the dead had shared, identically everywhere)."""
+    at most one digest, so nobody lacks anything (a dataset holds its own robot's samples, and
+    what the dead had shared, identically everywhere); with no survivor nothing differs, and the
+    losses say what happened."""
     taken = set()
     for rid, rep in survivors.items():
         taken |= {(int(o), int(q)) for o, q, *_ in rep["samples"] if int(o) == rid}
     held = {rid: {(int(o), int(q)) for o, q, *_ in rep["samples"]} for rid, rep in survivors.items()}
     digests = {rid: rep["dataset_digest"] for rid, rep in sorted(survivors.items())}
-    return {"agree": len(set(digests.values())) == 1,
+    return {"agree": len(set(digests.values())) <= 1,  # no survivor: nothing differs (the loss says the rest)
             "digests": {str(r): d for r, d in digests.items()},
             "lacking": {str(r): len(taken - held[r]) for r in sorted(survivors)}}
 
@@ -112,7 +113,8 @@ def disagreement_line(a: dict) -> str:
     for r, d in a["digests"].items():
         groups.setdefault(d, []).append(r)
     digests = ", ".join(f"{d[:8]} (robot{'s' if len(rs) > 1 else ''} {', '.join(rs)})" for d, rs in groups.items())
-    what = "; ".join(lacking) + " of the samples the survivors took" if lacking else         "they hold the same survivors' samples but differ in what the lost robots had shared"
+    what = ("; ".join(lacking) + " of the samples the survivors took" if lacking else
+            "they hold the same survivors' samples but differ in what the lost robots had shared")
     return f"the survivors' datasets differ: {what}; digests {digests}"
 
 

@@ -162,8 +162,11 @@ def test_no_sample_lost_under_each_fault_model(missions, kind):
     assert s["comms"]["barrier_timeouts"] == 0  # injected faults never make anyone wait
     links = s["comms"]["links"]
     assert len(links) == N * (N - 1) and all(v["sent"] == SURFACINGS for v in links.values())
-    if kind in ("dropout", "burst", "range"):
+    if kind in ("dropout", "burst"):
         assert total(s, "dropped") > 0 and total(s, "repaired") > 0
+    if kind == "range":  # whether a relay is in range of both ends depends on the paths: out-of-range
+        # samples may all come at the final surfacing (fault-free), so repairs are not required here
+        assert total(s, "dropped") > 0
     if kind == "delay":
         assert total(s, "late") > 0 and total(s, "dropped") == 0
     if kind == "blackout":  # robot 1 misses surfacings 1 and 2 entirely

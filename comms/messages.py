@@ -357,17 +357,17 @@ def _body_sync(b: dict, ctx: _Ctx) -> None:
     _check_fields(b, "sync body", _FIELDS["sync"])
     _check_epoch(b["epoch"], "epoch", ctx)
     _check_have(b["have"], ctx)
-    synced = b["synced"]
-    if type(synced) is not list:
-        _fail("bad_body", f"synced must be a list, got {_short(synced)}")
-    for i, r in enumerate(synced):
-        _check_robot(r, f"synced[{i}]", ctx)
-    to = b["to"]
-    if type(to) is not list:
-        _fail("bad_body", f"to must be a list, got {_short(to)}")
-    for i, r in enumerate(to):
-        _check_robot(r, f"to[{i}]", ctx)
+    _check_robots(b["synced"], "synced", ctx)
+    _check_robots(b["to"], "to", ctx)
     _check_samples(b["samples"], "samples", ctx)
+
+
+def _check_robots(ids: Any, name: str, ctx: _Ctx) -> None:
+    """A list of robot ids of this mission (a sync's `synced`, a repair's or a sync's `to`)."""
+    if type(ids) is not list:
+        _fail("bad_body", f"{name} must be a list, got {_short(ids)}")
+    for i, r in enumerate(ids):
+        _check_robot(r, f"{name}[{i}]", ctx)
 
 
 def _check_have(have: Any, ctx: _Ctx) -> None:
@@ -388,11 +388,7 @@ def _check_have(have: Any, ctx: _Ctx) -> None:
 def _body_repair(b: dict, ctx: _Ctx) -> None:
     _check_fields(b, "repair body", _FIELDS["repair"])
     _check_epoch(b["epoch"], "epoch", ctx)
-    to = b["to"]
-    if type(to) is not list:
-        _fail("bad_body", f"to must be a list, got {_short(to)}")
-    for i, r in enumerate(to):
-        _check_robot(r, f"to[{i}]", ctx)
+    _check_robots(b["to"], "to", ctx)
     _check_samples(b["samples"], "samples", ctx)
 
 

@@ -679,14 +679,7 @@ def _decode(raw, mission, key_expr, robots, box, t_max, key, max_bytes) -> Envel
         _fail("wrong_mission", f"mission {_short(obj['mission'])}")
     if not (0 <= sender < robots or (sender == RUNNER_ID and type_ in RUNNER_TYPES)):
         _fail("unknown_sender", f"sender {sender} of a {type_} (mission has robots 0..{robots - 1})")
-    if key_expr is not None:
-        parsed = parse_key(key_expr)
-        if parsed is None:
-            _fail("key_mismatch", f"key {_short(key_expr)} is outside the key space")
-        if parsed != (mission, type_, sender):
-            _fail("key_mismatch", f"{type_} from {sender} on key {_short(key_expr)}")
-    if not 0 <= t <= t_max:
-        _fail("bad_time", f"t {t} outside [0, {t_max}]")
+    _check_key_and_time(key_expr, mission, type_, sender, t, t_max)
     _BODY_CHECKS[type_](obj["body"], _Ctx(robots, box, t, t_max, sender))
     return Envelope(type_, obj["v"], obj["mission"], sender, obj["inc"], obj["ctr"], t,
                     obj["body"], raw)
@@ -723,14 +716,7 @@ def _decode_binary(raw, mission, key_expr, robots, box, t_max, key) -> Envelope:
     sender, t = h.sender, h.t
     if not 0 <= sender < robots:
         _fail("unknown_sender", f"sender {sender} of a {type_} (mission has robots 0..{robots - 1})")
-    if key_expr is not None:
-        parsed = parse_key(key_expr)
-        if parsed is None:
-            _fail("key_mismatch", f"key {_short(key_expr)} is outside the key space")
-        if parsed != (mission, type_, sender):
-            _fail("key_mismatch", f"{type_} from {sender} on key {_short(key_expr)}")
-    if not 0 <= t <= t_max:
-        _fail("bad_time", f"t {t} outside [0, {t_max}]")
+    _check_key_and_time(key_expr, mission, type_, sender, t, t_max)
     body = wire_binary.read_body(raw, h, _json_part)
     _BODY_CHECKS[type_](body, _Ctx(robots, box, t, t_max, sender))
     return Envelope(type_, h.version, h.mission, sender, h.inc, h.ctr, t, body, raw)
@@ -854,3 +840,16 @@ def envelope_of(raw: bytes) -> Envelope | None:
     if d is None or not isinstance(d.get("body"), dict):
         return None
     return Envelope(d["type"], d["v"], d["mission"], d["sender"], d["inc"], d["ctr"], d["t"], d["body"], bytes(raw))
+
+
+def _check_key_and_time(key_expr, mission: str, type_: str, sender: int, t: int, t_max: int) -> None:
+    """The envelope's key (if it arrived on one) is its own mission's, type's and sender's, and
+    its mission time is within the budget: the same checks for both envelope formats."""
+    if key_expr is not None:
+        parsed = parse_key(key_expr)
+        if parsed is None:
+            _fail("key_mismatch", f"key {_short(key_expr)} is outside the key space")
+        if parsed != (mission, type_, sender):
+            _fail("key_mismatch", f"{type_} from {sender} on key {_short(key_expr)}")
+    if not 0 <= t <= t_max:
+        _fail("bad_time", f"t {t} outside [0, {t_max}]")

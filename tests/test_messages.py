@@ -302,20 +302,24 @@ def _leaves(x):
         yield x
 
 
+def mutate(raw: bytes, data) -> bytes:
+    """raw with one byte flipped, a tail cut, a few bytes inserted or one deleted (drawn)."""
+    op = data.draw(st.sampled_from(["flip", "truncate", "insert", "delete"]))
+    i = data.draw(st.integers(0, len(raw) - 1))
+    if op == "flip":
+        return raw[:i] + bytes([raw[i] ^ data.draw(st.integers(1, 255))]) + raw[i + 1:]
+    if op == "truncate":
+        return raw[:i]
+    if op == "insert":
+        return raw[:i] + data.draw(st.binary(min_size=1, max_size=4)) + raw[i:]
+    return raw[:i] + raw[i + 1:]
+
+
 @given(messages_(), st.data())
 @FAST
 def test_mutated_bytes_never_raise(m, data):
     env, body, raw, kx, signed = m
-    op = data.draw(st.sampled_from(["flip", "truncate", "insert", "delete"]))
-    i = data.draw(st.integers(0, len(raw) - 1))
-    if op == "flip":
-        mutated = raw[:i] + bytes([raw[i] ^ data.draw(st.integers(1, 255))]) + raw[i + 1:]
-    elif op == "truncate":
-        mutated = raw[:i]
-    elif op == "insert":
-        mutated = raw[:i] + data.draw(st.binary(min_size=1, max_size=4)) + raw[i:]
-    else:
-        mutated = raw[:i] + raw[i + 1:]
+    mutated = mutate(raw, data)
     r = _check_result(decode(mutated, **CFG, key=KEY if signed else None, key_expr=kx if signed else None))
     if signed:
         assert isinstance(r, Rejected)

@@ -408,25 +408,12 @@ CUT_JSON5 = """{ mode: "peer", scouting: { multicast: { enabled: false } },
 CUT_MISSION = ["--budget", "60", "--epoch-steps", "5", "--barrier-timeout", "2", "--seed", "11"]
 
 
-def _records(log: Path, rid: int, kind: str) -> list[dict]:
-    """robot rid's /surface or /event records so far (its log is being written: a torn tail is
-    no record yet)."""
-    from logs.reader import RecordingError, read_messages
-
-    if not log.exists():
-        return []
-    try:
-        return [json.loads(m.data) for m in read_messages(log, [f"/robot/{rid}/{kind}"])]
-    except (RecordingError, ValueError):
-        return []
-
-
 def _wait_log(log: Path, rid: int, kind: str, pred, what: str, procs, timeout=WAIT_S) -> dict:
     """Wait until robot rid's log holds a `kind` record satisfying pred (polled: the log is a
     file on another host's disk); fail at once if a process of the mission ended meanwhile."""
     deadline = time.monotonic() + timeout
     while True:
-        hit = next((r for r in _records(log, rid, kind) if pred(r)), None)
+        hit = next((r for r in random_cuts.records(log, rid, kind) if pred(r)), None)
         if hit is not None:
             return hit
         ended = [p for p in procs if p.p.poll() is not None]
@@ -471,9 +458,9 @@ def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
     # a real loss, not a late delivery: b's liveliness lapsed (its transports closed). The lease
     # runs from the last message heard, up to one keep-alive period (lease / 4) before the cut
     assert cut_s > LEASE_MS / 1000 * 3 / 4
-    recon = [e for e in _records(a_out / "robot-0.mcap", 0, "event") if e["kind"] == "reconcile"]
+    recon = [e for e in random_cuts.records(a_out / "robot-0.mcap", 0, "event") if e["kind"] == "reconcile"]
     assert recon and set(recon[0]["detail"]["peers"]) <= {2, 3} and recon[0]["epoch"] > lapsed["epoch"]
-    surf = _records(a_out / "robot-0.mcap", 0, "surface")
+    surf = random_cuts.records(a_out / "robot-0.mcap", 0, "surface")
     missed = [r["epoch"] for r in surf if r["epoch"] and not {2, 3} & set(r["exchange"]["heard"])]
     assert len(missed) >= 2  # b's robots missed at least two surfacings
     assert s["exit_code"] == 0 and s["complete"] and not s["degraded"] and s["lost"] == []

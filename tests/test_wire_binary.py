@@ -13,7 +13,7 @@ from comms import keys, messages, send_order, wire_binary
 from comms.faults import FaultConfigError, FaultModel, faults_from_dict
 from comms.messages import REASONS, Envelope, Rejected, decode, encode, sample_costs
 from comms.protocol import admit
-from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace,
+from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace, mutate,
                            bodies, json_value, messages_)
 
 BINARY_TYPES = tuple(wire_binary.CODES)
@@ -64,16 +64,7 @@ def test_arbitrary_bytes_after_the_magic_never_raise(tail):
 @FAST
 def test_mutated_binary_bytes_never_raise_and_signed_ones_are_rejected(m, data):
     env, body, raw, kx, signed = m
-    op = data.draw(st.sampled_from(["flip", "truncate", "insert", "delete"]))
-    i = data.draw(st.integers(0, len(raw) - 1))
-    if op == "flip":
-        mutated = raw[:i] + bytes([raw[i] ^ data.draw(st.integers(1, 255))]) + raw[i + 1:]
-    elif op == "truncate":
-        mutated = raw[:i]
-    elif op == "insert":
-        mutated = raw[:i] + data.draw(st.binary(min_size=1, max_size=4)) + raw[i:]
-    else:
-        mutated = raw[:i] + raw[i + 1:]
+    mutated = mutate(raw, data)
     r = _check_result(decode(mutated, **CFG, key=KEY if signed else None, key_expr=kx if signed else None))
     if signed:
         assert isinstance(r, Rejected)

@@ -111,7 +111,9 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "agents.programs.cli", *args]
 
 
-def _records(log: Path, rid: int, kind: str) -> list[dict]:
+def records(log: Path, rid: int, kind: str) -> list[dict]:
+    """robot rid's /robot/<rid>/<kind> records so far (its log is being written: a torn tail is
+    no record yet)."""
     from logs.reader import RecordingError, read_messages
 
     if not log.exists():
@@ -126,10 +128,10 @@ def _triggered(s: CutSchedule, log: Path, launched: float, n_surf: int) -> bool:
     if s.phase == "join":
         return time.monotonic() - launched >= s.at
     if s.phase == "epochs":
-        return any(r["t"] >= s.at for r in _records(log, 2, "step"))
+        return any(r["t"] >= s.at for r in records(log, 2, "step"))
     if s.phase == "final":
-        return any(r["t"] >= BUDGET for r in _records(log, 2, "step"))
-    return any(r["epoch"] >= n_surf for r in _records(log, 2, "surface"))
+        return any(r["t"] >= BUDGET for r in records(log, 2, "step"))
+    return any(r["epoch"] >= n_surf for r in records(log, 2, "surface"))
 
 
 def run(s: CutSchedule, tmp: Path, mission: str = "cuts", extra=()) -> dict:

@@ -95,21 +95,23 @@ def _obj(props: dict) -> dict:
             "additionalProperties": False}
 
 
+#: what a robot holds (comms/holdings.py): per origin [origin, highest contiguous seq held or -1],
+#: followed, when it holds samples above that prefix, by the inclusive runs [first, last] of them
+_HAVE = {"type": "array",
+         "description": "[origin, highest contiguous seq held or -1, then first, last of each run held above it]",
+         "items": {"type": "array", "prefixItems": [_int(0), _int(-1)], "items": _int(0), "minItems": 2}}
+
 BODY_SCHEMAS: dict[str, dict] = {
     "data": _obj({"epoch": _EPOCH, "final": {"type": "boolean"}, "pos": _POS,
                   "heading": _NUM, "samples": _SAMPLES}),
     "ack": _obj({"epoch": _EPOCH, "pos": _POS,
-                 "have": {"type": "array", "description": "[origin, highest contiguous seq held or -1]",
-                          "items": {"type": "array", "prefixItems": [_int(0), _int(-1)],
-                                    "items": False, "minItems": 2}}}),
+                 "have": _HAVE}),
     "repair": _obj({"epoch": _EPOCH, "samples": _SAMPLES,
                     "to": {"type": "array", "items": _int(0)}}),
     # the reconciliation after the final surfacing (comms/protocol.py): what the sender holds
     # now, and the peers it has heard holding exactly that
     "sync": _obj({"epoch": _EPOCH,
-                  "have": {"type": "array", "description": "[origin, highest contiguous seq held or -1]",
-                           "items": {"type": "array", "prefixItems": [_int(0), _int(-1)],
-                                     "items": False, "minItems": 2}},
+                  "have": _HAVE,
                   "synced": {"type": "array", "items": _int(0),
                              "description": "peers last heard holding what the sender holds"},
                   "samples": _SAMPLES,
@@ -375,14 +377,17 @@ def _check_have(have: Any, ctx: _Ctx) -> None:
         _fail("bad_body", f"have must be a list, got {_short(have)}")
     seen = set()
     for i, h in enumerate(have):
-        if type(h) is not list or len(h) != 2:
-            _fail("bad_body", f"have[{i}] must be [origin, seq], got {_short(h)}")
+        if type(h) is not list or len(h) < 2 or len(h) % 2:
+            _fail("bad_body", f"have[{i}] must be [origin, seq, first, last, ...], got {_short(h)}")
         _check_int(h[0], f"have[{i}].origin", 0)
-        _check_int(h[1], f"have[{i}].seq", -1)
+        end = _check_int(h[1], f"have[{i}].seq", -1)
         _check_robot(h[0], f"have[{i}].origin", ctx)
         if h[0] in seen:
             _fail("bad_body", f"have[{i}]: origin {h[0]} listed twice")
         seen.add(h[0])
+        for k in range(2, len(h), 2):  # runs held above the prefix: ascending, gaps between
+            a = _check_int(h[k], f"have[{i}][{k}]", end + 2)
+            end = _check_int(h[k + 1], f"have[{i}][{k + 1}]", a)
 
 
 def _body_repair(b: dict, ctx: _Ctx) -> None:
@@ -798,15 +803,17 @@ _LONGEST_FLOAT = -1.2345678901234567e-100
 _CTR_SLACK = 1000
 
 
-def ack_bound(data: Envelope, n_robots: int) -> int:
+def ack_bound(data: Envelope, n_robots: int, have: list | None = None) -> int:
     """An upper bound on the wire bytes of the ack that follows ``data`` from the same sender at the
     same surfacing, in the same format, signed alike: every origin listed with a seq up to the
-    data's ``t`` (a robot takes at most one sample a step), a position as long as a float can be,
-    the counter up to :data:`_CTR_SLACK` ahead. A byte budget leaves this much room for the ack."""
+    data's ``t`` (a robot takes at most one sample a step; -1 written as long as 10) and no run above it, a position as long
+    as a float can be, the counter up to :data:`_CTR_SLACK` ahead. A byte budget leaves this much
+    room for the ack. With `have` (a have list with runs, comms/holdings.py): the same bound for
+    an ack listing that (the protocol lists only the runs that keep its ack within the first)."""
     raw = data.raw
     binary = wire_binary.is_binary(raw)
     body = {"epoch": data.body["epoch"], "pos": [_LONGEST_FLOAT, _LONGEST_FLOAT],
-            "have": [[o, data.t] for o in range(n_robots)]}
+            "have": [[o, max(data.t, 10)] for o in range(n_robots)] if have is None else have}  # "-1" is as long as "10"
     size = len(encode("ack", body, mission=data.mission, sender=data.sender, inc=data.inc,
                       ctr=data.ctr + _CTR_SLACK, t=data.t, check=False, wire=wire_format(raw)))
     if binary:

@@ -7,11 +7,13 @@ robot runs three rounds; each round is a barrier over the peers it expects (`exp
            (`send_floor`) is the lowest, over the expected peers, of what each is known to hold
            of my samples (the highest contiguous sequence, from its acks). Without faults this
            is exactly the epoch's new samples.
-2. ack:    publish {epoch, have (after merging round 1), pos}. Everyone now knows what everyone
-           it heard holds.
+2. ack:    publish {epoch, have (after merging round 1: exactly what I hold, comms/holdings.py),
+           pos}. Everyone now knows what everyone it heard holds. Under a byte budget an ack lists
+           only as many runs above its prefixes as keep it within the room its receivers reserved
+           (`_ack_have`): a lower bound, as every ack is.
 3. repair: for every peer j heard this surfacing, publish what j still lacks (`repairs`):
            - relays: samples of an origin o other than j and me, when I am the lowest-id robot
-             heard this surfacing that holds all of them contiguously (`relay_elected`). This is
+             heard this surfacing that holds all of them (`relay_elected`). This is
              how samples of a robot whose link failed, or that died after sharing with only
              some, reach everyone in the same surfacing;
            - own samples at or below the floor (so not in my data message) that j lacks: a peer
@@ -27,14 +29,17 @@ robot runs three rounds; each round is a barrier over the peers it expects (`exp
            it is what makes a faulty final surfacing, a stall at it, or a real cut that
            outlasts the mission survivable (docs/faults.md, "At the edges").
 
-Why nothing is lost. Every copy of a sample extends its holder's contiguous prefix (an origin
-sends from floor + 1, and the floor never exceeds what a peer really holds; a relay sends from the
-peer's acked prefix), so have-vectors describe datasets exactly. A sample is lost for good only
-if no holder is ever heard by the peer that lacks it: the final surfacing is fault-free by
-default, so there every survivor hears every survivor, gets every origin's own samples in round 1
-(floors are lower bounds) and every other sample some survivor holds in round 3; where a fault
-hits the final surfacing all the same, the reconciliation (round 4) goes on until every peer
-holds an identical have-vector, i.e. the same dataset.
+Why nothing is lost. Acks and syncs say exactly what their sender holds (comms/holdings.py: per
+origin the highest contiguous seq and the runs held above it, which byte budgets leave: a
+receiver keeps a prefix of each message in the sender's packing order), and a repair sends only
+what an addressee's ack or sync shows it lacks. A sample is lost for good only if no holder is
+ever heard by the peer that lacks it: the final surfacing is fault-free by default, so there
+every survivor hears every survivor, gets every origin's own samples in round 1 (floors are lower
+bounds) and every other sample some survivor holds in round 3 (the lowest-id holder of all that a
+peer lacks of an origin and I hold is elected for its own, larger need, so someone sends each);
+where a fault hits the final surfacing all the same, the reconciliation (round 4) goes on until
+every peer's sync says it holds what I hold, i.e. the same dataset. Equal have-vectors alone
+would not do: two robots holding seqs 0..1 and 3, and 0..1 and 2, have the same one.
 
 Byte budgets (comms/faults.py ``[bandwidth]``) are decided by the receiver too (`admit`): on each
 link and surfacing it keeps, of the data, ack and repair messages in that order, the longest prefix
@@ -91,6 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from comms.holdings import Holdings
 from comms.messages import ack_bound, envelope_of, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
@@ -228,55 +234,57 @@ def round_deadline(rnd: str, barrier_timeout: float, slow_start: bool, final: bo
     return barrier_timeout
 
 
-def send_floor(peer_have: dict[int, dict[int, int]], me: int, peers, resend_all: bool = False) -> int:
+def send_floor(peer_have: dict[int, Holdings], me: int, peers, resend_all: bool = False) -> int:
     """Send floor: my samples above it go in my data message. The lowest, over `peers`, of the
     highest contiguous sequence of mine each is known to hold (-1: none known, or
     `resend_all`, the traffic baseline that resends everything every time)."""
     if resend_all:
         return -1
-    return min((peer_have.get(j, {}).get(me, -1) for j in peers), default=-1)
+    return min((peer_have[j].prefix(me) if j in peer_have else -1 for j in peers), default=-1)
 
 
-def relay_elected(me: int, addressee: int, origin: int, top: int, holders: dict[int, dict[int, int]]) -> bool:
-    """Relay election: I send `addressee` the samples of `origin` it lacks (up to seq `top`)
-    only if I am the lowest-id robot heard this surfacing, other than the two of them, that
-    holds them all contiguously, so exactly one robot relays them."""
-    cands = [h for h, hh in holders.items() if h not in (addressee, origin) and hh.get(origin, -1) >= top]
+def relay_elected(me: int, addressee: int, origin: int, need, holders: dict[int, Holdings]) -> bool:
+    """Relay election: I send `addressee` the samples `need` of `origin` it lacks (and I hold)
+    only if I am the lowest-id robot heard this surfacing, other than the two of them, that holds
+    them all. The lowest-id holder c of all of `need` is elected for its own, larger need (a
+    lower-id holder of that would hold `need` too), so exactly one robot sends each of them."""
+    cands = [h for h, hh in holders.items() if h not in (addressee, origin) and hh.holds_all(origin, need)]
     return bool(cands) and min(cands) == me
 
 
-def repairs(me: int, n: int, held: dict[int, list[int]], heard: dict[int, dict[int, int]],
-            have: dict[int, int], floor: int) -> tuple[set, set]:
+def repairs(me: int, n: int, held: dict[int, list[int]], heard: dict[int, Holdings],
+            have: Holdings, floor: int) -> tuple[set, set]:
     """What my repair message carries: for every heard peer j and origin o != j, the samples of o
     that j's ack shows it lacks, if they are mine at or below the floor, or relayed by election.
-    `held[o]` lists the sequences of origin o I hold. Returns (identities, addressees)."""
+    `held[o]` lists the sequences of origin o I hold, `have` says the same. Returns (identities,
+    addressees)."""
     holders = dict(heard)
-    holders[me] = dict(have)
+    holders[me] = have
     send, to = set(), set()
     for j, jh in heard.items():
         for o in range(n):
             if o == j:
                 continue
-            need = [s for s in held.get(o, ()) if s > jh.get(o, -1)]
+            need = jh.lacking(o, held.get(o, ()))
             if o == me:
                 need = [s for s in need if s <= floor]
             if not need:
                 continue
-            if o != me and not relay_elected(me, j, o, max(need), holders):
+            if o != me and not relay_elected(me, j, o, need, holders):
                 continue
             send.update((o, s) for s in need)
             to.add(j)
     return send, to
 
 
-def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, dict[int, int]], sender: int, inc: int) -> bool:
+def incarnation_reset(peer_inc: dict[int, int], peer_have: dict[int, Holdings], sender: int, inc: int) -> bool:
     """Incarnation reset: a newer incarnation of a peer knows only what it recovered, so forget
     what it was known to hold. Returns True if it reset."""
     old = peer_inc.get(sender)
     if old is None or inc > old:
         peer_inc[sender] = inc
         if old is not None:
-            peer_have[sender] = {}
+            peer_have[sender] = Holdings()
             return True
     return False
 
@@ -305,14 +313,13 @@ def reconcile_peers(me: int, n: int, schedule: Schedule, t: int, gone) -> set:
     return {j for j in range(n) if j != me and not schedule.dead(j, t) and j not in gone}
 
 
-def in_sync(have: dict[int, int], latest: dict[int, dict[int, int]]) -> set:
-    """The peers last heard holding exactly what I hold (have-vectors describe datasets exactly:
-    equal vectors are equal datasets)."""
-    return {j for j, h in latest.items() if all(h.get(o, -1) == s for o, s in have.items())
-            and all(have.get(o, -1) == s for o, s in h.items())}
+def in_sync(have: Holdings, latest: dict[int, Holdings]) -> set:
+    """The peers last heard holding exactly what I hold (holdings describe datasets exactly:
+    equal holdings are equal datasets; equal have-vectors need not be, comms/holdings.py)."""
+    return {j for j, h in latest.items() if h == have}
 
 
-def reconciled(me: int, have: dict[int, int], latest: dict[int, dict[int, int]], synced_by: dict[int, set],
+def reconciled(me: int, have: Holdings, latest: dict[int, Holdings], synced_by: dict[int, set],
                peers: set) -> bool:
     """Reconciliation is over for me when every peer it waits for was last heard holding what I
     hold and has said that it heard the same of me (so none of them still needs my answer)."""
@@ -320,7 +327,7 @@ def reconciled(me: int, have: dict[int, int], latest: dict[int, dict[int, int]],
     return all(j in ok and me in synced_by.get(j, ()) for j in peers)
 
 
-def sync_repairs(me: int, n: int, held: dict[int, list[int]], latest: dict[int, dict[int, int]]) -> tuple[set, set]:
+def sync_repairs(me: int, n: int, held: dict[int, list[int]], latest: dict[int, Holdings]) -> tuple[set, set]:
     """What my reconciliation repair carries: for every peer j heard in the reconciliation, every
     sample of an origin other than j that I hold and its last sync shows it lacks. No relay
     election here: which holders a returning peer can reach is not known (a cut may leave any
@@ -330,7 +337,7 @@ def sync_repairs(me: int, n: int, held: dict[int, list[int]], latest: dict[int, 
         for o in range(n):
             if o == j:
                 continue
-            need = [(o, s) for s in held.get(o, ()) if s > jh.get(o, -1)]
+            need = [(o, s) for s in jh.lacking(o, held.get(o, ()))]
             if need:
                 send.update(need)
                 to.add(j)
@@ -375,7 +382,7 @@ class SurfacingProtocol:
         self.send_order = send_order
         # own samples that fitted in a data message's budgeted prefix on every link it went to
         # (`published`): later data messages put them after the rest (they have likely arrived,
-        # although the ack, which names only a contiguous prefix, cannot say so)
+        # although an ack may not say so: it lists runs above its prefixes only as room allows)
         self.presumed: set[int] = set()
         self.faults, self.schedule = faults, schedule
         self.barrier_timeout, self.resend_all = float(barrier_timeout), bool(resend_all)
@@ -387,13 +394,14 @@ class SurfacingProtocol:
                                  else float(reconcile_wait_s))
         self.gone: set[int] = set()  # peers the mission's supervisor declared lost
         self.sync: dict | None = None  # the reconciliation's state, once the final surfacing is over
-        # what this robot holds: (origin, seq) -> (t, lon, lat, value), and per origin the
-        # highest contiguous seq (-1: none)
+        # what this robot holds: (origin, seq) -> (t, lon, lat, value), per origin the highest
+        # contiguous seq (-1: none) and the seqs held above it (gaps a byte budget left)
         self.rows: dict[tuple[int, int], tuple] = {}
         self.held: dict[int, list[int]] = defaultdict(list)
         self.have: dict[int, int] = {r: -1 for r in range(n_robots)}
+        self.above: dict[int, set[int]] = defaultdict(set)
         # what each peer is known to hold (from its acks that reached us; a lower bound)
-        self.peer_have: dict[int, dict[int, int]] = {j: {} for j in range(n_robots) if j != me}
+        self.peer_have: dict[int, Holdings] = {j: Holdings() for j in range(n_robots) if j != me}
         self.peer_inc: dict[int, int] = {}
         self.stats = LinkStats()
         self.barrier_timeouts = 0
@@ -424,14 +432,20 @@ class SurfacingProtocol:
                 continue
             self.rows[k] = (int(t), float(lon), float(lat), float(v))
             self.held[k[0]].append(k[1])
+            self.above[k[0]].add(k[1])
             touched.add(k[0])
             new += 1
         for o in touched:
-            h = self.have.get(o, -1)
+            h, above = self.have.get(o, -1), self.above[o]
             while (o, h + 1) in self.rows:
                 h += 1
+            above.difference_update(range(self.have.get(o, -1) + 1, h + 1))
             self.have[o] = h
         return new
+
+    def holdings(self) -> Holdings:
+        """Exactly what this robot holds (what its acks and syncs say)."""
+        return Holdings(dict(self.have), {o: frozenset(a) for o, a in self.above.items() if a})
 
     def sample_rows(self, keys) -> list[list]:
         """Wire rows [origin, seq, t, lon, lat, value] of the given identities, sorted."""
@@ -449,6 +463,7 @@ class SurfacingProtocol:
         self.positions: dict[int, list] = {}
         self.decisions: dict[tuple[int, int], object] = {}
         self.spent: dict[tuple[int, int], int] = {}  # (src, its epoch) -> bytes its link has carried
+        self.ack_room = None  # under a byte budget: my data envelope, whose ack_bound my ack keeps to
         self.joining = {j for j in range(self.n) if j != self.me and self.schedule.joins(j, t, self.last_t)}
         self.joined = bool(self.joining)
         for j in self.joining:
@@ -469,7 +484,7 @@ class SurfacingProtocol:
             if x.inc < self.peer_inc.get(x.src, x.inc):
                 continue  # an older incarnation's knowledge; its samples came again since
             if x.kind == "ack":
-                self._merge_have(x.src, {int(o): int(s) for o, s in x.body["have"]})
+                self._merge_have(x.src, Holdings.from_wire(x.body["have"]))
             elif x.kind == "data" or self.me in x.body["to"]:
                 self.late_rows.extend(x.body["samples"])
                 late_n[x.src] += len(x.body["samples"])
@@ -578,14 +593,11 @@ class SurfacingProtocol:
         known to hold goes now, before the send floor is computed (its first message would say
         so too late: the floor of this surfacing's data is computed before anything is heard),
         with its earlier incarnation's acks still waiting as late exchanges."""
-        self.peer_have[j] = {}
+        self.peer_have[j] = Holdings()
         self.late = [x for x in self.late if not (x.src == j and x.kind == "ack")]
 
-    def _merge_have(self, src: int, have: dict[int, int]) -> None:
-        ph = self.peer_have.setdefault(src, {})
-        for o, s in have.items():
-            if s > ph.get(o, -1):
-                ph[o] = s
+    def _merge_have(self, src: int, have: Holdings) -> None:
+        self.peer_have[src] = self.peer_have.get(src, Holdings()).merged(have)
 
     def _queue_late(self, src: int, e, d, kind: str, body=None) -> None:
         self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc,
@@ -628,9 +640,17 @@ class SurfacingProtocol:
         return self._start_data()
 
     def _start_data(self) -> list:
-        """Round 1: my own samples that some expected peer lacks."""
-        self.floor = send_floor(self.peer_have, self.me, self.expected(), self.resend_all)
+        """Round 1: my own samples that some expected peer lacks: above the floor, less those that
+        every expected peer's acks show it holds (runs above its prefix of mine: under a byte
+        budget what arrives is the prefix of a message in its send order, not of my sequence)."""
+        peers = self.expected()
+        self.floor = send_floor(self.peer_have, self.me, peers, self.resend_all)
         self.sent_own = sorted(s for s in self.held.get(self.me, ()) if s > self.floor)
+        # what the expected peers were known to hold as the data was chosen (holdings are values)
+        self.data_known = {j: self.peer_have.get(j, Holdings()) for j in peers}
+        if peers and not self.resend_all:
+            known = list(self.data_known.values())
+            self.sent_own = [s for s in self.sent_own if not all(h.holds(self.me, s) for h in known)]
         if self.send_order is not None and len(self.sent_own) > 1:
             known = [s for s in self.held.get(self.me, ()) if s <= self.floor or s in self.presumed]
             self.sent_own = [int(s) for s in self.send_order(self.sent_own, known)]
@@ -646,14 +666,18 @@ class SurfacingProtocol:
     def published(self, kind: str, raw: bytes) -> None:
         """The driver's word that my `kind` message went out as `raw`: under a byte budget, the
         own samples of a data message that every expected peer's link admits (`admit`, as the
-        receiver will decide it, the room for my ack included) are presumed delivered."""
-        if kind != "data" or not self.sent_own:
+        receiver will decide it, the room for my ack included) are presumed delivered, and the
+        ack that follows is kept within the room its receivers leave for it (`_ack_have`)."""
+        if kind != "data":
             return
-        budgets = [self.faults.budget(self.me, j, after=self.final) for j in self.data_peers]
-        if not budgets or all(b is None for b in budgets):
+        if all(self.faults.budget(self.me, j, after=self.final) is None for j in range(self.n) if j != self.me):
             return
         env = envelope_of(raw)
         if env is None:
+            return
+        self.ack_room = env  # every receiver under a budget reserves ack_bound(env) (`_admit`)
+        budgets = [self.faults.budget(self.me, j, after=self.final) for j in self.data_peers]
+        if not self.sent_own or not budgets or all(b is None for b in budgets):
             return
         fixed, costs = sample_costs(env)
         reserve = ack_bound(env, self.n)
@@ -669,8 +693,38 @@ class SurfacingProtocol:
         if rows:
             out.append(Merge(rows, "data"))
         # Round 2: what I hold now.
-        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "pos": list(self.pos)}
+        body = {"epoch": self.epoch, "have": self._ack_have(), "pos": list(self.pos)}
         return out + [Publish("ack", body)] + self._enter("ack")
+
+    def _ack_have(self) -> list:
+        """My ack's have list: exactly what I hold (comms/holdings.py), except that under a byte
+        budget it lists only as many of the runs held above the prefixes (in origin and seq order)
+        as keep the ack within the room the receivers reserved for it (`ack_bound`), so the ack
+        still arrives; it then says less than I hold, a lower bound as every ack is: peers may
+        repair what I already hold, never skip what I lack. Syncs always say everything."""
+        have = self.holdings().wire()
+        if all(len(e) == 2 for e in have) or all(
+                self.faults.budget(self.me, j, after=self.final) is None for j in range(self.n) if j != self.me):
+            return have
+        env = self.ack_room
+        if env is None:  # the data round closed before the driver said what my data weighed
+            return [e[:2] for e in have]
+        room = ack_bound(env, self.n)
+        runs = [(i, k) for i, e in enumerate(have) for k in range(2, len(e), 2)]
+
+        def keep(m: int) -> list:  # the have list with the first m runs
+            kept = set(runs[:m])
+            return [e[:2] + [x for k in range(2, len(e), 2) if (i, k) in kept for x in e[k:k + 2]]
+                    for i, e in enumerate(have)]
+
+        lo, hi = 0, len(runs)  # the most runs that fit (the size grows with every run kept)
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if ack_bound(env, self.n, keep(mid)) <= room:
+                lo = mid
+            else:
+                hi = mid - 1
+        return keep(lo)
 
     def _receive_data(self) -> tuple[list, list]:
         """The queued data envelopes, each decided by the link's fault: (rows delivered, records)."""
@@ -702,7 +756,7 @@ class SurfacingProtocol:
     def _close_ack(self) -> list:
         out = self._receive_acks()
         # Round 3: what a heard peer still lacks.
-        send, to = repairs(self.me, self.n, self.held, self.heard, self.have, self.floor)
+        send, to = repairs(self.me, self.n, self.held, self.heard, self.holdings(), self.floor)
         self.sent_repair = len(send)
         body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
         return out + [Publish("repair", body)] + self._enter("repair")
@@ -720,7 +774,7 @@ class SurfacingProtocol:
                     self._queue_late(src, e, d, "ack")
                 if d.outcome != "deliver":
                     continue
-                have = {int(o): int(s) for o, s in e.body["have"]}
+                have = Holdings.from_wire(e.body["have"])
                 self._merge_have(src, have)
                 if e.body["epoch"] == self.epoch:
                     self.heard[src] = have
@@ -806,17 +860,18 @@ class SurfacingProtocol:
         """Whom my sync lists: the peers whose last sync showed what I hold, and those heard in
         the final ack round that have not sent a sync yet (see _start_sync)."""
         sy = self.sync
-        return in_sync(self.have, sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
+        return in_sync(self.holdings(), sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
 
     def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync
         synced = self._claimed()
-        sy["state"] = (tuple(sorted(self.have.items())), tuple(sorted(synced)))
+        have = self.holdings().wire()
+        sy["state"] = (have, sorted(synced))
         sy["alive"] = set(self.alive)
         sy["departed"] = set()
         sy["published"] += 1
         sy["sent"] += len(send)
-        body = {"epoch": self.epoch, "have": sorted([o, s] for o, s in self.have.items()), "synced": sorted(synced),
+        body = {"epoch": self.epoch, "have": have, "synced": sorted(synced),
                 "samples": self.sample_rows(send), "to": sorted(to)}
         return [Publish("sync", body)]
 
@@ -847,7 +902,7 @@ class SurfacingProtocol:
             if not kept:
                 continue
             e = kept[-1][0]  # its newest (sorted by counter)
-            h = {int(o): int(q) for o, q in e.body["have"]}
+            h = Holdings.from_wire(e.body["have"])
             self._merge_have(src, h)
             sy["latest"][src] = fresh[src] = self.heard[src] = h
             sy["synced_by"][src] = {int(j) for j in e.body["synced"]}
@@ -870,15 +925,16 @@ class SurfacingProtocol:
         tick = self._timed_out
         if tick:
             sy["waited_s"] += max(min(self.barrier_timeout, self.reconcile_wait_s - sy["waited_s"]), 0.0)
-        synced = in_sync(self.have, sy["latest"])
-        state = (tuple(sorted(self.have.items())), tuple(sorted(self._claimed())))
+        mine = self.holdings()
+        synced = in_sync(mine, sy["latest"])
+        state = (mine.wire(), sorted(self._claimed()))
         returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
         unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
         waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}
         if send or peers and sync_due(state != sy["state"], returned, unanswered, tick, waiting & self.alive):
             out += self._publish_sync(send, to)
         sy["missing"] = waiting
-        if reconciled(self.me, self.have, sy["latest"], sy["synced_by"], peers):
+        if reconciled(self.me, mine, sy["latest"], sy["synced_by"], peers):
             sy["complete"] = True
             return out + [self._surfaced()]
         if tick and sy["waited_s"] >= self.reconcile_wait_s:

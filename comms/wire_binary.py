@@ -11,11 +11,12 @@ IEEE-754 float64 little-endian (bit-exact, so the datasets are the same under bo
     body                                       [32-byte HMAC-SHA256, only when flags bit 0]
 
     data    u epoch, u8 final (0/1), f64 lon, f64 lat, f64 heading, SAMPLES
-    ack     u epoch, f64 lon, f64 lat, u count, count x (u origin, u seq + 1)
+    ack     u epoch, f64 lon, f64 lat, HAVE
     repair  u epoch, u count, count x u robot id, SAMPLES
     report  u length + compact JSON object (every field but samples), SAMPLES
     sync    u epoch, HAVE, u count, count x u robot id (synced), u count, count x u robot id (to), SAMPLES
-    HAVE    u count, count x (u origin, u seq + 1)      (the ack's have is written the same way)
+    HAVE    u count, count x (u 2 origin + r, u seq + 1, and if r = 1: u k, k x (u first - end - 2,
+            u last - first)), where end is the seq before (the prefix's, then the run's last)
     SAMPLES u n, then n x (z d_origin, z d_seq, z d_t), then n x f64 lon, n x f64 lat, n x f64 value
 
 The integers of a sample are deltas from the sample before (origin from 0, seq from the previous
@@ -163,16 +164,26 @@ def _samples(out: bytearray, rows) -> None:
 
 
 def _have(out: bytearray, have) -> None:
+    """[origin, seq, first, last, ...] per origin (comms/holdings.py): the runs held above the
+    prefix as gaps and lengths, so a gap-free entry costs what a plain have-vector's does."""
     have = list(_seq(have, "have"))
     _u(out, len(have))
     for i, h in enumerate(have):
-        _seq(h, f"have[{i}]")
-        try:
-            o, s = h
-        except (TypeError, ValueError):
-            raise ValueError(f"have[{i}] must be [origin, seq], got {h!r:.40}") from None
-        _u(out, _int(o, f"have[{i}].origin"))
-        _u(out, _int(s, f"have[{i}].seq") + 1)
+        h = list(_seq(h, f"have[{i}]"))
+        if len(h) < 2 or len(h) % 2:
+            raise ValueError(f"have[{i}] must be [origin, seq, first, last, ...], got {h!r:.40}")
+        o, end, rs = _int(h[0], f"have[{i}].origin"), _int(h[1], f"have[{i}].seq"), h[2:]
+        _u(out, 2 * o + (1 if rs else 0))
+        _u(out, end + 1)
+        if rs:
+            _u(out, len(rs) // 2)
+            for k in range(0, len(rs), 2):
+                a, b = _int(rs[k], f"have[{i}] run start"), _int(rs[k + 1], f"have[{i}] run end")
+                if a < end + 2 or b < a:
+                    raise ValueError(f"have[{i}]: runs must ascend with gaps between, got {h!r:.60}")
+                _u(out, a - end - 2)
+                _u(out, b - a)
+                end = b
 
 
 def _ids(out: bytearray, ids, where: str) -> None:
@@ -315,7 +326,21 @@ def _read_have(r: _Reader) -> list:
     n = r.u("have count")
     if n > r.end - r.i:
         _fail("bad_body", f"truncated: {n} have entries")
-    return [[r.u("have origin"), r.u("have seq") - 1] for _ in range(n)]
+    out = []
+    for _ in range(n):
+        o2 = r.u("have origin")
+        end = r.u("have seq") - 1
+        entry = [o2 >> 1, end]
+        if o2 & 1:
+            k = r.u("have run count")
+            if k == 0 or k > r.end - r.i:
+                _fail("bad_body", f"have of origin {o2 >> 1}: {k} runs")
+            for _ in range(k):
+                a = end + 2 + r.u("have run gap")
+                end = a + r.u("have run length")
+                entry += [a, end]
+        out.append(entry)
+    return out
 
 
 def _read_ids(r: _Reader, what: str) -> list:

@@ -129,14 +129,27 @@ json_value = st.recursive(json_leaf, lambda c: st.lists(c, max_size=4)
 
 
 @st.composite
+def haves(draw):
+    """A have list: per origin [origin, prefix], then in some entries runs held above it."""
+    out = []
+    for o in draw(st.lists(st.integers(0, N - 1), unique=True, max_size=N)):
+        end = draw(st.integers(-1, 10**6))
+        entry = [o, end]
+        for _ in range(draw(st.integers(0, 3))):
+            a = end + 2 + draw(st.integers(0, 10**3))
+            end = a + draw(st.integers(0, 10**3))
+            entry += [a, end]
+        out.append(entry)
+    return out
+
+
+@st.composite
 def bodies(draw, type_, t, sender):
     if type_ == "data":
         return {"epoch": draw(epoch), "final": draw(st.booleans()), "pos": draw(pos),
                 "heading": draw(_floats(-10, 10)), "samples": draw(samples(t))}
     if type_ == "ack":
-        origins = draw(st.lists(st.integers(0, N - 1), unique=True, max_size=N))
-        return {"epoch": draw(epoch), "pos": draw(pos),
-                "have": [[o, draw(st.integers(-1, 10**6))] for o in origins]}
+        return {"epoch": draw(epoch), "pos": draw(pos), "have": draw(haves())}
     if type_ == "repair":
         return {"epoch": draw(epoch), "samples": draw(samples(t)),
                 "to": draw(st.lists(st.integers(0, N - 1), max_size=N))}
@@ -155,8 +168,7 @@ def bodies(draw, type_, t, sender):
                 "epoch": draw(st.none() | epoch),
                 "detail": draw(st.dictionaries(st.text(max_size=6), json_value, max_size=4))}
     if type_ == "sync":
-        origins = draw(st.lists(st.integers(0, N - 1), unique=True, max_size=N))
-        return {"epoch": draw(epoch), "have": [[o, draw(st.integers(-1, 10**6))] for o in origins],
+        return {"epoch": draw(epoch), "have": draw(haves()),
                 "synced": draw(st.lists(st.integers(0, N - 1), max_size=N)), "samples": draw(samples(t)),
                 "to": draw(st.lists(st.integers(0, N - 1), max_size=N))}
     assert type_ == "hello"
@@ -399,6 +411,12 @@ CASES = [
     ("bad_body", _env(body=_body(samples=[[1, -1, 1, -140.0, 20.0, 0.5]])), {}),
     ("bad_body", _env(body=_body(pos=[-140.0, "20"])), {}),
     ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1], [0, 2]]}), {}),
+    # runs held above the prefix: in pairs, ascending, a gap of one seq at least before each
+    ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1, 4]]}), {}),
+    ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1, 2, 5]]}), {}),
+    ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1, 5, 4]]}), {}),
+    ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1, 3, 5, 6, 8]]}), {}),
+    ("bad_body", _env(type="ack", body={"epoch": 0, "pos": [-140.0, 20.0], "have": [[0, 1, 3.0, 5]]}), {}),
     ("bad_body", _env(type="hello", body={"robot": 2, "listen": []}), {}),
     ("bad_body", _env(type="event", body={"kind": "steer", "link": None, "epoch": None, "detail": {}}), {}),
     ("non_finite", _raw(_env()).replace(b"0.25", b"NaN"), {}),

@@ -4,6 +4,7 @@ in-memory network (comms/memnet.py) with hand-made peers: no robot, no GP, no cl
 import pytest
 
 from comms.faults import FaultModel, faults_from_dict
+from comms.holdings import Holdings
 from comms.memnet import MemoryNetwork
 from comms.memnet import MemoryEndpoint
 from comms.protocol import (JOIN_TIMEOUT_S, ROUND_KINDS, ArmDeadline, LateExchange, Merge, Publish, Record,
@@ -14,8 +15,13 @@ from field.box import PAPER_BOX
 
 
 # ------------------------------------------------------------------ the rules
+def H(top: dict, above: dict | None = None) -> Holdings:
+    """Holdings from a have-vector and the seqs held above it."""
+    return Holdings(dict(top), {o: frozenset(a) for o, a in (above or {}).items()})
+
+
 def test_send_floor_is_the_least_any_expected_peer_holds_of_mine():
-    peer_have = {1: {0: 7}, 2: {0: 3}, 3: {0: 9}}
+    peer_have = {1: H({0: 7}), 2: H({0: 3}, {0: {5}}), 3: H({0: 9})}
     assert send_floor(peer_have, 0, {1, 2, 3}) == 3
     assert send_floor(peer_have, 0, {1, 3}) == 7  # a peer not expected does not hold it back
     assert send_floor(peer_have, 0, {1, 4}) == -1  # one we know nothing of: everything
@@ -24,27 +30,27 @@ def test_send_floor_is_the_least_any_expected_peer_holds_of_mine():
 
 
 def test_relay_election_picks_the_lowest_heard_holder_other_than_the_two_ends():
-    holders = {0: {3: 5}, 1: {3: 5}, 2: {3: 4}, 3: {3: 9}}
-    assert relay_elected(0, 2, 3, 5, holders)  # 0 and 1 hold up to 5: the lowest, 0, relays
-    assert not relay_elected(1, 2, 3, 5, holders)
-    assert relay_elected(1, 0, 3, 5, holders)  # 0 is the addressee, so 1 relays
-    assert not relay_elected(0, 2, 3, 6, holders)  # nobody but the origin holds seq 6
-    assert not relay_elected(3, 2, 3, 9, holders)  # the origin is never its own relay
+    holders = {0: H({3: 5}), 1: H({3: 5}), 2: H({3: 4}), 3: H({3: 9})}
+    assert relay_elected(0, 2, 3, [5], holders)  # 0 and 1 hold up to 5: the lowest, 0, relays
+    assert not relay_elected(1, 2, 3, [5], holders)
+    assert relay_elected(1, 0, 3, [5], holders)  # 0 is the addressee, so 1 relays
+    assert not relay_elected(0, 2, 3, [6], holders)  # nobody but the origin holds seq 6
+    assert not relay_elected(3, 2, 3, [9], holders)  # the origin is never its own relay
 
 
 def test_repairs_send_own_samples_below_the_floor_and_relays_by_election():
     held = {0: [0, 1, 2, 3], 1: [0, 1], 2: [0]}
-    have = {0: 3, 1: 1, 2: 0}
+    have = H({0: 3, 1: 1, 2: 0})
     # peer 2 lost everything (a new incarnation): my own 0..1 (floor 1) and, elected, 1's 0..1
-    heard = {1: {0: 3, 1: 1, 2: 0}, 2: {0: -1, 1: -1, 2: 0}}
+    heard = {1: H({0: 3, 1: 1, 2: 0}), 2: H({0: -1, 1: -1, 2: 0})}
     send, to = repairs(0, 3, held, heard, have, floor=1)
     assert send == {(0, 0), (0, 1), (1, 0), (1, 1)} and to == {2}
     # above the floor my data message carried them: not repeated
     assert (0, 2) not in send and (0, 3) not in send
     # the origin is never elected: robot 1 relays 0's samples to 2 (and 0 sends those at or
     # below its floor itself: a reset peer gets them twice, the price of one rule for both)
-    send1, to1 = repairs(1, 3, {1: [0, 1], 0: [0, 1, 2, 3]}, {0: {0: 3, 1: 1}, 2: {0: -1, 1: -1, 2: 0}},
-                         {0: 3, 1: 1}, floor=1)
+    send1, to1 = repairs(1, 3, {1: [0, 1], 0: [0, 1, 2, 3]}, {0: H({0: 3, 1: 1}), 2: H({0: -1, 1: -1, 2: 0})},
+                         H({0: 3, 1: 1}), floor=1)
     assert {(o, q) for o, q in send1 if o == 0} == {(0, 0), (0, 1), (0, 2), (0, 3)} and to1 == {2}
     assert {(o, q) for o, q in send1 if o == 1} == {(1, 0), (1, 1)}  # own, at or below its floor
 
@@ -58,12 +64,12 @@ def test_late_exchanges_are_used_when_due_and_all_at_the_final_surfacing():
 
 
 def test_a_new_incarnation_resets_what_the_peer_is_known_to_hold():
-    peer_inc, peer_have = {}, {1: {0: 5, 1: 9}}
+    peer_inc, peer_have = {}, {1: H({0: 5, 1: 9})}
     assert not incarnation_reset(peer_inc, peer_have, 1, 0)  # first heard: nothing to reset
-    assert peer_have[1] == {0: 5, 1: 9}
+    assert peer_have[1] == H({0: 5, 1: 9})
     assert not incarnation_reset(peer_inc, peer_have, 1, 0)
     assert incarnation_reset(peer_inc, peer_have, 1, 1)
-    assert peer_have[1] == {} and peer_inc[1] == 1
+    assert peer_have[1] == Holdings() and peer_inc[1] == 1
     assert not incarnation_reset(peer_inc, peer_have, 1, 0)  # an older one changes nothing
 
 
@@ -100,10 +106,10 @@ def test_reconciliation_waits_for_every_robot_not_scheduled_down_nor_declared_lo
 
 
 def test_in_sync_means_the_same_have_vector_and_reconciled_needs_both_ways():
-    have = {0: 4, 1: 2, 2: -1}
-    latest = {1: {0: 4, 1: 2, 2: -1}, 2: {0: 4, 1: 1, 2: -1}, 3: {0: 4, 1: 2, 2: 0}}
+    have = H({0: 4, 1: 2, 2: -1})
+    latest = {1: H({0: 4, 1: 2, 2: -1}), 2: H({0: 4, 1: 1, 2: -1}), 3: H({0: 4, 1: 2, 2: 0})}
     assert in_sync(have, latest) == {1}  # 2 lacks 1's seq 2; 3 holds more than me
-    assert in_sync({0: 4}, {1: {0: 4, 1: -1}}) == {1}  # an origin missing counts as -1
+    assert in_sync(H({0: 4}), {1: H({0: 4, 1: -1})}) == {1}  # an origin missing counts as -1
     # 1 holds what I hold, but has it heard me say the same? Only once it lists me
     assert not reconciled(0, have, latest, {1: set()}, {1})
     assert reconciled(0, have, latest, {1: {0}}, {1})
@@ -112,14 +118,50 @@ def test_in_sync_means_the_same_have_vector_and_reconciled_needs_both_ways():
     assert reconciled(0, have, {}, {}, set())
 
 
+def test_equal_have_vectors_with_different_gaps_are_not_in_sync():
+    """Found by the simulation under a byte budget: two survivors whose have-vectors both say
+    0..1 of robot 5, one holding 3 and the other 2 above it, were taken to hold the same dataset."""
+    a, b = H({5: 1}, {5: {3}}), H({5: 1}, {5: {2}})
+    assert in_sync(a, {1: b}) == set() and in_sync(a, {1: H({5: 1}, {5: {3}})}) == {1}
+    assert not reconciled(0, a, {1: b}, {1: {0}}, {1})
+    # each lacks what the other holds above the prefix, and the sync round sends it
+    assert sync_repairs(0, 6, {5: [0, 1, 3]}, {1: b}) == ({(5, 3)}, {1})
+
+
+def test_relays_of_samples_held_with_gaps_are_elected_on_exactly_what_is_held():
+    # 0 and 1 both hold 2, 4 and 5 of origin 3 (1 holds 3 as well); 2 lacks all of them: 0 is
+    # elected for what it holds, 1 for its larger need; 2 gets every sample once from each
+    holders = {0: H({3: 2}, {3: {4, 5}}), 1: H({3: 5}), 2: H({3: 1})}
+    assert relay_elected(0, 2, 3, [2, 4, 5], holders) and not relay_elected(1, 2, 3, [2, 4, 5], holders)
+    assert relay_elected(1, 2, 3, [2, 3, 4, 5], holders)  # 0 lacks 3: nobody lower holds it all
+    send0, _ = repairs(0, 4, {3: [0, 1, 2, 4, 5]}, {2: holders[2]}, holders[0], floor=-1)
+    send1, _ = repairs(1, 4, {3: [0, 1, 2, 3, 4, 5]}, {2: holders[2]}, holders[1], floor=-1)
+    assert send0 | send1 == {(3, s) for s in (2, 3, 4, 5)}
+    # a peer with a gap is sent only what it lacks
+    send, to = repairs(0, 4, {3: [0, 1, 2, 3, 4]}, {2: H({3: 1}, {3: {3}})}, H({3: 4}), floor=-1)
+    assert send == {(3, 2), (3, 4)} and to == {2}
+
+
+def test_holdings_describe_a_dataset_exactly_on_the_wire_and_merge_as_unions():
+    h = Holdings.of({0: [0, 1, 2, 5, 6, 9], 1: [], 2: [3]}, origins=range(3))
+    assert h.wire() == [[0, 2, 5, 6, 9, 9], [1, -1], [2, -1, 3, 3]]
+    assert Holdings.from_wire(h.wire()) == h
+    assert Holdings.of({0: [0, 1, 2]}, origins=range(2)).wire() == [[0, 2], [1, -1]]  # gap-free: a plain have-vector
+    assert [h.holds(0, s) for s in range(11)] == [s in (0, 1, 2, 5, 6, 9) for s in range(11)]
+    assert h.lacking(0, range(10)) == [3, 4, 7, 8]
+    m = h.merged(H({0: 4}, {0: {7, 8}}))  # fills 3..4 and 7..8: 0..9 contiguous
+    assert m == H({0: 9, 1: -1, 2: -1}, {2: {3}}) and m.prefix(0) == 9
+    assert Holdings() == H({0: -1}) and H({0: 1}) != H({0: 1}, {0: {3}})
+
+
 def test_sync_repairs_send_every_sample_a_heard_peer_lacks_own_or_relayed():
     held = {0: [0, 1, 2], 1: [0, 1], 2: [0]}
-    latest = {1: {0: 0, 1: 1, 2: 0}, 2: {0: 2, 1: -1, 2: 0}}
+    latest = {1: H({0: 0, 1: 1, 2: 0}), 2: H({0: 2, 1: -1, 2: 0})}
     send, to = sync_repairs(0, 3, held, latest)
     assert send == {(0, 1), (0, 2), (1, 0), (1, 1)} and to == {1, 2}
-    assert sync_repairs(0, 3, held, {2: {0: 2, 1: 1, 2: 0}}) == (set(), set())  # it lacks nothing
+    assert sync_repairs(0, 3, held, {2: H({0: 2, 1: 1, 2: 0})}) == (set(), set())  # it lacks nothing
     # never a peer's own samples back to it (it is their origin: it has them all)
-    assert sync_repairs(0, 3, {1: [0, 1, 2]}, {1: {1: -1}}) == (set(), set())
+    assert sync_repairs(0, 3, {1: [0, 1, 2]}, {1: H({1: -1})}) == (set(), set())
 
 
 def test_a_sync_is_published_on_a_change_a_return_an_unanswered_peer_or_a_tick_with_a_live_laggard():

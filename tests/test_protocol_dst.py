@@ -25,9 +25,9 @@ Checked, for every schedule:
   lost to everyone (the survivors' union is still all of the above), and each survivor's
   `undelivered` (summary.json's rule) names exactly what it lacks of it;
 - have-vectors never go back within an incarnation;
-- a data message carries only its sender's own samples, exactly those above its send floor (in
-  its send order), and a repair message only samples that an addressee's last ack (this
-  surfacing) lacked.
+- a data message carries only its sender's own samples, exactly those above its send floor that
+  some expected peer's acks do not show it holds (in its send order), and a repair message only samples that an addressee's last ack (this
+  surfacing) lacked; under a budget an ack keeps within the room its data message reserved.
 
 Runs repeat (`derandomize=True`). A failing schedule prints the `hotspot run --in-process`
 command, with its faults file written beside it, that replays it exactly.
@@ -46,7 +46,8 @@ from agents.programs.config import MissionConfig, n_surfacings
 from agents.programs.inprocess import InProcessFleet
 from agents.programs.summary import undelivered
 from comms.faults import faults_from_dict, to_toml
-from comms.messages import WIRES, decode
+from comms.holdings import Holdings
+from comms.messages import WIRES, ack_bound, decode
 from comms.send_order import ORDERS
 from field.spec import load_field
 
@@ -113,11 +114,6 @@ def schedules(draw):
             bw["links"] = {f"{i}->{j}": b for (i, j), b in links.items()}
         f["bandwidth"] = bw
     cfg["send_order"] = draw(st.sampled_from(ORDERS))
-    if "bandwidth" in f and any(r not in restart for r in crash):
-        # known gap (test_a_dead_robots_gapped_samples_under_a_budget_reach_every_survivor): a
-        # budgeted send order other than `oldest` leaves gaps in what survivors hold of a robot
-        # that dies for good, and the reconciliation does not yet fill them
-        cfg["send_order"] = "oldest"
     cfg["wire"] = draw(st.sampled_from(WIRES))
     if draw(st.booleans()):  # a stall is a real fault: at the final surfacing too, always
         every = list(range(1, n_surf + 1))
@@ -135,6 +131,7 @@ class Observer:
         self.cfg, self.box = cfg, box
         self.fleet = None
         self.problems: list[str] = []
+        self.data: dict[tuple[int, int, int], object] = {}  # (sender, inc, epoch) -> its data envelope
 
     def alive(self, key, present):
         pass
@@ -142,21 +139,35 @@ class Observer:
     def message(self, key_expr, raw):
         env = decode(raw, mission=self.cfg.mission, robots=self.cfg.robots, bounds=self.box, t_max=self.cfg.n_steps)
         assert not hasattr(env, "reason"), f"a robot published an invalid envelope: {env}"
+        if env.type == "data":
+            self.data[(env.sender, env.inc, env.body["epoch"])] = env
+        bw = self.cfg.faults.get("bandwidth")
+        if env.type == "ack" and bw:
+            # under a budget an ack keeps to the room its data message left for it (runs trimmed)
+            data = self.data.get((env.sender, env.inc, env.body["epoch"]))
+            if (data is not None and (bw["after"] or not data.body["final"])
+                    and len(raw) > ack_bound(data, self.cfg.robots)):
+                self.problems.append(f"robot {env.sender}'s ack at surfacing {env.body['epoch']} is {len(raw)} "
+                                     f"bytes, more than the {ack_bound(data, self.cfg.robots)} reserved for it")
         if env.type not in ("data", "repair", "sync"):
             return
         p = self.fleet.nodes[env.sender].protocol
         ids = [(s[0], s[1]) for s in env.body["samples"]]
         if env.type == "data":
-            want = [(p.me, s) for s in sorted(p.held.get(p.me, ())) if s > p.floor]
+            held_by_all = {s for s in p.held.get(p.me, ()) if p.data_known and all(
+                h.holds(p.me, s) for h in p.data_known.values())}
+            want = [(p.me, s) for s in sorted(p.held.get(p.me, ())) if s > p.floor and s not in held_by_all]
             if sorted(ids) != want or ids != [(p.me, s) for s in p.sent_own]:
                 self.problems.append(f"robot {p.me}'s data at surfacing {p.epoch} carries {ids}, not its own "
-                                     f"samples above its floor {p.floor} ({want})")
+                                     f"samples above its floor {p.floor} that a peer lacks ({want})")
         else:  # a repair, or a sync's repairs: only what an addressee's last ack (or sync) lacked
             for o, s in ids:
-                if not any(o != j and p.heard[j].get(o, -1) < s for j in env.body["to"]):
+                if not any(o != j and not p.heard[j].holds(o, s) for j in env.body["to"]):
                     self.problems.append(f"robot {p.me}'s {env.type} at surfacing {p.epoch} sends ({o}, {s}), which "
                                          f"no addressee {env.body['to']} lacked by its last ack")
-        if env.type == "sync" and any(s > p.have.get(o, -1) for o, s in env.body["have"]):
+        said = Holdings.from_wire(env.body["have"]) if env.type == "sync" else None
+        if said is not None and not all(p.holdings().holds_all(o, range(h + 1)) and
+                                        p.holdings().holds_all(o, said.above.get(o, ())) for o, h in said.top.items()):
             self.problems.append(f"robot {p.me}'s sync says it holds {env.body['have']}, more than it holds")
 
     def close(self):
@@ -250,17 +261,29 @@ def test_random_fleets_under_random_faults_lose_nothing_and_agree(cfg, field):
     run_schedule(cfg, field)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: the reconciliation repairs contiguous prefixes only, so the "
-                   "gaps a `newest` send order leaves in a dead robot's samples under a byte budget stay unfilled")
 def test_a_dead_robots_gapped_samples_under_a_budget_reach_every_survivor(field):
     """Found by the simulation: 7 robots, robots 0, 2, 3, 4 dead at t = 1, robot 1 at the last
-    step; 115 bytes a link, newest first. Survivors 5 and 6 end holding different samples of
-    robot 1 (with `oldest` and `spread` they agree)."""
+    step; 115 bytes a link, newest first. Survivors 5 and 6 held different samples of robot 1
+    with equal have-vectors (gaps above the prefix), so each took the other to be in sync; acks
+    and syncs now name the runs held above the prefix (comms/holdings.py)."""
     run_schedule({"robots": 7, "epoch_steps": 5, "budget": 23, "seed": 0, "planner": "bst", "partition": "none",
                   "grid_n": GRID, "mission": "m-dst", "send_order": "newest", "wire": "binary",
                   "faults": {"faulty_final": False, "dropout": {"p": 0.5, "links": {}},
                              "crash": {"0": 1, "1": 23, "2": 1, "3": 1, "4": 1},
                              "bandwidth": {"after": False, "bytes": 115}}}, field)
+
+
+def test_gaps_that_an_oldest_order_leaves_under_a_budget_are_reconciled(field):
+    """Found by the simulation: 7 robots, all but robot 5 dead at t = 1, robots 0 and 3 back at
+    t = 2 and 6, robot 5 dead at the last step; 471 bytes a link, oldest first, every other
+    exchange lost. Own samples presumed delivered go last in a data message, so survivors 0 and
+    3 held different gaps of robot 5's samples behind equal have-vectors."""
+    run_schedule({"robots": 7, "epoch_steps": 6, "budget": 24, "seed": 6, "planner": "bst", "partition": "none",
+                  "grid_n": GRID, "mission": "m-dst", "send_order": "oldest", "wire": "json",
+                  "faults": {"faulty_final": False,
+                             "burst": {"p_gb": 1.0, "p_bg": 1.0, "loss_good": 0.0, "loss_bad": 1.0},
+                             "crash": {"0": 1, "1": 1, "2": 1, "3": 1, "4": 1, "5": 24, "6": 1},
+                             "restart": {"0": 2, "3": 6}, "bandwidth": {"after": False, "bytes": 471}}}, field)
 
 
 def test_the_replay_command_replays_the_schedule(field, tmp_path):

@@ -306,3 +306,23 @@ def test_ack_bound_is_at_least_any_ack_that_follows():
                                  "have": [[o, T_MAX - 1] for o in range(N)]}, ctr=11, **dict(
                 kw, key_expr=keys.key(MISSION, "ack", 1) if key else None))
             assert len(ack) <= messages.ack_bound(data, N) <= len(ack) + 80
+
+
+def test_a_have_with_runs_round_trips_and_a_gap_free_one_costs_what_a_have_vector_did():
+    """Runs held above a prefix (comms/holdings.py) in both formats; without runs an entry is
+    [origin, seq] in JSON and two varints in binary, as before runs existed."""
+    env = dict(mission=MISSION, sender=1, inc=0, ctr=3, t=20)
+    plain = {"epoch": 2, "pos": [-140.0, 20.0], "have": [[0, 3], [1, -1]]}
+    ranged = {"epoch": 2, "pos": [-140.0, 20.0], "have": [[0, 3, 5, 7, 9, 9], [1, -1, 1, 2]]}
+    for wire in ("binary", "json"):
+        for body in (plain, ranged):
+            got = decode(encode("ack", body, **env, wire=wire), **CFG)
+            assert not isinstance(got, Rejected) and got.body["have"] == body["have"], (wire, got)
+    b = encode("ack", plain, **env, wire="binary")
+    assert b.endswith(bytes([2, 0, 4, 2, 0]))  # 2 origins; origin 0 (no runs), seq 3 + 1; origin 1, seq -1 + 1
+    assert encode("ack", plain, **env, wire="json").count(b"[0,3]") == 1
+    # a runs flag with nothing after it is cut short, a run count of zero is refused
+    for raw in (b[:-5] + bytes([2, 1, 4]), b[:-5] + bytes([2, 1, 4, 0, 2, 0])):
+        assert decode(raw, **CFG).reason == "bad_body"
+    with pytest.raises(ValueError, match="runs must ascend"):
+        encode("ack", {"epoch": 2, "pos": [-140.0, 20.0], "have": [[0, 3, 4, 6]]}, **env, wire="binary", check=False)

@@ -9,7 +9,10 @@ half the schedules (`faulty_final = true`), at the final surfacing itself, which
 reconciliation after it (the `sync` round) must make good; a stall may fall on the final
 surfacing in any schedule. Byte budgets too, in half the schedules (`[bandwidth]`: 20 bytes to
 8 KiB a link and surfacing, below one sample's 27 bytes included, per-link overrides, and `after`
-in half of those), with a random send order and wire format. Each runs in process: the real robot
+in half of those), with a random send order and wire format. And supervision events (the faults
+file's `[[supervision]]`, in half the schedules): one or two robots without a crash killed, hung
+or frozen after a random step, found by the same supervisor as robot processes are (on the
+logical clock). Each runs in process: the real robot
 nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
 Checked, for every schedule:
 
@@ -20,7 +23,9 @@ Checked, for every schedule:
   sample any survivor ever merged (what the dead had delivered to the living), value for value
   as measured;
 - agreement: the survivors' datasets (and digests) are equal, and every survivor's reconciliation
-  completed (nobody gave up at its deadline: in memory no peer is away for good);
+  completed (nobody gave up at its deadline: in memory no peer is away for good, unless a
+  supervision event lost one, which the supervisor may declare lost only after the survivors
+  stopped waiting for it);
 - with a budget kept after the mission (`after = true`) the last two give way to: no sample is
   lost to everyone (the survivors' union is still all of the above), and each survivor's
   `undelivered` (summary.json's rule) names exactly what it lacks of it;
@@ -101,11 +106,24 @@ def schedules(draw):
         crash[str(r)] = draw(st.integers(1, steps))
         if crash[str(r)] < steps - 1 and draw(st.booleans()):
             restart[str(r)] = draw(st.integers(crash[str(r)] + 1, steps - 1))
+    # supervision events (the faults file's [[supervision]]): a robot without a crash killed,
+    # hung or frozen after a step, so that the supervisor, not the schedule, finds it gone
+    others = [r for r in range(n) if str(r) not in crash]
+    sup = []
+    if others and draw(st.booleans()):
+        for r in sorted(draw(st.sets(st.sampled_from(others), min_size=1, max_size=2))):
+            sup.append({"event": draw(st.sampled_from(("kill", "hang", "freeze"))), "robot": r,
+                        "t": draw(st.integers(1, steps))})
     dead_for_good = [r for r in crash if r not in restart]
-    if len(dead_for_good) == n:  # somebody must live to report
-        del crash[dead_for_good[0]]
+    if len(dead_for_good) + len(sup) >= n:  # somebody must live to report
+        if sup:
+            sup.pop()
+        else:
+            del crash[dead_for_good[0]]
     if crash:
         f["crash"], f["restart"] = crash, restart
+    if sup:
+        f["supervision"] = sup
     if draw(st.booleans()):  # a byte budget, down to less than one sample
         bw = {"bytes": draw(st.integers(20, 8192)), "after": draw(st.booleans())}
         links = draw(st.dictionaries(st.tuples(robots, robots).filter(lambda l: l[0] != l[1]),
@@ -198,7 +216,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
             have_seen[key] = dict(node.protocol.have)
             if node.protocol.have != node.robot.have:
                 problems.append(f"robot {rid}'s protocol index and its dataset disagree at t = {t}")
-    survivors = sorted(fleet.nodes)
+    survivors = sorted(r for r in fleet.nodes if r not in fleet.stuck)  # hung or frozen ones never report
     assert survivors, "the schedule left nobody to report"
     incs = {r: fleet.nodes[r].inc for r in survivors}
     reports = fleet.report()
@@ -231,7 +249,9 @@ def run_schedule(cfg_kw: dict, field) -> None:
             problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
     if not kept_after and len({reports[r]["dataset_digest"] for r in survivors}) != 1:
         problems.append("the survivors' dataset digests differ")
-    for rid in survivors if not kept_after else ():  # reconciled, not given up on: nobody is away for good
+    # reconciled, not given up on: nobody is away for good (unless supervision lost one: a hung
+    # robot may be declared lost only after the survivors gave up waiting for it)
+    for rid in survivors if not (kept_after or cfg.faults.get("supervision")) else ():
         info = fleet.nodes[rid].last_surfaced.info.get("sync")
         if len(survivors) > 1 and not (info and info["complete"]):
             problems.append(f"robot {rid}'s reconciliation did not complete: {info}")

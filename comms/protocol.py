@@ -96,7 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comms.holdings import Holdings
+from comms.holdings import Holdings, runs
 from comms.messages import ack_bound, envelope_of, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
@@ -831,6 +831,9 @@ class SurfacingProtocol:
                 "suspect": sorted(self.suspect), "reconciling": sorted(self.reconciling),
                 "lapsed": sorted(self.lapsed), "alive": sorted(self.alive), "links": self.stats.as_dict(),
                 "barrier_timeouts": self.barrier_timeouts}
+        gaps = {str(o): [list(r) for r in runs(a)] for o, a in sorted(self.above.items()) if a}
+        if gaps:  # what is held above the prefixes (only under byte budgets)
+            info["above"] = gaps
         if self.sync is not None:
             info["sync"] = {k: (sorted(v) if isinstance(v, set) else v) for k, v in self.sync.items()
                             if k in ("published", "sent", "repaired", "waited_s", "complete", "missing", "peers")}

@@ -125,9 +125,10 @@ class RobotLog:
                # per origin the highest contiguous seq held after this surfacing: the fleet's
                # combined GP as this robot holds it (agents/programs/outcome.py held_times)
                "have": {str(k): int(v) for k, v in sorted(robot.have.items())},
+               **({"above": info["above"]} if info.get("above") else {}),
                "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),
                       "std_mean": float(np.mean(robot.gp.std))},
-               "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t")}}
+               "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t", "above")}}
         ts = now_ns()
         H, W = self.grid.shape
         with self.lock:

@@ -96,6 +96,11 @@ SURFACE = _obj(
                                                   "after this surfacing (-1: none)",
                  "patternProperties": {"^(0|[1-9][0-9]*)$": {"type": "integer", "minimum": -1}},
                  "additionalProperties": False},
+        "above": {"type": "object", "description": "per origin robot id, the runs [first, last] of seqs held above "
+                                                   "its contiguous prefix (gaps a byte budget left; absent: none)",
+                  "patternProperties": {"^(0|[1-9][0-9]*)$": {"type": "array", "items": {
+                      "type": "array", "items": {"type": "integer", "minimum": 0}, "minItems": 2, "maxItems": 2}}},
+                  "additionalProperties": False},
         "gp": {"type": "object", "required": ["n", "mean_max", "std_mean"],
                "properties": {"n": {"type": "integer", "minimum": 0}, "mean_max": _NUM, "std_mean": _NUM}},
     },

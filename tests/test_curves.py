@@ -24,6 +24,15 @@ def test_held_times_by_hand():
     assert held_times(r, 25, 10, late).tolist() == [10, 10, 25, 25]
 
 
+def test_held_times_count_the_runs_held_above_a_prefix():
+    """Under a byte budget a robot may hold (1, 1) but not (1, 0): its /surface record says so in
+    `above`, and the sample counts from that surfacing, not from when the prefix reaches it."""
+    r = rows((0, 0, 1), (1, 0, 11), (1, 1, 12), (1, 2, 13))
+    surf = [{"t": 20, "have": {"0": 0, "1": -1}, "above": {"1": [[1, 2]]}}, {"t": 25, "have": {"0": 0, "1": 2}}]
+    assert held_times(r, 25, 10, surf).tolist() == [20, 25, 20, 20]
+    assert held_times(r, 25, 10, [dict(surf[0], above={}), surf[1]]).tolist() == [20, 25, 25, 25]
+
+
 def test_fleet_curves_change_only_at_surfacings():
     from agents.programs.config import MissionConfig
     from agents.programs.inprocess import simulate

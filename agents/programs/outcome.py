@@ -53,9 +53,10 @@ def step_metrics(field, x_hat, mu_grid, path_true_values, grid_n: int) -> dict:
 def held_times(rows, n_steps: int, epoch_steps: int, surfaces=None) -> np.ndarray:
     """Per sample row, the mission time from which the fleet's combined GP holds it: the
     surfacing that ends its epoch (every epoch_steps, and the budget's last step), or, from the
-    reporting robot's /surface records [{t, have {origin: highest contiguous seq}}] (faults: a
-    sample can arrive surfacings later), the first surfacing at which that robot held it, and
-    never before its epoch's end. A sample no record covers counts from the last step."""
+    reporting robot's /surface records [{t, have {origin: highest contiguous seq}, above {origin:
+    runs [first, last] held above it}}] (faults: a sample can arrive surfacings later; a byte
+    budget can leave gaps), the first surfacing at which that robot held it, and never before its
+    epoch's end. A sample no record covers counts from the last step."""
     rows = samples.as_rows(rows)
     t = rows[:, samples.T].astype(np.int64)
     e = int(epoch_steps)
@@ -68,7 +69,11 @@ def held_times(rows, n_steps: int, epoch_steps: int, surfaces=None) -> np.ndarra
     for s in sorted(recs, key=lambda s: int(s["t"])):
         top = np.array([int(s["have"].get(str(o), s["have"].get(o, -1))) for o in origin.tolist()], dtype=np.int64) \
             if len(rows) else np.empty(0, np.int64)
-        now = (seq <= top) & (held > int(s["t"]))
+        mine = seq <= top
+        for o, rs in (s.get("above") or {}).items():
+            for a, b in rs:
+                mine |= (origin == int(o)) & (seq >= int(a)) & (seq <= int(b))
+        now = mine & (held > int(s["t"]))
         held[now] = int(s["t"])
     return np.maximum(held, base)
 

@@ -318,7 +318,7 @@ def recover_from_records(records, rid: int) -> dict:
 def log_state(records, rid: int) -> dict:
     """From one incarnation's log records: the seqs of its own /sample records, the `exchange`
     of its last /surface record (its counters at its last surfacing), the hyperparameters it
-    used after each step (`step_hypers`) and `surfaces` [{t, have}] (what it held after each
+    used after each step (`step_hypers`) and `surfaces` [{t, have, above}] (what it held after each
     surfacing)."""
     seqs, exchange, surfaces = set(), {}, []
     for topic, obj in records:
@@ -327,7 +327,7 @@ def log_state(records, rid: int) -> dict:
         elif topic.endswith("/surface"):
             exchange = obj.get("exchange") or {}
             if "have" in obj:
-                surfaces.append({"t": int(obj["t"]), "have": obj["have"]})
+                surfaces.append({"t": int(obj["t"]), "have": obj["have"], **({"above": obj["above"]} if "above" in obj else {})})
     return {"seqs": seqs, "exchange": exchange, "hypers": step_hypers(records), "surfaces": surfaces}
 
 

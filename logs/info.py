@@ -15,6 +15,11 @@ envelope on ``<root>/<mission>/data/i`` counts as sent to every peer j != i (rob
 ``/mission/config``, else the robots seen), and event envelopes on ``<root>/<mission>/event/j``
 (``body`` {kind, link: [i, j]}) give the outcomes. One robot's file gives the links into it; the
 merge of all files (logs.reader.merge) the whole table.
+
+Byte counters (``bytes_offered``, ``bytes_delivered``, ``held_back``: what a byte budget let
+through, docs/faults.md) are the receiver's own, from robot j's last ``/robot/j/surface``
+record (its ``exchange.links``, cumulative; the last one follows the reconciliation), so they
+equal summary.json's ``comms.links``; a file without surface records (the recorder's) has none.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from logs import schemas
 from logs.reader import open_recording
 
 LINK_FIELDS = ("sent", "delivered", "dropped", "late", "repaired")
+BYTE_FIELDS = ("bytes_offered", "bytes_delivered", "held_back")
 LOSS_KINDS = ("drop", "partition", "blackout", "range")
 _ROBOT = re.compile(r"/robot/(0|[1-9][0-9]*)/.+")
 _KEY = re.compile(r"[^/].*/[A-Za-z0-9_-]+/[A-Za-z0-9_-]+/(0|[1-9][0-9]*)")  # <root>/<m>/<kind>/<id>
@@ -126,6 +132,26 @@ def _links(rec, robots: list[int], n: int | None) -> dict:
     return {f"{i}->{j}": counts[(i, j)] for i, j in sorted(counts)}
 
 
+def _link_bytes(rec, n: int | None) -> dict:
+    """{"i->j": {bytes_offered, bytes_delivered, held_back}} from each robot j's last surface record."""
+    last: dict[int, dict] = {}
+    topics = [t for t in rec.channels if re.fullmatch(r"/robot/(0|[1-9][0-9]*)/surface", t)]
+    for m in rec.messages(topics) if topics else ():
+        obj = _json(m.data)
+        if isinstance(obj, dict):
+            last[robot_of(m.topic)] = obj
+    out = {}
+    for j, obj in sorted(last.items()):
+        ex = obj.get("exchange")
+        links = ex.get("links") if isinstance(ex, dict) else None
+        for k, v in (links or {}).items() if isinstance(links, dict) else ():
+            ends = k.split("->") if isinstance(k, str) else []
+            if (len(ends) == 2 and ends[1] == str(j) and ends[0].isdigit() and isinstance(v, dict)
+                    and (n is None or int(ends[0]) < n)):
+                out[k] = {f: _int(v.get(f)) or 0 for f in BYTE_FIELDS}
+    return out
+
+
 def wire_formats(rec) -> dict[str, int]:
     """Envelopes recorded per wire format ({"binary": n, "json": m}; a format absent is left out)."""
     c = rec.schema_counts
@@ -137,7 +163,8 @@ def info(path) -> dict:
     """Summary of one recording: ``file``, ``duration_s``, ``message_count``, ``channels``
     {topic: {``count``, ``schema``}}, ``robots`` (ids below the recorded fleet size N),
     ``foreign_ids`` (topic ids at or above N: a rogue peer's keys), ``links`` {"i->j": {sent,
-    delivered, dropped, late, repaired}} between robots, ``complete`` and ``lost`` {``bytes``,
+    delivered, dropped, late, repaired, and from robot files bytes_offered, bytes_delivered,
+    held_back}} between robots, ``complete`` and ``lost`` {``bytes``,
     ``error``} (from the tolerant reader), ``start_ns``/``end_ns``, ``metadata`` {name: {key:
     value}} and ``attachments`` [{name, media_type, size, log_time_ns}].
     RecordingError for a file that is not MCAP."""
@@ -154,7 +181,7 @@ def info(path) -> dict:
         "wire": wire_formats(rec),
         "robots": robots,
         "foreign_ids": sorted(ids - set(robots)),
-        "links": _links(rec, robots, n),
+        "links": _with_bytes(_links(rec, robots, n), _link_bytes(rec, n)),
         "complete": rec.report.complete,
         "lost": {"bytes": rec.report.lost_bytes, "error": rec.report.error},
         "start_ns": rec.start_ns,
@@ -163,6 +190,12 @@ def info(path) -> dict:
         "attachments": [{"name": a.name, "media_type": a.media_type, "size": a.size, "log_time_ns": a.log_time_ns}
                         for a in rec.attachments],
     }
+
+
+def _with_bytes(links: dict, nbytes: dict) -> dict:
+    for k, v in nbytes.items():
+        links.setdefault(k, dict.fromkeys(LINK_FIELDS, 0)).update(v)
+    return dict(sorted(links.items(), key=lambda kv: tuple(int(x) for x in kv[0].split("->"))))
 
 
 def _table(header: list[str], rows: list[list], left=(0,), indent: str = "  ") -> list[str]:
@@ -194,7 +227,8 @@ def format_info(d: dict) -> str:
                         [[t, c["schema"], c["count"]] for t, c in d["channels"].items()], left=(0, 1))
     if d["links"]:
         lines.append("Links:")
-        lines += _table(["link", *LINK_FIELDS], [[k, *(v[f] for f in LINK_FIELDS)] for k, v in d["links"].items()])
+        cols = [*LINK_FIELDS, *(f for f in BYTE_FIELDS if any(f in v for v in d["links"].values()))]
+        lines += _table(["link", *cols], [[k, *(v.get(f, "-") for f in cols)] for k, v in d["links"].items()])
     meta = d.get("metadata") or {}
     lines.append(f"Metadata:   {len(meta)}")
     for name, kv in sorted(meta.items()):

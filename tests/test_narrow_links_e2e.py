@@ -47,6 +47,11 @@ def test_a_budget_is_the_same_in_process_and_with_processes_and_loses_nothing(tm
         assert tx and all(peek(raw)["body"]["epoch"] >= 1 for raw in tx)
         wire = [m.data for m in read_messages(out / "mission.mcap", "hotspot/m-bw3/data/0")]
         assert wire == tx
+        # replay rebuilds every receiver's byte counters from its log, as summary.json has them
+        for j in range(N):
+            got = info(out / f"robot-{j}.mcap")["links"]
+            want = {k: v for k, v in links.items() if k.endswith(f"->{j}")}
+            assert {k: {f: got[k][f] for f in v} for k, v in want.items()} == want
 
 
 def test_a_budget_kept_after_the_mission_names_what_never_arrived(tmp):

@@ -82,45 +82,6 @@ class ExperimentResult:
         return show_text(self.doc)
 
 
-@dataclass(frozen=True)
-class _RunOptions:
-    """What the runner reads besides the configuration (the CLI's parsed flags, typed)."""
-
-    out: str | None = None
-    force: bool = False
-    in_process: bool = True
-    json: bool = False
-    external: tuple = ()
-    listen: str | None = None
-    connect: str | None = None
-    zenoh_config: str | None = None
-    key_file: str | None = None
-    live: str | None = None
-    live_wait: float = 0.0
-    live_rate: float = 10.0
-
-
-@dataclass(frozen=True)
-class _ExperimentOptions:
-    """What `experiment_main` reads (the CLI's parsed flags, typed)."""
-
-    name: str
-    trials: int | None = None
-    methods: list | None = None
-    jobs: int = 1
-    fields: str | None = None
-    resume: bool = False
-    scheduler: str | None = None
-    seed: int = 0
-    field: str | None = None
-    budget: int | None = None
-    epoch_steps: int | None = None
-    in_process: bool = True
-    json: bool = True
-    out: str | None = None
-    file: str | None = None
-
-
 # ---------------------------------------------------------------------- running
 def run_mission(*, in_process: bool = True, out=None, force: bool = False, faults: dict | str | Path | None = None,
                 **config: Any) -> MissionResult:
@@ -128,6 +89,7 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     budget, epoch_steps, seed, starts, ...), `faults` a faults-file dict or a TOML path. Bad
     input raises the same errors the CLI turns into exit 2 (ConfigError, FieldSpecError, ...)."""
     from agents.programs.config import MissionConfig
+    from agents.programs.options import RunOptions
     from agents.programs.runner import run_mission as _run
 
     if faults is not None:
@@ -137,7 +99,7 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
         config["faults"] = fc.to_dict()
     cfg = MissionConfig(**config).validated()
     out = Path(out) if out is not None else Path("runs") / cfg.mission
-    opts = _RunOptions(out=str(out), force=force, in_process=in_process)
+    opts = RunOptions(out=str(out), force=force, in_process=in_process)
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         code = _run(cfg, opts)
@@ -151,9 +113,10 @@ def run_experiment(name: str, *, trials: int | None = None, seed: int = 0, in_pr
                    resume: bool = False, scheduler: str | None = None) -> ExperimentResult:
     """Run `hotspot experiment NAME` and return its JSON as an ExperimentResult."""
     from agents.programs.experiments import experiment_main
+    from agents.programs.options import ExperimentOptions
 
     out = Path(out) if out is not None else Path("runs") / f"experiment-{name}"
-    opts = _ExperimentOptions(name=name, trials=trials, methods=methods, jobs=jobs, fields=fields, resume=resume,
+    opts = ExperimentOptions(name=name, trials=trials, methods=methods, jobs=jobs, fields=fields, resume=resume,
                               scheduler=scheduler, seed=seed, field=field, budget=budget, epoch_steps=epoch_steps,
                               in_process=in_process, out=str(out))
     with contextlib.redirect_stdout(io.StringIO()):

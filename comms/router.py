@@ -31,12 +31,13 @@ def router_config(listen: list[str], config_file: str | None = None):
     return c
 
 
-def router_main(a) -> int:
+def router_main(listen: list[str], zenoh_config: str | None = None) -> int:
+    """`hotspot router --listen ENDPOINT... [--zenoh-config FILE]`: route until SIGINT or SIGTERM."""
     import zenoh
 
-    if not a.listen:
+    if not listen:
         raise ZenohConfigError("hotspot router needs at least one --listen ENDPOINT")
-    cfg = router_config(a.listen, a.zenoh_config)
+    cfg = router_config(listen, zenoh_config)
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
@@ -45,9 +46,9 @@ def router_main(a) -> int:
     except Exception as e:  # zenoh.ZError: endpoint in use, certificate it cannot load, ...
         from comms.session import _zenoh_message
 
-        raise ZenohConfigError(f"cannot open the router on {', '.join(a.listen)}: {_zenoh_message(e)}") from None
+        raise ZenohConfigError(f"cannot open the router on {', '.join(listen)}: {_zenoh_message(e)}") from None
     try:
-        sys.stderr.write(f"router {session.info.zid()}: listening on {', '.join(a.listen)}\n")
+        sys.stderr.write(f"router {session.info.zid()}: listening on {', '.join(listen)}\n")
         sys.stderr.flush()
         while not stop.wait(3600):
             pass

@@ -225,7 +225,8 @@ class _Listener(ServerListener):
 
 
 def serve_main(a) -> int:
-    """The CLI's `replay play FILES --foxglove [HOST:]PORT`: serve until SIGINT or SIGTERM."""
+    """The CLI's `replay play FILES --foxglove [HOST:]PORT`: serve until SIGINT or SIGTERM.
+    `a`: a logs.replay.PlayOptions (not imported here: logs/replay.py imports this module)."""
     host, port = parse_endpoint(a.foxglove)
     if not a.rate > 0:
         raise ValueError(f"--rate must be > 0, got {a.rate}")

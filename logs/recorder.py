@@ -145,17 +145,21 @@ class MissionRecording:
                 "filtered_out": dict(self.skipped)}
 
 
-def record_main(a) -> int:
-    """The recorder process. Supervised by a runner (`--watch-fd`), it also stops when the
-    runner's process goes (agents/programs/children.py), finishing its file first."""
+def record_main(mission: str, out, connect: list[str], zenoh_config: str | None = None,
+                topics: str | None = None, exclude: str | None = None, compression: str = "zstd",
+                watch_fd: int | None = None) -> int:
+    """The recorder process (`hotspot record`): every key of hotspot/<mission>/** into the MCAP
+    file `out`, those matching `topics` and not `exclude` (regular expressions) if given.
+    Supervised by a runner (`watch_fd`, its pipe), it also stops when the runner's process goes
+    (agents/programs/children.py), finishing its file first."""
     from comms.lifeline import quiet_std_streams, watch_parent
 
-    keys.validate_mission_name(a.mission)
+    keys.validate_mission_name(mission)
     stop = threading.Event()
     gone = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    watch = getattr(a, "watch_fd", None)
+    watch = watch_fd
     if watch is not None:
         quiet_std_streams()
 
@@ -168,24 +172,23 @@ def record_main(a) -> int:
         t.start()
 
     watch_parent(watch, runner_gone)
-    rec = MissionRecording(a.out, topics=getattr(a, "topics", None), exclude=getattr(a, "exclude", None),
-                           compression=getattr(a, "compression", "zstd"))
+    rec = MissionRecording(out, topics=topics, exclude=exclude, compression=compression)
     try:
-        session = open_session([DEFAULT_LISTEN], a.connect, a.zenoh_config)
+        session = open_session([DEFAULT_LISTEN], connect, zenoh_config)
     except BaseException:
         rec.close()
         raise
     try:
         sub = session.declare_subscriber(
-            keys.mission_wildcard(a.mission), lambda s: rec.message(str(s.key_expr), s.payload.to_bytes()))
+            keys.mission_wildcard(mission), lambda s: rec.message(str(s.key_expr), s.payload.to_bytes()))
         live = session.liveliness().declare_subscriber(
-            keys.kind_wildcard(a.mission, "alive"),
+            keys.kind_wildcard(mission, "alive"),
             lambda s: rec.alive(str(s.key_expr), s.kind == zenoh.SampleKind.PUT), history=True)
-        token = session.liveliness().declare_token(keys.key(a.mission, "recorder/alive"))
-        sys.stderr.write(f"recorder: recording hotspot/{a.mission}/** to {a.out}"
-                         + (" (filtered)" if getattr(a, "topics", None) or getattr(a, "exclude", None) else "")
+        token = session.liveliness().declare_token(keys.key(mission, "recorder/alive"))
+        sys.stderr.write(f"recorder: recording hotspot/{mission}/** to {out}"
+                         + (" (filtered)" if topics or exclude else "")
                          + "\n")
-        threading.Thread(target=_field_metadata, args=(rec, session, a.mission), daemon=True).start()
+        threading.Thread(target=_field_metadata, args=(rec, session, mission), daemon=True).start()
         while not stop.wait(0.5):
             rec.flush()
         if gone.is_set():

@@ -8,17 +8,34 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 from logs.reader import RecordingError
 
 
+@dataclass(frozen=True)
+class PlayOptions:
+    """`hotspot replay play`: what to play, how fast, and where."""
+
+    files: tuple[str, ...]
+    rate: float = 1.0  # speed factor: one mission step is one second
+    start_offset: float = 0.0  # mission time (steps) to start at
+    topics: tuple[str, ...] | None = None  # only these channels (exact topic names)
+    loop: bool = False
+    foxglove: str | None = None  # [HOST:]PORT: serve to Foxglove instead of publishing over Zenoh
+    connect: tuple[str, ...] = ()
+    listen: str | None = None
+    prefix: str = "replay"
+
+
 # ---------------------------------------------------------------------- play
-def play_main(a) -> int:
+def play_main(a: PlayOptions) -> int:
     """Re-publish recorded messages in mission-time order over Zenoh at `rate` times mission speed
     (one mission step is one second, the live view's time base), under `prefix` (default 'replay'), so nothing live is touched. Several files (a
     mission directory) are merged and every message goes out once (logs/timeline.py). With
     ``--foxglove [HOST:]PORT`` the recordings are served to Foxglove instead (logs/playback.py)."""
-    if getattr(a, "foxglove", None):
+    if a.foxglove:
         from logs.playback import serve_main
 
         return serve_main(a)
@@ -32,7 +49,7 @@ def play_main(a) -> int:
                              + (f" on {sorted(topics)}" if topics else ""))
     prefix = a.prefix.strip("/")
     listen = [a.listen] if a.listen else [DEFAULT_LISTEN]
-    with open_session(listen, a.connect or None) as s:
+    with open_session(listen, list(a.connect) or None) as s:
         while True:
             t0 = time.monotonic()
             sent = 0
@@ -52,32 +69,30 @@ def play_main(a) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------- dispatch
-def replay_main(a) -> int:
-    if a.replay_cmd == "info":
-        from logs.info import format_info, info
+# ---------------------------------------------------------------------- info, recover
+def info_main(file, as_json: bool = False) -> int:
+    """`hotspot replay info FILE|DIR [--json]`."""
+    from logs.info import format_info, info
 
-        from pathlib import Path
-
-        path = Path(a.file)
-        if path.is_dir():  # a mission directory: each of its recordings, the recorder's first
-            files = sorted(path.glob("*.mcap"), key=lambda f: (f.name != "mission.mcap", f.name))
-            if not files:
-                raise RecordingError(f"{path}: no MCAP files in this directory")
-            ds = {f.name: info(f) for f in files}
-            sys.stdout.write((json.dumps(ds, indent=2) if a.json
-                              else "\n".join(f"== {n}\n{format_info(d)}" for n, d in ds.items())) + "\n")
-            return 0
-        d = info(a.file)
-        sys.stdout.write((json.dumps(d, indent=2) if a.json else format_info(d)) + "\n")
+    path = Path(file)
+    if path.is_dir():  # a mission directory: each of its recordings, the recorder's first
+        files = sorted(path.glob("*.mcap"), key=lambda f: (f.name != "mission.mcap", f.name))
+        if not files:
+            raise RecordingError(f"{path}: no MCAP files in this directory")
+        ds = {f.name: info(f) for f in files}
+        sys.stdout.write((json.dumps(ds, indent=2) if as_json
+                          else "\n".join(f"== {n}\n{format_info(d)}" for n, d in ds.items())) + "\n")
         return 0
-    if a.replay_cmd == "play":
-        return play_main(a)
-    if a.replay_cmd == "recover":
-        from logs.salvage import recover
+    d = info(file)
+    sys.stdout.write((json.dumps(d, indent=2) if as_json else format_info(d)) + "\n")
+    return 0
 
-        r = recover(a.file, a.out)
-        print(f"recovered {r.messages} messages to {a.out}" + ("" if r.complete else f"; lost: {r.error}, "
-                                                              f"{r.lost_bytes} bytes"))
-        return 0
-    return 1
+
+def recover_main(file, out) -> int:
+    """`hotspot replay recover FILE --out COPY`."""
+    from logs.salvage import recover
+
+    r = recover(file, out)
+    print(f"recovered {r.messages} messages to {out}" + ("" if r.complete else f"; lost: {r.error}, "
+                                                        f"{r.lost_bytes} bytes"))
+    return 0

@@ -1,5 +1,9 @@
 """`hotspot`: the command line. Parses, validates, dispatches; the work lives in other modules.
 
+argparse lives here only: each verb's flags become typed options once, in `_dispatch`
+(agents/programs/options.py; plain keyword arguments for the verbs of comms/ and logs/), so no
+module below the CLI reads an argparse namespace.
+
 Exit codes (BRIEF contract, docs/errors.md): 0 success; 2 bad input, with one line on stderr
 and no traceback (`USER_ERRORS`: each room's input-error types); 1 anything else, also one line
 naming what failed (`--debug` shows the traceback).
@@ -14,6 +18,7 @@ import sys
 from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS,
                                     PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
                                     ROLLOUT_HORIZONS, ConfigError, MissionConfig)
+from agents.programs.options import LIVE_RATE_HZ, ExperimentOptions, RobotOptions, RunOptions, check_external
 from comms.messages import WIRES
 from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
@@ -83,9 +88,6 @@ def _regex(text: str) -> str:
     return text
 
 
-#: `hotspot run --live`: each robot's pose at most this often a second (a viewer draws at <= 60
-#: frames a second; a 4-robot mission steps ~60 times a second per robot on this machine)
-LIVE_RATE_HZ = 10.0
 
 
 def _at(text: str):
@@ -203,10 +205,10 @@ def config_from_args(a) -> MissionConfig:
     return cfg.validated()
 
 
-def given_flags(argv) -> set[str]:
-    """The attributes the user really gave on the command line (a flag given with its default
-    value included): the same parser with every default suppressed."""
-    p = build_parser()
+def _track_given(p: argparse.ArgumentParser) -> None:
+    """Make every flag of `p` and its subcommands note its destination in the namespace's
+    `given` set when it is typed (a flag given with its default value included), so that one
+    parse tells the flags the user gave from the defaults (`run --config FILE`: the flags win)."""
     stack = [p]
     while stack:
         q = stack.pop()
@@ -214,22 +216,29 @@ def given_flags(argv) -> set[str]:
             if isinstance(act, argparse._SubParsersAction):
                 stack.extend(act.choices.values())
             elif not isinstance(act, (argparse._HelpAction, argparse._VersionAction)):
-                act.default = argparse.SUPPRESS
-    try:
-        return set(vars(p.parse_args(argv)))
-    except SystemExit:  # the real parse already succeeded: this one cannot fail
-        return set()
+                act.__class__ = _tracked(type(act))
+
+
+_TRACKED: dict = {}
+
+
+def _tracked(cls):
+    if cls not in _TRACKED:
+        def __call__(self, parser, namespace, values, option_string=None):
+            if not isinstance(getattr(namespace, "given", None), set):
+                namespace.given = set()
+            namespace.given.add(self.dest)
+            return cls.__call__(self, parser, namespace, values, option_string)
+
+        _TRACKED[cls] = type(f"Given{cls.__name__}", (cls,), {"__call__": __call__})
+    return _TRACKED[cls]
 
 
 def config_from_file(a) -> MissionConfig:
     """`run --config FILE [flags]`: the configuration as written, with the mission and fault
     flags given beside it on top (the flags win; the runner records the result in config.json)."""
     d = _read_config_dict(a)
-    given = getattr(a, "given", None)
-    if given is None:  # called without the CLI's record of what was typed: what differs from the defaults
-        defaults = build_parser().parse_args(["run"])
-        given = {k for k, v in vars(a).items() if v != getattr(defaults, k, v)}
-    given = given & set(MISSION_ATTRS)
+    given = set(getattr(a, "given", ())) & set(MISSION_ATTRS)  # what was typed (_track_given)
     for attr in given - {"faults", "dropout", "crash", "restart", "faulty_final", "no_record"}:
         d[attr] = getattr(a, attr)
     if "no_record" in given and a.no_record:
@@ -454,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ly = command(sub, "layout", help="write the Foxglove layout for hotspot missions")
     ly.add_argument("--out", default="hotspot-layout.json", help="the file to write (default hotspot-layout.json)")
+    _track_given(p)
     return p
 
 
@@ -486,8 +496,6 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.cmd == "run" and args.config:
-        args.given = given_flags(sys.argv[1:] if argv is None else argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
         from comms.lifeline import set_process_name
 
@@ -513,6 +521,14 @@ def _main(argv=None) -> int:
             return 1
         sys.stderr.write(f"hotspot: internal error: {type(e).__name__}: {_one_line(e)} (--debug for the traceback)\n")
         return 1
+
+
+def run_options(a, cfg: MissionConfig):
+    """`hotspot run`'s flags besides the configuration, typed; `--external` checked here, once."""
+    return RunOptions(out=a.out, force=a.force, in_process=a.in_process, json=a.json, progress=a.progress,
+                      external=check_external(a.external, cfg.robots), listen=a.listen, connect=a.connect,
+                      zenoh_config=a.zenoh_config, key_file=a.key_file, live=a.live, live_wait=a.live_wait,
+                      live_rate=a.live_rate)
 
 
 def check_outputs(a) -> None:
@@ -542,10 +558,7 @@ def _dispatch(a) -> int:
         if a.in_process:
             refuse_network_flags(a)
         cfg = config_from_args(a)
-        bad = sorted(r for r in (a.external or []) if not 0 <= r < cfg.robots)
-        if bad:
-            raise BadInput(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
-                           f"(ids 0..{cfg.robots - 1})")
+        opts = run_options(a, cfg)
         if a.key_file:  # refuse a missing, exposed or short key before any process starts
             from comms.keyfile import read_key_file
 
@@ -553,46 +566,60 @@ def _dispatch(a) -> int:
         from agents.programs.launcher import start_for_mission
 
         # the robots' launcher first: its imports (0.7 s of CPU) overlap the runner's own
-        group, launcher = started = start_for_mission(cfg, a.in_process, a.external or ())
+        group, launcher = started = start_for_mission(cfg, opts.in_process, opts.external)
         try:
             from agents.programs.runner import run_mission
         except BaseException:
             if launcher is not None:
                 launcher.close()
             raise
-        return run_mission(cfg, a, started)
+        return run_mission(cfg, opts, started)
     if a.cmd == "robot":
         from agents.programs.robot_process import robot_main
 
-        return robot_main(a)
+        return robot_main(RobotOptions(id=a.id, mission=a.mission, connect=list(a.connect), listen=a.listen,
+                                       config=a.config, zenoh_config=a.zenoh_config, key_file=a.key_file,
+                                       out=a.out, inc=a.inc, recover=a.recover, viz=a.viz, viz_rate=a.viz_rate,
+                                       watch_fd=a.watch_fd))
     if a.cmd == "router":
         from comms.router import router_main
 
-        return router_main(a)
+        return router_main(a.listen, a.zenoh_config)
     if a.cmd == "record":
         from logs.recorder import record_main
 
-        return record_main(a)
+        return record_main(a.mission, a.out, a.connect, zenoh_config=a.zenoh_config, topics=a.topics,
+                           exclude=a.exclude, compression=a.compression, watch_fd=a.watch_fd)
     if a.cmd == "replay":
-        if a.replay_cmd == "play":  # --rate is a speed factor on the 1 step = 1 s time base
-            a.rate = a.steps_per_second or a.rate or 1.0
         if a.replay_cmd == "report":
             from agents.programs.report import report_main
 
-            return report_main(a)
-        from logs.replay import replay_main
+            return report_main(a.path, a.out, as_json=a.json)
+        if a.replay_cmd == "info":
+            from logs.replay import info_main
 
-        return replay_main(a)
+            return info_main(a.file, as_json=a.json)
+        if a.replay_cmd == "recover":
+            from logs.replay import recover_main
+
+            return recover_main(a.file, a.out)
+        from logs.replay import PlayOptions, play_main
+
+        # --rate is a speed factor on the 1 step = 1 s time base
+        return play_main(PlayOptions(files=tuple(a.files), rate=a.steps_per_second or a.rate or 1.0,
+                                     start_offset=a.start_offset, topics=None if a.topics is None else tuple(a.topics),
+                                     loop=a.loop, foxglove=a.foxglove, connect=tuple(a.connect), listen=a.listen,
+                                     prefix=a.prefix))
     if a.cmd == "experiment" and a.name == "show":
         from agents.programs.results_tables import show_main
 
-        return show_main(a)
+        return show_main(a.file)
     if a.cmd == "experiment" and a.file is not None:
         raise BadInput(f"experiment {a.name} takes no file argument (only `experiment show FILE.json` does)")
     if a.cmd == "export":
         from agents.programs.export import export_main
 
-        return export_main(a)
+        return export_main(a.dir, a.out)
     if a.cmd == "layout":
         from logs.layout import write_layout
 
@@ -605,7 +632,11 @@ def _dispatch(a) -> int:
             if v is not None and v < 1:  # 0 must not mean "the table's default"
                 raise ConfigError(f"{flag} must be >= 1, got {v}")
 
-        return experiment_main(a)
+        return experiment_main(ExperimentOptions(
+            name=a.name, trials=a.trials, methods=a.methods, jobs=a.jobs, fields=a.fields, resume=a.resume,
+            scheduler=a.scheduler, seed=a.seed, field=a.field, budget=a.budget, epoch_steps=a.epoch_steps,
+            in_process=a.in_process, rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary,
+            kernel=a.kernel, starts=a.starts, json=a.json, out=a.out))
     if a.cmd == "field":
         from field.plot import plot_field
         from field.spec import load_field

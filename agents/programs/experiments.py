@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.programs.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig
+from agents.programs.options import ExperimentOptions
 from agents.programs.outcome import METRIC_KEYS
 from agents.programs.paper import PAPER, basis
 from agents.programs.stats import FEW_TRIALS, aggregate, paired
@@ -49,7 +50,7 @@ def log(msg: str) -> None:
 
 
 # ---------------------------------------------------------------------- the experiments
-def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
+def _methods(name: str, a: ExperimentOptions) -> tuple[dict[str, dict], int, bool]:
     """{METHOD: config overrides}, default trials, whether trials need robot processes."""
     fld = a.field
     if name == "table1":
@@ -113,22 +114,23 @@ def _methods(name: str, a) -> tuple[dict[str, dict], int, bool]:
 ROLLOUT_READINGS = tuple((h, b) for h in ROLLOUT_HORIZONS for b in ROLLOUT_BOUNDARIES)
 
 
-def _rollout_options(base: dict, a) -> dict:
+def _rollout_options(base: dict, a: ExperimentOptions) -> dict:
     """--rollout-horizon / --rollout-boundary into a table's configuration (only when given, so
     that a table's configuration, and its trials' hash, stays what it was without them)."""
-    for k in ("rollout_horizon", "rollout_boundary"):
-        if getattr(a, k, None):
-            base[k] = getattr(a, k)
+    if a.rollout_horizon:
+        base["rollout_horizon"] = a.rollout_horizon
+    if a.rollout_boundary:
+        base["rollout_boundary"] = a.rollout_boundary
     return base
 
 
-def _fleet_options(base: dict, a, rollout: bool = True) -> dict:
+def _fleet_options(base: dict, a: ExperimentOptions, rollout: bool = True) -> dict:
     """A fleet table's --epoch-steps and rollout flags, where given."""
     if a.epoch_steps:
         base["epoch_steps"] = a.epoch_steps
     if rollout:
         _rollout_options(base, a)
-    elif getattr(a, "rollout_horizon", None) or getattr(a, "rollout_boundary", None):
+    elif a.rollout_horizon or a.rollout_boundary:
         raise ConfigError("the rollouts experiment runs every rollout reading: drop --rollout-horizon/--rollout-boundary")
     return base
 
@@ -327,7 +329,7 @@ def fleet_floor(overrides: dict, fields: list[str]) -> dict:
     return out
 
 
-def trial_fields(a, n_trials: int, default_field) -> list[str] | None:
+def trial_fields(a: ExperimentOptions, n_trials: int, default_field) -> list[str] | None:
     """The field of each trial under `--fields FAMILY:A-B` (None without it); exit 2 if it
     disagrees with `--trials` or comes with `--field`."""
     if not a.fields:
@@ -346,7 +348,7 @@ def trial_fields(a, n_trials: int, default_field) -> list[str] | None:
     return [f"{fam}:{lo + i}{opts}" for i in range(hi - lo + 1)]
 
 
-def experiment_main(a) -> int:
+def experiment_main(a: ExperimentOptions) -> int:
     name = a.name
     methods, default_trials, needs_processes = _methods(name, a)
     if a.methods:
@@ -354,9 +356,9 @@ def experiment_main(a) -> int:
         if unknown:
             raise ConfigError(f"--methods: {unknown[0]!r} is not a method of {name} ({', '.join(methods)})")
         methods = {m: methods[m] for m in a.methods}
-    if getattr(a, "starts", None):  # the same starts for every method (checked with the configuration)
+    if a.starts:  # the same starts for every method (checked with the configuration)
         methods = {m: dict(o, starts=[list(p) for p in a.starts]) for m, o in methods.items()}
-    if getattr(a, "kernel", None):  # the GP's kernel of every method (BST's curves and final fit too)
+    if a.kernel:  # the GP's kernel of every method (BST's curves and final fit too)
         methods = {m: dict(o, kernel=a.kernel) for m, o in methods.items()}
     fields = trial_fields(a, a.trials, None)
     trials = len(fields) if fields else (default_trials if a.trials is None else a.trials)

@@ -157,12 +157,13 @@ def write_export(src, out) -> dict[str, Path]:
     return files
 
 
-def export_main(a) -> int:
+def export_main(src, out) -> int:
+    """`hotspot export DIR --out OUT`."""
     from logs.reader import RecordingError
 
-    src = Path(a.dir)
+    src = Path(src)
     if not src.is_dir():
         raise RecordingError(f"{src}: not a mission directory")
-    files = write_export(src, a.out)
+    files = write_export(src, out)
     print(f"wrote {', '.join(str(p) for p in files.values())}")
     return 0

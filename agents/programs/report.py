@@ -60,8 +60,9 @@ def rebuild(mr: MissionRecord) -> dict:
     return res
 
 
-def report_main(a) -> int:
-    path = Path(a.path)
+def report_main(path, out=None, as_json: bool = False) -> int:
+    """`hotspot replay report PATH [--out DIR] [--json]`."""
+    path = Path(path)
     mr = load_mission(path)
     res = rebuild(mr)
     links = {}
@@ -69,11 +70,11 @@ def report_main(a) -> int:
         if f.name.startswith("robot-"):
             links.update(info(f).get("links", {}))
     res["comms"] = {"links": dict(sorted(links.items()))}
-    out = Path(a.out) if a.out else (path if path.is_dir() else path.parent) / "report"
+    out = Path(out) if out else (path if path.is_dir() else path.parent) / "report"
     out.mkdir(parents=True, exist_ok=True)
     _plots(mr, res, out)
     (out / "report.json").write_text(json.dumps(res, indent=2) + "\n")
-    if a.json:
+    if as_json:
         sys.stdout.write(json.dumps(res, indent=2) + "\n")
     else:
         m = res["metrics"]

@@ -185,11 +185,11 @@ def show_text(doc: dict) -> str:
     return "\n\n".join((f"== {name}\n" if name else "") + text(d) for name, d in _subdocs(doc))
 
 
-def show_main(a) -> int:
+def show_main(file: str | None) -> int:
     """`hotspot experiment show FILE.json`."""
-    if not a.file:
+    if not file:
         raise ResultsError("experiment show needs a result file: hotspot experiment show FILE.json")
-    doc = load(a.file)
+    doc = load(file)
     sys.stdout.write(show_text(doc) + "\n")
     return 0
 

@@ -34,11 +34,13 @@ from pathlib import Path
 from agents.programs.children import StartFailed
 from agents.programs.config import ConfigError, MissionConfig
 from agents.programs.deadlines import REPORT_CONFIRM_S
+from agents.programs.options import RobotOptions
 from agents.programs.outdir import log_file, rotate_log
 from agents.programs.robot_node import STALL_FACTOR, RobotNode, recover_from_file
 from agents.programs.setups import build_setups
 from comms.faults import faults_from_dict
 from comms.link import MissionLink
+from comms.session import DEFAULT_LISTEN
 from comms.zenoh_driver import WallClockDeadline, surface_over_zenoh
 from field.spec import load_field
 from logs.robotlog import RobotLog
@@ -52,7 +54,7 @@ def log(msg: str) -> None:
     sys.stderr.flush()
 
 
-def load_config(a) -> MissionConfig:
+def load_config(a: RobotOptions) -> MissionConfig:
     if a.config:
         try:
             text = Path(a.config).read_text()
@@ -100,11 +102,11 @@ class Stop:
         return self.reason == "runner gone"
 
 
-def robot_main(a) -> int:
+def robot_main(a: RobotOptions) -> int:
     from comms.lifeline import quiet_std_streams, watch_parent
 
     stop = Stop()
-    watch = getattr(a, "watch_fd", None)
+    watch = a.watch_fd
     if watch is not None:
         quiet_std_streams()  # our output is a pipe to the runner: once it has gone, writes are dropped
 
@@ -130,13 +132,13 @@ def robot_main(a) -> int:
     out = Path(a.out or Path("runs") / cfg.mission)
     out.mkdir(parents=True, exist_ok=True)
     recovered = None
-    if getattr(a, "recover", False):
+    if a.recover:
         recovered = prepare_recovery(cfg, a.id, a.inc, out)
     if stop:
         log(f"robot {a.id}: stopped ({stop.reason}) before it started")
         return 128 + stop.signum if stop.signum else 1
     stop.armed = True  # from here a signal is an orderly stop
-    return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen], a.zenoh_config, read_key(a.key_file),
+    return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen or DEFAULT_LISTEN], a.zenoh_config, read_key(a.key_file),
                         recovered=recovered, viz=a.viz_rate if a.viz else None, stop=stop).run()
 
 

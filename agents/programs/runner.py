@@ -57,6 +57,7 @@ from agents.programs.children import (Child, CutShort, NameInUse, ParentPipe, Pr
                                       StartRefused, StopSignals)
 from agents.programs.config import MissionConfig
 from agents.programs.deadlines import CLOSE_S, Deadlines, fmt_s
+from agents.programs.options import RunOptions
 from agents.programs.outdir import log_file
 from agents.programs.robot_node import file_log_states, last_logged_t, surfacing_times
 from agents.programs.setups import build_setups
@@ -79,45 +80,38 @@ def log(msg: str) -> None:
     sys.stderr.flush()
 
 
-def out_dir(cfg: MissionConfig, args) -> Path:
-    from agents.programs.outdir import check_out_dir
-
-    return check_out_dir(Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission)
-
-
-def run_mission(cfg: MissionConfig, args, started=None) -> int:
+def run_mission(cfg: MissionConfig, opts: RunOptions, started=None) -> int:
     """`hotspot run`: returns the exit code (0 as configured, 1 degraded, 130/143 stopped).
     `started`: (process group, launcher or None) from `launcher.start_for_mission`, which the CLI
     calls before importing this module, so that the launcher's imports overlap ours."""
     from agents.programs.launcher import start_for_mission
 
-    in_process = getattr(args, "in_process", False)
-    external = set(getattr(args, "external", []) or [])
+    in_process = opts.in_process
+    external = set(opts.external)
     group, launcher = started if started is not None else start_for_mission(cfg, in_process, external)
     try:
-        return _run_mission(cfg, args, in_process, external, group, launcher)
+        return _run_mission(cfg, opts, in_process, external, group, launcher)
     finally:
         if launcher is not None:
             launcher.close()
 
 
-def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, group, launcher) -> int:
+def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, external: set, group, launcher) -> int:
     from agents.programs.outdir import OutputDir
     from agents.programs.resources import check_memory
 
     check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process)
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
-    lock = OutputDir(Path(args.out) if getattr(args, "out", None) else Path("runs") / cfg.mission, cfg.mission,
-                     force=getattr(args, "force", False)).acquire()
+    lock = OutputDir(Path(opts.out) if opts.out else Path("runs") / cfg.mission, cfg.mission,
+                     force=opts.force).acquire()
     fleet = None
     try:
         for note in lock.notes:
             log(note)
         out = lock.path
         # in-process, the view limits the robots' poses; a fleet of processes limits them at each robot
-        view = _live_view(cfg, field, getattr(args, "live", None), getattr(args, "live_wait", 0.0),
-                          getattr(args, "live_rate", 0.0) if in_process else 0.0)
+        view = _live_view(cfg, field, opts.live, opts.live_wait, opts.live_rate if in_process else 0.0)
         try:
             (out / "config.json").write_text(cfg.to_file_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
@@ -130,13 +124,13 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
 
                 fleet = InProcessFleet(cfg, field, out, view=view)
                 with StopSignals(on_second=_interrupt) as signals:
-                    summary = fleet.run(progress=_progress(cfg, args), should_stop=lambda: bool(signals.names))
+                    summary = fleet.run(progress=_progress(cfg, opts), should_stop=lambda: bool(signals.names))
                     stopped = signals.names[0] if signals.names else None
                 if stopped:
                     summary["stopped_by"] = {"signal": stopped, "t": fleet.t_reached, "cut_short": False}
                     summary["complete"] = False
             else:
-                fleet = FleetRun(cfg, args, out, field, view=view, outdir=lock, group=group, launcher=launcher)
+                fleet = FleetRun(cfg, opts, out, field, view=view, outdir=lock, group=group, launcher=launcher)
                 summary = fleet.supervise()
             summary["wall_s"] = time.perf_counter() - t0
             if view is not None:  # the live view's own account (the final state goes out after this)
@@ -155,7 +149,7 @@ def _run_mission(cfg: MissionConfig, args, in_process: bool, external: set, grou
                 view.close(linger=0.0 if final_at is None else max(0.0, LIVE_LINGER_S - (time.monotonic() - final_at)))
     finally:
         lock.release()
-    if getattr(args, "json", False):
+    if opts.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     elif summary.get("metrics") is not None:
         print_summary(summary, out)
@@ -186,13 +180,13 @@ def _stopped(pid: int) -> bool:
         return False
 
 
-def _progress(cfg, args=None):
+def _progress(cfg, opts: RunOptions):
     """An in-process mission's progress on stderr (mission time, surfacings, time left): on a
     terminal one line rewritten in place; elsewhere only with --progress, one line per surfacing
     (logs keep every line); never with --json unless --progress is given."""
-    asked = bool(getattr(args, "progress", False))
+    asked = opts.progress
     tty = sys.stderr.isatty()
-    if not asked and (getattr(args, "json", False) or not tty):
+    if not asked and (opts.json or not tty):
         return None
     from agents.programs.config import n_surfacings
 
@@ -304,9 +298,9 @@ class FleetRun:
     `run()` (experiments) returns it for a mission that ran as configured or lost robots but
     raises KeyboardInterrupt if a signal stopped it and RuntimeError if nobody reported."""
 
-    def __init__(self, cfg: MissionConfig, args, out: Path, field, view=None, outdir=None, group=None,
+    def __init__(self, cfg: MissionConfig, opts: RunOptions, out: Path, field, view=None, outdir=None, group=None,
                  launcher=None):
-        self.cfg, self.args, self.out, self.field, self.view = cfg, args, out, field, view
+        self.cfg, self.opts, self.out, self.field, self.view = cfg, opts, out, field, view
         self.launcher = launcher  # forks the robots (launcher.py); None: each robot is exec'd
         self.viz_stats: dict | None = None  # the live view's telemetry counts (logs/viz.py), once drained
         self.outdir = outdir
@@ -314,7 +308,7 @@ class FleetRun:
         self.cond = threading.Condition()
         from agents.programs.robot_process import read_key
 
-        self.key = read_key(getattr(args, "key_file", None))
+        self.key = read_key(opts.key_file)
         self.old_pids: dict[int, list[int]] = {}
         from comms.faults import faults_from_dict
 
@@ -322,13 +316,7 @@ class FleetRun:
         self.crash = dict(fc.crash)
         self.schedule = Schedule(fc.crash, fc.restart)
         self._spawn_args = None
-        self.external = set(getattr(args, "external", []) or [])
-        bad = sorted(r for r in self.external if not 0 <= r < cfg.robots)
-        if bad:
-            from agents.programs.config import ConfigError
-
-            raise ConfigError(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
-                              f"(ids 0..{cfg.robots - 1})")
+        self.external = set(opts.external)  # checked once, by the CLI (options.check_external)
         self.deadlines = Deadlines(cfg, local=cfg.robots - len(self.external))
         self.robots = {rid: _Robot(rid, rid in self.external) for rid in range(cfg.robots)}
         # every decision is the supervisor's (agents/programs/supervisor.py); this class drives it
@@ -384,14 +372,14 @@ class FleetRun:
 
         cfg = self.cfg
         # (numba's cache of the MCTS search is warm: launcher.start_for_mission saw to it)
-        zcfg = getattr(self.args, "zenoh_config", None)
-        router = getattr(self.args, "connect", None)
+        zcfg = self.opts.zenoh_config
+        router = self.opts.connect
         if router:  # router topology: every process of the mission connects to the router, we too
             endpoint = router
-            session = open_session([self.args.listen] if self.args.listen else None, [router], zcfg,
+            session = open_session([self.opts.listen] if self.opts.listen else None, [router], zcfg,
                                    peers=cfg.robots + 1)
         else:
-            endpoint = getattr(self.args, "listen", None) or f"tcp/127.0.0.1:{free_tcp_port()}"
+            endpoint = self.opts.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
             session = open_session([endpoint], None, zcfg, peers=cfg.robots + 1)  # the robots, the recorder
         local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
         self.session = session  # the lost/<id> verdicts are liveliness tokens on it (_lose)
@@ -496,10 +484,10 @@ class FleetRun:
             args += ["--inc", str(inc), "--recover"]
         if zcfg:
             args += ["--zenoh-config", zcfg]
-        if getattr(self.args, "key_file", None):
-            args += ["--key-file", self.args.key_file]
+        if self.opts.key_file:
+            args += ["--key-file", self.opts.key_file]
         if self.view is not None:  # the robots rate-limit their poses themselves (the view then shows all it gets)
-            args += ["--viz", "--viz-rate", f"{float(getattr(self.args, 'live_rate', 0.0)):g}"]
+            args += ["--viz", "--viz-rate", f"{float(self.opts.live_rate):g}"]
         # Robots' stdout goes to our stderr: with --json, stdout carries the summary only.
         child = self._started(Child(f"robot {rid}", args, self.group, pass_fds=self._child_fds(),
                                     launcher=self.launcher))

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.programs.environment import one_blas_thread
+
 __all__ = ["MissionResult", "ExperimentResult", "Run", "run_mission", "run_experiment", "open_run"]
 
 
@@ -101,7 +103,7 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     out = Path(out) if out is not None else Path("runs") / cfg.mission
     opts = RunOptions(out=str(out), force=force, in_process=in_process)
     buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    with contextlib.redirect_stdout(buf), one_blas_thread():
         code = _run(cfg, opts)
     summary = json.loads((out / "summary.json").read_text())
     return MissionResult(exit_code=int(code), out=out, summary=summary, text=buf.getvalue())
@@ -119,7 +121,7 @@ def run_experiment(name: str, *, trials: int | None = None, seed: int = 0, in_pr
     opts = ExperimentOptions(name=name, trials=trials, methods=methods, jobs=jobs, fields=fields, resume=resume,
                               scheduler=scheduler, seed=seed, field=field, budget=budget, epoch_steps=epoch_steps,
                               in_process=in_process, out=str(out))
-    with contextlib.redirect_stdout(io.StringIO()):
+    with contextlib.redirect_stdout(io.StringIO()), one_blas_thread():
         experiment_main(opts)
     doc = json.loads((out / "results.json").read_text())
     return ExperimentResult(experiment=doc["experiment"], trials=doc["trials"], seeds=doc["seeds"],

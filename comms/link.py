@@ -69,8 +69,8 @@ class MissionLink:
         self._hellos: queue.SimpleQueue = queue.SimpleQueue()
         self._closed = False
         self.listen = [e for e in (listen or []) if e] or ([] if zenoh_config else [DEFAULT_LISTEN])
-        # peers: the other robots, the runner and the recorder
-        self.session = open_session(self.listen, connect, zenoh_config, peers=n_robots + 1)
+        # (the programs sized Zenoh's RX runtime for the other robots, the runner and the recorder)
+        self.session = open_session(self.listen, connect, zenoh_config)
         self._decl = []
         self._hello_thread = None
         try:

@@ -63,8 +63,6 @@ BOUNDS_TOL_REL = 1e-6
 REASONS = ("oversized", "not_json", "not_object", "bad_envelope", "unknown_type", "bad_version",
            "wrong_mission", "unknown_sender", "bad_body", "non_finite", "out_of_bounds",
            "bad_time", "unsigned", "bad_signature", "key_mismatch", "validator_error")
-#: set by the tests: a bug in the validator raises instead of becoming a `validator_error` rejection
-RAISE_VALIDATOR_ERRORS = False
 
 _ENVELOPE_FIELDS = frozenset({"type", "v", "mission", "sender", "inc", "ctr", "t", "body"})
 _SIG = re.compile(r"[0-9a-f]{64}")
@@ -612,7 +610,7 @@ _DECODER = json.JSONDecoder(parse_constant=_reject_constant, object_pairs_hook=_
 
 def decode(raw: bytes, *, mission: str, robots: int, bounds: Any, t_max: int,
            key_expr: str | None = None, key: bytes | None = None,
-           max_bytes: int = MAX_BYTES) -> Envelope | Rejected:
+           max_bytes: int = MAX_BYTES, strict: bool = False) -> Envelope | Rejected:
     """Check one received message; return the :class:`Envelope` or why it was :class:`Rejected`.
 
     Checks, in this order: size, UTF-8 JSON (no NaN/Infinity, no duplicate keys), an object,
@@ -620,7 +618,8 @@ def decode(raw: bytes, *, mission: str, robots: int, bounds: Any, t_max: int,
     sender in ``0..robots-1`` (``-1`` for :data:`RUNNER_TYPES`), ``key_expr`` agreeing with type
     and sender, ``0 <= t <= t_max``, then the body against its schema, the box ``bounds``
     (lon_min, lon_max, lat_min, lat_max) and the times. Never raises on ``raw``; raises ValueError
-    only for bad arguments (``robots < 1``, a key without ``key_expr``, ...).
+    only for bad arguments (``robots < 1``, a key without ``key_expr``, ...). ``strict``: a bug in
+    the validator raises instead of becoming a ``validator_error`` rejection (the decoder's tests).
     """
     validate_mission_name(mission)
     if _pytype(robots) is not int or robots < 1:
@@ -635,8 +634,8 @@ def decode(raw: bytes, *, mission: str, robots: int, bounds: Any, t_max: int,
         return Rejected(r.reason, r.detail[:_DETAIL_MAX])
     except Exception as e:  # noqa: BLE001 - the decoder's promise: no input bytes ever raise
         # Every expected failure is a _Reject; anything else is a bug in this module. The robot
-        # counts and records it (and lives on); the tests make it raise.
-        if RAISE_VALIDATOR_ERRORS:
+        # counts and records it (and lives on); strict (the decoder's tests) raises it.
+        if strict:
             raise
         return Rejected("validator_error", f"{_pytype(e).__name__}: {e}"[:_DETAIL_MAX])
 

@@ -26,7 +26,7 @@ pair never meshes (gossip does not retry). One dial per pair removes the race. T
 every configuration, a file's included, unless the file sets `scouting.gossip.autoconnect_strategy`
 itself (docs/security.md).
 
-Zenoh's receive runtime (:func:`size_rx_runtime`): Zenoh's TCP and TLS links set SO_LINGER to
+Zenoh's receive runtime: Zenoh's TCP and TLS links set SO_LINGER to
 10 s (hard-coded in zenoh-link-tcp/-tls 1.10, not a configuration key), and a link whose lease
 expired is closed on a worker thread of Zenoh's RX runtime, the one that reads every transport of
 the process. Towards a host that is really gone the socket still holds unacknowledged bytes (a
@@ -35,12 +35,13 @@ keep-alive at least), so that close(2) blocks its worker in the kernel for the w
 a host with two of the mission's processes cut for good froze every receipt of the healthy
 processes for 10 s after the lease, long enough for their own leases to expire
 (docs/notes/link-cuts.md, "Update (hold investigation)"). Every process therefore asks for one
-RX worker per possible peer (at least :data:`RX_WORKERS_MIN`) through the `ZENOH_RUNTIME`
-environment variable, which Zenoh reads once, when its RX runtime starts (at the first
-transport). A `ZENOH_RUNTIME` the user set is left alone; ours, inherited by a child process, is
-replaced by the child's own. (An external robot without `--config` first asks the mission for its
-configuration over a session that starts the runtime before the fleet's size is known: it gets
-:data:`RX_WORKERS_MIN`.)
+RX worker per possible peer (at least 8) through the `ZENOH_RUNTIME` environment variable, which
+Zenoh reads once, when its RX runtime starts (at the first transport). The programs set it before
+a process's first session (agents/programs/environment.py `size_zenoh_runtime`: this module reads
+no environment variable). A `ZENOH_RUNTIME` the user set is left alone; ours, inherited by a child
+process, is replaced by the child's own. (An external robot without `--config` first asks the
+mission for its configuration over a session that starts the runtime before the fleet's size is
+known: it gets the minimum.)
 
 Channels and their quality of service (why):
 - data, ack, repair, report: RELIABLE and CongestionControl.BLOCK. Surfacing data must never be
@@ -52,7 +53,6 @@ Channels and their quality of service (why):
 from __future__ import annotations
 
 import json
-import os
 import re
 import socket
 from contextlib import closing
@@ -70,14 +70,7 @@ AUTOCONNECT_STRATEGY = '{peer: {to_router: "always", to_peer: "greater-zid"}}'
 #: before the runner listened join up to 4 s late, longer than a short mission's first surfacings)
 CONNECT_RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
 
-#: the fewest RX runtime workers a process asks Zenoh for (Zenoh's own default is 2); enough for a
-#: process that does not know the fleet's size (recorder, router) to lose up to 7 peers at once
-RX_WORKERS_MIN = 8
-#: where we note the `ZENOH_RUNTIME` value we set, to tell it from one the user set
-_OURS_ENV = "HOTSPOT_ZENOH_RUNTIME"
-
 _logging_ready = False
-_rx_workers = 0
 
 
 def _init_logging():
@@ -88,19 +81,6 @@ def _init_logging():
         except Exception:  # already initialised in this process
             pass
         _logging_ready = True
-
-
-def size_rx_runtime(peers: int | None = None) -> None:
-    """Ask Zenoh for an RX runtime with a worker per possible peer (see the module docstring): a
-    dead peer's lingering close then holds one worker, never all of them. `peers`: how many other
-    processes this one may have transports to (None: unknown, :data:`RX_WORKERS_MIN`)."""
-    global _rx_workers
-    current = os.environ.get("ZENOH_RUNTIME")
-    if current is not None and current != os.environ.get(_OURS_ENV):
-        return  # the user's own runtime settings
-    _rx_workers = max(_rx_workers, RX_WORKERS_MIN, peers or 0)  # only grows: Zenoh reads it once
-    value = f"(rx: (worker_threads: {_rx_workers}))"
-    os.environ["ZENOH_RUNTIME"] = os.environ[_OURS_ENV] = value
 
 
 def free_tcp_port() -> int:
@@ -122,14 +102,12 @@ def dialable(endpoint: str) -> str:
 
 
 def make_config(listen: list[str] | None = None, connect: list[str] | None = None,
-                config_file: str | None = None, peers: int | None = None) -> zenoh.Config:
+                config_file: str | None = None) -> zenoh.Config:
     """A peer configuration with explicit endpoints, or the user's file with our endpoints on top.
-    `peers`: how many other processes of the mission this one may reach (sizes Zenoh's RX runtime).
 
     Raises ZenohConfigError (one line) for a file Zenoh cannot read or parse, or a bad endpoint.
     """
     _init_logging()
-    size_rx_runtime(peers)
     listen = [e for e in (listen or []) if e]
     connect = [e for e in (connect or []) if e]
     if config_file:
@@ -192,9 +170,9 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
     return c
 
 
-def open_session(listen=None, connect=None, config_file=None, peers=None) -> zenoh.Session:
+def open_session(listen=None, connect=None, config_file=None) -> zenoh.Session:
     """Open a Zenoh session (see make_config); ZenohConfigError (one line) if Zenoh refuses it."""
-    cfg = make_config(listen, connect, config_file, peers)
+    cfg = make_config(listen, connect, config_file)
     try:
         return zenoh.open(cfg)
     except Exception as e:  # zenoh.ZError: e.g. a TLS listener whose certificate cannot be loaded

@@ -3,7 +3,8 @@
 Every robot process of a mission loads the same field; without a cache each would repeat the
 520 x 520 evaluation, the local refinements and the prominence sweep (~0.5 s of CPU each).
 Entries are keyed by the field's digest, written atomically, and a corrupt or foreign entry
-is ignored and rewritten. Location: $HOTSPOT_CACHE, else ~/.cache/hotspot-swarm/.
+is ignored and rewritten. Location: the directory :func:`set_cache_dir` names (the programs set
+it from $HOTSPOT_CACHE: agents/programs/environment.py), else ~/.cache/hotspot-swarm/.
 """
 
 from __future__ import annotations
@@ -14,9 +15,22 @@ import tempfile
 from pathlib import Path
 
 
+#: where entries go; None: default_dir()
+_dir: Path | None = None
+
+
+def default_dir() -> Path:
+    return Path.home() / ".cache" / "hotspot-swarm"
+
+
+def set_cache_dir(path) -> None:
+    """The cache's directory from now on in this process (None: ~/.cache/hotspot-swarm/)."""
+    global _dir
+    _dir = Path(path) if path else None
+
+
 def cache_dir() -> Path:
-    env = os.environ.get("HOTSPOT_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "hotspot-swarm"
+    return _dir if _dir is not None else default_dir()
 
 
 def read(name: str) -> dict | None:

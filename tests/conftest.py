@@ -4,22 +4,19 @@ import os
 import sys
 from pathlib import Path
 
-# One BLAS thread, as every hotspot process asks for (agents/__init__.py), even in a test file
-# that imports numpy before agents.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# One BLAS thread, as every hotspot entry point asks for (agents/programs/environment.py), even in
+# a test file that imports numpy before agents.
+from agents.programs.environment import from_environment  # noqa: E402
 
-import pytest
+from_environment()
 
-import comms.messages
-
-# A bug in the decoder must fail the test that finds it, not hide as a counted rejection.
-comms.messages.RAISE_VALIDATOR_ERRORS = True
+import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _cache_dir(tmp_path_factory):
     os.environ.setdefault("HOTSPOT_CACHE", str(tmp_path_factory.mktemp("hotspot-cache")))
+    from_environment()  # this process's cache directory; subprocesses read the variable
     yield
 
 

@@ -406,9 +406,9 @@ def test_synthetic_field_from_the_extrema_cache_is_bit_identical(tmp_path, monke
     field/cache.py instead of searching for them: every value, extremum and hotspot the same bits."""
     import numpy as np
 
-    from field import synthetic
+    from field import cache, synthetic
 
-    monkeypatch.setenv("HOTSPOT_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "_dir", tmp_path)
     first = synthetic.SyntheticField()
     assert synthetic._raw_extrema_cached(first.box) is not None
     second = synthetic.SyntheticField()

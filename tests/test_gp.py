@@ -435,7 +435,12 @@ def test_true_hyper_corrupt_cache_is_rewritten(tmp_path):
 
 
 def test_true_hyper_cache_dir_from_env(tmp_path, monkeypatch):
+    from agents.programs.environment import from_environment
+    from field import cache
+
+    monkeypatch.setattr(cache, "_dir", cache._dir)  # restored after the test
     monkeypatch.setenv("HOTSPOT_CACHE", str(tmp_path / "env"))
+    from_environment()  # what an entry point does first
     f = StandInField(tag="env")
     kernel_cache.true_hyper(f, 0.05)
     assert kernel_cache.cache_path(f.digest(), 30).parent == tmp_path / "env"

@@ -96,9 +96,9 @@ FLEET = ["--robots", "3", "--budget", "24", "--epoch-steps", "6", "--iterations"
 def test_forked_and_execd_fleets_have_the_same_science(tmp_path):
     """Same seed, same configuration: the launcher changes how robots start, not what they do."""
     out = {}
-    for how, env in (("forked", {}), ("exec", {"HOTSPOT_LAUNCHER": "0"})):
-        p = subprocess.run(hotspot_cmd("run", *FLEET, "--out", str(tmp_path / how), "--json"), capture_output=True,
-                           timeout=300, env=dict(os.environ, **env))
+    for how, flags in (("forked", []), ("exec", ["--exec-robots"])):
+        p = subprocess.run(hotspot_cmd("run", *FLEET, *flags, "--out", str(tmp_path / how), "--json"),
+                           capture_output=True, timeout=300)
         assert p.returncode == 0, p.stderr.decode()[-2000:]
         out[how] = json.loads(p.stdout)
     for how, s in out.items():

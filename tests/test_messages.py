@@ -3,6 +3,7 @@
 import json
 import math
 import re
+from functools import partial
 
 import numpy as np
 import pytest
@@ -12,6 +13,9 @@ from hypothesis import strategies as st
 from comms import keys, messages
 from comms.messages import (ENVELOPE_SCHEMA, REASONS, SCHEMAS, TYPES, Envelope, Rejected,
                             ReplayGuard, decode, encode)
+
+# A bug in the decoder fails the test that finds it (strict), not hides as a counted rejection.
+decode = partial(decode, strict=True)
 
 try:  # a dev dependency; without it only the schema-agreement checks are skipped
     import jsonschema
@@ -436,16 +440,15 @@ def test_each_rejection_reason(reason, obj, kw):
     assert isinstance(r, Rejected) and r.reason == reason, r
 
 
-def test_a_validator_bug_is_a_counted_rejection_in_a_robot_and_an_error_in_the_tests(monkeypatch):
+def test_a_validator_bug_is_a_counted_rejection_in_a_robot_and_an_error_when_strict(monkeypatch):
     import comms.messages as m
 
     def broken(body, ctx):
         raise KeyError("a bug")
     monkeypatch.setitem(m._BODY_CHECKS, "data", broken)
-    with pytest.raises(KeyError):  # the tests run with RAISE_VALIDATOR_ERRORS (tests/conftest.py)
+    with pytest.raises(KeyError):  # strict: the decoder's tests
         decode(_raw(_env()), **CFG)
-    monkeypatch.setattr(m, "RAISE_VALIDATOR_ERRORS", False)
-    r = decode(_raw(_env()), **CFG)
+    r = m.decode(_raw(_env()), **CFG)  # a robot's decoder
     assert isinstance(r, Rejected) and r.reason == "validator_error" and "KeyError" in r.detail
 
 

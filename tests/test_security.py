@@ -30,20 +30,24 @@ import sys
 import threading
 import uuid
 from collections import Counter
+from functools import partial
 from pathlib import Path
 
 import pytest
 import zenoh
 
 from agents.programs.config import MissionConfig
-from comms import keys, wire_binary
+from comms import keys, messages, wire_binary
 from comms.keyfile import read_key_file
 from comms.link import MissionLink
-from comms.messages import MAX_BYTES, Rejected, decode, encode
+from comms.messages import MAX_BYTES, Rejected, encode
 from comms.session import DEFAULT_LISTEN, free_tcp_port, make_config, open_session, put_reliable
 from field.box import PAPER_BOX
 from tests.conftest import hotspot_cmd, proc_argv
 from tools.certs import make_pki, tls_config as _tls_config, write_users
+
+# a bug in the decoder fails the test that finds it, not hides as a counted rejection
+decode = partial(messages.decode, strict=True)
 
 N = 3
 BUDGET = 20
@@ -794,9 +798,11 @@ def test_the_dial_rule_is_laid_on_every_config_unless_the_file_sets_one(tmp_path
 
 RX_THREADS = """
 import os, time
+from agents.programs.environment import size_zenoh_runtime
 from comms.session import open_session, free_tcp_port
+size_zenoh_runtime(12)
 p = free_tcp_port()
-a = open_session([f"tcp/127.0.0.1:{p}"], peers=12)
+a = open_session([f"tcp/127.0.0.1:{p}"])
 b = open_session(None, [f"tcp/127.0.0.1:{p}"])
 deadline = time.monotonic() + 30
 while True:  # Zenoh's RX runtime starts with the first transport; its threads come up one by one
@@ -813,22 +819,23 @@ a.close(); b.close()
 def test_zenohs_rx_runtime_gets_a_worker_per_peer_unless_the_user_sized_it(monkeypatch):
     """A dead peer's lingering TCP close holds one RX worker for 10 s (comms/session.py): every
     process asks for one per possible peer, at least RX_WORKERS_MIN, and leaves a user's own
-    ZENOH_RUNTIME alone; ours, inherited by a child process, is replaced by the child's own."""
-    from comms import session
+    ZENOH_RUNTIME alone; ours, inherited by a child process, is replaced by the child's own
+    (agents/programs/environment.py)."""
+    from agents.programs import environment as session
 
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
     monkeypatch.delenv("HOTSPOT_ZENOH_RUNTIME", raising=False)
     monkeypatch.setattr(session, "_rx_workers", 0)
-    session.size_rx_runtime(None)
+    session.size_zenoh_runtime(None)
     assert os.environ["ZENOH_RUNTIME"] == f"(rx: (worker_threads: {session.RX_WORKERS_MIN}))"
-    session.size_rx_runtime(33)
-    session.size_rx_runtime(5)  # never shrinks: Zenoh reads it once, at its first transport
+    session.size_zenoh_runtime(33)
+    session.size_zenoh_runtime(5)  # never shrinks: Zenoh reads it once, at its first transport
     assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 33))"
     monkeypatch.setattr(session, "_rx_workers", 0)  # a child process that inherited ours
-    session.size_rx_runtime(10)
+    session.size_zenoh_runtime(10)
     assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 10))"
     monkeypatch.setenv("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")  # the user's own
-    session.size_rx_runtime(40)
+    session.size_zenoh_runtime(40)
     assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 3))"
     # Zenoh honours it: a process whose first session says 12 peers runs 12 RX workers
     env = {k: v for k, v in os.environ.items() if k not in ("ZENOH_RUNTIME", "HOTSPOT_ZENOH_RUNTIME")}

@@ -3,6 +3,7 @@ the send orders (comms/send_order.py) and the byte budget's admission rule (comm
 
 import math
 import struct
+from functools import partial
 
 import numpy as np
 import pytest
@@ -11,10 +12,13 @@ from hypothesis import strategies as st
 
 from comms import keys, messages, send_order, wire_binary
 from comms.faults import FaultConfigError, FaultModel, faults_from_dict
-from comms.messages import REASONS, Envelope, Rejected, decode, encode, sample_costs
+from comms.messages import REASONS, Envelope, Rejected, encode, sample_costs
 from comms.protocol import admit
 from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace, mutate,
                            bodies, json_value, messages_)
+
+# a bug in the decoder fails the test that finds it, not hides as a counted rejection
+decode = partial(messages.decode, strict=True)
 
 BINARY_TYPES = tuple(wire_binary.CODES)
 

@@ -15,6 +15,10 @@ import argparse
 import os
 import sys
 
+from agents.programs.environment import from_environment, size_zenoh_runtime
+
+from_environment()  # first, before numpy loads: one BLAS thread, inherited by every child process
+
 from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS,
                                     PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
                                     ROLLOUT_HORIZONS, ConfigError, MissionConfig)
@@ -283,7 +287,7 @@ def _read_config_dict(a) -> dict:
 #: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
 NETWORK_FLAGS = (("listen", "--listen"), ("zenoh_config", "--zenoh-config"), ("external", "--external"),
                  ("key_file", "--key-file"), ("barrier_timeout", "--barrier-timeout"), ("connect", "--connect"),
-                 ("start_timeout", "--start-timeout"))
+                 ("start_timeout", "--start-timeout"), ("exec_robots", "--exec-robots"))
 
 
 def refuse_network_flags(a) -> None:
@@ -339,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the robots in this process over an in-memory network: the same protocol and faults, "
                         "logical round deadlines (fast, deterministic)")
     n.add_argument("--no-record", action="store_true", help="do not start the mission recorder")
+    n.add_argument("--exec-robots", action="store_true",
+                   help="start every robot as a fresh interpreter (exec) instead of forking it from the "
+                        "launcher, which has already imported a robot's code (the same science; slower start)")
     n.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
                    help="serve the mission to Foxglove while it runs (WebSocket, default 127.0.0.1:8765; docs/live.md)")
     n.add_argument("--live-wait", type=_positive, default=0.0, metavar="SECONDS",
@@ -528,7 +535,7 @@ def run_options(a, cfg: MissionConfig):
     return RunOptions(out=a.out, force=a.force, in_process=a.in_process, json=a.json, progress=a.progress,
                       external=check_external(a.external, cfg.robots), listen=a.listen, connect=a.connect,
                       zenoh_config=a.zenoh_config, key_file=a.key_file, live=a.live, live_wait=a.live_wait,
-                      live_rate=a.live_rate)
+                      live_rate=a.live_rate, exec_robots=a.exec_robots)
 
 
 def check_outputs(a) -> None:
@@ -566,14 +573,19 @@ def _dispatch(a) -> int:
         from agents.programs.launcher import start_for_mission
 
         # the robots' launcher first: its imports (0.7 s of CPU) overlap the runner's own
-        group, launcher = started = start_for_mission(cfg, opts.in_process, opts.external)
+        group, launcher = started = start_for_mission(cfg, opts.in_process, opts.external,
+                                                      fork=not opts.exec_robots)
         try:
             from agents.programs.runner import run_mission
         except BaseException:
             if launcher is not None:
                 launcher.close()
             raise
+        if not opts.in_process:
+            size_zenoh_runtime(cfg.robots + 1)  # the runner's peers: the robots and the recorder
         return run_mission(cfg, opts, started)
+    if a.cmd in ("robot", "record", "router", "replay"):
+        size_zenoh_runtime(None)  # a robot sizes it again once it knows its fleet (robot_process.py)
     if a.cmd == "robot":
         from agents.programs.robot_process import robot_main
 

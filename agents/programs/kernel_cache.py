@@ -1,7 +1,7 @@
 """TrueGP hyperparameters of a field, fitted once (agents/gp/truegp.py) and cached.
 
 Results are cached in-process (by field digest and n) and on disk as JSON in ``cache_dir``, else
-``$HOTSPOT_CACHE``, else ``~/.cache/hotspot-swarm/``: every robot process of a mission, and every
+field/cache.py's directory (``$HOTSPOT_CACHE``, else ``~/.cache/hotspot-swarm/``): every robot process of a mission, and every
 trial of an experiment on the same field, then reuses one fit. Files are written atomically (temp
 file + os.replace); an unreadable or inconsistent file is ignored and rewritten; a cache
 directory that cannot be written is not an error (the fit is just not kept).
@@ -18,6 +18,7 @@ from pathlib import Path
 
 from agents.gp.hyper import Hyper
 from agents.gp.truegp import FIT_VERSION, fit_field_hyper
+from field import cache as field_cache
 
 __all__ = ["true_hyper", "fitted", "prime", "cache_path"]
 
@@ -31,10 +32,7 @@ def _key(digest: str, n: int, kernel: str) -> tuple:
 def _cache_dir(cache_dir) -> Path:
     if cache_dir is not None:
         return Path(cache_dir)
-    env = os.environ.get("HOTSPOT_CACHE")
-    if env:
-        return Path(env)
-    return Path.home() / ".cache" / "hotspot-swarm"
+    return field_cache.cache_dir()  # one cache directory (agents/programs/environment.py sets it)
 
 
 def cache_path(digest: str, n: int = 30, cache_dir=None, kernel: str = "se") -> Path:

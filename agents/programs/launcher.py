@@ -30,8 +30,8 @@ closed it, or has gone) ends the launcher. What it imports and calls before its 
 on its command line (`--preload MODULE`, `--init MODULE:FUNCTION`): the launcher itself imports
 nothing of the robots'.
 
-`HOTSPOT_LAUNCHER=0` turns it off: every robot is then spawned with exec (the path the runner
-falls back to wherever the launcher cannot be used: no prctl, the launcher failed or is gone).
+`hotspot run --exec-robots` turns it off: every robot is then spawned with exec (the path the
+runner falls back to wherever the launcher cannot be used: no prctl, the launcher failed or is gone).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ _MAX_FDS = 16
 
 
 def enabled() -> bool:
-    return os.environ.get("HOTSPOT_LAUNCHER", "1") != "0" and sys.platform.startswith("linux")
+    return sys.platform.startswith("linux")
 
 
 def set_subreaper(on: bool) -> bool:
@@ -221,9 +221,10 @@ class Launcher:
             self.proc.wait()
 
 
-def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
+def start_for_mission(cfg, in_process: bool, external=(), fork: bool = True) -> tuple:
     """(process group, launcher or None) for a mission of robot processes; the launcher where
-    robots are spawned here (not in process, not all external). The MCTS search (and, for a
+    robots are spawned here (not in process, not all external) and `fork` (False: every robot
+    exec'd, `hotspot run --exec-robots`). The MCTS search (and, for a
     Lloyd fleet, the compiled Lloyd iteration) is compiled into numba's on-disk cache first if it
     is not there (a fresh checkout), the one place a mission of processes does it, so that no
     robot compiles it; a warm cache is read from its index files,
@@ -246,7 +247,7 @@ def start_for_mission(cfg, in_process: bool, external=()) -> tuple:
             from agents.planning.partition import warm_lloyd
 
             warm_lloyd()
-    if cfg.robots <= len(set(external)):
+    if cfg.robots <= len(set(external)) or not fork:
         return group, None
     return group, Launcher.start(group, warm)
 

@@ -45,6 +45,7 @@ class RunOptions:
     live: str | None = None  # [HOST:]PORT of the Foxglove live view
     live_wait: float = 0.0
     live_rate: float = LIVE_RATE_HZ
+    exec_robots: bool = False  # start every robot as a fresh interpreter, not forked by the launcher
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from pathlib import Path
 from agents.programs.children import StartFailed
 from agents.programs.config import ConfigError, MissionConfig
 from agents.programs.deadlines import REPORT_CONFIRM_S
+from agents.programs.environment import size_zenoh_runtime
 from agents.programs.options import RobotOptions
 from agents.programs.outdir import log_file, rotate_log
 from agents.programs.robot_node import STALL_FACTOR, RobotNode, recover_from_file
@@ -121,6 +122,7 @@ def robot_main(a: RobotOptions) -> int:
         signal.signal(s, on_signal)
     watch_parent(watch, lambda: stop.request("runner gone"))
     cfg = load_config(a)
+    size_zenoh_runtime(cfg.robots + 1)  # its peers: the other robots, the runner, the recorder
     if cfg.mission != a.mission:
         raise ConfigError(f"config is for mission {cfg.mission!r}, not {a.mission!r}")
     if not 0 <= a.id < cfg.robots:

@@ -88,7 +88,8 @@ def run_mission(cfg: MissionConfig, opts: RunOptions, started=None) -> int:
 
     in_process = opts.in_process
     external = set(opts.external)
-    group, launcher = started if started is not None else start_for_mission(cfg, in_process, external)
+    group, launcher = started if started is not None else start_for_mission(cfg, in_process, external,
+                                                                            fork=not opts.exec_robots)
     try:
         return _run_mission(cfg, opts, in_process, external, group, launcher)
     finally:
@@ -376,11 +377,10 @@ class FleetRun:
         router = self.opts.connect
         if router:  # router topology: every process of the mission connects to the router, we too
             endpoint = router
-            session = open_session([self.opts.listen] if self.opts.listen else None, [router], zcfg,
-                                   peers=cfg.robots + 1)
+            session = open_session([self.opts.listen] if self.opts.listen else None, [router], zcfg)
         else:
             endpoint = self.opts.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
-            session = open_session([endpoint], None, zcfg, peers=cfg.robots + 1)  # the robots, the recorder
+            session = open_session([endpoint], None, zcfg)  # RX runtime sized by the CLI (environment.py)
         local = dialable(endpoint)  # what our own children dial: never 0.0.0.0 (a TLS name check fails)
         self.session = session  # the lost/<id> verdicts are liveliness tokens on it (_lose)
         rec_info: dict = {}

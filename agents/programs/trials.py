@@ -72,9 +72,9 @@ def carry_kernel(tasks: list[dict]) -> dict[str, str]:
 
 def run_trial(task: dict) -> dict:
     """Run one trial (see the module docstring); raises whatever the mission raised."""
-    from threadpoolctl import threadpool_limits
+    from agents.programs.environment import one_blas_thread
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():  # also this worker's cache directory (a cluster's worker is its own process)
         return _run(task)
 
 

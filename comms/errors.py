@@ -9,8 +9,10 @@
 
 from __future__ import annotations
 
+from field.errors import EnvironmentFailure, InputError
 
-class CommsInputError(ValueError):
+
+class CommsInputError(InputError):
     """Bad input for the comms layer; the message is one line that says what to fix."""
 
 
@@ -22,5 +24,5 @@ class ZenohConfigError(CommsInputError):
     """An endpoint or Zenoh configuration file that Zenoh refuses, or a session it cannot open with it."""
 
 
-class MissionUnreachable(RuntimeError):
+class MissionUnreachable(EnvironmentFailure):
     """No mission answered on the endpoints given (exit 1, one line naming them)."""

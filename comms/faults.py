@@ -30,10 +30,12 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
+from field.errors import InputError
+
 OUTCOMES = ("deliver", "drop", "late", "partition", "blackout", "range")
 
 
-class FaultConfigError(ValueError):
+class FaultConfigError(InputError):
     """A bad fault configuration value; the message is one line naming the key."""
 
 

@@ -33,12 +33,13 @@ from foxglove.messages import (ArrowPrimitive, Color, Duration, Grid, LinePrimit
                                TextPrimitive, Timestamp, Vector2, Vector3)
 from foxglove.websocket import Capability, ServerListener
 
+from field.errors import InputError
 from logs.view import VIEW_SCHEMAS, FieldInfo, MissionView
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 
 
-class LiveError(ValueError):
+class LiveError(InputError):
     """The live server cannot start (bad endpoint, port in use); the message is one line."""
 
 

@@ -30,11 +30,13 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
                           Header, Message, MessageIndex, Metadata, MetadataIndex, Schema, Statistics,
                           SummaryOffset)
 
+from field.errors import InputError
+
 MAGIC = b"\x89MCAP0\r\n"
 _MAX_CHUNK = 1 << 30  # no chunk this project writes comes near; a larger claim is corruption
 
 
-class RecordingError(ValueError):
+class RecordingError(InputError):
     """The file is not a readable MCAP recording; the message is one line."""
 
 

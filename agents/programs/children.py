@@ -29,6 +29,8 @@ import sys
 import threading
 from pathlib import Path
 
+from field.errors import EnvironmentFailure, InputError
+
 #: lines of a child's output kept for its one-line error
 KEEP_LINES = 20
 
@@ -210,17 +212,15 @@ class LauncherGone(RuntimeError):
     gone): the child is spawned with exec instead."""
 
 
-class StartFailed(RuntimeError):
+class StartFailed(EnvironmentFailure):
     """A child failed to start, or the fleet was not complete in time (exit 1, one plain line)."""
 
-    plain = True
 
-
-class StartRefused(ValueError):
+class StartRefused(InputError):
     """A child refused its input at start (it exited 2): the mission's input is bad (exit 2)."""
 
 
-class NameInUse(ValueError):
+class NameInUse(InputError):
     """The mission's name is already live on the Zenoh network (exit 2)."""
 
 

@@ -4,9 +4,10 @@ argparse lives here only: each verb's flags become typed options once, in `_disp
 (agents/programs/options.py; plain keyword arguments for the verbs of comms/ and logs/), so no
 module below the CLI reads an argparse namespace.
 
-Exit codes (BRIEF contract, docs/errors.md): 0 success; 2 bad input, with one line on stderr
-and no traceback (`USER_ERRORS`: each room's input-error types); 1 anything else, also one line
-naming what failed (`--debug` shows the traceback).
+Exit codes (BRIEF contract, docs/errors.md; the table is field/errors.py `EXIT_CODES`): every
+error the project raises on purpose is a `HotspotError` carrying its exit code (2 for bad input,
+`InputError`, with one line on stderr and no traceback; 1 for an environment failure, one plain
+line); anything else is 1, also one line naming what failed (`--debug` shows the traceback).
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ from agents.programs.options import LIVE_RATE_HZ, ExperimentOptions, RobotOption
 from comms.messages import WIRES
 from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
+from field.errors import HotspotError, InputError, exit_code
 
 
-class BadInput(Exception):
-    """Raised anywhere below the CLI for input the user must fix (exit 2)."""
+class BadInput(InputError):
+    """Input the user must fix that only the CLI sees (exit 2)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -474,20 +476,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _user_errors() -> tuple:
-    """Every room's bad-input error types (exit 2)."""
-    from agents.programs.children import NameInUse, StartRefused
-    from agents.programs.outdir import OutputError
-    from comms.errors import CommsInputError
-    from comms.faults import FaultConfigError
-    from field.errors import FieldSpecError
-    from logs.live import LiveError
-    from logs.reader import RecordingError
-
-    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError, LiveError,
-            OutputError, StartRefused, NameInUse)
-
-
 def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
@@ -510,24 +498,19 @@ def _main(argv=None) -> int:
     debug = getattr(args, "debug", False)
     try:
         return _dispatch(args) or 0
-    except _user_errors() as e:
+    except HotspotError as e:  # every room's errors: bad input (exit 2) or a known environment failure
         if debug:
             raise
-        sys.stderr.write(f"hotspot: error: {_one_line(e)}\n")
-        return 2
+        sys.stderr.write(f"hotspot: {'error: ' if isinstance(e, InputError) else ''}{_one_line(e)}\n")
+        return e.exit_code
     except KeyboardInterrupt:
         sys.stderr.write("hotspot: interrupted\n")
-        return 130
+        return exit_code("sigint")
     except Exception as e:  # not the user's input: still one line naming what failed, exit 1
         if debug:
             raise
-        from comms.errors import MissionUnreachable
-
-        if isinstance(e, MissionUnreachable) or getattr(e, "plain", False):  # known environment failures
-            sys.stderr.write(f"hotspot: {_one_line(e)}\n")
-            return 1
         sys.stderr.write(f"hotspot: internal error: {type(e).__name__}: {_one_line(e)} (--debug for the traceback)\n")
-        return 1
+        return exit_code("failure")
 
 
 def run_options(a, cfg: MissionConfig):

@@ -14,6 +14,8 @@ import secrets
 from dataclasses import dataclass
 from typing import Any
 
+from field.errors import InputError
+
 PLANNERS = ("mcts", "bst")
 GP_MODES = ("true", "adapt", "opt")
 PARTITIONS = ("voronoi", "none")
@@ -44,7 +46,7 @@ CHLOROPHYLL_FLEET_STARTS = [(-135.0, 12.0), (-132.0, 12.0), (-137.0, 12.0), (-13
 CONFIG_FORMAT = 1
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A configuration value is wrong; the message is one line that says what to fix."""
 
 

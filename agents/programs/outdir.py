@@ -23,6 +23,8 @@ import socket
 import time
 from pathlib import Path
 
+from field.errors import InputError
+
 LOCK_NAME = "hotspot.lock"
 #: what a mission writes in its directory (globs); --force removes these first
 MISSION_FILES = ("summary.json", "config.json", "faults.toml", "mission.mcap", "mission.png", "links.png",
@@ -54,7 +56,7 @@ def rotate_log(out: Path, rid: int, inc: int) -> Path:
     return prev
 
 
-class OutputError(ValueError):
+class OutputError(InputError):
     """An --out that cannot be used (exit 2): a file, not writable, in use, not empty."""
 
 

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -526,14 +527,14 @@ class FleetRun:
         out = b""
         try:
             out, _ = proc.proc.communicate(timeout=CLOSE_S)
-        except Exception:  # TimeoutExpired: it is stuck; its file is flushed every 0.5 s
+        except subprocess.TimeoutExpired:  # it is stuck; its file is flushed every 0.5 s
             proc.kill()
             if self.recorder_lost is None:
                 self._execute([self.sup.lose_recorder("hung", f"it did not finish its file within {fmt_s(CLOSE_S)} "
                                                               f"of being asked; killed")])
             try:
                 out, _ = proc.proc.communicate(timeout=CLOSE_S)
-            except Exception:
+            except subprocess.TimeoutExpired:
                 out = b""
         if self.recorder_lost is not None:
             return dict(self._recording_info(), lost=True)

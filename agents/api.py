@@ -98,7 +98,7 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
         from comms.faults import faults_from_dict, load_faults_toml
 
         fc = load_faults_toml(str(faults)) if isinstance(faults, (str, Path)) else faults_from_dict(faults)
-        config["faults"] = fc.to_dict()
+        config["faults"] = fc  # parsed once: MissionConfig takes the FaultConfig as it is
     cfg = MissionConfig(**config).validated()
     out = Path(out) if out is not None else Path("runs") / cfg.mission
     opts = RunOptions(out=str(out), force=force, in_process=in_process)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 from field.errors import InputError
+from field.validation import PROBABILITY, Interval, Options
 
 OUTCOMES = ("deliver", "drop", "late", "partition", "blackout", "range")
 
@@ -223,16 +224,19 @@ def _err(where: str, msg: str):
     raise FaultConfigError(f"{where}: {msg}")
 
 
+def _check(x: Any, where: str, c) -> Any:
+    """`x` against the constraint `c` (field/validation.py), or FaultConfigError naming `where`."""
+    if not c.holds(x):
+        _err(where, f"must be {c.describe()}, got {x!r:.40}")
+    return x
+
+
 def _prob(x: Any, where: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or not 0 <= x <= 1:
-        _err(where, f"must be a probability in [0, 1], got {x!r:.40}")
-    return float(x)
+    return float(_check(x, where, PROBABILITY))
 
 
 def _nonneg_int(x: Any, where: str, lo: int = 0) -> int:
-    if isinstance(x, bool) or not isinstance(x, int) or x < lo:
-        _err(where, f"must be an integer >= {lo}, got {x!r:.40}")
-    return x
+    return _check(x, where, Interval(int, lo))
 
 
 def _table(x: Any, where: str, allowed: Iterable[str] | None = None) -> dict:
@@ -281,8 +285,8 @@ def _bandwidth(x: Any) -> Bandwidth:
     {"i->j": bytes}, ``after`` (bool). ``bytes`` beside a preset overrides the preset's figure."""
     x = _table(x, "bandwidth", ("bytes", "preset", "links", "after"))
     preset = x.get("preset")
-    if preset is not None and (not isinstance(preset, str) or preset not in PRESETS):
-        _err("bandwidth.preset", f"must be one of {sorted(PRESETS)}, got {preset!r:.40}")
+    if preset is not None:
+        _check(preset, "bandwidth.preset", Options(tuple(sorted(PRESETS))))
     nbytes = PRESETS[preset] if preset is not None else None
     if "bytes" in x:
         nbytes = _nonneg_int(x["bytes"], "bandwidth.bytes", 1)
@@ -404,9 +408,7 @@ def _supervision(es: Any) -> tuple[SupervisionEvent, ...]:
     for n, e in enumerate(es):
         w = f"supervision[{n}]"
         _table(e, w, ("event", "robot", "t"))
-        ev = e.get("event")
-        if ev not in SUPERVISION_EVENTS:
-            _err(f"{w}.event", f"must be one of {', '.join(SUPERVISION_EVENTS)}, got {ev!r:.40}")
+        ev = _check(e.get("event"), f"{w}.event", Options(tuple(SUPERVISION_EVENTS)))
         if "t" not in e:
             _err(w, "needs t (the mission time)")
         t = _nonneg_int(e["t"], f"{w}.t", 1)

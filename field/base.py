@@ -23,7 +23,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from field import cache
-from field.box import Box, as_points
+from field.box import Box
+from field.validation import as_points
 from field.grid import Grid
 
 _EIGHT = np.ones((3, 3), dtype=bool)  # 8-connectivity, matching the 3x3 local-maximum test
@@ -61,9 +62,7 @@ class Field(ABC):
     # ----- values --------------------------------------------------------------------------
     def values(self, pts) -> np.ndarray:
         """f at each point: pts (N, 2) as (lon, lat) (or one (2,) point) -> float64 (N,)."""
-        p = as_points(pts)
-        if not np.all(np.isfinite(p)):
-            raise ValueError("field points must be finite")
+        p = as_points(pts, "field points")
         if p.shape[0] == 0:
             return np.empty(0)
         return np.asarray(self._values(p), dtype=np.float64).reshape(p.shape[0])

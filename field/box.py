@@ -10,15 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def as_points(pts) -> np.ndarray:
-    """`pts` as a float64 (N, 2) array; a single (2,) point becomes (1, 2). Raises ValueError."""
-    arr = np.asarray(pts, dtype=np.float64)
-    if arr.ndim == 1 and arr.shape[0] == 2:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2) as (lon, lat), got {arr.shape}")
-    return arr
+from field.validation import as_points
 
 
 @dataclass(frozen=True)

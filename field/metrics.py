@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from field.base import Field
-from field.box import as_points
+from field.validation import as_points
 from field.grid import Grid
 
 #: detection radius (degrees, the field's coordinate units); see the module docstring
@@ -79,7 +79,7 @@ def detect_times(field: Field, xy, t, radius: float | None = None, k: int = 4) -
     radius = DEFAULT_DETECT_RADIUS if radius is None else float(radius)
     if not radius > 0:
         raise ValueError(f"detection radius must be > 0, got {radius}")
-    xy = as_points(xy) if np.size(xy) else np.empty((0, 2))
+    xy = as_points(xy, "xy")
     t = np.asarray(t).ravel()
     if t.shape[0] != xy.shape[0]:
         raise ValueError(f"xy has {xy.shape[0]} points but t has {t.shape[0]} times")

@@ -23,7 +23,6 @@ The log is flushed after every step (`flush`), so a SIGKILL loses nothing the ro
 from __future__ import annotations
 
 import base64
-import dataclasses
 import json
 import threading
 import time
@@ -80,7 +79,7 @@ class RobotLog:
         self.grid = field.grid(cfg.grid_n)
         self.path: list[tuple[float, float]] = []
         self.heading = 0.0
-        cfg_dict = dataclasses.asdict(cfg)
+        cfg_dict = cfg.to_dict()  # the JSON-shaped configuration (agents/programs/config.py)
         provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
         ts = now_ns()
         self.log.write("/mission/config", cfg_dict, ts)

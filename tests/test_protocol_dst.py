@@ -197,7 +197,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
     # what a survivor's last incarnation ever held (an earlier incarnation's merges died with it)
     expected_ids = set().union(*(merged[(r, incs[r])] for r in survivors))
     expected_ids |= {k for k in taken if k[0] in survivors}
-    kept_after = (cfg.faults.get("bandwidth") or {}).get("after", False)
+    kept_after = cfg.fault_config.bandwidth is not None and cfg.fault_config.bandwidth.after
     if kept_after:  # the reconciliation was budgeted: nothing lost to all, and what each lacks named
         union = set().union(*(set(finals[r]) for r in survivors))
         if union != expected_ids:
@@ -232,7 +232,7 @@ def replay_command(cfg: MissionConfig) -> str:
     """The command that replays this schedule, its faults file written beside it."""
     d = Path(tempfile.mkdtemp(prefix="hotspot-dst-"))
     faults = d / "faults.toml"
-    faults.write_text(to_toml(faults_from_dict(cfg.faults)))
+    faults.write_text(to_toml(cfg.fault_config))
     return (f"replay: hotspot run --in-process --robots {cfg.robots} --budget {cfg.budget} --epoch-steps "
             f"{cfg.epoch_steps} --seed {cfg.seed} --planner {cfg.planner} --grid {cfg.grid_n} --faults {faults} "
             f"--send-order {cfg.send_order} --wire {cfg.wire} --mission {cfg.mission} --out {d / 'run'}")
@@ -275,6 +275,6 @@ def test_the_replay_command_replays_the_schedule(field, tmp_path):
     p = subprocess.run([sys.executable, "-m", "agents.programs.cli", *cmd, "--json"], capture_output=True, timeout=120)
     assert p.returncode == 0, p.stderr.decode()[-2000:]
     s = json.loads(p.stdout)
-    assert s["config"]["faults"] == cfg.faults and s["config"]["grid_n"] == GRID
+    assert s["config"]["faults"] == cfg.to_dict()["faults"] and s["config"]["grid_n"] == GRID
     assert s["robots"][1]["restarted_at"] == 8 and s["comms"]["barrier_timeouts"] >= 1  # the stall
     run_schedule(dict(json.loads(cfg.to_json())), field)  # and the harness agrees with it

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from agents.gp.kernel import KERNELS, as_points, axis_dlogl_sq, axis_factor_sq, se_from_sq_diff, sq_diff
+from agents.gp.kernel import KERNELS, axis_dlogl_sq, axis_factor_sq, se_from_sq_diff, sq_diff
 from agents.gp.linalg import JITTER, chol_jitter
+from field.validation import as_points
 
 __all__ = ["Hyper", "HyperBounds", "log_marginal_likelihood", "fit_hyper", "adapt_hyper", "minimize_scaled"]
 

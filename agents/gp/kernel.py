@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from field.validation import as_points
+
 #: kernel names (``Hyper.kernel``, ``--kernel``)
 KERNELS = ("se", "matern32", "matern52")
 _SQRT3, _SQRT5 = math.sqrt(3.0), math.sqrt(5.0)
@@ -57,18 +59,6 @@ def _dlogl_of_r(r: np.ndarray, kind: str) -> np.ndarray:
         s = _SQRT5 * r
         return (s * s / 3.0) * (1.0 + s) * np.exp(-s)
     raise ValueError(f"kernel must be one of {KERNELS}, got {kind!r}")
-
-
-def as_points(P, name: str) -> np.ndarray:
-    """P as a float64 (N, 2) array of finite points (a single (2,) point becomes (1, 2))."""
-    P = np.asarray(P, dtype=np.float64)
-    if P.ndim == 1 and P.shape[0] == 2:
-        P = P[None, :]
-    if P.ndim != 2 or P.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (N, 2), got {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise ValueError(f"{name} contains non-finite values")
-    return P
 
 
 def se_kernel(A, B, hyper: Hyper) -> np.ndarray:

@@ -28,7 +28,8 @@ from scipy.linalg import solve_triangular
 
 from agents.gp.crosscov import TensorCross, make_cross
 from agents.gp.hyper import Hyper
-from agents.gp.kernel import as_points, cov
+from agents.gp.kernel import cov
+from field.validation import as_points
 from agents.gp.linalg import JITTER, chol_jitter, tri_inverse
 
 __all__ = ["GridGP"]

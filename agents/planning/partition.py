@@ -24,6 +24,7 @@ import sys
 import numpy as np
 
 from field.grid import tensor_axes
+from field.validation import as_points
 from agents.planning.region import Region, nearest_generator, nearest_generator_tensor
 
 __all__ = ["RULES", "voronoi_labels", "weighted_centroids", "generators", "cell_of", "warm_lloyd"]
@@ -32,12 +33,7 @@ RULES = ("positions", "centroids", "lloyd")
 
 
 def _points(x, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim != 2 or a.shape[1] != 2 or len(a) == 0:
-        raise ValueError(f"{name} must have shape (N, 2) with N >= 1, got {np.shape(x)}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite")
-    return a
+    return as_points(x, name, nonempty=True)  # a cell needs a generator, a centroid a grid point
 
 
 def voronoi_labels(grid_points, generators) -> np.ndarray:

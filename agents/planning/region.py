@@ -16,19 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from field.validation import as_points
+
 __all__ = ["Region", "nearest_generator", "nearest_generator_tensor"]
 
 #: Resolution of the fallback sample used to find an anchor when no grid is given.
 _ANCHOR_SAMPLES = 65
-
-
-def _as_points(pts) -> np.ndarray:
-    p = np.asarray(pts, dtype=float)
-    if p.ndim == 1 and p.shape == (2,):
-        p = p[None, :]
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2), got {np.shape(pts)}")
-    return p
 
 
 def nearest_generator(pts: np.ndarray, generators: np.ndarray) -> np.ndarray:
@@ -106,12 +99,7 @@ class Region:
                 raise ValueError("owner must be 0 when no generators are given")
             self.generators = None
         else:
-            g = np.array(generators, dtype=float)
-            if g.ndim != 2 or g.shape[1] != 2 or g.shape[0] < 1:
-                raise ValueError(f"generators must have shape (k, 2) with k >= 1, got {np.shape(generators)}")
-            if not np.all(np.isfinite(g)):
-                raise ValueError("generators must be finite")
-            self.generators = g
+            self.generators = np.array(as_points(generators, "generators", nonempty=True))  # a copy
         if isinstance(owner, bool) or not isinstance(owner, (int, np.integer)):
             raise ValueError(f"owner must be an integer, got {owner!r}")
         k = 1 if self.generators is None else len(self.generators)
@@ -127,7 +115,7 @@ class Region:
             if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
                 raise ValueError("halfplanes must be finite")
             self._A, self._b = A, b
-        self._grid_points = None if grid_points is None else _as_points(grid_points)
+        self._grid_points = None if grid_points is None else as_points(grid_points, "grid_points")
         self._anchor = None
 
     @classmethod
@@ -141,7 +129,7 @@ class Region:
 
     def contains(self, pts) -> np.ndarray:
         """bool[N]: inside the box, in the owner's Voronoi cell (if any) and in the extra half-planes."""
-        p = _as_points(pts)
+        p = as_points(pts)
         inside = np.asarray(self.box.contains(p), dtype=bool)
         if self.generators is not None and len(self.generators) > 1:
             inside &= nearest_generator(p, self.generators) == self.owner

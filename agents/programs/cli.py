@@ -28,6 +28,7 @@ from comms.messages import WIRES
 from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
 from field.errors import HotspotError, InputError, exit_code
+from field.validation import PROBABILITY, Interval
 
 
 class BadInput(InputError):
@@ -51,23 +52,24 @@ def _starts(text: str):
     return pts
 
 
-def _float_in(ok, what: str):
-    """An argparse type: a float for which ok(v) holds, else "expected WHAT, got 'TEXT'"."""
+def _float_in(c: Interval):
+    """An argparse type: a float the constraint `c` holds for (field/validation.py), else
+    "expected <c.describe()>, got 'TEXT'"."""
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-        if not ok(v):
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {c.describe()}, got {text!r}") from None
+        if not c.holds(v):
+            raise argparse.ArgumentTypeError(f"expected {c.describe()}, got {text!r}")
         return v
 
     return parse
 
 
-_prob = _float_in(lambda v: 0.0 <= v <= 1.0, "a probability in [0, 1]")
-_positive = _float_in(lambda v: 0 < v < float("inf"), "a positive number")
-_non_negative = _float_in(lambda v: 0 <= v < float("inf"), "a number >= 0")
+_prob = _float_in(PROBABILITY)
+_positive = _float_in(Interval(float, 0, None, "neither"))
+_non_negative = _float_in(Interval(float, 0, None, "left"))
 
 
 def _method_list(text: str) -> list[str]:
@@ -261,7 +263,7 @@ def config_from_file(a) -> MissionConfig:
         fc = with_cli(base, dropout=a.dropout, crash=[f"{i}@{t}" for i, t in a.crash or []],
                       restart=[f"{i}@{t}" for i, t in a.restart or []],
                       faulty_final=True if a.faulty_final else None)
-        d["faults"] = fc.to_dict()
+        d["faults"] = fc  # parsed once: MissionConfig takes the FaultConfig as it is
     return MissionConfig.from_dict(d)
 
 
@@ -299,8 +301,8 @@ def refuse_network_flags(a) -> None:
             raise BadInput(f"{flag} needs robot processes over Zenoh; drop it or drop --in-process")
 
 
-def faults_from_args(a) -> dict:
-    """Fault flags and --faults FILE merged into one plain dict (validated by comms/faults.py)."""
+def faults_from_args(a):
+    """Fault flags and --faults FILE merged into one comms.faults.FaultConfig (parsed once)."""
     from comms.faults import load_faults_toml, with_cli
 
     base = load_faults_toml(a.faults) if a.faults else None
@@ -308,7 +310,7 @@ def faults_from_args(a) -> dict:
                    restart=[f"{i}@{t}" for i, t in a.restart or []],
                    faulty_final=True if a.faulty_final else None)
     cfg.check_robots(a.robots)
-    return cfg.to_dict()
+    return cfg
 
 
 def build_parser() -> argparse.ArgumentParser:

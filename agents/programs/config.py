@@ -14,7 +14,9 @@ import secrets
 from dataclasses import dataclass
 from typing import Any
 
+from comms.faults import FaultConfig, faults_from_dict
 from field.errors import InputError
+from field.validation import Interval, Options
 
 PLANNERS = ("mcts", "bst")
 GP_MODES = ("true", "adapt", "opt")
@@ -78,7 +80,9 @@ class MissionConfig:
     detect_radius: float | None = None
     barrier_timeout: float = 10.0
     start_timeout: float | None = None  # None: derived (agents/programs/deadlines.py)
-    faults: dict[str, Any] = dataclasses.field(default_factory=dict)
+    # the faults, parsed once (comms.faults.FaultConfig); given as the faults file's TOML-shaped
+    # dict (validated() parses it), None or {} for none. config.json holds `to_dict()`'s form.
+    faults: FaultConfig | None = None
     record: bool = True
     resend_all: bool = False  # traffic baseline: resend every own sample at every surfacing
     wire: str = "binary"  # envelope format of data, ack, repair and report: binary | json (docs/messages.md)
@@ -101,12 +105,23 @@ class MissionConfig:
     def field_kind(self) -> str:
         return self.field.split(":", 1)[0]
 
+    @property
+    def fault_config(self) -> FaultConfig:
+        """The faults (an empty FaultConfig, which injects nothing, for none)."""
+        return self.faults if self.faults is not None else FaultConfig()
+
+    def to_dict(self) -> dict:
+        """The JSON-shaped record (faults in the faults file's form, {} for none)."""
+        d = dataclasses.asdict(dataclasses.replace(self, faults=None))
+        d["faults"] = self.faults.to_dict() if self.faults is not None else {}
+        return d
+
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+        return json.dumps(self.to_dict(), sort_keys=True)
 
     def to_file_json(self) -> str:
         """config.json's text: the configuration and the format it is written in."""
-        return json.dumps({**dataclasses.asdict(self), "format": CONFIG_FORMAT}, sort_keys=True)
+        return json.dumps({**self.to_dict(), "format": CONFIG_FORMAT}, sort_keys=True)
 
     @classmethod
     def from_dict(cls, d: dict) -> "MissionConfig":
@@ -202,18 +217,20 @@ class MissionConfig:
         for name in ("record", "resend_all"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name.replace('_', '-')} must be true or false, got {getattr(self, name)!r:.40}")
-        if not isinstance(self.faults, dict):
-            raise ConfigError("faults must be an object")
-        if self.faults:
-            from comms.faults import faults_from_dict
-
+        if isinstance(self.faults, dict):  # the faults file's form: parsed here, once
             try:
-                fc = faults_from_dict(self.faults)
-                fc.check_robots(self.robots)
+                self.faults = faults_from_dict(self.faults) if self.faults else None
             except ValueError as e:
                 # split on newlines only: str.splitlines also splits on \x1c-\x1e, \x85, ... (a key may hold them)
                 raise ConfigError(str(e).split("\n")[0] or "bad faults") from None
-            self.faults = fc.to_dict()  # one spelling of each configuration
+        elif self.faults is not None and not isinstance(self.faults, FaultConfig):
+            raise ConfigError("faults must be an object")
+        if self.faults is not None:
+            fc = self.faults
+            try:
+                fc.check_robots(self.robots)
+            except ValueError as e:
+                raise ConfigError(str(e).split("\n")[0] or "bad faults") from None
             for rid, t in sorted(fc.crash.items()):
                 if t > self.n_steps:
                     raise ConfigError(f"faults: crash.'{rid}' at t = {t} is beyond the budget's {self.n_steps} steps")
@@ -241,22 +258,22 @@ def _finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _int(cfg, name, lo, hi):
+def _check(cfg, name: str, c, shown: str | None = None):
+    """The value of `name` against the constraint `c` (field/validation.py), or ConfigError."""
     v = getattr(cfg, name)
-    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ConfigError(f"{name.replace('_', '-')} must be an integer in [{lo}, {hi}], got {v!r}")
+    if not c.holds(v):
+        raise ConfigError(f"{shown or name.replace('_', '-')} must be {c.describe()}, got {v!r}")
+    return v
+
+
+def _int(cfg, name, lo, hi):
+    _check(cfg, name, Interval(int, lo, hi))
 
 
 def _num(cfg, name, lo, hi, lo_open=False, hi_open=False):
-    v = getattr(cfg, name)
-    ok = _finite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
-        raise ConfigError(f"{name.replace('_', '-')} must be a number in {lb}{lo}, {hi}{rb}, got {v!r}")
-    setattr(cfg, name, float(v))
+    closed = {(False, False): "both", (True, False): "right", (False, True): "left", (True, True): "neither"}
+    setattr(cfg, name, float(_check(cfg, name, Interval(float, lo, hi, closed[lo_open, hi_open]))))
 
 
 def _choice(cfg, name, choices):
-    v = getattr(cfg, name)
-    if v not in choices:
-        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
+    _check(cfg, name, Options(tuple(choices)), shown=name)

@@ -160,8 +160,11 @@ def markdown() -> str:
            "| key | flag | type | units | default | meaning |", "|---|---|---|---|---|---|"]
     for f in dataclasses.fields(MissionConfig):
         units, meaning = MISSION[f.name]
-        out.append(f"| `{f.name}` | `{flags.get(f.name, '-')}` | {_type_name(hints[f.name])} | {units or '-'} | "
-                   f"`{_default(f)}` | {meaning} |")
+        tp, default = _type_name(hints[f.name]), _default(f)
+        if f.name == "faults":  # a FaultConfig in the code; the file holds its table form (to_dict)
+            tp, default = "table", json.dumps(MissionConfig().to_dict()["faults"])
+        out.append(f"| `{f.name}` | `{flags.get(f.name, '-')}` | {tp} | {units or '-'} | "
+                   f"`{default}` | {meaning} |")
     out += ["", "## The faults file (`--faults FILE.toml`, the configuration's `faults`)", "",
             "Every key is optional; unknown keys are refused with one line naming them. Robot ids are",
             "written as strings (`\"1\" = 65`), links as `\"i->j\"` (directed). Surfacing indices count from 1.",

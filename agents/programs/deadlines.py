@@ -99,7 +99,6 @@ class Deadlines:
 
     def __init__(self, cfg, local: int | None = None, load: float | None = None):
         from agents.programs.robot_node import STALL_FACTOR
-        from comms.faults import faults_from_dict
         from comms.protocol import JOIN_TIMEOUT_S
 
         self.cfg = cfg
@@ -117,7 +116,7 @@ class Deadlines:
         if cfg.gp != "true":
             cpu += FIT_CPU_S * float(n) ** 3
         self.step_s = max(STEP_FLOOR_S, STEP_SAFETY * self.contention * cpu)
-        fc = faults_from_dict(cfg.faults)
+        fc = cfg.fault_config
         bt = cfg.barrier_timeout
         surf = 3 * bt
         if any(r in fc.crash and t < steps for r, t in fc.restart.items()):

@@ -38,7 +38,6 @@ from agents.programs.robot_node import (STALL_FACTOR, RobotNode, file_log_states
 from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary
 from agents.programs.supervisor import Finish, Kill, Lost, Signal, Spawn, Stopping, Supervisor
-from comms.faults import faults_from_dict
 from comms.memnet import MemoryNetwork
 from comms.messages import Rejected, decode
 from comms.protocol import Schedule
@@ -70,7 +69,7 @@ class InProcessFleet:
     def __init__(self, cfg: MissionConfig, field, out: Path | None = None, tap=None, view=None):
         self.cfg, self.field, self.out = cfg, field, None if out is None else Path(out)
         self.setups = build_setups(cfg, field)
-        fc = faults_from_dict(cfg.faults)
+        fc = cfg.fault_config
         self.crash = dict(fc.crash)
         self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
         self.clock = 0.0  # logical seconds (LogicalDeadlines)

@@ -38,7 +38,7 @@ from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.outdir import log_paths  # noqa: F401 - the output layout lives there
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
-from comms.faults import FaultModel, faults_from_dict
+from comms.faults import FaultModel
 from comms import send_order
 from comms.messages import EVENT_KINDS
 from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
@@ -69,7 +69,7 @@ class RobotNode:
         setup = setups[rid]
         self.robot = Robot(setup, rng_for(cfg.seed, STREAM_PLANNER, rid, inc))
         self.sensor = Sensor(field, setup.noise_std, rng_for(cfg.seed, STREAM_SENSOR, rid, inc))
-        self.faults = FaultModel(faults_from_dict(cfg.faults), cfg.seed, cfg.robots)
+        self.faults = FaultModel(cfg.fault_config, cfg.seed, cfg.robots)
         fc = self.faults.config
         self.crash_at = fc.crash.get(rid) if inc == 0 else None
         self.stall_epochs = set(fc.stall.get(rid, ()))

@@ -39,7 +39,6 @@ from agents.programs.options import RobotOptions
 from agents.programs.outdir import log_file, rotate_log
 from agents.programs.robot_node import STALL_FACTOR, RobotNode, recover_from_file
 from agents.programs.setups import build_setups
-from comms.faults import faults_from_dict
 from comms.link import MissionLink
 from comms.session import DEFAULT_LISTEN
 from comms.zenoh_driver import WallClockDeadline, surface_over_zenoh
@@ -146,7 +145,7 @@ def robot_main(a: RobotOptions) -> int:
 
 def prepare_recovery(cfg: MissionConfig, rid: int, inc: int, out: Path) -> dict:
     """Check a restart is scheduled, move the previous log aside and read it back (see module doc)."""
-    fc = faults_from_dict(cfg.faults)
+    fc = cfg.fault_config
     if inc < 1:
         raise ConfigError("--recover needs --inc 1 or higher (a restart takes a new incarnation)")
     if rid not in fc.restart:
@@ -186,7 +185,7 @@ class RobotProcess:
         self.deadline = WallClockDeadline()
         self.link = None
         # the faults file's [[supervision]] entry of this robot (hang, kill, freeze after step t)
-        self.fate = faults_from_dict(cfg.faults).supervision_of(rid)
+        self.fate = cfg.fault_config.supervision_of(rid)
 
         def open_link(**hooks):
             self.link = MissionLink(cfg.mission, rid, cfg.robots, inc, self.field.box, cfg.n_steps,

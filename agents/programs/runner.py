@@ -117,9 +117,9 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
         try:
             (out / "config.json").write_text(cfg.to_file_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
-                from comms.faults import faults_from_dict, to_toml
+                from comms.faults import to_toml
 
-                (out / "faults.toml").write_text(to_toml(faults_from_dict(cfg.faults)))
+                (out / "faults.toml").write_text(to_toml(cfg.faults))
             t0 = time.perf_counter()
             if in_process:
                 from agents.programs.inprocess import InProcessFleet
@@ -312,9 +312,7 @@ class FleetRun:
 
         self.key = read_key(opts.key_file)
         self.old_pids: dict[int, list[int]] = {}
-        from comms.faults import faults_from_dict
-
-        fc = faults_from_dict(cfg.faults)
+        fc = cfg.fault_config
         self.crash = dict(fc.crash)
         self.schedule = Schedule(fc.crash, fc.restart)
         self._spawn_args = None

@@ -224,7 +224,7 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         if rid in lost and rid not in crash:
             dead_incs[rid] = [st for st in log_states(rid) if not (rep and st["inc"] == rep.get("inc", 0))]
         robots.append(entry)
-    if (cfg.faults or {}).get("bandwidth") is not None:
+    if cfg.fault_config.bandwidth is not None:
         _undelivered(robots, {r: reports[r] for r in alive})
     comms = empty_comms()
     for rep in (reports[r] for r in alive):

@@ -272,9 +272,6 @@ class Robot:
         self.generators = gens
         self.region = Region(self.s.box, gens, owner=ids.index(self.rid))
 
-    # ------------------------------------------------------------------ final estimate
-    def dataset_array(self) -> np.ndarray:
-        return samples.as_rows(self.sample_rows())
 
 
 def final_estimate(rows: np.ndarray, grid, init: Hyper, noise_std: float):

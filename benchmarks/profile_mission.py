@@ -88,7 +88,6 @@ ACTIVITIES = (
     ("logs (MCAP, JSON records)", "logs/", ""),
     ("logs (MCAP, JSON records)", "mcap/", ""),
     ("curves (per-step metrics)", "outcome.py", "pooled_curve"),
-    ("curves (per-step metrics)", "outcome.py", "step_metrics"),
     ("curves (per-step metrics)", "field/metrics.py", ""),
     ("final fit (hyperparameters)", "agents/gp/hyper.py", ""),
     ("GP (posterior, appends, merges)", "agents/gp/", ""),

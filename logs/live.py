@@ -24,7 +24,6 @@ import threading
 import time
 
 import foxglove
-from foxglove import Schema
 from foxglove.channels import GridChannel, LocationFixChannel, LogChannel, SceneUpdateChannel
 from foxglove.messages import (ArrowPrimitive, Color, Duration, Grid, LinePrimitive, LinePrimitiveLineType,
                                LocationFix, LocationFixPositionCovarianceType, Log, LogLevel, PackedElementField,
@@ -130,18 +129,6 @@ def to_sdk(schema_name: str, m: dict):
 
 _TYPED = {"foxglove.SceneUpdate": SceneUpdateChannel, "foxglove.Grid": GridChannel,
           "foxglove.LocationFix": LocationFixChannel, "foxglove.Log": LogChannel}
-
-
-def sdk_schema(schema_name: str) -> tuple[str, Schema]:
-    """(message encoding, Schema) the live server advertises for a view schema name."""
-    if schema_name in _TYPED:
-        cls = {"foxglove.SceneUpdate": SceneUpdate, "foxglove.Grid": Grid, "foxglove.LocationFix": LocationFix,
-               "foxglove.Log": Log}[schema_name]
-        return "protobuf", cls.get_schema()
-    import json
-
-    return "json", Schema(name=schema_name, encoding="jsonschema",
-                          data=json.dumps(VIEW_SCHEMAS[schema_name]).encode())
 
 
 # ----------------------------------------------------------------------------- the server

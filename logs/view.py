@@ -46,6 +46,7 @@ from typing import Protocol
 
 import numpy as np
 
+from comms.protocol import LinkStats
 from logs.cells import voronoi_polygons
 
 FRAME = "lonlat"
@@ -61,7 +62,7 @@ _PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.
             (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
 _OUTCOME_COLOUR = {"delivered": (0.1, 0.8, 0.2, 1.0), "late": (1.0, 0.6, 0.0, 1.0),
                    "dropped": (0.9, 0.1, 0.1, 1.0)}
-LINK_FIELDS = ("sent", "delivered", "dropped", "late", "repaired", "bytes_offered", "bytes_delivered", "held_back")
+LINK_FIELDS = LinkStats.FIELDS  # the counters comms keeps per link (comms/protocol.py), named once
 
 _LINK_COUNTS = {"type": "object", "properties": {k: {"type": "integer"} for k in LINK_FIELDS}}
 #: the view's own JSON schemas (the foxglove.* ones are Foxglove's)

@@ -43,7 +43,9 @@ import time
 
 import numpy as np
 
-ROOT = "hotspot"
+from comms import keys
+
+ROOT = keys.ROOT  # the key space's one root (comms/keys.py)
 VERSION = 1
 KINDS = ("pose", "surface", "posterior", "event", "final")
 #: the most trail points one pose may carry (a mission's steps between two sent poses)

@@ -123,10 +123,6 @@ class Region:
         """The whole box (no partition)."""
         return cls(box)
 
-    @property
-    def is_whole(self) -> bool:
-        return self.generators is None and self._A is None
-
     def contains(self, pts) -> np.ndarray:
         """bool[N]: inside the box, in the owner's Voronoi cell (if any) and in the extra half-planes."""
         p = as_points(pts)

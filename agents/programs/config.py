@@ -12,7 +12,6 @@ import json
 import math
 import secrets
 from dataclasses import dataclass
-from typing import Any
 
 from comms.faults import FaultConfig, faults_from_dict
 from field.errors import InputError

@@ -45,11 +45,6 @@ def truth_at(field, xy) -> np.ndarray:
     return np.array([field.values(p[None, :])[0] for p in xy])
 
 
-def step_metrics(field, x_hat, mu_grid, path_true_values, grid_n: int) -> dict:
-    """The four metrics at one mission time from one posterior (mu on the grid)."""
-    return metrics(field, np.asarray(x_hat), mu_grid, np.asarray(path_true_values), grid=field.grid(grid_n))
-
-
 def held_times(rows, n_steps: int, epoch_steps: int, surfaces=None) -> np.ndarray:
     """Per sample row, the mission time from which the fleet's combined GP holds it: the
     surfacing that ends its epoch (every epoch_steps, and the budget's last step), or, from the
@@ -113,7 +108,7 @@ def pooled_curve(field, rows: np.ndarray, true_values: np.ndarray, hyper, n_step
     return curves
 
 
-def mission_outcome(field, rows, true_values, init_hyper: Hyper, noise_std: float, grid_n: int,
+def mission_science(field, rows, true_values, init_hyper: Hyper, noise_std: float, grid_n: int,
                     detect_radius: float | None = None, k_hotspots: int = 4) -> dict:
     """Final estimate and metrics of a mission from its dataset (rows: origin, seq, t, lon, lat, y).
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.programs.config import MissionConfig
-from agents.programs.outcome import METRIC_KEYS, held_times, mission_outcome, pooled_curve
+from agents.programs.outcome import METRIC_KEYS, held_times, mission_science, pooled_curve
 from agents.programs.summary import mission_averages
 from field import samples
 from logs.info import info
@@ -38,7 +38,7 @@ def rebuild(mr: MissionRecord) -> dict:
             from None
     # as the live run (agents/programs/summary.py): what the reporting robot used, no oracle
     last = Hyper.from_dict(base["hyper"])
-    res = mission_outcome(fld, rows, tv, last, last.noise_std, cfg.grid_n, cfg.detect_radius)
+    res = mission_science(fld, rows, tv, last, last.noise_std, cfg.grid_n, cfg.detect_radius)
     used = last
     if cfg.gp != "true":
         used = {int(s["t"]): Hyper.from_dict(s["hyper"]) for s in mr.steps.get(base_id, [])} or last

@@ -296,9 +296,7 @@ class _Robot:
 class FleetRun:
     """Spawn and supervise the recorder and the robots, collect their reports, build the summary.
 
-    `supervise()` returns the summary in every case the mission ran (degraded, stopped);
-    `run()` (experiments) returns it for a mission that ran as configured or lost robots but
-    raises KeyboardInterrupt if a signal stopped it and RuntimeError if nobody reported."""
+    `supervise()` returns the summary in every case the mission ran (degraded, stopped)."""
 
     def __init__(self, cfg: MissionConfig, opts: RunOptions, out: Path, field, view=None, outdir=None, group=None,
                  launcher=None):
@@ -352,19 +350,6 @@ class FleetRun:
     @property
     def phase(self) -> str:
         return self.sup.phase
-
-    # ---------------------------------------------------------------- the API
-    @property
-    def procs(self) -> dict[int, Child]:
-        return {rid: r.child for rid, r in self.robots.items() if r.child is not None}
-
-    def run(self) -> dict:
-        summary = self.supervise()
-        if summary.get("stopped_by"):
-            raise KeyboardInterrupt
-        if summary.get("metrics") is None:
-            raise RuntimeError("no robot reported: every robot died")
-        return summary
 
     def supervise(self) -> dict:
         from comms import keys

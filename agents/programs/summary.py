@@ -25,7 +25,7 @@ import json
 import numpy as np
 
 from agents.gp.hyper import Hyper
-from agents.programs.outcome import empty_comms, held_times, mission_outcome, pooled_curve, truth_at
+from agents.programs.outcome import empty_comms, held_times, mission_science, pooled_curve, truth_at
 from field.metrics import detect_times
 
 #: detection radii (degrees) of the sensitivity study: summary.json's `detect_times_at`
@@ -149,7 +149,7 @@ def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std, held=None) 
     field.truth(cfg.grid_n), field.grid(cfg.grid_n)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="curves") as pool:
         fut = pool.submit(pooled_curve, field, rows, tv, used, cfg.n_steps, cfg.grid_n, held)
-        res = mission_outcome(field, rows, tv, last, noise_std, cfg.grid_n, cfg.detect_radius)
+        res = mission_science(field, rows, tv, last, noise_std, cfg.grid_n, cfg.detect_radius)
         res["curves"] = fut.result()
     return res
 
@@ -178,7 +178,7 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
         # use what it used at each t (its logs say; a TrueGP robot's never change)
         last = Hyper.from_dict(reports[alive[0]]["hyper"])
         if not curves:
-            res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+            res = mission_science(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
         else:
             used = last
             states = log_states(alive[0]) if (cfg.gp != "true" or cfg.robots > 1) else []

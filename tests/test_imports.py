@@ -8,9 +8,18 @@ functions too, and no module imports itself back through others.
 - logs/ (the record): comms/ and field/, never agents/ (and, for provenance only, the libraries
   whose versions and kernels it names);
 - agents/programs/: anything.
+
+Two rules beside the rooms' imports:
+- argparse stays at the edge: only the CLI (agents/programs/cli.py) and the two programs that
+  are processes of their own with their own command line (the launcher, the results tables'
+  generator) import it; every other module takes typed options (agents/programs/options.py);
+- the environment is read by the programs only: comms/, logs/, field/ and the brain neither read
+  nor write os.environ (agents/programs/environment.py does it for them), bar provenance, which
+  records the numerics variables a recording was made under.
 """
 
 import ast
+import os
 import sys
 from pathlib import Path
 
@@ -131,3 +140,65 @@ def test_no_import_cycles():
 def test_the_checker_sees_imports_inside_functions(tmp_path):
     p = ROOT / "agents" / "programs" / "cli.py"
     assert "agents.programs.runner" in imports(p)  # imported inside a function there
+
+
+#: the modules that parse a command line: the CLI, and the two programs that run as processes of
+#: their own with their own (internal) command line
+ARGPARSE_OK = {"agents.programs.cli", "agents.programs.launcher", "agents.programs.results_tables"}
+#: the one module below the programs that reads the environment, and why
+ENVIRON_OK = {"logs.provenance": "records the numerics variables (OPENBLAS_*, NPY_*, ...) a recording was made "
+                                 "under; it changes nothing by them"}
+
+
+def test_no_argparse_below_the_cli():
+    bad = []
+    for mod, path in sorted(project_modules().items()):
+        if mod in ARGPARSE_OK:
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        if "argparse" in {i.split(".")[0] for i in imports(path)} or "Namespace" in names:
+            bad.append(mod)
+    assert not bad, f"argparse below the CLI (take typed options: agents/programs/options.py): {bad}"
+
+
+def _reads_environment(path: Path) -> list[str]:
+    """Where `path` touches the process environment: os.environ, os.getenv, os.putenv,
+    os.unsetenv, or any of them imported by name."""
+    tree = ast.parse(path.read_text(), str(path))
+    hits = []
+    names = {"environ", "getenv", "putenv", "unsetenv", "environb", "getenvb"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr in names and isinstance(node.value, ast.Name) \
+                and node.value.id == "os":
+            hits.append(f"line {node.lineno}: os.{node.attr}")
+        elif isinstance(node, ast.ImportFrom) and node.module == "os" and {a.name for a in node.names} & names:
+            hits.append(f"line {node.lineno}: from os import ...")
+    return hits
+
+
+def test_comms_logs_field_and_the_brain_read_no_environment_variable():
+    bad = []
+    for mod, path in sorted(project_modules().items()):
+        if room_of(mod) in ("programs", "agents") or mod in ENVIRON_OK:
+            continue
+        bad += [f"{mod} {hit}" for hit in _reads_environment(path)]
+    assert not bad, "the environment is the programs' (agents/programs/environment.py):\n" + "\n".join(bad)
+
+
+def test_importing_the_package_changes_no_environment_variable():
+    import subprocess
+
+    code = ("import os; before = dict(os.environ); import agents, agents.robot, comms.protocol, logs.recorder, "
+            "field.spec; print(dict(os.environ) == before)")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "MKL_NUM_THREADS", "HOTSPOT_CACHE")}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip() == "True"
+
+
+def test_the_environment_checker_sees_a_read(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("import os\nfrom os import getenv\nx = os.environ.get('A')\n")
+    assert len(_reads_environment(p)) == 2

@@ -71,6 +71,16 @@ def _versions() -> dict[str, str]:
 #: environment variables that change which floating-point code paths run
 NUMERICS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NPY_DISABLE_CPU_FEATURES",
                 "NPY_ENABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "GLIBC_TUNABLES")
+#: their values in this process, as its entry point gave them (set_numerics_env): this module
+#: reads no environment (agents/programs/environment.py reads it for every entry point)
+_numerics_env: dict[str, str] = {}
+
+
+def set_numerics_env(env) -> None:
+    """Record the numerics variables of `env` (a mapping, the process's environment) for
+    :func:`numerics`."""
+    global _numerics_env
+    _numerics_env = {k: str(env[k]) for k in NUMERICS_ENV if k in env}
 
 
 def _cpu_model() -> str:
@@ -110,7 +120,7 @@ def numerics() -> dict:
             numba_cpu = str(numba_config.CPU_NAME or ll.get_host_cpu_name())
         except Exception as e:
             numba_cpu = f"unknown ({type(e).__name__})"
-    env = {k: os.environ[k] for k in NUMERICS_ENV if k in os.environ}
+    env = dict(_numerics_env)
     return {"blas": blas} | json.loads(json.dumps(_numerics_static())) | {"numba_cpu": numba_cpu, "env": env}
 
 

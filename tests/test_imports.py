@@ -14,8 +14,8 @@ Two rules beside the rooms' imports:
   are processes of their own with their own command line (the launcher, the results tables'
   generator) import it; every other module takes typed options (agents/programs/options.py);
 - the environment is read by the programs only: comms/, logs/, field/ and the brain neither read
-  nor write os.environ (agents/programs/environment.py does it for them), bar provenance, which
-  records the numerics variables a recording was made under.
+  nor write os.environ (agents/programs/environment.py does it for them, provenance's numerics
+  variables included).
 """
 
 import ast
@@ -145,9 +145,8 @@ def test_the_checker_sees_imports_inside_functions(tmp_path):
 #: the modules that parse a command line: the CLI, and the two programs that run as processes of
 #: their own with their own (internal) command line
 ARGPARSE_OK = {"agents.programs.cli", "agents.programs.launcher", "agents.programs.results_tables"}
-#: the one module below the programs that reads the environment, and why
-ENVIRON_OK = {"logs.provenance": "records the numerics variables (OPENBLAS_*, NPY_*, ...) a recording was made "
-                                 "under; it changes nothing by them"}
+#: modules below the programs allowed to read the environment, each with why (none)
+ENVIRON_OK: dict[str, str] = {}
 
 
 def test_no_argparse_below_the_cli():

@@ -10,6 +10,8 @@ the Python API, an experiment trial on a cluster worker) call :func:`from_enviro
   with OpenBLAS's default threads, 1.5 ms with one). The variables only act before numpy
   loads; :func:`one_blas_thread` limits an already loaded BLAS too (threadpoolctl);
 - ``HOTSPOT_CACHE``: the on-disk cache's directory (field/cache.py), else ~/.cache/hotspot-swarm/;
+- the variables that decide floating-point code paths, for the recordings' provenance
+  (logs/provenance.py `NUMERICS_ENV`);
 - Zenoh's receive runtime (:func:`size_zenoh_runtime`, ``ZENOH_RUNTIME``): see comms/session.py
   for why each process asks for one RX worker per possible peer.
 """
@@ -38,9 +40,11 @@ def from_environment() -> None:
     for var in BLAS_THREAD_VARS:
         os.environ.setdefault(var, "1")
     from field import cache
+    from logs import provenance
 
     env = os.environ.get(CACHE_VAR)
     cache.set_cache_dir(env or None)
+    provenance.set_numerics_env(os.environ)  # what a recording's provenance names
 
 
 @contextlib.contextmanager

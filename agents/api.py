@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.programs.environment import one_blas_thread
+from agents.programs.environment import one_blas_thread, size_zenoh_runtime
 
 __all__ = ["MissionResult", "ExperimentResult", "Run", "run_mission", "run_experiment", "open_run"]
 
@@ -102,6 +102,8 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     cfg = MissionConfig(**config).validated()
     out = Path(out) if out is not None else Path("runs") / cfg.mission
     opts = RunOptions(out=str(out), force=force, in_process=in_process)
+    if not in_process:
+        size_zenoh_runtime(cfg.robots + 1)  # as the CLI does: this process's peers, the robots and the recorder
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf), one_blas_thread():
         code = _run(cfg, opts)

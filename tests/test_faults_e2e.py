@@ -424,7 +424,7 @@ def test_the_runners_lost_verdict_reaches_a_robots_link_and_is_withdrawn_with_it
     from field.box import PAPER_BOX
 
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    with open_session([ep], None, None, peers=3) as run:
+    with open_session([ep], None, None) as run:
         link = MissionLink("m-lost", 0, 3, 0, PAPER_BOX, 100, connect=[ep])
         try:
             tok = run.liveliness().declare_token(keys.key("m-lost", "lost", 2))

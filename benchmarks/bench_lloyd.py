@@ -23,7 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
+from agents.programs.environment import from_environment  # noqa: E402
+
+from_environment()  # one BLAS thread, before numpy loads (as every hotspot entry point)
 
 import numpy as np  # noqa: E402
 

@@ -97,7 +97,7 @@ def final_work(out: Path, cfg: dict) -> float | None:
     """CPU of the runner's final fit and curves on robot 0's final dataset (what fleet_summary does)."""
     from agents.gp.hyper import Hyper
     from agents.programs.config import MissionConfig
-    from agents.programs.outcome import mission_outcome, pooled_curve, truth_at
+    from agents.programs.outcome import mission_science, pooled_curve, truth_at
     from agents.programs.setups import build_setups
     from field import samples
     from field.spec import load_field
@@ -116,7 +116,7 @@ def final_work(out: Path, cfg: dict) -> float | None:
         c = time.process_time()
         tv = truth_at(field, rows[:, samples.XY])
         last = Hyper.from_dict(body["hyper"])
-        mission_outcome(field, rows, tv, last, setup0.noise_std, mc.grid_n, mc.detect_radius)
+        mission_science(field, rows, tv, last, setup0.noise_std, mc.grid_n, mc.detect_radius)
         pooled_curve(field, rows, tv, last, mc.n_steps, mc.grid_n)
         return time.process_time() - c
     except Exception as e:  # noqa: BLE001 - a figure missing, not a failed benchmark

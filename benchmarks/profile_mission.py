@@ -66,7 +66,7 @@ OUTER = (
     ("imports", "<frozen importlib", ""),
     ("numba (load the compiled search)", "numba/", ""),
     ("curves (per-step metrics)", "outcome.py", "pooled_curve"),
-    ("final fit and estimate", "outcome.py", "mission_outcome"),
+    ("final fit and estimate", "outcome.py", "mission_science"),
     ("GP merge (surfacing)", "agents/robot.py", "merge"),
 )
 
@@ -277,7 +277,7 @@ INCLUSIVE = (
     ("    mission recording (the network's tap)", "logs/recorder.py", "message"),
     ("  reports (InProcessFleet.report)", "inprocess.py", "report"),
     ("summary (fleet_summary: final fit here, curves on a thread)", "summary.py", "fleet_summary"),
-    ("  final fit and estimate (mission_outcome)", "outcome.py", "mission_outcome"),
+    ("  final fit and estimate (mission_science)", "outcome.py", "mission_science"),
     ("mission.png (mission_png)", "mission_plot.py", "mission_png"),
 )
 
@@ -354,7 +354,7 @@ TIMED = (
     ("logs.recorder", "MissionRecording.message", "  the mission recording (tap)"),
     ("agents.programs.inprocess", "InProcessFleet.report", "reports"),
     ("agents.programs.summary", "fleet_summary", "summary (final fit here, curves on a thread)"),
-    ("agents.programs.outcome", "mission_outcome", "  final fit and estimate (mission_outcome)"),
+    ("agents.programs.outcome", "mission_science", "  final fit and estimate (mission_science)"),
     ("agents.programs.outcome", "pooled_curve", "  per-step curves (pooled_curve, its own thread)"),
     ("agents.programs.mission_plot", "mission_png", "mission.png"),
     ("agents.gp.posterior", "GridGP._update", "across all: the GP folding in new rows (GridGP._update)"),

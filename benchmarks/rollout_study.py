@@ -19,7 +19,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
+from agents.programs.environment import from_environment  # noqa: E402
+
+from_environment()  # one BLAS thread, before numpy loads (as every hotspot entry point)
 
 
 def _cap_planner(cap: int) -> None:

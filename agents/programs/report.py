@@ -14,7 +14,7 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.programs.config import MissionConfig
-from agents.programs.outcome import METRIC_KEYS, held_times, mission_outcome, pooled_curve
+from agents.programs.outcome import METRIC_KEYS, held_times, mission_science, pooled_curve
 from agents.programs.summary import mission_averages
 from field import samples
 from logs.info import info
@@ -38,7 +38,7 @@ def rebuild(mr: MissionRecord) -> dict:
             from None
     # as the live run (agents/programs/summary.py): what the reporting robot used, no oracle
     last = Hyper.from_dict(base["hyper"])
-    res = mission_outcome(fld, rows, tv, last, last.noise_std, cfg.grid_n, cfg.detect_radius)
+    res = mission_science(fld, rows, tv, last, last.noise_std, cfg.grid_n, cfg.detect_radius)
     used = last
     if cfg.gp != "true":
         used = {int(s["t"]): Hyper.from_dict(s["hyper"]) for s in mr.steps.get(base_id, [])} or last
@@ -60,8 +60,9 @@ def rebuild(mr: MissionRecord) -> dict:
     return res
 
 
-def report_main(a) -> int:
-    path = Path(a.path)
+def report_main(path, out=None, as_json: bool = False) -> int:
+    """`hotspot replay report PATH [--out DIR] [--json]`."""
+    path = Path(path)
     mr = load_mission(path)
     res = rebuild(mr)
     links = {}
@@ -69,11 +70,11 @@ def report_main(a) -> int:
         if f.name.startswith("robot-"):
             links.update(info(f).get("links", {}))
     res["comms"] = {"links": dict(sorted(links.items()))}
-    out = Path(a.out) if a.out else (path if path.is_dir() else path.parent) / "report"
+    out = Path(out) if out else (path if path.is_dir() else path.parent) / "report"
     out.mkdir(parents=True, exist_ok=True)
     _plots(mr, res, out)
     (out / "report.json").write_text(json.dumps(res, indent=2) + "\n")
-    if a.json:
+    if as_json:
         sys.stdout.write(json.dumps(res, indent=2) + "\n")
     else:
         m = res["metrics"]

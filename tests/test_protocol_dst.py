@@ -159,11 +159,11 @@ class Observer:
         assert not hasattr(env, "reason"), f"a robot published an invalid envelope: {env}"
         if env.type == "data":
             self.data[(env.sender, env.inc, env.body["epoch"])] = env
-        bw = self.cfg.faults.get("bandwidth")
-        if env.type == "ack" and bw:
+        bw = self.cfg.fault_config.bandwidth
+        if env.type == "ack" and bw is not None:
             # under a budget an ack keeps to the room its data message left for it (runs trimmed)
             data = self.data.get((env.sender, env.inc, env.body["epoch"]))
-            if (data is not None and (bw["after"] or not data.body["final"])
+            if (data is not None and (bw.after or not data.body["final"])
                     and len(raw) > ack_bound(data, self.cfg.robots)):
                 self.problems.append(f"robot {env.sender}'s ack at surfacing {env.body['epoch']} is {len(raw)} "
                                      f"bytes, more than the {ack_bound(data, self.cfg.robots)} reserved for it")
@@ -251,7 +251,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
         problems.append("the survivors' dataset digests differ")
     # reconciled, not given up on: nobody is away for good (unless supervision lost one: a hung
     # robot may be declared lost only after the survivors gave up waiting for it)
-    for rid in survivors if not (kept_after or cfg.faults.get("supervision")) else ():
+    for rid in survivors if not (kept_after or cfg.fault_config.supervision) else ():
         info = fleet.nodes[rid].last_surfaced.info.get("sync")
         if len(survivors) > 1 and not (info and info["complete"]):
             problems.append(f"robot {rid}'s reconciliation did not complete: {info}")

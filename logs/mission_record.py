@@ -10,12 +10,12 @@ field from that record alone. The science itself is rebuilt by agents/programs/r
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field as dfield
 from pathlib import Path
 
 import numpy as np
 
+from logs import grid_pb
 from logs.reader import RecordingError, open_recording
 
 
@@ -98,9 +98,8 @@ def load_mission(path) -> MissionRecord:
             topic = m.topic
             if not topic.startswith("/"):
                 continue
-            try:
-                obj = json.loads(m.data)
-            except (ValueError, UnicodeDecodeError):
+            obj = grid_pb.load(m.schema_name, m.data)  # JSON, or a protobuf grid
+            if obj is None:
                 continue
             parts = topic.split("/")
             if topic == "/mission/config":

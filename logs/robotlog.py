@@ -8,7 +8,8 @@ Channels (schemas in logs/schemas.py):
   /robot/<id>/scene                   foxglove.SceneUpdate at every surfacing: the robot's arrow, label and
                                       whole path (the live view and replay also draw it every step)
   /robot/<id>/surface                 every surfacing: generators, own centroid, positions known, GP summary
-  /robot/<id>/mean, /robot/<id>/std   posterior mean and standard deviation at every surfacing (foxglove.Grid)
+  /robot/<id>/mean, /robot/<id>/std   posterior mean and standard deviation at every surfacing (foxglove.Grid,
+                                      protobuf, float32 rounded to 16 mantissa bits: logs/grid_pb.py)
   /robot/<id>/log                     every event as a foxglove.Log line (level WARNING for faults)
   /robot/<id>/tx/<kind>, rx/<kind>    the exact envelope bytes sent and received
   /robot/<id>/event                   every fault-layer decision, rejection, timeout, crash
@@ -30,7 +31,7 @@ import time
 
 import numpy as np
 
-from logs import provenance, schemas, view
+from logs import grid_pb, provenance, schemas, view
 from logs.writer import McapLog, encode_json
 
 
@@ -53,6 +54,10 @@ class MemorySink:
     def write(self, topic: str, obj, log_time_ns: int) -> None:
         if topic in self.topics:
             self.records.append((topic, obj))
+
+    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int) -> None:
+        if topic in self.topics:
+            self.records.append((topic, grid_pb.load(schema_name, data)))
 
     def metadata(self, name: str, data: dict) -> None:
         pass  # provenance is for files
@@ -78,6 +83,7 @@ class RobotLog:
                                                          compression=getattr(cfg, "compression", "zstd"))
         self._wants = getattr(self.log, "wants", lambda topic: True)
         self.grid = field.grid(cfg.grid_n)
+        self._grid_schema = grid_pb.schema_data()
         self.path: list[tuple[float, float]] = []
         self.heading = 0.0
         cfg_dict = dataclasses.asdict(cfg)
@@ -133,10 +139,11 @@ class RobotLog:
         with self.lock:
             self.log.write(f"{self.p}/surface", rec, ts)
             if self._wants(f"{self.p}/mean"):
-                self.log.write(f"{self.p}/mean", schemas.grid(self.grid.lon, self.grid.lat,
-                                                              robot.gp.mean.reshape(H, W), ts), ts)
-                self.log.write(f"{self.p}/std", schemas.grid(self.grid.lon, self.grid.lat,
-                                                             robot.gp.std.reshape(H, W), ts, name="std"), ts)
+                for name, values in (("mean", robot.gp.mean), ("std", robot.gp.std)):
+                    g = schemas.grid(self.grid.lon, self.grid.lat,
+                                     grid_pb.round_mantissa(values.reshape(H, W)), ts, name=name)
+                    self.log.write_protobuf(f"{self.p}/{name}", grid_pb.SCHEMA_NAME, self._grid_schema,
+                                            grid_pb.encode(g), ts)
                 if len(self.path) >= 2:  # the robot and its whole path (a per-step scene costs ~240 us)
                     x, y = self.path[-1]
                     sc = view.path_scene(self.rid, self.path, ts)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from comms import wire_binary
-from logs import schemas
+from logs import grid_pb, schemas
 from logs.reader import RecordingError, open_recording
 from logs.view import FieldInfo, MissionView
 
@@ -155,9 +155,9 @@ def view_timeline(items: list[Item]) -> tuple[list[Item], FieldInfo]:
     parsed = []
     field_rec = None
     for it in items:
-        if not it.topic.startswith("/") or it.encoding != "json":
+        if not it.topic.startswith("/") or it.encoding not in ("json", grid_pb.ENCODING):
             continue
-        obj = _json(it.data)
+        obj = _json(it.data) if it.encoding == "json" else grid_pb.load(it.schema_name, it.data)
         if not isinstance(obj, dict):
             continue
         if it.topic == "/mission/field" and field_rec is None:

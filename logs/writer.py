@@ -112,6 +112,7 @@ class McapLog:
         self._channels: dict[tuple, int] = {}  # (topic, encoding, schema id, metadata) -> channel id
         self._by_topic: dict[str, int] = {}
         self._binary_by_topic: dict[str, int] = {}
+        self._proto_by_topic: dict[str, int] = {}
         self._topic_schema: dict[str, str] = {}
         self._seq: dict[int, int] = {}
         self.closed = False
@@ -169,7 +170,25 @@ class McapLog:
             cid = self._binary_by_topic[topic] = self._channel_id(topic, schemas.BINARY_ENCODING, sid)
         return cid
 
+    def _protobuf_channel(self, topic: str, schema_name: str, schema_data: bytes) -> int:
+        """The protobuf channel of ``topic`` (schema: a FileDescriptorSet, encoding 'protobuf')."""
+        cid = self._proto_by_topic.get(topic)
+        if cid is None:
+            self._check_open()
+            if topic in self._by_topic:
+                raise ValueError(f"topic {topic!r:.80} already has a JSON channel")
+            sid = self._schema_id(schema_name, "protobuf", bytes(schema_data))
+            cid = self._proto_by_topic[topic] = self._channel_id(topic, "protobuf", sid)
+        return cid
+
     # ------------------------------------------------------------------ writing
+    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int) -> None:
+        """Write protobuf ``data`` (a message of ``schema_name``, whose FileDescriptorSet is
+        ``schema_data``) on ``topic``; as `write`, nothing is durable before the next `flush()`."""
+        cid = self._protobuf_channel(topic, schema_name, schema_data)
+        seq = self._seq[cid] = (self._seq.get(cid, 0) + 1) % 2**32
+        self._add(cid, int(log_time_ns), bytes(data), int(log_time_ns), seq)
+
     def write(self, topic: str, obj, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Write one message; ``obj`` is a JSON-able object (encoded compactly) or the exact bytes.
 

@@ -87,7 +87,9 @@ def test_export_round_trip_against_summary_and_mcap(api_run, tmp_path):
     # against the MCAP file itself: robot 0's last recorded posterior grid, decoded independently
     from logs.reader import read_messages
 
-    grids = [json.loads(m.data) for m in read_messages(mission / "robot-0.mcap", "/robot/0/std")]
+    from logs import grid_pb
+
+    grids = [grid_pb.decode(m.data) for m in read_messages(mission / "robot-0.mcap", "/robot/0/std")]
     import base64
 
     raw = np.frombuffer(base64.b64decode(grids[-1]["data"]), "<f4").reshape(130, 130)

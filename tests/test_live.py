@@ -74,6 +74,7 @@ def official_schemas():
 
 
 def test_recorded_foxglove_channels_validate_against_official_schemas(mission, official_schemas):
+    from logs import grid_pb
     from logs.reader import open_recording
 
     _, out = mission
@@ -85,7 +86,8 @@ def test_recorded_foxglove_channels_validate_against_official_schemas(mission, o
         for m in rec.messages():
             if not m.schema_name.startswith("foxglove."):
                 continue
-            official_schemas[m.schema_name].validate(json.loads(m.data))
+            # the posterior grids are protobuf (logs/grid_pb.py): their JSON form is validated
+            official_schemas[m.schema_name].validate(grid_pb.load(m.schema_name, m.data))
             checked[m.schema_name] = checked.get(m.schema_name, 0) + 1
     assert set(checked) == {"foxglove.LocationFix", "foxglove.Grid", "foxglove.SceneUpdate", "foxglove.Log"}, checked
     # 3 robots x 20 steps of locations; a SceneUpdate per robot per surfacing (t = 5, 10, 15, 20)

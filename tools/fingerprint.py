@@ -116,10 +116,12 @@ def _payload(schema: str, data: bytes):
     if is_binary(data):  # a binary envelope: its fields, cleaned like a JSON one's (a report's pid, timing)
         env = peek(data)
         return [schema, _clean(env) if env is not None else hashlib.sha256(data).hexdigest()]
-    try:
-        return [schema, _clean(json.loads(data))]
-    except (ValueError, UnicodeDecodeError):  # not JSON: the bytes themselves
+    from logs.grid_pb import load
+
+    obj = load(schema, data)  # JSON, or a protobuf foxglove.Grid in its JSON form
+    if obj is None:  # neither: the bytes themselves
         return [schema, hashlib.sha256(data).hexdigest()]
+    return [schema, _clean(obj)]
 
 
 def _is_crash_event(p) -> bool:

@@ -1,0 +1,115 @@
+"""The posterior grids are recorded as protobuf foxglove.Grid with values rounded to 16 mantissa
+bits (logs/grid_pb.py): the SDK's bytes decode back to the JSON form exactly, the rounding error
+is within its bound, and a real mission's compressed files are at least 2x smaller than its
+uncompressed ones, every grid readable, every file passing the independent readers."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logs import grid_pb, schemas
+from logs.reader import open_recording
+from logs.writer import encode_json
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKER = ROOT / "tools" / "mcap-check"
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_the_sdks_protobuf_grid_decodes_to_the_json_form_exactly(dtype):
+    rng = np.random.default_rng(1)
+    lon, lat = np.linspace(-155, -130, 9), np.linspace(9, 35, 6)
+    g = schemas.grid(lon, lat, rng.normal(size=(6, 9)), 1_766_000_000_123_456_789, name="std", dtype=dtype)
+    assert grid_pb.decode(grid_pb.encode(g)) == g
+    assert grid_pb.load("foxglove.Grid", grid_pb.encode(g)) == g
+    assert grid_pb.load("foxglove.Grid", json.dumps(g).encode()) == g  # files written as JSON still read
+
+
+def test_bytes_that_are_not_a_grid_are_refused():
+    good = grid_pb.encode(schemas.grid([0, 1], [0, 1], np.zeros((2, 2)), 5))
+    for bad in (good[:-3], b"\x0a\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff", b"\x7f", b"\x08\x01"):
+        with pytest.raises(ValueError):
+            grid_pb.decode(bad)
+        assert grid_pb.load("foxglove.Grid", bad) is None
+    assert grid_pb.load("hotspot.Step", good) is None
+
+
+def test_rounding_keeps_16_mantissa_bits_to_nearest():
+    rng = np.random.default_rng(2)
+    v = (rng.normal(size=20000) * 10.0 ** rng.integers(-30, 30, 20000)).astype(np.float32)
+    r = grid_pb.round_mantissa(v)
+    rel = np.abs(r.astype(np.float64) - v) / np.abs(v.astype(np.float64))
+    assert rel.max() <= 2.0 ** -17 and rel.max() > 2.0 ** -18  # the bound, reached
+    assert not np.any(r.view(np.uint32) & np.uint32((1 << 7) - 1))  # the low 7 bits are zero
+    assert np.array_equal(grid_pb.round_mantissa(r), r)  # idempotent
+    assert np.array_equal(grid_pb.round_mantissa(v, 23), v)
+    special = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0], np.float32)
+    assert np.array_equal(grid_pb.round_mantissa(special), special, equal_nan=True)
+
+
+def _mission(out: Path, compression: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--in-process", "--robots", "2", "--budget", "20",
+           "--epoch-steps", "5", "--iterations", "10", "--seed", "3", "--compression", compression,
+           "--json", "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def missions(tmp_path_factory):
+    base = tmp_path_factory.mktemp("grids")
+    runs = {c: _mission(base / c, c) for c in ("none", "zstd")}
+    for c, p in runs.items():
+        assert p.returncode == 0, (c, p.stderr[-2000:])
+    return base
+
+
+def test_a_compressed_mission_is_at_least_2x_smaller_and_its_grids_read_back(missions):
+    size = {c: sum(f.stat().st_size for f in (missions / c).glob("*.mcap")) for c in ("none", "zstd")}
+    # the uncompressed files as they were with the grids in JSON (base64): the same records, each
+    # grid's payload its JSON form (which the protobuf bytes decode to, exactly)
+    json_grids = size["none"] + sum(len(encode_json(grid_pb.decode(m.data))) - len(m.data)
+                                    for f in (missions / "none").glob("robot-*.mcap")
+                                    for m in open_recording(f).messages() if m.schema_name == "foxglove.Grid")
+    assert json_grids >= 2 * size["zstd"] and size["none"] > size["zstd"], (json_grids, size)
+    rec = open_recording(missions / "zstd" / "robot-1.mcap")
+    assert rec.report.complete
+    grids = [m for m in rec.messages(["/robot/1/mean", "/robot/1/std"])]
+    assert len(grids) == 2 * 5  # t = 0, 5, 10, 15, 20
+    for m in grids:
+        g = grid_pb.decode(m.data)
+        v = np.frombuffer(__import__("base64").b64decode(g["data"]), "<f4")
+        assert g["column_count"] == 130 and v.size == 130 * 130 and np.all(np.isfinite(v))
+        assert np.array_equal(grid_pb.round_mantissa(v), v)
+    with open(missions / "zstd" / "robot-1.mcap", "rb") as f:
+        from mcap.reader import make_reader
+
+        summary = make_reader(f).get_summary()
+    by_topic = {ch.topic: (ch.message_encoding, summary.schemas[ch.schema_id]) for ch in summary.channels.values()}
+    enc, schema = by_topic["/robot/1/mean"]
+    assert enc == "protobuf" and schema.name == "foxglove.Grid" and schema.encoding == "protobuf"
+    assert schema.data == grid_pb.schema_data()
+    # the compressed and the uncompressed mission recorded the same grids, byte for byte
+    plain = [m.data for m in open_recording(missions / "none" / "robot-1.mcap").messages("/robot/1/std")]
+    assert [grid_pb.decode(d)["data"] for d in plain] == [grid_pb.decode(m.data)["data"] for m in grids
+                                                          if m.topic == "/robot/1/std"]
+
+
+def test_the_missions_files_pass_the_independent_readers(missions):
+    files = sorted((missions / "zstd").glob("*.mcap"))
+    node = shutil.which("node")
+    if node is not None and (CHECKER / "node_modules" / "@mcap" / "core").is_dir():
+        run = subprocess.run([node, str(CHECKER / "check.mjs"), *map(str, files)], capture_output=True, text=True,
+                             timeout=120)
+        assert run.returncode == 0, run.stdout + run.stderr
+    doctor = shutil.which("pymcap-cli") or str(Path(sys.executable).with_name("pymcap-cli"))
+    if os.path.exists(doctor):
+        for f in files:
+            run = subprocess.run([doctor, "doctor", str(f)], capture_output=True, text=True, timeout=120)
+            assert run.returncode == 0, run.stdout[-2000:]

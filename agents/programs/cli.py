@@ -345,8 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use a non-empty --out: first remove the files of the mission there (summary, logs, picture)")
     n.add_argument("--json", action="store_true", help="print summary.json to stdout and nothing else")
     n.add_argument("--progress", action="store_true",
-                   help="show an in-process mission's progress on stderr even when it is not a terminal "
-                        "(one line per surfacing); a terminal shows it by default, --json hides it")
+                   help="show the mission's progress on stderr even when it is not a terminal (one line per "
+                        "surfacing; robot processes: each robot's last surfacing); a terminal shows it by "
+                        "default, --json hides it")
     n.add_argument("--config", default=None, metavar="FILE",
                    help="the mission configuration as JSON (a run's config.json); mission and fault flags given "
                         "beside it win, and the result is recorded in the new config.json")

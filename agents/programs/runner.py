@@ -347,6 +347,9 @@ class FleetRun:
         self.cut_short = False
         self.in_summary = False
         self.t_started = time.monotonic()
+        from agents.programs.progress import FleetProgress
+
+        self.progress = FleetProgress.for_args(cfg, args)  # on stderr (agents/programs/progress.py)
 
     # the supervisor's state, as the summary and the tests read it
     @property
@@ -433,7 +436,11 @@ class FleetRun:
                     log(f"  supervising: children in process group {self.group.pgids[0] if self.group.pgids else '-'}; "
                         f"deadlines: start {fmt_s(d.start_s)}, progress {fmt_s(d.progress_s)}, "
                         f"exit {fmt_s(d.exit_s)}")
-                    self._supervise()
+                    try:
+                        self._supervise()
+                    finally:
+                        if self.progress is not None:
+                            self.progress.close()
                     self._reap()  # before undeclaring: robots confirm their report through our queryable
                     if viz is not None:
                         viz.close()  # drains what the robots published
@@ -701,6 +708,10 @@ class FleetRun:
                         r.log_size = size
                         self.sup.progressed(rid, now)
                 acts = self.sup.tick(now, starting_detail=self._starting_detail)
+                if self.progress is not None and self.phase != "starting":
+                    self.progress.update({rid: (st.seen_t, "lost" if rid in self.sup.lost else
+                                                "done" if st.report is not None else "run")
+                                          for rid, st in self.sup.robots.items()})
                 if before == "starting" and self.phase == "running":
                     from agents.programs.mission_plot import preload
 

@@ -32,7 +32,7 @@ from collections import Counter
 
 import zenoh
 
-from comms import keys
+from comms import keys, wire_binary
 from comms.session import DEFAULT_LISTEN, open_session
 from logs import provenance, schemas
 from logs.writer import McapLog
@@ -40,6 +40,10 @@ from logs.writer import McapLog
 CONFIG_WAIT_S = 10.0
 #: once its runner has gone, the recorder finishes its file and exits within this
 RUNNER_GONE_EXIT_S = 20.0
+
+
+#: the largest mission time taken from a payload as its log time (a mission's budget is far below)
+MAX_T = 10**6
 
 
 def compile_filter(pattern: str | None, flag: str) -> re.Pattern | None:
@@ -95,6 +99,7 @@ class MissionRecording:
         self.skipped: Counter = Counter()
         self.lock = threading.Lock()
         self.log = McapLog(path, compression=compression)
+        self.t = 0  # the highest mission time an envelope carried so far
         provenance.write(self.log, role)
         self.log.metadata("hotspot.recording", {
             "filtered": str(filtered).lower(), "topics": topics or "", "exclude": exclude or "",
@@ -102,6 +107,22 @@ class MissionRecording:
             "note": ("only keys passing --topics/--exclude were recorded: NOT every byte of the mission" if filtered
                      else "every payload that crossed the mission's key space")})
         self.log.channel("/mission/event", "hotspot.Event", schemas.EVENT)
+
+    def _mission_ns(self, raw: bytes) -> int:
+        """The log time of a payload: the mission time its envelope carries (step t is t seconds,
+        as in the robots' logs), else the highest one seen so far (a payload without one, or one
+        that does not decode); the wall clock is its publish time. Called under the lock."""
+        head = wire_binary.header(raw)
+        if head is None and raw[:1] == b"{":
+            try:
+                head = json.loads(raw)
+            except (ValueError, UnicodeDecodeError):
+                head = None
+        t = head.get("t") if isinstance(head, dict) else None
+        if type(t) is int and 0 <= t <= MAX_T:
+            self.t = max(self.t, t)
+            return t * 10**9
+        return self.t * 10**9
 
     def message(self, key_expr: str, raw: bytes) -> None:
         if not self.keep(key_expr):
@@ -111,7 +132,7 @@ class MissionRecording:
         parsed = keys.parse_key(key_expr)
         with self.lock:
             if not self.log.closed:
-                self.log.write(key_expr, raw, time.time_ns())
+                self.log.write(key_expr, raw, self._mission_ns(raw), time.time_ns())
                 self.counts[parsed[1] if parsed else "other"] += 1
 
     def alive(self, key_expr: str, present: bool) -> None:
@@ -122,7 +143,7 @@ class MissionRecording:
         with self.lock:
             if not self.log.closed:
                 self.log.write("/mission/event", {"t": 0, "kind": "alive" if present else "gone", "key": key_expr},
-                               time.time_ns())
+                               self.t * 10**9, time.time_ns())
 
     def mission_metadata(self, cfg: dict, fld) -> None:
         """The mission and field metadata and the field's source attachment."""

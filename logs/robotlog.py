@@ -14,9 +14,11 @@ Channels (schemas in logs/schemas.py):
   /robot/<id>/tx/<kind>, rx/<kind>    the exact envelope bytes sent and received
   /robot/<id>/event                   every fault-layer decision, rejection, timeout, crash
   /robot/<id>/final                   the final report
-log_time is wall-clock time of the event; every record also carries mission time `t`; the
-Foxglove views (location, scene, mean, std, log) are built by logs/view.py, the live view's own
-builders, stamped with the wall time of the record they show. Metadata records (versions,
+log_time is the mission time of the record (step t is t seconds: a file opened in Foxglove plays
+on the mission's timeline), publish_time the wall clock when it was written (the order of one
+step's records across files); every record also carries mission time `t`; the Foxglove views
+(location, scene, mean, std, log) are built by logs/view.py, the live view's own builders,
+stamped with the log time of the record they show. Metadata records (versions,
 process, mission, field: logs/provenance.py) open the file.
 The log is flushed after every step (`flush`), so a SIGKILL loses nothing the robot measured.
 """
@@ -51,11 +53,12 @@ class MemorySink:
     def wants(self, topic: str) -> bool:
         return topic in self.topics
 
-    def write(self, topic: str, obj, log_time_ns: int) -> None:
+    def write(self, topic: str, obj, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         if topic in self.topics:
             self.records.append((topic, obj))
 
-    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int) -> None:
+    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int,
+                       publish_time_ns: int | None = None) -> None:
         if topic in self.topics:
             self.records.append((topic, grid_pb.load(schema_name, data)))
 
@@ -88,35 +91,41 @@ class RobotLog:
         self.heading = 0.0
         cfg_dict = dataclasses.asdict(cfg)
         provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
-        ts = now_ns()
-        self.log.write("/mission/config", cfg_dict, ts)
+        ts, wall = self._stamp()
+        self.log.write("/mission/config", cfg_dict, ts, wall)
         if self._wants("/mission/field"):
             rec = field_bytes(field, cfg.grid_n, true_hyper) if isinstance(self.log, McapLog) else \
                 field_record(field, cfg.grid_n, true_hyper)
-            self.log.write("/mission/field", rec, ts)
+            self.log.write("/mission/field", rec, ts, wall)
         self.log.flush()
         self.p = f"/robot/{rid}"
+
+    def _stamp(self, t=None) -> tuple[int, int]:
+        """(log time, publish time) of a record written now: the mission time in ns (step t is t
+        seconds, so a file opened in Foxglove plays on the mission's timeline) and the wall clock
+        (which orders one step's records across files: logs/timeline.py, logs/salvage.py merge)."""
+        return int(self.t if t is None else t) * 10**9, now_ns()
 
     def _w(self, topic, obj) -> None:
         with self.lock:
             if not self.log.closed:
-                self.log.write(topic, obj, now_ns())
+                self.log.write(topic, obj, *self._stamp())
 
     # ------------------------------------------------------------------ per step
     def step(self, rec: dict, true_value: float, robot) -> None:
         self.t = rec["t"]
-        ts = now_ns()
+        ts, wall = self._stamp()
         with self.lock:
-            self.log.write(f"{self.p}/step", dict(rec, true_value=true_value), ts)
+            self.log.write(f"{self.p}/step", dict(rec, true_value=true_value), ts, wall)
             self.log.write(f"{self.p}/sample", {"origin": self.rid, "seq": rec["seq"], "t": rec["t"],
                                                 "lon": rec["pos"][0], "lat": rec["pos"][1],
-                                                "value": rec["measurement"], "true_value": true_value}, ts)
+                                                "value": rec["measurement"], "true_value": true_value}, ts, wall)
             lon, lat = rec["pos"][0], rec["pos"][1]
             self.path.append((float(lon), float(lat)))
             self.heading = float(rec["heading"])
             if self._wants(f"{self.p}/location"):
                 self.log.write(f"{self.p}/location", view.location(lon, lat, rec["heading"], ts, f"robot{self.rid}"),
-                               ts)
+                               ts, wall)
 
     def surface(self, robot, info: dict) -> None:
         gens = robot.generators
@@ -134,21 +143,21 @@ class RobotLog:
                "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),
                       "std_mean": float(np.mean(robot.gp.std))},
                "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t")}}
-        ts = now_ns()
+        ts, wall = self._stamp(info["t"])
         H, W = self.grid.shape
         with self.lock:
-            self.log.write(f"{self.p}/surface", rec, ts)
+            self.log.write(f"{self.p}/surface", rec, ts, wall)
             if self._wants(f"{self.p}/mean"):
                 for name, values in (("mean", robot.gp.mean), ("std", robot.gp.std)):
                     g = schemas.grid(self.grid.lon, self.grid.lat,
                                      grid_pb.round_mantissa(values.reshape(H, W)), ts, name=name)
                     self.log.write_protobuf(f"{self.p}/{name}", grid_pb.SCHEMA_NAME, self._grid_schema,
-                                            grid_pb.encode(g), ts)
+                                            grid_pb.encode(g), ts, wall)
                 if len(self.path) >= 2:  # the robot and its whole path (a per-step scene costs ~240 us)
                     x, y = self.path[-1]
                     sc = view.path_scene(self.rid, self.path, ts)
                     sc["entities"] += view.robot_scene(self.rid, x, y, self.heading, [], ts)["entities"]
-                    self.log.write(f"{self.p}/scene", sc, ts)
+                    self.log.write(f"{self.p}/scene", sc, ts, wall)
             self.log.flush()
 
     # ------------------------------------------------------------------ comms
@@ -164,7 +173,7 @@ class RobotLog:
                                     "payload_b64": base64.b64encode(raw[:4096]).decode()})
         self._w(f"{self.p}/log", view.log_msg(view.event_text(self.rid, self.t, "reject", None,
                                                               {"reason": f"{rej.reason} on {key_expr[:120]}"}),
-                                              now_ns(), "WARNING", f"robot{self.rid}"))
+                                              self._stamp()[0], "WARNING", f"robot{self.rid}"))
 
     def event(self, kind: str, link=None, epoch=None, detail=None) -> None:
         rec = {"t": self.t, "kind": kind, "epoch": epoch, "detail": detail or {}}
@@ -174,14 +183,14 @@ class RobotLog:
         for k in ("count", "reason"):
             if k in rec["detail"]:
                 rec[k] = rec["detail"][k]
-        ts = now_ns()
+        ts, wall = self._stamp()
         with self.lock:
             if not self.log.closed:
-                self.log.write(f"{self.p}/event", rec, ts)
+                self.log.write(f"{self.p}/event", rec, ts, wall)
                 if self._wants(f"{self.p}/log"):
                     self.log.write(f"{self.p}/log", view.log_msg(view.event_text(self.rid, self.t, kind, rec.get("peer"),
                                                                                  rec["detail"]),
-                                                                 ts, view.level_of(kind), f"robot{self.rid}"), ts)
+                                                                 ts, view.level_of(kind), f"robot{self.rid}"), ts, wall)
 
     def final(self, body: dict) -> None:
         self._w(f"{self.p}/final", {"id": self.rid, "t": body["final_t"], "hotspot": body["hotspot"],

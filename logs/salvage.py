@@ -42,7 +42,8 @@ def recover(src, dst) -> ReadReport:
 
 def merge(paths: Iterable, dst) -> list[ReadReport]:
     """Merge recordings into `dst`: channels deduplicated by topic and schema, messages in
-    log-time order (input order among equal times), every metadata record and attachment kept
+    log-time order, then publish-time order (log time is mission time, publish time the wall
+    clock: the order of one step's records across files), input order among equal times, every metadata record and attachment kept
     (identical ones once). Returns each input's ReadReport."""
     paths = [Path(p) for p in paths]
     if any(_same_file(p, dst) for p in paths):
@@ -51,7 +52,7 @@ def merge(paths: Iterable, dst) -> list[ReadReport]:
 
     def tagged(rec):
         for schema, channel, message in rec.records(None):
-            yield message.log_time, schema, channel, message
+            yield (message.log_time, message.publish_time), schema, channel, message
 
     with McapLog(dst, rechunk=False, chunk_size=RECHUNK_BYTES) as log:
         seen = []

@@ -13,12 +13,14 @@ Three families of channels (see docs/recording.md for the full list):
 * the project's own records (``hotspot.Step``, ``hotspot.Surface``, ``hotspot.Sample``,
   ``hotspot.Event``, ``hotspot.MissionConfig``, ``hotspot.MissionField``, ``hotspot.MissionFinal``,
   ``hotspot.RobotFinal``). Every one but the configuration carries the mission time ``t``; the
-  MCAP log_time is the wall time of the event. They allow additional properties, so a field can
+  MCAP log_time is that mission time (step t is t seconds), the publish_time the wall clock of
+  the write (files written before log times followed the mission have the wall clock in both). They allow additional properties, so a field can
   be added without a new schema version.
 * Foxglove views (``foxglove.LocationFix``, ``foxglove.Grid``, ``foxglove.Log``,
   ``foxglove.SceneUpdate``), field for field as Foxglove's published JSON schemas (SceneUpdate:
   the primitives the project draws), so a recording opens meaningfully in Foxglove; the tests
-  validate what is written against the official schemas of the npm package @foxglove/schemas. A view is
+  validate what is written against the official schemas of the npm package @foxglove/schemas. The
+  posterior grids are written as protobuf (logs/grid_pb.py), whose JSON form is this one. A view is
   written with the same log_time as the step or surfacing record it shows, which carries ``t``.
 """
 

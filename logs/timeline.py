@@ -39,7 +39,8 @@ _SUPERSEDED = re.compile(r"/robot/(0|[1-9][0-9]*)/(location|scene|log)|/mission/
 
 @dataclass
 class Item:
-    """One message of a timeline: mission time (ns), wall log time (ns, for order within a
+    """One message of a timeline: mission time (ns), the wall clock of its write (ns: the
+    publish time, or the log time of a file whose log times are the wall clock; the order within a
     step), topic, schema name, message encoding, schema encoding and bytes (raw records), and
     the message: bytes for a raw record, a dict in Foxglove's JSON form for a view message."""
 
@@ -116,7 +117,9 @@ def raw_timeline(paths) -> list[Item]:
             seen.add(key)
             if envelope and topic[:1] == "/":
                 topic = _wire_topic(obj, topic)
-            items.append(Item(last_t * 10**9, message.log_time, topic, schema.name if schema else "",
+            # publish time: the wall clock of the write (log time is the mission's in files
+            # written since log times follow it; both are the wall clock in older files)
+            items.append(Item(last_t * 10**9, message.publish_time, topic, schema.name if schema else "",
                               channel.message_encoding, schema.encoding if schema else "",
                               schema.data if schema else b"", data))
     items.sort(key=lambda it: (it.t_ns, it.wall_ns))

@@ -182,12 +182,14 @@ class McapLog:
         return cid
 
     # ------------------------------------------------------------------ writing
-    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int) -> None:
+    def write_protobuf(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int,
+                       publish_time_ns: int | None = None) -> None:
         """Write protobuf ``data`` (a message of ``schema_name``, whose FileDescriptorSet is
         ``schema_data``) on ``topic``; as `write`, nothing is durable before the next `flush()`."""
         cid = self._protobuf_channel(topic, schema_name, schema_data)
         seq = self._seq[cid] = (self._seq.get(cid, 0) + 1) % 2**32
-        self._add(cid, int(log_time_ns), bytes(data), int(log_time_ns), seq)
+        self._add(cid, int(log_time_ns), bytes(data),
+                  int(log_time_ns if publish_time_ns is None else publish_time_ns), seq)
 
     def write(self, topic: str, obj, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Write one message; ``obj`` is a JSON-able object (encoded compactly) or the exact bytes.

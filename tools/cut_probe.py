@@ -144,11 +144,11 @@ def main(argv=None) -> int:
                              "robots": [{k: r.get(k) for k in ("id", "alive", "dataset_size", "dataset_digest")}
                                         for r in s["robots"]]}
     if log.exists():
-        from logs.reader import read_messages
+        from logs.reader import open_recording
 
         t_at_cut = None
-        for m in read_messages(log, ["/robot/2/step"]):
-            if m.log_time_ns / 1e9 <= cut_at:
+        for _, _, m in open_recording(log).records(["/robot/2/step"]):
+            if m.publish_time / 1e9 <= cut_at:  # the wall clock of the write (log time is mission time)
                 t_at_cut = json.loads(m.data).get("t")
         report["robot2_mission_time_at_cut"] = t_at_cut
     print(json.dumps(report, indent=1))

@@ -1,7 +1,8 @@
-"""The posterior grids are recorded as protobuf foxglove.Grid with values rounded to 16 mantissa
-bits (logs/grid_pb.py): the SDK's bytes decode back to the JSON form exactly, the rounding error
-is within its bound, and a real mission's compressed files are at least 2x smaller than its
-uncompressed ones, every grid readable, every file passing the independent readers."""
+"""The recordings' format. The posterior grids are protobuf foxglove.Grid with values rounded to
+16 mantissa bits (logs/grid_pb.py): the SDK's bytes decode back to the JSON form exactly, the
+rounding error is within its bound, and a real mission's compressed files are at least 2x smaller
+than its uncompressed ones with JSON grids, every grid readable, every file passing the
+independent readers. Log times are mission time, publish times the wall clock."""
 
 import json
 import os
@@ -113,3 +114,25 @@ def test_the_missions_files_pass_the_independent_readers(missions):
         for f in files:
             run = subprocess.run([doctor, "doctor", str(f)], capture_output=True, text=True, timeout=120)
             assert run.returncode == 0, run.stdout[-2000:]
+
+
+def test_log_times_are_mission_time_and_publish_times_the_wall_clock(missions):
+    import time
+
+    from mcap.reader import make_reader
+
+    started = time.time_ns() - 3600 * 10**9
+    for name in ("robot-0.mcap", "mission.mcap"):
+        with open(missions / "zstd" / name, "rb") as f:
+            reader = make_reader(f)
+            stats = reader.get_summary().statistics
+            assert stats.message_start_time == 0 and stats.message_end_time == 20 * 10**9, name  # budget 20
+            for schema, channel, m in reader.iter_messages(log_time_order=False):
+                assert m.publish_time > started, (name, channel.topic)
+                if channel.topic in ("/robot/0/step", "/robot/0/sample", "/robot/0/surface"):
+                    assert m.log_time == json.loads(m.data)["t"] * 10**9
+    # replay still orders by mission time and reports what the run reported
+    from agents.programs.export import posterior_arrays
+    from logs.mission_record import load_mission
+
+    assert list(posterior_arrays(load_mission(missions / "zstd"))["time"]) == [0, 5, 10, 15, 20]

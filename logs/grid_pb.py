@@ -29,10 +29,11 @@ ENCODING = "protobuf"  # message encoding; the schema's encoding is also "protob
 MANTISSA_BITS = 16
 
 
-def round_mantissa(values, bits: int = MANTISSA_BITS) -> np.ndarray:
-    """``values`` as float32 rounded to ``bits`` mantissa bits (round to nearest, ties to even);
-    NaN and infinities unchanged. ``bits`` 23 returns the float32 values as they are."""
+def round_mantissa(values, bits: int | None = None) -> np.ndarray:
+    """``values`` as float32 rounded to ``bits`` mantissa bits (default `MANTISSA_BITS`; round to
+    nearest, ties to even); NaN and infinities unchanged. 23 returns the float32 values as they are."""
     v = np.ascontiguousarray(values, dtype="<f4")
+    bits = MANTISSA_BITS if bits is None else int(bits)
     if not 0 <= bits <= 23:
         raise ValueError(f"mantissa bits must be in 0..23, got {bits}")
     drop = 23 - bits

@@ -136,3 +136,20 @@ def test_log_times_are_mission_time_and_publish_times_the_wall_clock(missions):
     from logs.mission_record import load_mission
 
     assert list(posterior_arrays(load_mission(missions / "zstd"))["time"]) == [0, 5, 10, 15, 20]
+
+
+def test_merge_orders_one_steps_records_across_files_by_publish_time(tmp_path):
+    from logs.salvage import merge
+    from logs.writer import McapLog
+
+    # two writers at mission time 5 s, their writes interleaved on the wall clock
+    for name, walls in (("a.mcap", (100, 300)), ("b.mcap", (200, 400))):
+        with McapLog(tmp_path / name) as log:
+            for w in walls:
+                log.write("/robot/0/step" if name == "a.mcap" else "/robot/1/step", {"t": 5, "w": w}, 5 * 10**9, w)
+    merge([tmp_path / "a.mcap", tmp_path / "b.mcap"], tmp_path / "all.mcap")
+    got = [json.loads(m.data)["w"] for m in open_recording(tmp_path / "all.mcap").messages()]
+    assert got == [100, 200, 300, 400]
+    from logs.timeline import raw_timeline
+
+    assert [it.wall_ns for it in raw_timeline([tmp_path / "a.mcap", tmp_path / "b.mcap"])] == [100, 200, 300, 400]

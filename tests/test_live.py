@@ -182,6 +182,8 @@ def test_replay_play_foxglove_serves_every_channel_once_with_seek(mission):
     # the live view's channels, rebuilt from the records, in the SDK's protobuf types
     assert ch["/fleet/posterior"]["encoding"] == "protobuf" and ch["/fleet/posterior"]["schema"] == "foxglove.Grid"
     assert ch["/robot/2/scene"]["schema"] == "foxglove.SceneUpdate"
+    # the recorded posterior grids, served as recorded: protobuf with the schema from the file
+    assert ch["/robot/1/std"]["encoding"] == "protobuf" and ch["/robot/1/std"]["schema"] == "foxglove.Grid"
     # every envelope once, on its wire key: no /robot/<id>/tx or rx copies
     assert not [t for t in ch if "/tx/" in t or "/rx/" in t]
     m = s["mission"]

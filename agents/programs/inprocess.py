@@ -203,25 +203,25 @@ class InProcessFleet:
         self._tick()
 
     def step(self, t: int) -> list:
-        """Every live robot takes step t (a restarted one only after its restart time); a robot
-        whose scheduled crash strikes leaves. Returns [(node, record)]."""
+        """Every live robot takes its steps up to t (a restarted one only after its restart time;
+        one the supervisor restarted late catches up, as a robot process runs ahead to its next
+        surfacing); a robot whose scheduled crash strikes leaves. Returns [(node, record)]."""
         self.t_reached = max(self.t_reached, t)
         out = []
         self.clock += 1.0
         self.mission_t = t
         for rid in sorted(self.nodes):
             node = self.nodes[rid]
-            if node.robot.t >= t or rid in self.stuck:
-                continue
-            out.append((node, node.step()))
-            self.last_step[rid] = node.robot.t
-            self.sup.progressed(rid, self.clock)
-            self.sup.data_seen(rid, node.robot.t, self.clock)
-            if node.crashed:
-                self._end(rid)
-                self.sup.exited(rid, -9, self.clock)
-            elif rid in self.fates and node.robot.t >= self.fates[rid].t:
-                self._meet_fate(rid, self.fates.pop(rid).event)
+            while rid in self.nodes and rid not in self.stuck and node.robot.t < t:
+                out.append((node, node.step()))
+                self.last_step[rid] = node.robot.t
+                self.sup.progressed(rid, self.clock)
+                self.sup.data_seen(rid, node.robot.t, self.clock)
+                if node.crashed:
+                    self._end(rid)
+                    self.sup.exited(rid, -9, self.clock)
+                elif rid in self.fates and node.robot.t >= self.fates[rid].t:
+                    self._meet_fate(rid, self.fates.pop(rid).event)
         return out
 
     def _meet_fate(self, rid: int, event: str) -> None:

@@ -3,8 +3,9 @@
     python benchmarks/rollout_study.py --cap 25 [--trials 10] [--seed 0] [--jobs 2] --out DIR
 
 Runs the same trials as ``hotspot experiment table1`` (in-process, same seeds, same per-trial
-record) for TrueGP-MCTS only, with ``MCTSParams.max_rollout = cap`` (``--cap 0`` for none: the
-paper's full remaining budget), and writes ``DIR/trials.json`` in the experiment's format, so
+record, agents/programs/trials.py) for TrueGP-MCTS only, with ``MCTSParams.max_rollout = cap``
+(``--cap 0`` for none: the paper's full remaining budget; ``--rollout-horizon`` and
+``--rollout-boundary`` are the mission options for the readings the studies chose), and writes ``DIR/trials.json`` in the experiment's format, so
 ``benchmarks/paired_trials.py`` can pair it with an experiment run.
 """
 
@@ -33,7 +34,7 @@ def _cap_planner(cap: int) -> None:
 
 
 def main() -> None:
-    from agents.programs.experiments import run_trial
+    from agents.programs.trials import carry_kernel, make_task, run_trial
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--cap", type=int, required=True)
@@ -45,7 +46,9 @@ def main() -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     opts = {"robots": 1, "field": "synthetic", "budget": 350, "planner": "mcts"}  # as table1
-    jobs = [("TrueGP-MCTS", opts, a.seed + i, True, str(out)) for i in range(a.trials)]
+    jobs = [make_task("TrueGP-MCTS", i, a.seed + i, "synthetic", opts, in_process=True, curves=True, out=str(out))
+            for i in range(a.trials)]
+    carry_kernel(jobs)  # the field's TrueGP kernel fitted once, here
     with mp.get_context("spawn").Pool(a.jobs, initializer=_cap_planner, initargs=(a.cap,)) as pool:
         results = pool.map(run_trial, jobs)
     (out / "trials.json").write_text(json.dumps(results) + "\n")

@@ -12,7 +12,6 @@ import pytest
 from agents.programs.config import MissionConfig
 from agents.programs.inprocess import simulate
 from field.spec import load_field
-from logs.info import LINK_FIELDS
 from logs.reader import open_recording
 from tests.conftest import hotspot_cmd
 
@@ -88,8 +87,8 @@ def test_replay_report_reproduces_the_live_metrics_from_mcap_alone(fleet, tmp_pa
     assert rep["metrics"] == s["metrics"]  # exactly, not approximately
     assert rep["hotspot"] == s["hotspot"] and rep["detect_times"] == s["detect_times"]
     assert rep["curves"] == s["curves"]
-    # the exchange counts; a recording does not rebuild the receivers' byte counters
-    assert rep["comms"]["links"] == {k: {f: v[f] for f in LINK_FIELDS} for k, v in s["comms"]["links"].items()}
+    # every link counter, the receivers' byte counters included (from their last surface records)
+    assert rep["comms"]["links"] == s["comms"]["links"]
     # the same figure as the run drew, byte for byte, from the recordings alone
     assert (tmp_path / "rep" / "mission.png").read_bytes() == (out / "mission.png").read_bytes()
 

@@ -7,6 +7,7 @@ import re
 import subprocess
 from types import SimpleNamespace
 
+from agents.programs.options import RunOptions
 from agents.programs.progress import FleetProgress, enabled
 from tests.conftest import hotspot_cmd
 
@@ -36,9 +37,9 @@ def test_a_terminal_line_is_rewritten_in_place_and_ended():
 
 def test_off_unless_asked_when_stderr_is_not_a_terminal():
     # pytest's stderr is not a terminal
-    assert enabled(SimpleNamespace(progress=False, json=False))[0] is False
-    assert enabled(SimpleNamespace(progress=True, json=True))[0] is True
-    assert FleetProgress.for_args(CFG, SimpleNamespace(progress=False, json=False)) is None
+    assert enabled(RunOptions(progress=False, json=False))[0] is False
+    assert enabled(RunOptions(progress=True, json=True))[0] is True
+    assert FleetProgress.for_options(CFG, RunOptions(progress=False, json=False)) is None
 
 
 def test_a_fleet_of_processes_shows_every_robots_progress(tmp_path):

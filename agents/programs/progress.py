@@ -20,11 +20,11 @@ import time
 from agents.programs.config import n_surfacings
 
 
-def enabled(args) -> tuple[bool, bool]:
-    """(show progress?, on a terminal?) for these run arguments."""
-    asked = bool(getattr(args, "progress", False))
+def enabled(opts) -> tuple[bool, bool]:
+    """(show progress?, on a terminal?) for these run options (`progress`, `json`)."""
+    asked = bool(opts.progress)
     tty = sys.stderr.isatty()
-    return (asked or (tty and not getattr(args, "json", False))), tty
+    return (asked or (tty and not opts.json)), tty
 
 
 def surfacings_at(t: int, cfg) -> int:
@@ -45,8 +45,8 @@ class FleetProgress:
         self.drawn = False
 
     @classmethod
-    def for_args(cls, cfg, args) -> "FleetProgress | None":
-        show, tty = enabled(args)
+    def for_options(cls, cfg, opts) -> "FleetProgress | None":
+        show, tty = enabled(opts)
         return cls(cfg, tty) if show else None
 
     def line(self, robots: dict[int, tuple[int, str]]) -> str:

@@ -335,7 +335,7 @@ class FleetRun:
         self.t_started = time.monotonic()
         from agents.programs.progress import FleetProgress
 
-        self.progress = FleetProgress.for_args(cfg, args)  # on stderr (agents/programs/progress.py)
+        self.progress = FleetProgress.for_options(cfg, opts)  # on stderr (agents/programs/progress.py)
 
     # the supervisor's state, as the summary and the tests read it
     @property

@@ -439,9 +439,12 @@ def _two_hosts(lab: Lab, tmp: Path, mission: str, extra=()):
 def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
     """b's link is cut once robot 2 has stepped past surfacing 2 and restored once robot 0's
     protocol has seen b's liveliness lapse (the lease): both halves time out once and run apart,
-    then reconcile at the next surfacing after b is back. Nothing lost, one dataset, exit 0."""
+    then reconcile once b is back: at the next surfacing, or, when the halves' surfacings are over
+    by then (the mission's pace decides, not the test), in the reconciliation after the final
+    surfacing. Nothing lost, one dataset, exit 0."""
     with Lab(["a", "b"]) as lab:
-        # budget 120, MCTS at 2000 iterations: the mission outlasts the cut and the reconnection
+        # budget 120, MCTS at 2000 iterations: usually the mission outlasts the cut and the
+        # reconnection, so that the mid-mission path is the one taken; either path must lose nothing
         run, robots, a_out, b_out = _two_hosts(lab, tmp_path, "cut-1", ["--budget", "120", "--iterations", "2000"])
         procs = [run, *robots]
         _wait_log(b_out / "robot-2.mcap", 2, "step", lambda r: r["t"] >= 11, "t = 11", procs)
@@ -459,8 +462,14 @@ def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
     # runs from the last message heard, up to one keep-alive period (lease / 4) before the cut
     assert cut_s > LEASE_MS / 1000 * 3 / 4
     recon = [e for e in random_cuts.records(a_out / "robot-0.mcap", 0, "event") if e["kind"] == "reconcile"]
-    assert recon and set(recon[0]["detail"]["peers"]) <= {2, 3} and recon[0]["epoch"] > lapsed["epoch"]
     surf = random_cuts.records(a_out / "robot-0.mcap", 0, "surface")
+    final_sync = surf[-1]["exchange"].get("sync") or {}
+    if recon:  # b was back before the final surfacing: taken back at a surfacing after the lapse
+        assert set(recon[0]["detail"]["peers"]) <= {2, 3} and recon[0]["epoch"] > lapsed["epoch"], recon
+        where = f"at surfacing {recon[0]['epoch']}"
+    else:  # b came back after robot 0's final surfacing: the reconciliation after it took b back
+        where = f"after the final surfacing (sync {final_sync})"
+    assert final_sync.get("complete") and {2, 3} <= set(final_sync["peers"]), final_sync
     missed = [r["epoch"] for r in surf if r["epoch"] and not {2, 3} & set(r["exchange"]["heard"])]
     assert len(missed) >= 2  # b's robots missed at least two surfacings
     assert s["exit_code"] == 0 and s["complete"] and not s["degraded"] and s["lost"] == []
@@ -468,7 +477,7 @@ def test_a_link_cut_longer_than_the_lease_then_restored_loses_nothing(tmp_path):
     assert s["dataset"]["agree"] and s["dataset"]["size"] == 4 * 120
     assert len({r["dataset_digest"] for r in s["robots"]}) == 1 and all(r["alive"] for r in s["robots"])
     print(f"cut {cut_s:.1f} s (lease {LEASE_MS} ms), surfacings missed by b: {missed}, "
-          f"barrier timeouts {s['comms']['barrier_timeouts']}, reconciled at surfacing {recon[0]['epoch']}")
+          f"barrier timeouts {s['comms']['barrier_timeouts']}, reconciled {where}")
 
 
 def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_path):

@@ -24,9 +24,12 @@ deadlines of going silent. The formulas (seconds):
   epoch_steps * step_s + progress_s.
 - final_wait_s = max(barrier_timeout, progress_s - surfacing_s - barrier_timeout): how long a
   robot's final data round waits for a live peer that is suspect or reconciling
-  (comms/protocol.py `round_deadline`); the ack and repair rounds after it take at most
-  2 * barrier_timeout more, so a robot that waits the whole of it still writes its log at least
-  min(2 * barrier_timeout, step_s) before progress_s has passed, and is never taken for hung.
+  (comms/protocol.py `round_deadline`). A robot writes its log (flushed) whenever a wait ends
+  (a `barrier_timeout` record, agents/programs/robot_node.py WAIT_ENDS), so its longest silence
+  is its longest single wait, final_wait_s, which leaves at least surfacing_s + barrier_timeout
+  before progress_s: it is never taken for hung. (Before, nothing was written from the final
+  data round to the first reconciliation tick: final_wait_s + 3 barrier timeouts, one barrier
+  timeout short of progress_s, which the load ate.)
 - reconcile_s = remote_progress_s: how long the reconciliation after the final surfacing
   (comms/protocol.py) waits for a peer that is not yet in sync, away or not: as long as the
   runner waits for a robot cut off on another machine before it declares it unreachable (a

@@ -46,6 +46,13 @@ from logs.viz import NoViz
 
 #: a stalled robot (faults `[stall]`) begins its surfacing this many barrier timeouts late
 STALL_FACTOR = 1.5
+#: records that end a wait (a round's deadline, a reconciliation tick): flushed at once, so that a
+#: robot's log never stays unchanged longer than its longest single wait (`final_wait_s`, below
+#: the supervisor's progress deadline by a surfacing and a barrier timeout). Unflushed, the final
+#: surfacing's data, ack and repair rounds and the first reconciliation tick wrote nothing for
+#: final_wait_s + 3 barrier timeouts, one barrier timeout short of progress_s: under load the
+#: supervisor killed robots waiting there as hung (agents/programs/deadlines.py)
+WAIT_ENDS = ("barrier_timeout", "reconcile_wait", "reconcile_timeout")
 
 
 def surfacing_times(cfg: MissionConfig, upto: int) -> list[int]:
@@ -203,7 +210,7 @@ class RobotNode:
                 self.timing["merge_cpu_s"] += time.process_time() - c
             elif isinstance(a, Record):
                 self.event(a.kind, link=a.link, epoch=a.epoch, detail=a.detail)
-                if a.kind == "reconcile_wait":  # out now: the supervisor reads a growing log as progress
+                if a.kind in WAIT_ENDS:  # out now: the supervisor reads a growing log as progress
                     self.log.flush()
             elif isinstance(a, ArmDeadline):
                 self.arm(a)

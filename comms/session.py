@@ -42,6 +42,19 @@ replaced by the child's own. (An external robot without `--config` first asks th
 configuration over a session that starts the runtime before the fleet's size is known: it gets
 :data:`RX_WORKERS_MIN`.)
 
+Listening on "every interface" (:func:`concrete_listen`): a listen endpoint on the unspecified
+IPv4 address (`tcp/0.0.0.0:0`, as the two-host commands write it) is handed to Zenoh as one
+endpoint per IPv4 address of this host's interfaces that are up (loopback last), the port and
+any metadata kept. Zenoh 1.10 advertises, for an unspecified listener, the addresses of the
+interfaces that are up *and running* (carrier), read once per process (zenoh-util's `IFACES`, a
+lazy static: the first session of the process fixes it for every later one). A process whose
+first session opened while its host's link was down therefore advertised no locator at all for
+the rest of its life: nobody could dial it, it dialled only the peers that gossip and the
+greater-zid rule gave it, and a fleet whose join met a cut never meshed (robots 2 and 3 of the
+two-host layout never saw each other; docs/notes/link-cuts.md, "The join cut"). A concrete
+address is advertised as given, carrier or not. The unspecified IPv6 address (`[::]`) is left to
+Zenoh.
+
 Channels and their quality of service (why):
 - data, ack, repair, report: RELIABLE and CongestionControl.BLOCK. Surfacing data must never be
   dropped by Zenoh itself (its default, DROP, discards messages when a queue is full); the
@@ -121,6 +134,54 @@ def dialable(endpoint: str) -> str:
     return f"{m.group(1)}/{'127.0.0.1' if m.group(2) == '0.0.0.0' else '[::1]'}:{m.group(3)}"
 
 
+_UNSPECIFIED_V4 = re.compile(r"^(tcp|tls)/0\.0\.0\.0:([0-9]+)(.*)$")
+
+
+def host_ipv4_addresses() -> list[str] | None:
+    """This host's IPv4 addresses on interfaces that are up (administratively: a link without
+    carrier counts), non-loopback first, loopback last; None where the interfaces cannot be read
+    (not Linux). Read afresh at every call (SIOCGIFCONF and SIOCGIFFLAGS)."""
+    import array
+    import fcntl
+    import struct
+
+    SIOCGIFCONF, SIOCGIFFLAGS, IFF_UP, IFREQ = 0x8912, 0x8913, 0x1, 40  # struct ifreq: 40 bytes (LP64)
+    if struct.calcsize("P") != 8 or not hasattr(fcntl, "ioctl"):
+        return None
+    try:
+        with closing(socket.socket(socket.AF_INET, socket.SOCK_DGRAM)) as s:
+            buf = array.array("B", bytes(IFREQ * 64))
+            size, _ = struct.unpack("iL", fcntl.ioctl(s.fileno(), SIOCGIFCONF,
+                                                      struct.pack("iL", len(buf), buf.buffer_info()[0])))
+            raw = buf.tobytes()[:size]
+            addrs = []
+            for i in range(0, size, IFREQ):
+                name = raw[i:i + 16]
+                flags = struct.unpack("H", fcntl.ioctl(s.fileno(), SIOCGIFFLAGS, name + bytes(IFREQ - 16))[16:18])[0]
+                if flags & IFF_UP:
+                    addrs.append(socket.inet_ntoa(raw[i + 20:i + 24]))
+    except OSError:
+        return None
+    uniq = list(dict.fromkeys(addrs))
+    return [a for a in uniq if not a.startswith("127.")] + [a for a in uniq if a.startswith("127.")]
+
+
+def concrete_listen(endpoints: list[str], addresses: list[str] | None = None) -> list[str]:
+    """`endpoints` with each listener on the unspecified IPv4 address replaced by one listener per
+    address of this host (`addresses`, default :func:`host_ipv4_addresses`), so that Zenoh
+    advertises them whether or not the link had carrier when the process's first session opened
+    (module docstring). Anything else, or no address known, is kept as given."""
+    addresses = host_ipv4_addresses() if addresses is None else addresses
+    out: list[str] = []
+    for e in endpoints:
+        m = _UNSPECIFIED_V4.match(e)
+        if m and addresses:
+            out += [f"{m.group(1)}/{a}:{m.group(2)}{m.group(3)}" for a in addresses]
+        else:
+            out.append(e)
+    return list(dict.fromkeys(out))
+
+
 def make_config(listen: list[str] | None = None, connect: list[str] | None = None,
                 config_file: str | None = None, peers: int | None = None) -> zenoh.Config:
     """A peer configuration with explicit endpoints, or the user's file with our endpoints on top.
@@ -138,7 +199,7 @@ def make_config(listen: list[str] | None = None, connect: list[str] | None = Non
     c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/autoconnect_strategy", AUTOCONNECT_STRATEGY)
-    _insert(c, "listen/endpoints", listen or [DEFAULT_LISTEN])
+    _insert(c, "listen/endpoints", concrete_listen(listen or [DEFAULT_LISTEN]))
     if connect:
         _insert(c, "connect/endpoints", connect)
         # Keep retrying the mission endpoint rather than failing at once if it is not up yet.
@@ -181,9 +242,11 @@ def _file_config(path: str, listen: list[str], connect: list[str]) -> zenoh.Conf
         else _endpoints(c, "listen/endpoints", mode)
     own = [e for e in listen if e != DEFAULT_LISTEN]
     if own:
-        _insert(c, "listen/endpoints", own)
+        _insert(c, "listen/endpoints", concrete_listen(own))
     elif not file_listen and mode != "client":
         _insert(c, "listen/endpoints", [DEFAULT_LISTEN])
+    elif file_listen and concrete_listen(file_listen) != file_listen:
+        _insert(c, "listen/endpoints", concrete_listen(file_listen))
     if connect:
         have = _endpoints(c, "connect/endpoints", mode)
         _insert(c, "connect/endpoints", have + [e for e in connect if e not in have])

@@ -520,10 +520,10 @@ def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_pa
 # ---------------------------------------------------------------------------- cuts at random moments
 #: seeded schedules (tools/random_cuts.py), cuts longer than the lease (real partitions): one
 #: between surfacings, one near the end that outlasts the mission (reconciled after the final
-#: surfacing), one in the final surfacing, one while the robots reconcile and report; and one in
-#: the join, which is not absorbed yet (docs/notes/lifecycle-edges.md: peers cut while they mesh
-#: may never dial each other), so it runs only with HOTSPOT_NETNS_JOIN_CUT=1 (the benchmark,
-#: benchmarks/random_cuts.py, draws join cuts every run)
+#: surfacing), one in the final surfacing, one while the robots reconcile and report, and one in
+#: the join (b's robots cut 1 s after their launch, while they fetch the configuration and mesh:
+#: absorbed since every listener is given to Zenoh as the host's addresses, comms/session.py
+#: concrete_listen; the benchmark, benchmarks/random_cuts.py, draws join cuts every run)
 CUT_SCHEDULES = [("epochs", 4), ("epochs", 11), ("final", 6), ("reports", 7), ("join", 7)]
 
 
@@ -532,9 +532,6 @@ def test_a_cut_at_a_random_moment_of_any_phase_is_absorbed(tmp_path, phase, seed
     """A seeded cut of 1 to 20 s, within the remote deadline, so each must end as if nothing
     had happened to the data: exit 0, nobody lost, one digest, every robot holding every
     sample."""
-    if phase == "join" and not os.environ.get("HOTSPOT_NETNS_JOIN_CUT"):
-        pytest.skip("a cut while the fleet meshes is not absorbed yet (docs/notes/lifecycle-edges.md); "
-                    "HOTSPOT_NETNS_JOIN_CUT=1 runs it")
     s = random_cuts.draw(seed, phase=phase)
     # a start deadline of 40 s (above every cut drawn here): a join that fails, fails sooner
     o = random_cuts.run(s, tmp_path, extra=["--start-timeout", "40"])

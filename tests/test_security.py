@@ -876,6 +876,29 @@ def test_bad_zenoh_config_exits_2_with_one_line(tmp_path):
     assert not any("Traceback" in line for line in err)
 
 
+def test_a_listener_on_every_interface_is_given_to_zenoh_as_this_hosts_addresses(tmp_path):
+    """tcp/0.0.0.0 (or tls) becomes one listener per address of the host's interfaces that are up,
+    loopback last (comms/session.py concrete_listen: Zenoh would advertise only the interfaces
+    that had carrier when the process's first session opened); anything else is kept."""
+    from comms.session import concrete_listen, host_ipv4_addresses
+
+    addrs = host_ipv4_addresses()
+    assert addrs and addrs[-1].startswith("127.") and all(a.count(".") == 3 for a in addrs)
+    assert concrete_listen(["tcp/0.0.0.0:0", "tls/0.0.0.0:7447#iface=eth0", "tcp/127.0.0.1:0", "tcp/[::]:0"],
+                           ["10.77.0.2", "127.0.0.1"]) == [
+        "tcp/10.77.0.2:0", "tcp/127.0.0.1:0", "tls/10.77.0.2:7447#iface=eth0", "tls/127.0.0.1:7447#iface=eth0",
+        "tcp/[::]:0"]
+    assert concrete_listen(["tcp/0.0.0.0:0"], []) == ["tcp/0.0.0.0:0"]  # no address known: as given
+    get = lambda c, k: json.loads(c.get_json(k))  # noqa: E731
+    f = tmp_path / "z.json5"
+    f.write_text(json.dumps({"mode": "peer", "listen": {"endpoints": ["tcp/0.0.0.0:0"]}}))
+    want = [f"tcp/{a}:0" for a in addrs]
+    assert get(make_config([DEFAULT_LISTEN], None, str(f)), "listen/endpoints") == want  # the file's
+    assert get(make_config(["tcp/0.0.0.0:0"], None, None), "listen/endpoints") == want  # an explicit one
+    s = open_session(["tcp/0.0.0.0:0"], None, None)  # Zenoh binds every one of them
+    s.close()
+
+
 def test_endpoints_lay_on_top_of_a_config_file(tmp_path):
     f = tmp_path / "z.json5"
     f.write_text(json.dumps({"mode": "peer", "listen": {"endpoints": ["tls/127.0.0.1:0"]},

@@ -45,14 +45,36 @@ def test_start_deadline_counts_the_load():
 
 def test_the_final_wait_ends_well_inside_the_progress_deadline():
     """A robot whose final data round waits the whole final wait for a suspect peer (then the ack
-    and repair rounds) writes its log again before the supervisor's progress deadline: it is
-    never killed as hung for waiting (a forged liveliness token made exactly that happen)."""
+    and repair rounds, then the reconciliation) writes its log again before the supervisor's
+    progress deadline: it is never killed as hung for waiting (a forged liveliness token, and a
+    real cut under load, made exactly that happen). Every wait's end is written and flushed
+    (robot_node.WAIT_ENDS), so the longest silence is the longest single wait."""
+    from agents.programs.robot_node import WAIT_ENDS
+
+    assert {"barrier_timeout", "reconcile_wait"} <= set(WAIT_ENDS)
     for bt in (0.5, 1.0, 2.0, 10.0, 30.0):
         for robots in (2, 4, 16):
             for load in (0.0, 8.0, 40.0):
                 _, cfg = _cfg(*["--robots", str(robots), "--barrier-timeout", str(bt)])
                 d = Deadlines(cfg, load=load)
-                longest_silence = max(d.final_wait_s, bt) + 2 * bt
-                margin = min(2 * bt, d.step_s)
+                longest_silence = max(d.final_wait_s, bt)
+                margin = min(d.surfacing_s + bt, d.step_s)
                 assert longest_silence <= d.progress_s - margin + 1e-9, (bt, robots, load, d)
                 assert d.final_wait_s >= bt
+
+
+def test_the_report_and_the_reconciliation_share_the_runners_patience():
+    """A robot republishes its report for report_s less what its reconciliation already waited
+    for peers (a host cut for good kept its robots up for both in a row), never less than the
+    confirmation deadline."""
+    from types import SimpleNamespace
+
+    from agents.programs.deadlines import REPORT_CONFIRM_S
+    from agents.programs.robot_process import report_limit
+
+    final = lambda waited: SimpleNamespace(info={"sync": {"waited_s": waited}})  # noqa: E731
+    assert report_limit(40.0, None) == 40.0
+    assert report_limit(40.0, SimpleNamespace(info={})) == 40.0  # a lone robot: no reconciliation
+    assert report_limit(40.0, final(0.0)) == 40.0
+    assert report_limit(40.0, final(12.0)) == 28.0
+    assert report_limit(40.0, final(40.0)) == REPORT_CONFIRM_S

@@ -26,8 +26,8 @@ deadlines of going silent. The formulas (seconds):
   robot's final data round waits for a live peer that is suspect or reconciling
   (comms/protocol.py `round_deadline`). A robot writes its log (flushed) whenever a wait ends
   (a `barrier_timeout` record, agents/programs/robot_node.py WAIT_ENDS), so its longest silence
-  is its longest single wait, final_wait_s, which leaves at least surfacing_s + barrier_timeout
-  before progress_s: it is never taken for hung. (Before, nothing was written from the final
+  is its longest single wait, final_wait_s, which leaves at least min(surfacing_s +
+  barrier_timeout, step_s) before progress_s: it is never taken for hung. (Before, nothing was written from the final
   data round to the first reconciliation tick: final_wait_s + 3 barrier timeouts, one barrier
   timeout short of progress_s, which the load ate.)
 - reconcile_s = remote_progress_s: how long the reconciliation after the final surfacing
@@ -40,7 +40,9 @@ deadlines of going silent. The formulas (seconds):
 - report_s    = max(REPORT_CONFIRM_S, remote_progress_s): how long a robot that has finished its
   mission republishes its report until the runner confirms it (its link may be cut: the runner
   waits that long for a robot on another machine before it declares it unreachable), then
-  exits 1. A robot that is stopping confirms within REPORT_CONFIRM_S (its exit deadline).
+  exits 1; less what its reconciliation already waited for peers (at least REPORT_CONFIRM_S,
+  agents/programs/robot_process.py `report_limit`: one patience, not two in a row). A robot
+  that is stopping confirms within REPORT_CONFIRM_S (its exit deadline).
 - barrier_timeout (the default of a fleet of processes, `barrier_timeout_for`; `--barrier-timeout S`
   replaces it): BARRIER_BASE_S * max(1, (robots + 2) / (BARRIER_PROCS_PER_CORE * cores)). A robot
   waits at a barrier for the slowest live peer; with more processes than cores the peers arrive

@@ -47,8 +47,8 @@ from logs.viz import NoViz
 #: a stalled robot (faults `[stall]`) begins its surfacing this many barrier timeouts late
 STALL_FACTOR = 1.5
 #: records that end a wait (a round's deadline, a reconciliation tick): flushed at once, so that a
-#: robot's log never stays unchanged longer than its longest single wait (`final_wait_s`, below
-#: the supervisor's progress deadline by a surfacing and a barrier timeout). Unflushed, the final
+#: robot's log never stays unchanged longer than its longest single wait (`final_wait_s`, well
+#: inside the supervisor's progress deadline: agents/programs/deadlines.py). Unflushed, the final
 #: surfacing's data, ack and repair rounds and the first reconciliation tick wrote nothing for
 #: final_wait_s + 3 barrier timeouts, one barrier timeout short of progress_s: under load the
 #: supervisor killed robots waiting there as hung (agents/programs/deadlines.py)

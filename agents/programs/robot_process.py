@@ -268,7 +268,7 @@ class RobotProcess:
                 return 1 if self.stop.runner_gone else 128 + (self.stop.signum or 0)
             if self.stop:
                 return self._stopped()
-            if not self._deliver_report(self.deadlines.report_s):
+            if not self._deliver_report(report_limit(self.deadlines.report_s, node.last_surfaced)):
                 return 1
             return 0
         finally:
@@ -309,6 +309,18 @@ class RobotProcess:
         if tries > 1:
             log(f"robot {self.rid}: the mission runner confirmed the report (published {tries} times)")
         return True
+
+
+def report_limit(report_s: float, final) -> float:
+    """How long a robot republishes its report until the runner confirms it: `report_s` (the
+    runner's patience with a robot on another machine) less what its reconciliation after the
+    final surfacing (`final`: its Surfaced, or None) already waited for peers, at least
+    REPORT_CONFIRM_S. Both waits are bounded by the same patience: a robot cut off for good
+    waited it out for its peers, and the runner, which waits that long from the moment the
+    robot's liveliness went, has given it up by then (waiting both in a row kept such a robot
+    up for twice the remote deadline)."""
+    sync = (getattr(final, "info", None) or {}).get("sync") or {}
+    return max(REPORT_CONFIRM_S, report_s - float(sync.get("waited_s") or 0.0))
 
 
 def never_joined(rid: int, limit: float, missing, recorder_missing: bool) -> str:

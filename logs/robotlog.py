@@ -23,7 +23,6 @@ The log is flushed after every step (`flush`), so a SIGKILL loses nothing the ro
 from __future__ import annotations
 
 import base64
-import dataclasses
 import json
 import threading
 import time
@@ -80,7 +79,7 @@ class RobotLog:
         self.grid = field.grid(cfg.grid_n)
         self.path: list[tuple[float, float]] = []
         self.heading = 0.0
-        cfg_dict = dataclasses.asdict(cfg)
+        cfg_dict = cfg.to_dict()  # the JSON-shaped configuration (agents/programs/config.py)
         provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
         ts = now_ns()
         self.log.write("/mission/config", cfg_dict, ts)
@@ -125,9 +124,10 @@ class RobotLog:
                # per origin the highest contiguous seq held after this surfacing: the fleet's
                # combined GP as this robot holds it (agents/programs/outcome.py held_times)
                "have": {str(k): int(v) for k, v in sorted(robot.have.items())},
+               **({"above": info["above"]} if info.get("above") else {}),
                "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),
                       "std_mean": float(np.mean(robot.gp.std))},
-               "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t")}}
+               "exchange": {k: v for k, v in info.items() if k not in ("epoch", "t", "above")}}
         ts = now_ns()
         H, W = self.grid.shape
         with self.lock:

@@ -1,8 +1,13 @@
 """`hotspot`: the command line. Parses, validates, dispatches; the work lives in other modules.
 
-Exit codes (BRIEF contract, docs/errors.md): 0 success; 2 bad input, with one line on stderr
-and no traceback (`USER_ERRORS`: each room's input-error types); 1 anything else, also one line
-naming what failed (`--debug` shows the traceback).
+argparse lives here only: each verb's flags become typed options once, in `_dispatch`
+(agents/programs/options.py; plain keyword arguments for the verbs of comms/ and logs/), so no
+module below the CLI reads an argparse namespace.
+
+Exit codes (BRIEF contract, docs/errors.md; the table is field/errors.py `EXIT_CODES`): every
+error the project raises on purpose is a `HotspotError` carrying its exit code (2 for bad input,
+`InputError`, with one line on stderr and no traceback; 1 for an environment failure, one plain
+line); anything else is 1, also one line naming what failed (`--debug` shows the traceback).
 """
 
 from __future__ import annotations
@@ -11,16 +16,23 @@ import argparse
 import os
 import sys
 
+from agents.programs.environment import from_environment, size_zenoh_runtime
+
+from_environment()  # first, before numpy loads: one BLAS thread, inherited by every child process
+
 from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KERNELS, MCTS_KERNELS, PARTITIONS,
                                     PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
                                     ROLLOUT_HORIZONS, ConfigError, MissionConfig)
+from agents.programs.options import LIVE_RATE_HZ, ExperimentOptions, RobotOptions, RunOptions, check_external
 from comms.messages import WIRES
 from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
+from field.errors import HotspotError, InputError, exit_code
+from field.validation import PROBABILITY, Interval
 
 
-class BadInput(Exception):
-    """Raised anywhere below the CLI for input the user must fix (exit 2)."""
+class BadInput(InputError):
+    """Input the user must fix that only the CLI sees (exit 2)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,23 +52,24 @@ def _starts(text: str):
     return pts
 
 
-def _float_in(ok, what: str):
-    """An argparse type: a float for which ok(v) holds, else "expected WHAT, got 'TEXT'"."""
+def _float_in(c: Interval):
+    """An argparse type: a float the constraint `c` holds for (field/validation.py), else
+    "expected <c.describe()>, got 'TEXT'"."""
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-        if not ok(v):
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {c.describe()}, got {text!r}") from None
+        if not c.holds(v):
+            raise argparse.ArgumentTypeError(f"expected {c.describe()}, got {text!r}")
         return v
 
     return parse
 
 
-_prob = _float_in(lambda v: 0.0 <= v <= 1.0, "a probability in [0, 1]")
-_positive = _float_in(lambda v: 0 < v < float("inf"), "a positive number")
-_non_negative = _float_in(lambda v: 0 <= v < float("inf"), "a number >= 0")
+_prob = _float_in(PROBABILITY)
+_positive = _float_in(Interval(float, 0, None, "neither"))
+_non_negative = _float_in(Interval(float, 0, None, "left"))
 
 
 def _method_list(text: str) -> list[str]:
@@ -83,9 +96,6 @@ def _regex(text: str) -> str:
     return text
 
 
-#: `hotspot run --live`: each robot's pose at most this often a second (a viewer draws at <= 60
-#: frames a second; a 4-robot mission steps ~60 times a second per robot on this machine)
-LIVE_RATE_HZ = 10.0
 
 
 def _at(text: str):
@@ -203,10 +213,10 @@ def config_from_args(a) -> MissionConfig:
     return cfg.validated()
 
 
-def given_flags(argv) -> set[str]:
-    """The attributes the user really gave on the command line (a flag given with its default
-    value included): the same parser with every default suppressed."""
-    p = build_parser()
+def _track_given(p: argparse.ArgumentParser) -> None:
+    """Make every flag of `p` and its subcommands note its destination in the namespace's
+    `given` set when it is typed (a flag given with its default value included), so that one
+    parse tells the flags the user gave from the defaults (`run --config FILE`: the flags win)."""
     stack = [p]
     while stack:
         q = stack.pop()
@@ -214,22 +224,29 @@ def given_flags(argv) -> set[str]:
             if isinstance(act, argparse._SubParsersAction):
                 stack.extend(act.choices.values())
             elif not isinstance(act, (argparse._HelpAction, argparse._VersionAction)):
-                act.default = argparse.SUPPRESS
-    try:
-        return set(vars(p.parse_args(argv)))
-    except SystemExit:  # the real parse already succeeded: this one cannot fail
-        return set()
+                act.__class__ = _tracked(type(act))
+
+
+_TRACKED: dict = {}
+
+
+def _tracked(cls):
+    if cls not in _TRACKED:
+        def __call__(self, parser, namespace, values, option_string=None):
+            if not isinstance(getattr(namespace, "given", None), set):
+                namespace.given = set()
+            namespace.given.add(self.dest)
+            return cls.__call__(self, parser, namespace, values, option_string)
+
+        _TRACKED[cls] = type(f"Given{cls.__name__}", (cls,), {"__call__": __call__})
+    return _TRACKED[cls]
 
 
 def config_from_file(a) -> MissionConfig:
     """`run --config FILE [flags]`: the configuration as written, with the mission and fault
     flags given beside it on top (the flags win; the runner records the result in config.json)."""
     d = _read_config_dict(a)
-    given = getattr(a, "given", None)
-    if given is None:  # called without the CLI's record of what was typed: what differs from the defaults
-        defaults = build_parser().parse_args(["run"])
-        given = {k for k, v in vars(a).items() if v != getattr(defaults, k, v)}
-    given = given & set(MISSION_ATTRS)
+    given = set(getattr(a, "given", ())) & set(MISSION_ATTRS)  # what was typed (_track_given)
     for attr in given - {"faults", "dropout", "crash", "restart", "faulty_final", "no_record"}:
         d[attr] = getattr(a, attr)
     if "no_record" in given and a.no_record:
@@ -246,7 +263,7 @@ def config_from_file(a) -> MissionConfig:
         fc = with_cli(base, dropout=a.dropout, crash=[f"{i}@{t}" for i, t in a.crash or []],
                       restart=[f"{i}@{t}" for i, t in a.restart or []],
                       faulty_final=True if a.faulty_final else None)
-        d["faults"] = fc.to_dict()
+        d["faults"] = fc  # parsed once: MissionConfig takes the FaultConfig as it is
     return MissionConfig.from_dict(d)
 
 
@@ -274,7 +291,7 @@ def _read_config_dict(a) -> dict:
 #: `run` flags an in-process mission cannot honour (there is no network): refused, never ignored
 NETWORK_FLAGS = (("listen", "--listen"), ("zenoh_config", "--zenoh-config"), ("external", "--external"),
                  ("key_file", "--key-file"), ("barrier_timeout", "--barrier-timeout"), ("connect", "--connect"),
-                 ("start_timeout", "--start-timeout"))
+                 ("start_timeout", "--start-timeout"), ("exec_robots", "--exec-robots"))
 
 
 def refuse_network_flags(a) -> None:
@@ -284,8 +301,8 @@ def refuse_network_flags(a) -> None:
             raise BadInput(f"{flag} needs robot processes over Zenoh; drop it or drop --in-process")
 
 
-def faults_from_args(a) -> dict:
-    """Fault flags and --faults FILE merged into one plain dict (validated by comms/faults.py)."""
+def faults_from_args(a):
+    """Fault flags and --faults FILE merged into one comms.faults.FaultConfig (parsed once)."""
     from comms.faults import load_faults_toml, with_cli
 
     base = load_faults_toml(a.faults) if a.faults else None
@@ -293,7 +310,7 @@ def faults_from_args(a) -> dict:
                    restart=[f"{i}@{t}" for i, t in a.restart or []],
                    faulty_final=True if a.faulty_final else None)
     cfg.check_robots(a.robots)
-    return cfg.to_dict()
+    return cfg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -330,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the robots in this process over an in-memory network: the same protocol and faults, "
                         "logical round deadlines (fast, deterministic)")
     n.add_argument("--no-record", action="store_true", help="do not start the mission recorder")
+    n.add_argument("--exec-robots", action="store_true",
+                   help="start every robot as a fresh interpreter (exec) instead of forking it from the "
+                        "launcher, which has already imported a robot's code (the same science; slower start)")
     n.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
                    help="serve the mission to Foxglove while it runs (WebSocket, default 127.0.0.1:8765; docs/live.md)")
     n.add_argument("--live-wait", type=_positive, default=0.0, metavar="SECONDS",
@@ -454,21 +474,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ly = command(sub, "layout", help="write the Foxglove layout for hotspot missions")
     ly.add_argument("--out", default="hotspot-layout.json", help="the file to write (default hotspot-layout.json)")
+    _track_given(p)
     return p
-
-
-def _user_errors() -> tuple:
-    """Every room's bad-input error types (exit 2)."""
-    from agents.programs.children import NameInUse, StartRefused
-    from agents.programs.outdir import OutputError
-    from comms.errors import CommsInputError
-    from comms.faults import FaultConfigError
-    from field.errors import FieldSpecError
-    from logs.live import LiveError
-    from logs.reader import RecordingError
-
-    return (BadInput, ConfigError, FaultConfigError, FieldSpecError, CommsInputError, RecordingError, LiveError,
-            OutputError, StartRefused, NameInUse)
 
 
 def _one_line(e: BaseException) -> str:
@@ -486,8 +493,6 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.cmd == "run" and args.config:
-        args.given = given_flags(sys.argv[1:] if argv is None else argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
         from comms.lifeline import set_process_name
 
@@ -495,24 +500,27 @@ def _main(argv=None) -> int:
     debug = getattr(args, "debug", False)
     try:
         return _dispatch(args) or 0
-    except _user_errors() as e:
+    except HotspotError as e:  # every room's errors: bad input (exit 2) or a known environment failure
         if debug:
             raise
-        sys.stderr.write(f"hotspot: error: {_one_line(e)}\n")
-        return 2
+        sys.stderr.write(f"hotspot: {'error: ' if isinstance(e, InputError) else ''}{_one_line(e)}\n")
+        return e.exit_code
     except KeyboardInterrupt:
         sys.stderr.write("hotspot: interrupted\n")
-        return 130
+        return exit_code("sigint")
     except Exception as e:  # not the user's input: still one line naming what failed, exit 1
         if debug:
             raise
-        from comms.errors import MissionUnreachable
-
-        if isinstance(e, MissionUnreachable) or getattr(e, "plain", False):  # known environment failures
-            sys.stderr.write(f"hotspot: {_one_line(e)}\n")
-            return 1
         sys.stderr.write(f"hotspot: internal error: {type(e).__name__}: {_one_line(e)} (--debug for the traceback)\n")
-        return 1
+        return exit_code("failure")
+
+
+def run_options(a, cfg: MissionConfig):
+    """`hotspot run`'s flags besides the configuration, typed; `--external` checked here, once."""
+    return RunOptions(out=a.out, force=a.force, in_process=a.in_process, json=a.json, progress=a.progress,
+                      external=check_external(a.external, cfg.robots), listen=a.listen, connect=a.connect,
+                      zenoh_config=a.zenoh_config, key_file=a.key_file, live=a.live, live_wait=a.live_wait,
+                      live_rate=a.live_rate, exec_robots=a.exec_robots)
 
 
 def check_outputs(a) -> None:
@@ -542,10 +550,7 @@ def _dispatch(a) -> int:
         if a.in_process:
             refuse_network_flags(a)
         cfg = config_from_args(a)
-        bad = sorted(r for r in (a.external or []) if not 0 <= r < cfg.robots)
-        if bad:
-            raise BadInput(f"--external {bad[0]} is not a robot of this {cfg.robots}-robot mission "
-                           f"(ids 0..{cfg.robots - 1})")
+        opts = run_options(a, cfg)
         if a.key_file:  # refuse a missing, exposed or short key before any process starts
             from comms.keyfile import read_key_file
 
@@ -553,46 +558,65 @@ def _dispatch(a) -> int:
         from agents.programs.launcher import start_for_mission
 
         # the robots' launcher first: its imports (0.7 s of CPU) overlap the runner's own
-        group, launcher = started = start_for_mission(cfg, a.in_process, a.external or ())
+        group, launcher = started = start_for_mission(cfg, opts.in_process, opts.external,
+                                                      fork=not opts.exec_robots)
         try:
             from agents.programs.runner import run_mission
         except BaseException:
             if launcher is not None:
                 launcher.close()
             raise
-        return run_mission(cfg, a, started)
+        if not opts.in_process:
+            size_zenoh_runtime(cfg.robots + 1)  # the runner's peers: the robots and the recorder
+        return run_mission(cfg, opts, started)
+    if a.cmd in ("robot", "record", "router", "replay"):
+        size_zenoh_runtime(None)  # a robot sizes it again once it knows its fleet (robot_process.py)
     if a.cmd == "robot":
         from agents.programs.robot_process import robot_main
 
-        return robot_main(a)
+        return robot_main(RobotOptions(id=a.id, mission=a.mission, connect=list(a.connect), listen=a.listen,
+                                       config=a.config, zenoh_config=a.zenoh_config, key_file=a.key_file,
+                                       out=a.out, inc=a.inc, recover=a.recover, viz=a.viz, viz_rate=a.viz_rate,
+                                       watch_fd=a.watch_fd))
     if a.cmd == "router":
         from comms.router import router_main
 
-        return router_main(a)
+        return router_main(a.listen, a.zenoh_config)
     if a.cmd == "record":
         from logs.recorder import record_main
 
-        return record_main(a)
+        return record_main(a.mission, a.out, a.connect, zenoh_config=a.zenoh_config, topics=a.topics,
+                           exclude=a.exclude, compression=a.compression, watch_fd=a.watch_fd)
     if a.cmd == "replay":
-        if a.replay_cmd == "play":  # --rate is a speed factor on the 1 step = 1 s time base
-            a.rate = a.steps_per_second or a.rate or 1.0
         if a.replay_cmd == "report":
             from agents.programs.report import report_main
 
-            return report_main(a)
-        from logs.replay import replay_main
+            return report_main(a.path, a.out, as_json=a.json)
+        if a.replay_cmd == "info":
+            from logs.replay import info_main
 
-        return replay_main(a)
+            return info_main(a.file, as_json=a.json)
+        if a.replay_cmd == "recover":
+            from logs.replay import recover_main
+
+            return recover_main(a.file, a.out)
+        from logs.replay import PlayOptions, play_main
+
+        # --rate is a speed factor on the 1 step = 1 s time base
+        return play_main(PlayOptions(files=tuple(a.files), rate=a.steps_per_second or a.rate or 1.0,
+                                     start_offset=a.start_offset, topics=None if a.topics is None else tuple(a.topics),
+                                     loop=a.loop, foxglove=a.foxglove, connect=tuple(a.connect), listen=a.listen,
+                                     prefix=a.prefix))
     if a.cmd == "experiment" and a.name == "show":
         from agents.programs.results_tables import show_main
 
-        return show_main(a)
+        return show_main(a.file)
     if a.cmd == "experiment" and a.file is not None:
         raise BadInput(f"experiment {a.name} takes no file argument (only `experiment show FILE.json` does)")
     if a.cmd == "export":
         from agents.programs.export import export_main
 
-        return export_main(a)
+        return export_main(a.dir, a.out)
     if a.cmd == "layout":
         from logs.layout import write_layout
 
@@ -605,7 +629,11 @@ def _dispatch(a) -> int:
             if v is not None and v < 1:  # 0 must not mean "the table's default"
                 raise ConfigError(f"{flag} must be >= 1, got {v}")
 
-        return experiment_main(a)
+        return experiment_main(ExperimentOptions(
+            name=a.name, trials=a.trials, methods=a.methods, jobs=a.jobs, fields=a.fields, resume=a.resume,
+            scheduler=a.scheduler, seed=a.seed, field=a.field, budget=a.budget, epoch_steps=a.epoch_steps,
+            in_process=a.in_process, rollout_horizon=a.rollout_horizon, rollout_boundary=a.rollout_boundary,
+            kernel=a.kernel, starts=a.starts, json=a.json, out=a.out))
     if a.cmd == "field":
         from field.plot import plot_field
         from field.spec import load_field

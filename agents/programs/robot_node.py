@@ -38,7 +38,7 @@ from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.outdir import log_paths  # noqa: F401 - the output layout lives there
 from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_for
 from agents.robot import Robot
-from comms.faults import FaultModel, faults_from_dict
+from comms.faults import FaultModel
 from comms import send_order
 from comms.messages import EVENT_KINDS
 from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
@@ -76,7 +76,7 @@ class RobotNode:
         setup = setups[rid]
         self.robot = Robot(setup, rng_for(cfg.seed, STREAM_PLANNER, rid, inc))
         self.sensor = Sensor(field, setup.noise_std, rng_for(cfg.seed, STREAM_SENSOR, rid, inc))
-        self.faults = FaultModel(faults_from_dict(cfg.faults), cfg.seed, cfg.robots)
+        self.faults = FaultModel(cfg.fault_config, cfg.seed, cfg.robots)
         fc = self.faults.config
         self.crash_at = fc.crash.get(rid) if inc == 0 else None
         self.stall_epochs = set(fc.stall.get(rid, ()))
@@ -325,7 +325,7 @@ def recover_from_records(records, rid: int) -> dict:
 def log_state(records, rid: int) -> dict:
     """From one incarnation's log records: the seqs of its own /sample records, the `exchange`
     of its last /surface record (its counters at its last surfacing), the hyperparameters it
-    used after each step (`step_hypers`) and `surfaces` [{t, have}] (what it held after each
+    used after each step (`step_hypers`) and `surfaces` [{t, have, above}] (what it held after each
     surfacing)."""
     seqs, exchange, surfaces = set(), {}, []
     for topic, obj in records:
@@ -334,7 +334,7 @@ def log_state(records, rid: int) -> dict:
         elif topic.endswith("/surface"):
             exchange = obj.get("exchange") or {}
             if "have" in obj:
-                surfaces.append({"t": int(obj["t"]), "have": obj["have"]})
+                surfaces.append({"t": int(obj["t"]), "have": obj["have"], **({"above": obj["above"]} if "above" in obj else {})})
     return {"seqs": seqs, "exchange": exchange, "hypers": step_hypers(records), "surfaces": surfaces}
 
 

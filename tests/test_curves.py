@@ -2,6 +2,7 @@
 reporting robot held it after each surfacing, constant between surfacings."""
 
 import numpy as np
+import pytest
 
 from agents.programs.outcome import held_times
 
@@ -40,3 +41,49 @@ def test_fleet_curves_change_only_at_surfacings():
     assert s["metrics"]["rmse_pct@1-25"] == np.mean(s["curves"]["rmse_pct"])
     c = np.array(s["curves"]["avg_cumulative_regret_pct"])
     assert np.all(np.diff(c) != 0)  # the path's regret moves every step: it is not a model's
+
+
+def _rebuilt(fleet, cfg, fld):
+    """The summary again from the same reports and logs, the curves rebuilt from the dataset."""
+    from agents.programs.summary import fleet_summary
+
+    return fleet_summary(cfg, fld, fleet.setups, fleet.reports, {0: None}, dict(fleet.crash), fleet.restarted,
+                         {}, fleet.log_states, {}, curves=True,
+                         supervision={"lost": dict(fleet.sup.lost), "stopped_by": None})
+
+
+@pytest.mark.parametrize("gp,planner", [("true", "mcts"), ("adapt", "mcts"), ("opt", "mcts"), ("true", "bst")])
+def test_lone_robot_curves_off_its_own_gp_equal_the_rebuilt_ones(gp, planner):
+    """A lone robot's curves, read off its GP after every step, are the pooled curves of its
+    dataset bit for bit (TrueGP, AdaptGP with a refit every step, OptGP, BST)."""
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import InProcessFleet
+    from field.spec import load_field
+
+    fld = load_field("synthetic")
+    cfg = MissionConfig(robots=1, budget=40, gp=gp, planner=planner, iterations=10, grid_n=40, seed=3,
+                        mission="own").validated()
+    fleet = InProcessFleet(cfg, fld)
+    s = fleet.run(curves=True)
+    assert fleet.own_curve.curves(cfg.n_steps) is s["curves"]  # the lone robot's own were used
+    again = _rebuilt(fleet, cfg, fld)
+    assert again["curves"] == s["curves"]
+    assert again["metrics"] == s["metrics"]
+    assert len(s["curves"]["rmse_pct"]) == 40 and len(set(s["curves"]["rmse_pct"])) > 10
+
+
+def test_lone_robot_restarted_rebuilds_its_curves():
+    """A lone robot that crashed and came back holds a GP recovered from its log: its curves are
+    rebuilt from the dataset, as a fleet's."""
+    from agents.programs.config import MissionConfig
+    from agents.programs.inprocess import InProcessFleet
+    from field.spec import load_field
+
+    fld = load_field("synthetic")
+    cfg = MissionConfig(robots=1, budget=30, iterations=10, grid_n=40, seed=3, mission="own",
+                        faults={"crash": {"0": 12}, "restart": {"0": 15}}).validated()
+    fleet = InProcessFleet(cfg, fld)
+    s = fleet.run(curves=True)
+    assert fleet.own_curve.curves(cfg.n_steps) is None
+    assert len(s["curves"]["rmse_pct"]) == 30
+    assert _rebuilt(fleet, cfg, fld)["curves"] == s["curves"]

@@ -31,7 +31,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from agents.programs.config import MissionConfig, is_surfacing
+from agents.programs.outcome import METRIC_KEYS, truth_at
 from agents.programs.outdir import log_file, rotate_log
 from agents.programs.robot_node import (STALL_FACTOR, RobotNode, file_log_states, log_state, recover_from_file,
                                         recover_from_records, robot_topics, surfacing_times)
@@ -42,6 +45,7 @@ from comms.faults import faults_from_dict
 from comms.memnet import MemoryNetwork
 from comms.messages import Rejected, decode
 from comms.protocol import Schedule
+from field.metrics import metrics
 from logs.robotlog import MemorySink, RobotLog
 
 #: after the budget, how many logical seconds the supervisor is given to account for every robot
@@ -95,6 +99,7 @@ class InProcessFleet:
         self.reports: dict[int, dict] = {}  # the survivors' final reports, once they are in
         self.nodes: dict[int, RobotNode] = {}
         self.dead: set[int] = set()
+        self.own_curve: OwnCurve | None = None  # a lone robot's curves, read off its GP (run)
 
     # ------------------------------------------------------------------ robots
     def _log(self, rid: int):
@@ -145,6 +150,7 @@ class InProcessFleet:
         (`t_reached`) and the summary is built from the union of their datasets."""
         cfg = self.cfg
         self.t_reached = 0
+        self.own_curve = OwnCurve(self.field, cfg.grid_n) if curves and cfg.robots == 1 else None
         try:
             self.start()
             for t in range(1, cfg.n_steps + 1):
@@ -164,7 +170,8 @@ class InProcessFleet:
         crash = {rid: t for rid, t in self.crash.items() if rid not in self.sup.lost}
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
                                 crash, self.restarted, {}, self.log_states, rec_info, curves=curves,
-                                supervision=supervision)
+                                supervision=supervision,
+                                own_curves=self.own_curve.curves(cfg.n_steps) if self.own_curve else None)
         return summary
 
     @property
@@ -180,6 +187,8 @@ class InProcessFleet:
         for a in actions:
             if isinstance(a, Spawn):
                 recovered = self._recover(a.rid, a.inc, self.sup.restarted[a.rid]) if a.inc else None
+                if a.inc and self.own_curve is not None:
+                    self.own_curve.broken = True  # a recovered GP is built by other operations
                 self.dead.discard(a.rid)
                 self.last_step.pop(a.rid, None)  # its new log has no step yet
                 self.nodes[a.rid] = self._node(a.rid, a.inc, recovered=recovered)
@@ -215,6 +224,8 @@ class InProcessFleet:
             if node.robot.t >= t or rid in self.stuck:
                 continue
             out.append((node, node.step()))
+            if self.own_curve is not None:
+                self.own_curve.step(node)
             self.last_step[rid] = node.robot.t
             self.sup.progressed(rid, self.clock)
             self.sup.data_seen(rid, node.robot.t, self.clock)
@@ -282,10 +293,46 @@ class InProcessFleet:
     def _end(self, rid: int) -> None:
         """A robot crashed or was killed: it leaves the network (its liveliness goes) and stops."""
         node = self.nodes.pop(rid)
+        if self.own_curve is not None:
+            self.own_curve.broken = True
         self.stuck.discard(rid)
         self.net.leave(rid)
         node.log.abandon()
         self.dead.add(rid)
+
+
+class OwnCurve:
+    """A lone robot's metric curves read off its own GP after every step.
+
+    For one robot the curves' GP (agents/programs/outcome.py `pooled_curve`) is the robot's own
+    GP at each mission time, operation for operation: the same sample appended at t, then the
+    same hyperparameters set, then the mean read (the robot reads it for x_hat). So the metrics
+    at t can be taken from the robot's posterior as it stands after step t instead of
+    rebuilding it, the same bits (tests/test_inprocess_curves.py) for half the curves' cost
+    and none of their GP. Only where that identity holds: one incarnation that takes every step
+    (`broken` once the robot is crashed, killed or restarted; `curves` None unless it stepped at
+    every t), else the summary rebuilds the curves as for a fleet."""
+
+    def __init__(self, field, grid_n: int):
+        self.field, self.grid = field, field.grid(grid_n)
+        self.tv: list[float] = []
+        self.by_t: dict[str, list[float]] = {k: [] for k in METRIC_KEYS}
+        self.broken = False
+
+    def step(self, node) -> None:
+        r = node.robot
+        if self.broken or r.t != len(self.tv) + 1:
+            self.broken = True
+            return
+        self.tv.append(float(truth_at(self.field, r.pos)[0]))
+        mu = r.gp.mean
+        x_hat = self.grid.points[int(np.argmax(mu))]
+        m = metrics(self.field, x_hat, mu, np.array(self.tv), grid=self.grid)
+        for k in METRIC_KEYS:
+            self.by_t[k].append(float(m[k]))
+
+    def curves(self, n_steps: int) -> dict | None:
+        return None if self.broken or len(self.tv) != n_steps else self.by_t
 
 
 def simulate(cfg: MissionConfig, field, progress=None, curves: bool = True, out: Path | None = None,

@@ -156,14 +156,18 @@ def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std, held=None) 
 
 def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, int | None],
                   crash: dict[int, int], restarted: dict[int, int], old_pids: dict[int, list[int]],
-                  log_states, rec_info: dict, curves: bool = True, supervision: dict | None = None) -> dict:
+                  log_states, rec_info: dict, curves: bool = True, supervision: dict | None = None,
+                  own_curves: dict | None = None) -> dict:
     """reports: rid -> report body (the survivors', and those of robots lost after reporting);
     pids: rid -> the process id of its last incarnation (None if never started); crash:
     scheduled crash times; restarted: rid -> restart time of robots that came back;
     log_states(rid) -> [{'inc', 'seqs', 'exchange', 'hypers'}] per incarnation log of robot rid
     (agents/programs/robot_node.log_state); rec_info: the recorder's counts; supervision: what
     the runner's supervisor saw (see the module docstring; None: a mission that ran as
-    configured, in process)."""
+    configured, in process); own_curves: a lone robot's curves read off its own GP at every step
+    (agents/programs/inprocess.py `OwnCurve`), which are the pooled curves of its dataset, used
+    instead of rebuilding them when that robot is the only survivor and its dataset is its
+    steps."""
     lost = (supervision or {}).get("lost") or {}
     alive = sorted(r for r in reports if r not in lost)
     digests = {reports[r]["dataset_digest"] for r in alive}
@@ -191,7 +195,11 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
             if cfg.robots > 1:  # the combined GP as the lowest-id survivor held it (outcome.py)
                 held = held_times(rows, cfg.n_steps, cfg.epoch_steps,
                                   [s for st in states for s in st.get("surfaces", [])] if cfg.faults else None)
-            res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std, held)
+            if own_curves is not None and held is None and alive == [0] and len(rows) == cfg.n_steps:
+                res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+                res["curves"] = own_curves
+            else:
+                res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std, held)
             res["curves_basis"] = (f"combined GP held by robot {alive[0]} after each surfacing" if held is not None
                                    else "the robot's own GP at each mission time")
             res["metrics"].update(mission_averages(res["curves"]))

@@ -196,7 +196,7 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
                 held = held_times(rows, cfg.n_steps, cfg.epoch_steps,
                                   [s for st in states for s in st.get("surfaces", [])] if cfg.faults else None)
             if own_curves is not None and held is None and alive == [0] and len(rows) == cfg.n_steps:
-                res = mission_outcome(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
+                res = mission_science(field, rows, tv, last, setup0.noise_std, cfg.grid_n, cfg.detect_radius)
                 res["curves"] = own_curves
             else:
                 res = _outcome_and_curves(cfg, field, rows, tv, last, used, setup0.noise_std, held)

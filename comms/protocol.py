@@ -57,7 +57,7 @@ blackout or the range limit; one decision covers the three rounds of that link i
 The message still crossed the network, so injected faults never make anyone wait. Scheduled
 crashes and restarts (`Schedule`) are known to every robot: a robot is not waited for from its
 crash time on, and at the first surfacing after its restart its peers first wait for its
-liveliness (the `join` round), then for its messages (that data round, and a restarted robot's
+liveliness and its first data message (the `join` round), then for its messages (that data round, and a restarted robot's
 own first one, wait as long as the join round: a process start is slow). Only a real fault (a dead or stalled peer)
 makes a round end at its deadline (`ROUND_DEADLINE`): the missing peers become suspect (not
 waited for) until a message from them arrives, except at the final surfacing, where every live
@@ -538,7 +538,11 @@ class SurfacingProtocol:
 
     def _missing(self) -> set:
         if self.round == "join":
-            return self.joining - self.alive
+            # alive and its first data message heard: a restarted robot's subscriptions travel
+            # ahead of its data on the same transport, so once its data is here, what I publish
+            # next reaches it (its liveliness alone can arrive before its routes: data published
+            # then was lost to it, and its peers' ack round timed out waiting for it)
+            return self.joining - (self.alive & self._seen("data"))
         return self.expected() - self._seen(self.round)
 
     def _advance(self) -> list:

@@ -672,9 +672,7 @@ class SurfacingProtocol:
         own samples of a data message that every expected peer's link admits (`admit`, as the
         receiver will decide it, the room for my ack included) are presumed delivered, and the
         ack that follows is kept within the room its receivers leave for it (`_ack_have`)."""
-        if kind != "data":
-            return
-        if all(self.faults.budget(self.me, j, after=self.final) is None for j in range(self.n) if j != self.me):
+        if kind != "data" or not self._budgeted():
             return
         env = envelope_of(raw)
         if env is None:
@@ -700,6 +698,10 @@ class SurfacingProtocol:
         body = {"epoch": self.epoch, "have": self._ack_have(), "pos": list(self.pos)}
         return out + [Publish("ack", body)] + self._enter("ack")
 
+    def _budgeted(self) -> bool:
+        """Does a byte budget apply on any link from me at this surfacing?"""
+        return any(self.faults.budget(self.me, j, after=self.final) is not None for j in range(self.n) if j != self.me)
+
     def _ack_have(self) -> list:
         """My ack's have list: exactly what I hold (comms/holdings.py), except that under a byte
         budget it lists only as many of the runs held above the prefixes (in origin and seq order)
@@ -707,8 +709,7 @@ class SurfacingProtocol:
         still arrives; it then says less than I hold, a lower bound as every ack is: peers may
         repair what I already hold, never skip what I lack. Syncs always say everything."""
         have = self.holdings().wire()
-        if all(len(e) == 2 for e in have) or all(
-                self.faults.budget(self.me, j, after=self.final) is None for j in range(self.n) if j != self.me):
+        if all(len(e) == 2 for e in have) or not self._budgeted():
             return have
         env = self.ack_room
         if env is None:  # the data round closed before the driver said what my data weighed
@@ -863,16 +864,17 @@ class SurfacingProtocol:
                      "missing": set(), "peers": set(), "armed": False, "sent": 0}
         return self._publish_sync() + self._run_sync()
 
-    def _claimed(self) -> set:
-        """Whom my sync lists: the peers whose last sync showed what I hold, and those heard in
-        the final ack round that have not sent a sync yet (see _start_sync)."""
+    def _claimed(self, mine: Holdings) -> set:
+        """Whom my sync lists: the peers whose last sync showed what I hold (`mine`), and those
+        heard in the final ack round that have not sent a sync yet (see _start_sync)."""
         sy = self.sync
-        return in_sync(self.holdings(), sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
+        return in_sync(mine, sy["latest"]) | (sy["final_heard"] - set(sy["latest"]))
 
     def _publish_sync(self, send=(), to=()) -> list:
         sy = self.sync
-        synced = self._claimed()
-        have = self.holdings().wire()
+        mine = self.holdings()
+        synced = self._claimed(mine)
+        have = mine.wire()
         sy["state"] = (have, sorted(synced))
         sy["alive"] = set(self.alive)
         sy["departed"] = set()
@@ -934,7 +936,7 @@ class SurfacingProtocol:
             sy["waited_s"] += max(min(self.barrier_timeout, self.reconcile_wait_s - sy["waited_s"]), 0.0)
         mine = self.holdings()
         synced = in_sync(mine, sy["latest"])
-        state = (mine.wire(), sorted(self._claimed()))
+        state = (mine.wire(), sorted(self._claimed(mine)))
         returned = peers & self.alive & ((self.alive - sy["alive"]) | sy["departed"])
         unanswered = {j for j in fresh if j in synced and self.me not in sy["synced_by"][j]}
         waiting = {j for j in peers if not (j in synced and self.me in sy["synced_by"].get(j, ()))}

@@ -344,6 +344,12 @@ def test_mutated_bytes_never_raise(m, data):
 @given(messages_(signed=True), st.data())
 @FAST
 def test_signature_covers_every_byte_key_and_key_expr(m, data):
+    assert_signature_covers(m, data)
+
+
+def assert_signature_covers(m, data, **wire) -> None:
+    """A signed message (in the format `wire` names, JSON by default): any byte changed, another
+    key, another key expression or the same body unsigned is rejected, the reason named."""
     env, body, raw, kx, _ = m
     assert isinstance(decode(raw, **CFG, key=KEY, key_expr=kx), Envelope)
     i = data.draw(st.integers(0, len(raw) - 1))
@@ -354,7 +360,7 @@ def test_signature_covers_every_byte_key_and_key_expr(m, data):
     other = keys.key(MISSION, "report" if env["type"] != "report" else "data", max(env["sender"], 0))
     r = decode(raw, **CFG, key=KEY, key_expr=other)
     assert isinstance(r, Rejected) and r.reason == "bad_signature"
-    unsigned = _enc(env, body)
+    unsigned = _enc(env, body, **wire)
     r = decode(unsigned, **CFG, key=KEY, key_expr=kx)
     assert isinstance(r, Rejected) and r.reason == "unsigned"
 

@@ -184,9 +184,7 @@ class Observer:
                 if not any(o != j and not p.heard[j].holds(o, s) for j in env.body["to"]):
                     self.problems.append(f"robot {p.me}'s {env.type} at surfacing {p.epoch} sends ({o}, {s}), which "
                                          f"no addressee {env.body['to']} lacked by its last ack")
-        said = Holdings.from_wire(env.body["have"]) if env.type == "sync" else None
-        if said is not None and not all(p.holdings().holds_all(o, range(h + 1)) and
-                                        p.holdings().holds_all(o, said.above.get(o, ())) for o, h in said.top.items()):
+        if env.type == "sync" and Holdings.from_wire(env.body["have"]).merged(mine := p.holdings()) != mine:
             self.problems.append(f"robot {p.me}'s sync says it holds {env.body['have']}, more than it holds")
 
     def close(self):

@@ -14,8 +14,8 @@ from comms import keys, messages, send_order, wire_binary
 from comms.faults import FaultConfigError, FaultModel, faults_from_dict
 from comms.messages import REASONS, Envelope, Rejected, encode, sample_costs
 from comms.protocol import admit
-from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace, mutate,
-                           bodies, json_value, messages_)
+from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace,
+                           assert_signature_covers, bodies, json_value, messages_, mutate)
 
 # a bug in the decoder fails the test that finds it, not hides as a counted rejection
 decode = partial(messages.decode, strict=True)
@@ -77,19 +77,8 @@ def test_mutated_binary_bytes_never_raise_and_signed_ones_are_rejected(m, data):
 @given(messages_(signed=True).filter(lambda m: m[0]["type"] in BINARY_TYPES).map(_binary), st.data())
 @FAST
 def test_binary_signature_covers_every_byte_key_and_key_expr(m, data):
-    env, body, raw, kx, _ = m
-    assert isinstance(decode(raw, **CFG, key=KEY, key_expr=kx), Envelope)
-    i = data.draw(st.integers(0, len(raw) - 1))
-    b = data.draw(st.integers(0, 255).filter(lambda b: b != raw[i]))
-    assert isinstance(decode(raw[:i] + bytes([b]) + raw[i + 1:], **CFG, key=KEY, key_expr=kx), Rejected)
-    r = decode(raw, **CFG, key=KEY + b"x", key_expr=kx)
-    assert isinstance(r, Rejected) and r.reason == "bad_signature"
-    other = keys.key(MISSION, "report" if env["type"] != "report" else "data", env["sender"])
-    r = decode(raw, **CFG, key=KEY, key_expr=other)
-    assert isinstance(r, Rejected) and r.reason == "bad_signature"
-    e = {k: v for k, v in env.items() if k != "type"}
-    r = decode(encode(env["type"], body, **e, wire="binary"), **CFG, key=KEY, key_expr=kx)
-    assert isinstance(r, Rejected) and r.reason == "unsigned"
+    assert_signature_covers(m, data, wire="binary")
+    raw, kx = m[2], m[3]
     # clearing the signed flag (and dropping the MAC) is caught, not taken for an unsigned message
     stripped = raw[:2] + bytes([raw[2] & ~1]) + raw[3:-wire_binary.SIG_LEN]
     r = decode(stripped, **CFG, key=KEY, key_expr=kx)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.programs.stats import mean_std_cell
 from comms.send_order import ORDERS
 
 BUDGETS = (340, 1024, 4096, 16384)
@@ -67,11 +68,7 @@ def format_bandwidth(agg: dict, nbytes: dict) -> str:
     w = max(len(m) for m in agg) + 2
     lines = [f"{'method':<{w}s}" + "".join(f"{c:>26s}" for c in cols) + f"{'bytes_sent':>12s}{'held_back':>11s}"]
     for m, res in agg.items():
-        cells = []
-        for c in cols:
-            st = res[c]
-            cens = f" ({st['n_censored']}c)" if st.get("n_censored") else ""
-            cells.append(f"{st['mean']:.1f} ± {st['std']:.1f}{cens}".rjust(26))
+        cells = [mean_std_cell(res[c], 1, 26) for c in cols]
         b = nbytes.get(m, {})
         sent = f"{b['bytes_sent']['mean']:.0f}" if b else "-"
         held = f"{b['held_back']['mean']:.0f}" if b else "-"

@@ -33,7 +33,7 @@ from agents.programs.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigE
 from agents.programs.options import ExperimentOptions
 from agents.programs.outcome import METRIC_KEYS
 from agents.programs.paper import PAPER, basis
-from agents.programs.stats import FEW_TRIALS, aggregate, paired
+from agents.programs.stats import FEW_TRIALS, aggregate, mean_std_cell, paired
 from agents.programs.trials import TrialStore, carry_kernel, config_hash, make_task, trial_key
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
@@ -254,12 +254,7 @@ def format_faults(agg: dict) -> str:
     cols = [f"detect_time_{k}" for k in range(1, 5)] + ["terminal_regret_pct"]
     lines = [f"{'condition':<20s}" + "".join(f"{c:>24s}" for c in cols)]
     for cond, res in agg.items():
-        cells = []
-        for c in cols:
-            st = res[c]
-            cens = f" ({st['n_censored']}c)" if st.get("n_censored") else ""
-            cells.append(f"{st['mean']:.2f} ± {st['std']:.2f}{cens}".rjust(24))
-        lines.append(f"{cond:<20s}" + "".join(cells))
+        lines.append(f"{cond:<20s}" + "".join(mean_std_cell(res[c], 2, 24) for c in cols))
     return "\n".join(lines)
 
 

@@ -35,6 +35,13 @@ def _stat(values) -> dict:
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "n": int(v.size)}
 
 
+def mean_std_cell(st: dict, digits: int, width: int) -> str:
+    """One table cell of an aggregate (`aggregate`): "mean ± std", then "(Nc)" where N trials
+    never reached it (censored), right-aligned in `width`."""
+    cens = f" ({st['n_censored']}c)" if st.get("n_censored") else ""
+    return f"{st['mean']:.{digits}f} ± {st['std']:.{digits}f}{cens}".rjust(width)
+
+
 def trial_metrics(t: dict, windows=(), points=()) -> dict[str, float]:
     """Every metric of one trial result (see the module docstring), as plain floats; with
     curves, always the mission average NAME@1-T (T the mission's steps)."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.programs.outcome import empty_comms, held_times, mission_science, pooled_curve, truth_at
+from comms.holdings import runs
 from field.metrics import detect_times
 
 #: detection radii (degrees) of the sensitivity study: summary.json's `detect_times_at`
@@ -280,14 +281,10 @@ def fleet_summary(cfg, field, setups, reports: dict[int, dict], pids: dict[int, 
 def undelivered(held: set, union: set) -> dict[str, list[list[int]]]:
     """What a robot lacks of `union` (sample identities (origin, seq) some survivor holds), as
     {origin: [[first seq, last seq], ...]} runs (empty: it holds every sample)."""
-    out: dict[str, list[list[int]]] = {}
-    for o, s in sorted(union - held):
-        runs = out.setdefault(str(o), [])
-        if runs and runs[-1][1] == s - 1:
-            runs[-1][1] = s
-        else:
-            runs.append([s, s])
-    return out
+    lacking: dict[int, list[int]] = {}
+    for o, s in union - held:
+        lacking.setdefault(o, []).append(s)
+    return {str(o): [list(r) for r in runs(lacking[o])] for o in sorted(lacking)}
 
 
 def _undelivered(robots: list[dict], reports: dict[int, dict]) -> None:

@@ -3,7 +3,7 @@
 #: The version: it moves when behaviour does (CHANGELOG.md); pyproject.toml reads it from here.
 __version__ = "0.2.0"
 
-# One BLAS thread per process is the entry points' business (agents/programs/environment.py):
+# One BLAS thread per process is the entry points' business (agents/system/environment.py):
 # importing the package changes nothing of the process's environment.
 import sys as _sys
 

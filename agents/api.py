@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.programs.environment import one_blas_thread, size_zenoh_runtime
+from agents.system.environment import one_blas_thread, size_zenoh_runtime
 
 __all__ = ["MissionResult", "ExperimentResult", "Run", "run_mission", "run_experiment", "open_run"]
 
@@ -79,7 +79,7 @@ class ExperimentResult:
 
     def table(self) -> str:
         """The tables `hotspot experiment show` prints."""
-        from agents.programs.results_tables import show_text
+        from agents.results.results_tables import show_text
 
         return show_text(self.doc)
 
@@ -90,9 +90,9 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     """Run one mission; `config` holds MissionConfig keys (robots, field, planner, gp, partition,
     budget, epoch_steps, seed, starts, ...), `faults` a faults-file dict or a TOML path. Bad
     input raises the same errors the CLI turns into exit 2 (ConfigError, FieldSpecError, ...)."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.options import RunOptions
-    from agents.programs.runner import run_mission as _run
+    from agents.plan.config import MissionConfig
+    from agents.plan.options import RunOptions
+    from agents.mission.runner import run_mission as _run
 
     if faults is not None:
         from comms.faults import faults_from_dict, load_faults_toml
@@ -116,8 +116,8 @@ def run_experiment(name: str, *, trials: int | None = None, seed: int = 0, in_pr
                    field: str | None = None, budget: int | None = None, epoch_steps: int | None = None,
                    resume: bool = False, scheduler: str | None = None) -> ExperimentResult:
     """Run `hotspot experiment NAME` and return its JSON as an ExperimentResult."""
-    from agents.programs.experiments import experiment_main
-    from agents.programs.options import ExperimentOptions
+    from agents.experiments.experiments import experiment_main
+    from agents.plan.options import ExperimentOptions
 
     out = Path(out) if out is not None else Path("runs") / f"experiment-{name}"
     opts = ExperimentOptions(name=name, trials=trials, methods=methods, jobs=jobs, fields=fields, resume=resume,
@@ -168,26 +168,26 @@ class Run:
     def samples(self, as_frame: bool | None = None):
         """Every sample the fleet took: robot (who measured it), origin, seq, t (mission step),
         lon, lat, value (the noisy measurement), true_value (the field there)."""
-        from agents.programs.export import sample_columns
+        from agents.results.export import sample_columns
 
         return _frame(sample_columns(self.record), as_frame)
 
     def paths(self, as_frame: bool | None = None):
         """Each robot's position after each step: robot, t, lon, lat, heading."""
-        from agents.programs.export import path_columns
+        from agents.results.export import path_columns
 
         return _frame(path_columns(self.record), as_frame)
 
     def events(self, as_frame: bool | None = None):
         """Each robot's events (faults, rejections, surfacings' outcomes): robot, t, kind, epoch, peer, detail."""
-        from agents.programs.export import event_columns
+        from agents.results.export import event_columns
 
         return _frame(event_columns(self.record), as_frame)
 
     def posterior(self, as_dataset: bool | None = None):
         """The fleet's posterior mean and std at each surfacing (the lowest-id robot that recorded
         it): an xarray Dataset (time, lat, lon) or a dict of arrays."""
-        from agents.programs.export import posterior_arrays, posterior_dataset
+        from agents.results.export import posterior_arrays, posterior_dataset
 
         arrays = posterior_arrays(self.record)
         if as_dataset is False:

@@ -14,7 +14,7 @@ Samples are identified by (origin robot, sequence number); the dataset is a set 
 identity, so a sample that arrives twice merges silently. The robot keeps, per origin, the highest
 contiguous sequence it holds (`have`), which is what its peers use to send exactly what it lacks.
 
-The robot never touches a clock, a file or the network: a robot node (agents/programs/robot_node.py)
+The robot never touches a clock, a file or the network: a robot node (agents/mission/robot_node.py)
 drives it, in its own process over Zenoh or with the fleet in one process.
 """
 

@@ -28,7 +28,7 @@ from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 
 def study(extra: list[str], out: Path) -> tuple[float, dict]:
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "experiment", "faults", *extra,
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "experiment", "faults", *extra,
                         "--out", str(out), "--json"], capture_output=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:

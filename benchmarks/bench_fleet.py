@@ -34,7 +34,7 @@ from logs.reader import open_recording  # noqa: E402
 
 def run(args: list[str], out: Path) -> tuple[float, dict]:
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "run", *args, "--out", str(out), "--json"],
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "run", *args, "--out", str(out), "--json"],
                        capture_output=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:

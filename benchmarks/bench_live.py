@@ -77,7 +77,7 @@ def _bad(msg: str) -> None:
 
 
 def has_live_flag() -> bool:
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "run", "--help"], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "run", "--help"], capture_output=True,
                        text=True, cwd=ROOT)
     return "--live" in p.stdout
 
@@ -116,7 +116,7 @@ def _sample_kinds(runner: int, last: dict[int, tuple[str, float]]) -> None:
 
 def _posteriors(robots: int, budget: int) -> int:
     """The fleet posteriors a viewer gets from a whole mission: the start's and one per surfacing."""
-    from agents.programs.config import MissionConfig, n_surfacings
+    from agents.plan.config import MissionConfig, n_surfacings
 
     return n_surfacings(MissionConfig(robots=robots, budget=budget).validated()) + 1
 
@@ -131,7 +131,7 @@ def one_mission(variant: str, robots: int, budget: int, port: int, seed: int, tr
     import shutil
 
     out = Path(tempfile.mkdtemp(prefix=f"bench-live-{variant.replace(':', '-')}-"))
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
+    cmd = [sys.executable, "-m", "agents.cli", "run", "--robots", str(robots), "--budget", str(budget),
            "--seed", str(seed), "--out", str(out), "--json"]
     if not variant.endswith("off"):
         cmd += ["--live", f"127.0.0.1:{port}"]
@@ -273,8 +273,8 @@ def missions(robots: int, budget: int, runs: int, port: int, trees: dict[str, Pa
 # ----------------------------------------------------------------------------- the feed path
 def _in_process_trace(robots: int, budget: int, epoch_steps: int):
     """Run an in-process mission and keep what the robots would publish, per step and surfacing."""
-    from agents.programs.config import MissionConfig, is_surfacing
-    from agents.programs.inprocess import InProcessFleet
+    from agents.plan.config import MissionConfig, is_surfacing
+    from agents.mission.inprocess import InProcessFleet
     from field.spec import load_field
 
     cfg = MissionConfig(mission="bench-live", robots=robots, budget=budget, epoch_steps=epoch_steps).validated()

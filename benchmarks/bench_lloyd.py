@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from agents.programs.environment import from_environment  # noqa: E402
+from agents.system.environment import from_environment  # noqa: E402
 
 from_environment()  # one BLAS thread, before numpy loads (as every hotspot entry point)
 
@@ -48,8 +48,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import simulate
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import simulate
     from field.box import PAPER_BOX
     from field.grid import Grid
     from field.spec import load_field

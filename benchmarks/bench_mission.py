@@ -37,9 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads)
 
 from agents.planning.mcts import MCTSPlanner, warm_kernel  # noqa: E402
-from agents.programs.config import MissionConfig  # noqa: E402
-from agents.programs.inprocess import simulate  # noqa: E402
-from agents.programs.setups import make_robots  # noqa: E402
+from agents.plan.config import MissionConfig  # noqa: E402
+from agents.mission.inprocess import simulate  # noqa: E402
+from agents.plan.setups import make_robots  # noqa: E402
 from field.spec import load_field  # noqa: E402
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)

@@ -14,10 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline import baseline_s  # noqa: E402
 
-CODE = {"hooked": "from agents.programs.mission_plot import _figure_and_canvas as f; f()",
+CODE = {"hooked": "from agents.results.mission_plot import _figure_and_canvas as f; f()",
         "usual": "import matplotlib.backends.backend_agg, matplotlib.figure"}
 #: what a mission's process has loaded before it draws (numpy, the project), then the clock
-PRE = "import agents, numpy, time; import agents.programs.mission_plot; c = time.process_time(); "
+PRE = "import agents, numpy, time; import agents.results.mission_plot; c = time.process_time(); "
 
 
 def main() -> None:

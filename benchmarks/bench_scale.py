@@ -4,7 +4,7 @@ work, start-up, and the exchange's bytes and latency (issues 12 "32 robots" and 
     python benchmarks/bench_scale.py --robots 4 8 16 32 [--budget 130] [--repeats 3]
         [--tree NAME=DIR ...] [--router] [--json] [-- EXTRA hotspot run FLAGS]
 
-Each mission is `python -m agents.programs.cli run --robots N --budget B --seed i --json` as a
+Each mission is `python -m agents.cli run --robots N --budget B --seed i --json` as a
 user runs it (robot processes, the recorder, MCAP logs), with cwd and PYTHONPATH set to the tree
 measured: this checkout, or each `--tree NAME=DIR` (an export of another commit, e.g.
 `git archive COMMIT | tar -x -C DIR`), interleaved run by run so that trees see the same machine.
@@ -69,12 +69,12 @@ def free_port() -> int:
 
 def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, extra: list[str], router: bool) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(n), "--budget", str(budget),
+    cmd = [sys.executable, "-m", "agents.cli", "run", "--robots", str(n), "--budget", str(budget),
            "--seed", str(seed), "--out", str(out), "--json", *extra]
     rproc = None
     if router:
         ep = f"tcp/127.0.0.1:{free_port()}"
-        rproc = subprocess.Popen([sys.executable, "-m", "agents.programs.cli", "router", "--listen", ep],
+        rproc = subprocess.Popen([sys.executable, "-m", "agents.cli", "router", "--listen", ep],
                                  cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(1.0)
         cmd += ["--connect", ep]
@@ -96,9 +96,9 @@ def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, extra: li
 def final_work(out: Path, cfg: dict) -> float | None:
     """CPU of the runner's final fit and curves on robot 0's final dataset (what fleet_summary does)."""
     from agents.gp.hyper import Hyper
-    from agents.programs.config import MissionConfig
-    from agents.programs.outcome import mission_science, pooled_curve, truth_at
-    from agents.programs.setups import build_setups
+    from agents.plan.config import MissionConfig
+    from agents.results.outcome import mission_science, pooled_curve, truth_at
+    from agents.plan.setups import build_setups
     from field import samples
     from field.spec import load_field
     from logs.reader import open_recording
@@ -135,7 +135,7 @@ def digest(res: dict, out: Path, n: int, budget: int, with_final: bool) -> dict:
     c = s.get("comms") or {}
     n_surf = None
     if s.get("config"):
-        from agents.programs.config import MissionConfig, n_surfacings
+        from agents.plan.config import MissionConfig, n_surfacings
 
         n_surf = n_surfacings(MissionConfig.from_json(json.dumps(s["config"])))
 

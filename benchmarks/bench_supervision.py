@@ -117,8 +117,8 @@ def main() -> int:
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    from agents.programs.config import MissionConfig
-    from agents.programs.deadlines import Deadlines
+    from agents.plan.config import MissionConfig
+    from agents.mission.deadlines import Deadlines
 
     d = Deadlines(MissionConfig(robots=3, budget=150, epoch_steps=5, iterations=10, barrier_timeout=2).validated())
     out = {"deadlines": d.as_dict(), "load_avg_start": os.getloadavg()[0], "cases": {}}

@@ -35,7 +35,7 @@ def one(robots: int, budget: int, seed: int, extra: list[str]) -> dict:
     out = Path(tempfile.mkdtemp(prefix="timeline-")) / "m"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(HERE))
     t0 = time.time()
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget",
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "run", "--robots", str(robots), "--budget",
                         str(budget), "--seed", str(seed), "--out", str(out), "--json", *extra],
                        capture_output=True, env=env, cwd=HERE)
     row = {"exit": p.returncode, "wall_s": time.time() - t0}

@@ -98,7 +98,7 @@ ACTIVITIES = (
     ("planner (BST)", "agents/planning/bst.py", ""),
     ("field", "field/", ""),
     ("robot and node (other)", "agents/robot.py", ""),
-    ("robot and node (other)", "agents/programs/robot_node.py", ""),
+    ("robot and node (other)", "agents/mission/robot_node.py", ""),
     ("runner and summary (other)", "agents/programs/", ""),
     ("comms (other)", "comms/", ""),
 )
@@ -147,7 +147,7 @@ def classify(raw_lines) -> dict:
 
 
 def _proc_name(frame: str) -> str:
-    """'process 123:"python -m agents.programs.cli robot --id 2 ..."' -> 'robot'."""
+    """'process 123:"python -m agents.cli robot --id 2 ..."' -> 'robot'."""
     if not frame:
         return "main"
     for word, name in (("launcher", "launcher"), (" robot", "robot"), (" record", "recorder"), (" run", "runner")):
@@ -170,7 +170,7 @@ def report(c: dict) -> str:
 
 
 def _command(robots: int, budget: int, processes: bool, out: str) -> list[str]:
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(robots), "--budget", str(budget),
+    cmd = [sys.executable, "-m", "agents.cli", "run", "--robots", str(robots), "--budget", str(budget),
            "--out", out, "--force", "--json"]
     return cmd if processes else cmd + ["--in-process"]
 
@@ -297,8 +297,8 @@ def cprofile_main(a) -> dict:
     argv = _command(a.robots, a.budget, a.processes, str(Path(tmp) / "out"))[3:]
     prof = cProfile.Profile()
     if a.trial:  # an experiment's trial in a warm worker: simulate() again, no output directory
-        from agents.programs.config import MissionConfig
-        from agents.programs.inprocess import simulate
+        from agents.plan.config import MissionConfig
+        from agents.mission.inprocess import simulate
         from field.spec import load_field
 
         cfg = MissionConfig(robots=a.robots, budget=a.budget, mission="profile").validated()
@@ -311,7 +311,7 @@ def cprofile_main(a) -> dict:
         if a.trial:
             prof.runcall(simulate, cfg, fld, curves=True)
         else:
-            from agents.programs.cli import _main
+            from agents.cli.main import _main
 
             with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
                 prof.runcall(_main, argv)
@@ -336,12 +336,12 @@ def cprofile_main(a) -> dict:
 
 #: `cputime`: CPU (thread time) spent inside each of these, inclusive: (module, qualified name, label)
 TIMED = (
-    ("agents.programs.inprocess", "InProcessFleet.start", "robots' construction, first cells"),
-    ("agents.programs.inprocess", "InProcessFleet.step", "steps (all robots)"),
+    ("agents.mission.inprocess", "InProcessFleet.start", "robots' construction, first cells"),
+    ("agents.mission.inprocess", "InProcessFleet.step", "steps (all robots)"),
     ("agents.robot", "Robot.plan", "  planning (Robot.plan)"),
     ("agents.robot", "Robot.apply", "  measure and learn (Robot.apply)"),
     ("logs.robotlog", "RobotLog.step", "  step logs (RobotLog.step)"),
-    ("agents.programs.inprocess", "InProcessFleet.surface", "surfacings (all robots)"),
+    ("agents.mission.inprocess", "InProcessFleet.surface", "surfacings (all robots)"),
     ("comms.messages", "encode", "  wire: encode"),
     ("comms.messages", "decode", "  wire: decode and validate"),
     ("comms.protocol", "SurfacingProtocol.begin", "  protocol: begin"),
@@ -352,11 +352,11 @@ TIMED = (
     ("logs.robotlog", "RobotLog.tx", "  message logs (RobotLog.tx)"),
     ("logs.robotlog", "RobotLog.rx", "  message logs (RobotLog.rx)"),
     ("logs.recorder", "MissionRecording.message", "  the mission recording (tap)"),
-    ("agents.programs.inprocess", "InProcessFleet.report", "reports"),
-    ("agents.programs.summary", "fleet_summary", "summary (final fit here, curves on a thread)"),
-    ("agents.programs.outcome", "mission_science", "  final fit and estimate (mission_science)"),
-    ("agents.programs.outcome", "pooled_curve", "  per-step curves (pooled_curve, its own thread)"),
-    ("agents.programs.mission_plot", "mission_png", "mission.png"),
+    ("agents.mission.inprocess", "InProcessFleet.report", "reports"),
+    ("agents.results.summary", "fleet_summary", "summary (final fit here, curves on a thread)"),
+    ("agents.results.outcome", "mission_science", "  final fit and estimate (mission_science)"),
+    ("agents.results.outcome", "pooled_curve", "  per-step curves (pooled_curve, its own thread)"),
+    ("agents.results.mission_plot", "mission_png", "mission.png"),
     ("agents.gp.posterior", "GridGP._update", "across all: the GP folding in new rows (GridGP._update)"),
     ("agents.gp.hyper", "fit_hyper", "across all: hyperparameter fits (fit_hyper)"),
     ("agents.planning.partition", "generators", "across all: Lloyd / Voronoi generators"),
@@ -413,8 +413,8 @@ def cputime_main(a) -> dict:
     import contextlib
     import time
 
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import simulate
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import simulate
     from field.spec import load_field
 
     cfg = MissionConfig(robots=a.robots, budget=a.budget, mission="profile").validated()
@@ -430,7 +430,7 @@ def cputime_main(a) -> dict:
         if a.trial:
             simulate(cfg, fld, curves=True)
         else:
-            from agents.programs.cli import _main
+            from agents.cli.main import _main
 
             with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
                 _main(_command(a.robots, a.budget, False, str(Path(tmp) / "out"))[3:])

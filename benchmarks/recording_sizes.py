@@ -30,7 +30,7 @@ MISSION = ["--in-process", "--seed", "3"]
 
 def run(root: Path, compression: str, out: Path) -> dict[str, int]:
     env = dict(os.environ, PYTHONPATH=str(root))
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", *MISSION, "--compression", compression,
+    cmd = [sys.executable, "-m", "agents.cli", "run", *MISSION, "--compression", compression,
            "--json", "--out", str(out)]
     p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     if p.returncode != 0:

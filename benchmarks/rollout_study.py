@@ -3,7 +3,7 @@
     python benchmarks/rollout_study.py --cap 25 [--trials 10] [--seed 0] [--jobs 2] --out DIR
 
 Runs the same trials as ``hotspot experiment table1`` (in-process, same seeds, same per-trial
-record, agents/programs/trials.py) for TrueGP-MCTS only, with ``MCTSParams.max_rollout = cap``
+record, agents/experiments/trials.py) for TrueGP-MCTS only, with ``MCTSParams.max_rollout = cap``
 (``--cap 0`` for none: the paper's full remaining budget; ``--rollout-horizon`` and
 ``--rollout-boundary`` are the mission options for the readings the studies chose), and writes ``DIR/trials.json`` in the experiment's format, so
 ``benchmarks/paired_trials.py`` can pair it with an experiment run.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.programs.environment import from_environment  # noqa: E402
+from agents.system.environment import from_environment  # noqa: E402
 
 from_environment()  # one BLAS thread, before numpy loads (as every hotspot entry point)
 
@@ -34,7 +34,7 @@ def _cap_planner(cap: int) -> None:
 
 
 def main() -> None:
-    from agents.programs.trials import carry_kernel, make_task, run_trial
+    from agents.experiments.trials import carry_kernel, make_task, run_trial
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--cap", type=int, required=True)

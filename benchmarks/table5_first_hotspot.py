@@ -21,8 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.programs.config import MissionConfig  # noqa: E402
-from agents.programs.inprocess import InProcessFleet  # noqa: E402
+from agents.plan.config import MissionConfig  # noqa: E402
+from agents.mission.inprocess import InProcessFleet  # noqa: E402
 from field import samples  # noqa: E402
 from field.metrics import DEFAULT_DETECT_RADIUS  # noqa: E402
 from field.spec import load_field  # noqa: E402

@@ -1,4 +1,4 @@
-"""A supervised process's lifeline to the runner that started it (agents/programs/children.py).
+"""A supervised process's lifeline to the runner that started it (agents/system/children.py).
 
 - `set_process_name(name)`: the kernel's process name (prctl PR_SET_NAME through ctypes, at most
   15 bytes: `hotspot-robot3`, `hotspot-record`), what `ps -e`, `top` and `pgrep` show.

@@ -37,7 +37,7 @@ processes for 10 s after the lease, long enough for their own leases to expire
 (docs/notes/link-cuts.md, "Update (hold investigation)"). Every process therefore asks for one
 RX worker per possible peer (at least 8) through the `ZENOH_RUNTIME` environment variable, which
 Zenoh reads once, when its RX runtime starts (at the first transport). The programs set it before
-a process's first session (agents/programs/environment.py `size_zenoh_runtime`: this module reads
+a process's first session (agents/system/environment.py `size_zenoh_runtime`: this module reads
 no environment variable). A `ZENOH_RUNTIME` the user set is left alone; ours, inherited by a child
 process, is replaced by the child's own. (An external robot without `--config` first asks the
 mission for its configuration over a session that starts the runtime before the fleet's size is

@@ -4,7 +4,7 @@ Every robot process of a mission loads the same field; without a cache each woul
 520 x 520 evaluation, the local refinements and the prominence sweep (~0.5 s of CPU each).
 Entries are keyed by the field's digest, written atomically, and a corrupt or foreign entry
 is ignored and rewritten. Location: the directory :func:`set_cache_dir` names (the programs set
-it from $HOTSPOT_CACHE: agents/programs/environment.py), else ~/.cache/hotspot-swarm/.
+it from $HOTSPOT_CACHE: agents/system/environment.py), else ~/.cache/hotspot-swarm/.
 """
 
 from __future__ import annotations

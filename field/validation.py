@@ -5,8 +5,8 @@ A constraint says what a value may be and how to say it: :class:`Interval` (an i
 finite number between bounds, each open or closed) and :class:`Options` (one of a fixed set).
 Each caller keeps its own error type and its own message prefix (a configuration key, a faults
 file's path, a flag) and words the rest with ``describe()``:
-``f"{name} must be {c.describe()}, got {value!r}"``. The configuration (agents/programs/config.py),
-the faults file (comms/faults.py) and the CLI's flags (agents/programs/cli.py) use it.
+``f"{name} must be {c.describe()}, got {value!r}"``. The configuration (agents/plan/config.py),
+the faults file (comms/faults.py) and the CLI's flags (agents/cli/) use it.
 
 :func:`as_points` is the one check of (lon, lat) point arrays for the world and the brain
 (field/, agents/gp/, agents/planning/): a float64 (N, 2) array, a single (2,) point as (1, 2), an

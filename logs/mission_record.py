@@ -5,7 +5,7 @@ configuration and seed (/mission/config), the true field as the metrics use it (
 truth on the grid, range, argmax, hotspots, TrueGP kernel), every robot's samples with their
 true values (/robot/<id>/sample), paths (/robot/<id>/step), cells (/robot/<id>/surface), final
 datasets (/robot/<id>/final) and comms events. `RecordedField` answers what the metrics ask of a
-field from that record alone. The science itself is rebuilt by agents/programs/report.py.
+field from that record alone. The science itself is rebuilt by agents/results/report.py.
 """
 
 from __future__ import annotations

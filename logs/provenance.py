@@ -72,7 +72,7 @@ def _versions() -> dict[str, str]:
 NUMERICS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NPY_DISABLE_CPU_FEATURES",
                 "NPY_ENABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "GLIBC_TUNABLES")
 #: their values in this process, as its entry point gave them (set_numerics_env): this module
-#: reads no environment (agents/programs/environment.py reads it for every entry point)
+#: reads no environment (agents/system/environment.py reads it for every entry point)
 _numerics_env: dict[str, str] = {}
 
 

@@ -172,7 +172,7 @@ def record_main(mission: str, out, connect: list[str], zenoh_config: str | None 
     """The recorder process (`hotspot record`): every key of hotspot/<mission>/** into the MCAP
     file `out`, those matching `topics` and not `exclude` (regular expressions) if given.
     Supervised by a runner (`watch_fd`, its pipe), it also stops when the runner's process goes
-    (agents/programs/children.py), finishing its file first."""
+    (agents/system/children.py), finishing its file first."""
     from comms.lifeline import quiet_std_streams, watch_parent
 
     keys.validate_mission_name(mission)

@@ -1,6 +1,6 @@
 """`hotspot replay info | play | recover`: look into, re-publish and salvage recordings.
 
-(`replay report`, which rebuilds a mission's science, is agents/programs/report.py.)
+(`replay report`, which rebuilds a mission's science, is agents/results/report.py.)
 """
 
 from __future__ import annotations

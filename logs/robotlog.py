@@ -88,7 +88,7 @@ class RobotLog:
         self._grid_schema = grid_pb.schema_data()
         self.path: list[tuple[float, float]] = []
         self.heading = 0.0
-        cfg_dict = cfg.to_dict()  # the JSON-shaped configuration (agents/programs/config.py)
+        cfg_dict = cfg.to_dict()  # the JSON-shaped configuration (agents/plan/config.py)
         provenance.write(self.log, "robot", cfg_dict, field, robot=rid)
         ts, wall = self._stamp()
         self.log.write("/mission/config", cfg_dict, ts, wall)
@@ -137,7 +137,7 @@ class RobotLog:
                "owner": owner, "centroid": centroid,
                "positions": {str(k): [float(v[0]), float(v[1])] for k, v in robot.known_positions.items()},
                # per origin the highest contiguous seq held after this surfacing: the fleet's
-               # combined GP as this robot holds it (agents/programs/outcome.py held_times)
+               # combined GP as this robot holds it (agents/results/outcome.py held_times)
                "have": {str(k): int(v) for k, v in sorted(robot.have.items())},
                **({"above": info["above"]} if info.get("above") else {}),
                "gp": {"n": int(robot.gp.n), "mean_max": float(np.max(robot.gp.mean)),

@@ -146,7 +146,7 @@ EVENT = _obj(
 
 MISSION_CONFIG = _obj(
     "hotspot.MissionConfig",
-    "The whole mission configuration (agents/programs/config.py MissionConfig as a dict), seed included.",
+    "The whole mission configuration (agents/plan/config.py MissionConfig as a dict), seed included.",
     {"mission": {"type": "string"}, "robots": {"type": "integer", "minimum": 1},
      "seed": {"type": "integer", "minimum": 0}},
     ["robots", "seed"],

@@ -4,9 +4,9 @@ import os
 import sys
 from pathlib import Path
 
-# One BLAS thread, as every hotspot entry point asks for (agents/programs/environment.py), even in
+# One BLAS thread, as every hotspot entry point asks for (agents/system/environment.py), even in
 # a test file that imports numpy before agents.
-from agents.programs.environment import from_environment  # noqa: E402
+from agents.system.environment import from_environment  # noqa: E402
 
 from_environment()
 
@@ -21,8 +21,8 @@ def _cache_dir(tmp_path_factory):
 
 
 def hotspot_cmd(*args):
-    """The CLI as a real subprocess (python -m agents.programs.cli), as users run it."""
-    return [sys.executable, "-m", "agents.programs.cli", *args]
+    """The CLI as a real subprocess (python -m agents.cli), as users run it."""
+    return [sys.executable, "-m", "agents.cli", *args]
 
 
 def proc_argv(pid) -> list[str]:

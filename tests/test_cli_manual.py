@@ -7,7 +7,7 @@ import subprocess
 from pathlib import Path
 
 from agents import __version__
-from agents.programs.cli import build_parser, main
+from agents.cli.main import build_parser, main
 from conftest import hotspot_cmd
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,11 +1,11 @@
-"""The mission configuration loader (agents/programs/config.py): property-based, as every process loads it."""
+"""The mission configuration loader (agents/plan/config.py): property-based, as every process loads it."""
 
 import json
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.programs.config import ConfigError, MissionConfig
+from agents.plan.config import ConfigError, MissionConfig
 
 FIELDS = [f for f in MissionConfig.__dataclass_fields__]
 json_scalar = st.none() | st.booleans() | st.integers(-10**20, 10**20) | st.floats(allow_nan=True) | st.text(max_size=8)
@@ -46,7 +46,7 @@ def test_rollout_defaults_per_mission_kind():
     """The fleet's rollout reading chosen by the study on seeds 0..14 (docs/science.md): rollouts
     of the epoch's remaining steps, redrawn at the cell's walls; one robot's (Table I under each
     reading): the mission's remaining budget, ending at the box's edge. Given values are kept."""
-    from agents.programs.config import MissionConfig
+    from agents.plan.config import MissionConfig
 
     one = MissionConfig(robots=1).validated()
     fleet = MissionConfig(robots=4).validated()

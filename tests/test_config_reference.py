@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.programs import config_reference as ref
-from agents.programs.config import CONFIG_FORMAT, ConfigError, MissionConfig
+from agents.cli import reference as ref
+from agents.plan.config import CONFIG_FORMAT, ConfigError, MissionConfig
 from comms import faults
 from conftest import hotspot_cmd
 
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_docs_configuration_md_is_what_the_code_makes():
     assert (ROOT / "docs" / "configuration.md").read_text() == ref.markdown(), (
-        "docs/configuration.md is stale: python -m agents.programs.config_reference > docs/configuration.md")
+        "docs/configuration.md is stale: python -m agents.cli.reference > docs/configuration.md")
 
 
 def test_every_configuration_and_faults_key_is_documented_and_accepted():

@@ -1,10 +1,10 @@
-"""Fleet curves from what the fleet holds (agents/programs/outcome.py): the combined GP as the
+"""Fleet curves from what the fleet holds (agents/results/outcome.py): the combined GP as the
 reporting robot held it after each surfacing, constant between surfacings."""
 
 import numpy as np
 import pytest
 
-from agents.programs.outcome import held_times
+from agents.results.outcome import held_times
 
 
 def rows(*spec):
@@ -35,8 +35,8 @@ def test_held_times_count_the_runs_held_above_a_prefix():
 
 
 def test_fleet_curves_change_only_at_surfacings():
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import simulate
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import simulate
     from field.spec import load_field
 
     fld = load_field("synthetic")
@@ -54,7 +54,7 @@ def test_fleet_curves_change_only_at_surfacings():
 
 def _rebuilt(fleet, cfg, fld):
     """The summary again from the same reports and logs, the curves rebuilt from the dataset."""
-    from agents.programs.summary import fleet_summary
+    from agents.results.summary import fleet_summary
 
     return fleet_summary(cfg, fld, fleet.setups, fleet.reports, {0: None}, dict(fleet.crash), fleet.restarted,
                          {}, fleet.log_states, {}, curves=True,
@@ -65,8 +65,8 @@ def _rebuilt(fleet, cfg, fld):
 def test_lone_robot_curves_off_its_own_gp_equal_the_rebuilt_ones(gp, planner):
     """A lone robot's curves, read off its GP after every step, are the pooled curves of its
     dataset bit for bit (TrueGP, AdaptGP with a refit every step, OptGP, BST)."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import InProcessFleet
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import InProcessFleet
     from field.spec import load_field
 
     fld = load_field("synthetic")
@@ -84,8 +84,8 @@ def test_lone_robot_curves_off_its_own_gp_equal_the_rebuilt_ones(gp, planner):
 def test_lone_robot_restarted_rebuilds_its_curves():
     """A lone robot that crashed and came back holds a GP recovered from its log: its curves are
     rebuilt from the dataset, as a fleet's."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import InProcessFleet
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import InProcessFleet
     from field.spec import load_field
 
     fld = load_field("synthetic")

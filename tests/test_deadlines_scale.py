@@ -1,12 +1,13 @@
-"""The supervisor's deadlines and the memory estimate, in process (agents/programs/deadlines.py,
-agents/programs/resources.py): the barrier timeout of a fleet of processes scales with the
+"""The supervisor's deadlines and the memory estimate, in process (agents/mission/deadlines.py,
+agents/system/resources.py): the barrier timeout of a fleet of processes scales with the
 processes per core (barrier_timeout_for; in process and when given, it does not), every deadline
 with the mission, and what will not fit is refused before anything starts."""
 
 import pytest
 
-from agents.programs.cli import build_parser, config_from_args
-from agents.programs.deadlines import Deadlines, barrier_timeout_for
+from agents.cli.main import build_parser
+from agents.cli.mission_flags import config_from_args
+from agents.mission.deadlines import Deadlines, barrier_timeout_for
 
 
 def test_barrier_timeout_for():
@@ -41,7 +42,7 @@ def test_surfacing_deadline_follows_the_barrier():
 def test_start_deadline_counts_the_load():
     _, cfg = _cfg("--robots", "4")
     quiet, loaded = Deadlines(cfg, load=0).start_s, Deadlines(cfg, load=20).start_s
-    from agents.programs.deadlines import cores
+    from agents.mission.deadlines import cores
 
     c = cores()
     assert quiet == 30 + 4 * max(1, 6 / c) and loaded == 30 + 4 * max(1, 26 / c)
@@ -53,7 +54,7 @@ def test_the_final_wait_ends_well_inside_the_progress_deadline():
     progress deadline: it is never killed as hung for waiting (a forged liveliness token, and a
     real cut under load, made exactly that happen). Every wait's end is written and flushed
     (robot_node.WAIT_ENDS), so the longest silence is the longest single wait."""
-    from agents.programs.robot_node import WAIT_ENDS
+    from agents.mission.robot_node import WAIT_ENDS
 
     assert {"barrier_timeout", "reconcile_wait"} <= set(WAIT_ENDS)
     for bt in (0.5, 1.0, 2.0, 10.0, 30.0):
@@ -73,8 +74,8 @@ def test_the_report_and_the_reconciliation_share_the_runners_patience():
     confirmation deadline."""
     from types import SimpleNamespace
 
-    from agents.programs.deadlines import REPORT_CONFIRM_S
-    from agents.programs.robot_process import report_limit
+    from agents.mission.deadlines import REPORT_CONFIRM_S
+    from agents.mission.robot_process import report_limit
 
     final = lambda waited: SimpleNamespace(info={"sync": {"waited_s": waited}})  # noqa: E731
     assert report_limit(40.0, None) == 40.0
@@ -85,8 +86,8 @@ def test_the_report_and_the_reconciliation_share_the_runners_patience():
 
 
 def test_deadlines_scale_with_the_mission():
-    from agents.programs.config import MissionConfig
-    from agents.programs.deadlines import Deadlines
+    from agents.plan.config import MissionConfig
+    from agents.mission.deadlines import Deadlines
 
     def d(**kw):
         return Deadlines(MissionConfig(**kw).validated(), load=0.0)
@@ -101,8 +102,8 @@ def test_deadlines_scale_with_the_mission():
 
 
 def test_the_memory_estimate_refuses_what_will_not_fit():
-    from agents.programs.config import ConfigError, MissionConfig
-    from agents.programs.resources import check_memory
+    from agents.plan.config import ConfigError, MissionConfig
+    from agents.system.resources import check_memory
 
     big = MissionConfig(robots=1, budget=100_000).validated()
     with pytest.raises(ConfigError, match=r"needs about \d+ GiB of memory \(1 robot\(s\) in this process x "

@@ -22,8 +22,8 @@ DOC = (ROOT / "docs" / "errors.md").read_text()
 
 #: exception types that never leave their module (caught where they are raised), and why
 INTERNAL = {
-    "CutShort": "the second signal's handler unwinding the runner's summary (agents/programs/children.py)",
-    "LauncherGone": "caught by the runner, which then execs the robot (agents/programs/children.py)",
+    "CutShort": "the second signal's handler unwinding the runner's summary (agents/system/children.py)",
+    "LauncherGone": "caught by the runner, which then execs the robot (agents/system/children.py)",
     "Malformed": "a binary envelope's parse failure, returned as a rejection (comms/wire_binary.py)",
     "_Broken": "a broken MCAP record, turned into a RecordingError or a tolerated tail (logs/reader.py)",
 }
@@ -69,7 +69,7 @@ def test_every_error_type_derives_from_the_base():
 def test_bad_input_is_a_value_error_with_exit_2_and_environment_failures_exit_1():
     assert issubclass(InputError, ValueError) and InputError.exit_code == exit_code("bad_input") == 2
     assert EnvironmentFailure.exit_code == exit_code("failure") == 1
-    from agents.programs.children import NameInUse, StartFailed, StartRefused
+    from agents.system.children import NameInUse, StartFailed, StartRefused
     from comms.errors import KeyFileError, MissionUnreachable
 
     assert {c.exit_code for c in (NameInUse, StartRefused, KeyFileError)} == {2}
@@ -105,7 +105,7 @@ def test_docs_errors_names_every_error_type_under_its_exit_code():
 
 def test_the_cli_maps_the_base_to_its_exit_code():
     """A bad input (exit 2, `hotspot: error: ...`), an environment failure (exit 1, a plain line)."""
-    run = lambda *a: subprocess.run([sys.executable, "-m", "agents.programs.cli", *a], capture_output=True,  # noqa: E731
+    run = lambda *a: subprocess.run([sys.executable, "-m", "agents.cli", *a], capture_output=True,  # noqa: E731
                                     text=True, timeout=120, cwd=ROOT)
     p = run("run", "--robots", "0", "--in-process")
     assert p.returncode == 2 and p.stderr.startswith("hotspot: error: robots must be"), p.stderr

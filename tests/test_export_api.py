@@ -103,7 +103,7 @@ def test_export_without_the_extra_exits_2_with_the_install_line(api_run, tmp_pat
     fake.mkdir(parents=True)
     (fake / "__init__.py").write_text("raise ModuleNotFoundError(\"No module named 'pandas'\", name='pandas')\n")
     env = dict(os.environ, PYTHONPATH=f"{tmp_path / 'nopandas'}{os.pathsep}{ROOT}")
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "export", str(cwd / "runs" / "nb"), "--out",
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "export", str(cwd / "runs" / "nb"), "--out",
                         str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT, env=env)
     assert p.returncode == 2, p.stderr
     assert p.stderr.startswith("hotspot: error: ") and "pip install 'hotspot-swarm[export]'" in p.stderr

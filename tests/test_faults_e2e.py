@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.programs.outdir import log_file, log_paths
+from agents.mission.outdir import log_file, log_paths
 from comms.messages import peek
 from logs.info import LINK_FIELDS, info
 from logs.reader import open_recording, read_messages
@@ -76,7 +76,7 @@ def assert_equal_worlds(proc: dict, inproc: dict) -> None:
 
 
 # ------------------------------------------------------------------ what the logs say
-_files = log_paths  # every log of robot rid: earlier incarnations first (agents/programs/outdir.py)
+_files = log_paths  # every log of robot rid: earlier incarnations first (agents/mission/outdir.py)
 
 
 def logged(out: Path, rid: int) -> dict:
@@ -386,8 +386,8 @@ def test_in_process_equals_processes_for_every_gp_mode_and_replay_agrees(tmp, gp
 
 def test_agreement_names_what_each_survivor_lacks_and_a_disagreement_exits_1():
     """summary.json `agreement` from the survivors' reports, and the exit rule built on it."""
-    from agents.programs.runner import mission_outcome
-    from agents.programs.summary import agreement
+    from agents.mission.runner import mission_outcome
+    from agents.results.summary import agreement
 
     def rep(rid, have):  # a report holding seqs 0..n-1 of each origin
         rows = [[o, q, 1, -150.0, 20.0, 0.0] for o, n in have.items() for q in range(n)]
@@ -415,7 +415,7 @@ def test_agreement_names_what_each_survivor_lacks_and_a_disagreement_exits_1():
 
 
 def test_the_runners_lost_verdict_reaches_a_robots_link_and_is_withdrawn_with_its_token():
-    """A `lost/<id>` liveliness token (agents/programs/runner.py `_declare_lost`) is what ends a
+    """A `lost/<id>` liveliness token (agents/mission/runner.py `_declare_lost`) is what ends a
     survivor's wait for that robot in the reconciliation (comms/link.py `MissionLink.lost`, fed
     to the protocol as `gone`); real Zenoh sessions on loopback."""
     from comms import keys

@@ -1,6 +1,6 @@
 """End-to-end: real robot processes over Zenoh on loopback, a real recorder, real MCAP files.
 
-The in-process simulator (agents/programs/inprocess.py) runs the same Robot code with ideal surfacings; a
+The in-process simulator (agents/mission/inprocess.py) runs the same Robot code with ideal surfacings; a
 fault-free fleet of processes must reproduce it exactly (same hotspot, metrics and digests).
 """
 
@@ -9,8 +9,8 @@ import subprocess
 
 import pytest
 
-from agents.programs.config import MissionConfig
-from agents.programs.inprocess import simulate
+from agents.plan.config import MissionConfig
+from agents.mission.inprocess import simulate
 from field.spec import load_field
 from logs.reader import open_recording
 from tests.conftest import hotspot_cmd

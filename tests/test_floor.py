@@ -32,10 +32,10 @@ def test_a_start_inside_the_radius_detects_at_the_first_measurement():
 
 
 def test_the_reconstructed_fleet_floor():
-    """The 4-robot cluster of agents/programs/setups.py on the synthetic field: 6/16/17/23
+    """The 4-robot cluster of agents/plan/setups.py on the synthetic field: 6/16/17/23
     steps at 1 degree, 5/15/16/22 at 2 (the paper's 4.6 and 11.4 for 1 and 2 hotspots are below)."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.setups import default_starts
+    from agents.plan.config import MissionConfig
+    from agents.plan.setups import default_starts
     from field.spec import load_field
 
     fld = load_field("synthetic")

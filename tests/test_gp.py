@@ -8,7 +8,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from agents.gp import truegp as hyper_mod
-from agents.programs import kernel_cache
+from agents.plan import kernel_cache
 from agents.gp.hyper import (Hyper, HyperBounds, adapt_hyper, fit_hyper,
                              log_marginal_likelihood)
 from agents.gp.kernel import se_kernel
@@ -435,7 +435,7 @@ def test_true_hyper_corrupt_cache_is_rewritten(tmp_path):
 
 
 def test_true_hyper_cache_dir_from_env(tmp_path, monkeypatch):
-    from agents.programs.environment import from_environment
+    from agents.system.environment import from_environment
     from field import cache
 
     monkeypatch.setattr(cache, "_dir", cache._dir)  # restored after the test

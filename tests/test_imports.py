@@ -7,15 +7,20 @@ functions too, and no module imports itself back through others.
 - comms/ (the wire): nothing of agents/ or logs/;
 - logs/ (the record): comms/ and field/, never agents/ (and, for provenance only, the libraries
   whose versions and kernels it names);
-- agents/programs/: anything.
+- the programs' rooms, lowest first: agents/plan/ (what a mission is to be), agents/system/ (the
+  operating system: children, launcher, resources, environment), agents/results/ (outcome,
+  summary, report, plots), agents/mission/ (the supervisor, its two drivers, the robot node),
+  agents/experiments/ (trials, statistics, cluster, the paper's numbers), agents/cli/ (one module
+  per verb); each imports only the rooms below it, the four above and third-party libraries;
+  agents/api.py (the Python API) any program room.
 
 Two rules beside the rooms' imports:
-- argparse stays at the edge: only the CLI (agents/programs/cli.py) and the two programs that
-  are processes of their own with their own command line (the launcher, the results tables'
-  generator) import it; every other module takes typed options (agents/programs/options.py);
-- the environment is read by the programs only: comms/, logs/, field/ and the brain neither read
-  nor write os.environ (agents/programs/environment.py does it for them, provenance's numerics
-  variables included).
+- argparse stays at the edge: only the CLI (agents/cli/) and the two programs that are processes
+  of their own with their own command line (the launcher, the results tables' generator) import
+  it; every other module takes typed options (agents/plan/options.py);
+- the environment is the operating system's: only agents/system/ (and the CLI) read or write
+  os.environ; comms/, logs/, field/, the brain and the other program rooms never do
+  (agents/system/environment.py does it for them, provenance's numerics variables included).
 """
 
 import ast
@@ -66,14 +71,24 @@ def project_modules() -> dict[str, Path]:
     return mods
 
 
+#: the rooms of the programs (agents/<room>/), lowest first: a room imports only rooms below it
+#: (and the brain, comms/, field/, logs/); the CLI and the Python API are the two edges
+PROGRAM_ROOMS = ("plan", "system", "results", "mission", "experiments", "cli")
+
+
 def room_of(mod: str) -> str:
     if mod == "agents.robot" or mod.startswith(("agents.gp", "agents.planning")):
         return "brain"
-    if mod.startswith("agents.programs"):
-        return "programs"
-    return mod.split(".")[0]
+    parts = mod.split(".")
+    if parts[0] == "agents" and len(parts) > 1 and parts[1] in PROGRAM_ROOMS + ("api",):
+        return parts[1]
+    return parts[0]
 
 
+#: what each program room may use besides the stdlib: the rooms below it, the four houses, and
+#: third-party libraries (the programs are where the libraries meet)
+_BELOW = {r: set(PROGRAM_ROOMS[:i + 1]) for i, r in enumerate(PROGRAM_ROOMS)}
+_HOUSES = {"brain", "field", "comms", "logs"}
 ALLOWED = {
     "brain": {"brain", "field", "numpy", "scipy", "numba"},  # numba: the compiled MCTS search
     "field": {"field", "numpy", "scipy", "matplotlib", "tifffile"},
@@ -81,6 +96,8 @@ ALLOWED = {
     # threadpoolctl, numba, llvmlite: provenance names the numerical stack a recording was made on
     "logs": {"logs", "comms", "field", "numpy", "mcap", "zenoh", "matplotlib", "lz4", "zstandard", "foxglove",
              "threadpoolctl", "numba", "llvmlite"},
+    **{r: _BELOW[r] | _HOUSES | {"third-party"} for r in PROGRAM_ROOMS},
+    "api": set(PROGRAM_ROOMS) | _HOUSES | {"third-party"},
 }
 
 
@@ -89,13 +106,17 @@ def test_every_room_imports_only_what_it_may():
     bad = []
     for mod, path in sorted(mods.items()):
         room = room_of(mod)
-        if room in ("programs", "agents"):
-            continue  # agents/__init__ and the programs may import anything
+        if room == "agents":
+            continue  # agents/__init__: the version, nothing else
         for imp in sorted(imports(path)):
             top = imp.split(".")[0]
             if top in STDLIB:
                 continue
             target = room_of(imp) if top in ROOMS else top
+            if target == "agents":
+                continue  # `from agents import __version__`
+            if room in PROGRAM_ROOMS + ("api",) and top not in ROOMS:
+                target = "third-party"
             if target not in ALLOWED[room]:
                 bad.append(f"{mod} ({room}) imports {imp} ({target})")
     assert not bad, "\n".join(bad)
@@ -138,13 +159,13 @@ def test_no_import_cycles():
 
 
 def test_the_checker_sees_imports_inside_functions(tmp_path):
-    p = ROOT / "agents" / "programs" / "cli.py"
-    assert "agents.programs.runner" in imports(p)  # imported inside a function there
+    p = ROOT / "agents" / "cli" / "run.py"
+    assert "agents.mission.runner" in imports(p)  # imported inside a function there
 
 
 #: the modules that parse a command line: the CLI, and the two programs that run as processes of
 #: their own with their own (internal) command line
-ARGPARSE_OK = {"agents.programs.cli", "agents.programs.launcher", "agents.programs.results_tables"}
+ARGPARSE_OK = {"agents.cli", "agents.system.launcher", "agents.results.results_tables"}
 #: modules below the programs allowed to read the environment, each with why (none)
 ENVIRON_OK: dict[str, str] = {}
 
@@ -152,13 +173,13 @@ ENVIRON_OK: dict[str, str] = {}
 def test_no_argparse_below_the_cli():
     bad = []
     for mod, path in sorted(project_modules().items()):
-        if mod in ARGPARSE_OK:
+        if mod in ARGPARSE_OK or mod.startswith("agents.cli."):
             continue
         tree = ast.parse(path.read_text(), str(path))
         names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
         if "argparse" in {i.split(".")[0] for i in imports(path)} or "Namespace" in names:
             bad.append(mod)
-    assert not bad, f"argparse below the CLI (take typed options: agents/programs/options.py): {bad}"
+    assert not bad, f"argparse below the CLI (take typed options: agents/plan/options.py): {bad}"
 
 
 def _reads_environment(path: Path) -> list[str]:
@@ -176,13 +197,13 @@ def _reads_environment(path: Path) -> list[str]:
     return hits
 
 
-def test_comms_logs_field_and_the_brain_read_no_environment_variable():
+def test_only_the_operating_system_room_reads_the_environment():
     bad = []
     for mod, path in sorted(project_modules().items()):
-        if room_of(mod) in ("programs", "agents") or mod in ENVIRON_OK:
+        if room_of(mod) in ("system", "cli", "agents") or mod in ENVIRON_OK:
             continue
         bad += [f"{mod} {hit}" for hit in _reads_environment(path)]
-    assert not bad, "the environment is the programs' (agents/programs/environment.py):\n" + "\n".join(bad)
+    assert not bad, "the environment is the operating-system room's (agents/system/):\n" + "\n".join(bad)
 
 
 def test_importing_the_package_changes_no_environment_variable():

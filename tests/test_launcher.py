@@ -1,4 +1,4 @@
-"""The launcher (agents/programs/launcher.py): robots forked from one pre-imported process, adopted
+"""The launcher (agents/system/launcher.py): robots forked from one pre-imported process, adopted
 by the runner, with the same file descriptors, exit codes and science as exec'd robots."""
 
 import json
@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from agents.programs.children import Child, LauncherGone, ProcessGroup
-from agents.programs.launcher import Launcher, set_subreaper
+from agents.system.children import Child, LauncherGone, ProcessGroup
+from agents.system.launcher import Launcher, set_subreaper
 from tests.conftest import hotspot_cmd
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl and pidfd are Linux's")
@@ -114,7 +114,7 @@ def test_a_launcher_that_fails_says_so_in_one_line():
 
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     try:
-        p = subprocess.run([sys.executable, "-m", "agents.programs.launcher", "--sock-fd", str(theirs.fileno()),
+        p = subprocess.run([sys.executable, "-m", "agents.system.launcher", "--sock-fd", str(theirs.fileno()),
                             "--init", "agents.no_such_module:f"], pass_fds=(theirs.fileno(),), capture_output=True,
                            timeout=60, text=True)
     finally:
@@ -129,7 +129,7 @@ def test_a_launcher_that_fails_says_so_in_one_line():
 def test_an_adopted_childs_wait_times_out_then_sees_its_signal(monkeypatch, pidfd):
     """Adopted.wait with pidfd_open and without it (kernels before 5.3: it polls waitpid):
     a timeout raises TimeoutExpired while the child lives; after SIGKILL it returns -9."""
-    from agents.programs.launcher import Adopted
+    from agents.system.launcher import Adopted
 
     if not pidfd:
         monkeypatch.delattr(os, "pidfd_open", raising=False)

@@ -542,7 +542,7 @@ def test_layout_file_is_generated_and_names_view_topics():
 
 
 def test_plot_mission_draws_four_panels(tmp_path, mission):
-    from agents.programs.mission_plot import plot_mission
+    from agents.results.mission_plot import plot_mission
     from field.spec import load_field
 
     s, _ = mission
@@ -565,9 +565,9 @@ def test_the_runners_mission_png_shows_the_final_posterior_cells_and_curves(tmp_
     the fleet's final posterior (the mean's argmax is the reported hotspot) with the last cells."""
     import matplotlib.image as mpimg
 
-    import agents.programs.mission_plot as mp
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import InProcessFleet
+    import agents.results.mission_plot as mp
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import InProcessFleet
     from field.spec import load_field
 
     s, out = mission

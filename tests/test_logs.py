@@ -449,7 +449,7 @@ def test_robot_logs_write_the_field_record_encoded_once(tmp_path):
     """Every robot log of a fleet carries the same /mission/field bytes, encoded once per field
     object, grid and kernel: exactly encode_json(field_record(...))."""
     from agents.gp.hyper import Hyper
-    from agents.programs.config import MissionConfig
+    from agents.plan.config import MissionConfig
     from field.spec import load_field
     from logs import robotlog
     from logs.writer import encode_json

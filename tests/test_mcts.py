@@ -175,8 +175,8 @@ def test_stopping_rollouts_end_at_their_first_exit(kernel):
 
 
 def test_a_robot_s_epoch_horizon_runs_to_the_next_surfacing():
-    from agents.programs.config import MissionConfig
-    from agents.programs.setups import make_robots
+    from agents.plan.config import MissionConfig
+    from agents.plan.setups import make_robots
     from field.spec import load_field
 
     fld = load_field("synthetic")

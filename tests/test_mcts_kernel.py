@@ -102,8 +102,8 @@ def test_the_kernel_builds_the_reference_tree(k):
 def test_plans_and_missions_agree(monkeypatch):
     """Whole plans (next pose and every statistic) and a short single-robot and fleet mission
     through either path give the same paths, bit for bit."""
-    from agents.programs.config import MissionConfig
-    from agents.programs.inprocess import simulate
+    from agents.plan.config import MissionConfig
+    from agents.mission.inprocess import simulate
     from field.spec import load_field
 
     reward, region = ucb(3), Region(BOX, GENS, owner=2)

@@ -503,7 +503,7 @@ def test_a_host_cut_for_good_is_lost_as_unreachable_and_the_others_finish(tmp_pa
     for r in lost.values():
         assert r["lost_reason"] == "unreachable" and 15 <= r["lost_at"] < 60
     # the survivors agree: b's dead links' lingering closes no longer hold every Zenoh RX worker
-    # of a's processes (agents/programs/environment.py size_zenoh_runtime; docs/notes/link-cuts.md)
+    # of a's processes (agents/system/environment.py size_zenoh_runtime; docs/notes/link-cuts.md)
     assert s["dataset"]["by_origin"]["0"] == 60 and s["dataset"]["by_origin"]["1"] == 60
     assert s["dataset"]["agree"], s["dataset"]
     digests = {r["id"]: r["dataset_digest"] for r in s["robots"]}

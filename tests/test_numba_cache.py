@@ -1,10 +1,10 @@
-"""agents/programs/numba_cache.py: the runner's check that the compiled search is cached."""
+"""agents/system/numba_cache.py: the runner's check that the compiled search is cached."""
 
 import hashlib
 import pickle
 from pathlib import Path
 
-from agents.programs import numba_cache
+from agents.system import numba_cache
 
 
 def _index(d, stem, fn, version, stamp, overloads):

@@ -5,7 +5,7 @@ import subprocess
 
 import numpy as np
 
-from agents.programs.experiments import mean_interval
+from agents.experiments.experiments import mean_interval
 from conftest import hotspot_cmd
 
 
@@ -36,7 +36,7 @@ _DRAW = """
 import sys, numpy as np
 if sys.argv[1] == "usual":
     import matplotlib.figure  # imported as usual: the hook then stays out
-from agents.programs import mission_plot
+from agents.results import mission_plot
 import matplotlib.artist as artist
 lon, lat = np.linspace(0, 4, 30), np.linspace(10, 13, 20)
 truth = np.add.outer(np.sin(lat), np.cos(lon))

@@ -1,4 +1,4 @@
-"""A fleet of robot processes shows its progress on stderr (agents/programs/progress.py): each
+"""A fleet of robot processes shows its progress on stderr (agents/mission/progress.py): each
 robot's last surfacing heard, the fleet's mission time and surfacings; off with --json or when
 stderr is not a terminal unless --progress is given."""
 
@@ -7,8 +7,8 @@ import re
 import subprocess
 from types import SimpleNamespace
 
-from agents.programs.options import RunOptions
-from agents.programs.progress import FleetProgress, enabled
+from agents.plan.options import RunOptions
+from agents.mission.progress import FleetProgress, enabled
 from tests.conftest import hotspot_cmd
 
 CFG = SimpleNamespace(n_steps=23, epoch_steps=10)

@@ -47,9 +47,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.programs.config import MissionConfig, n_surfacings
-from agents.programs.inprocess import InProcessFleet
-from agents.programs.summary import undelivered
+from agents.plan.config import MissionConfig, n_surfacings
+from agents.mission.inprocess import InProcessFleet
+from agents.results.summary import undelivered
 from comms.faults import faults_from_dict, to_toml
 from comms.holdings import Holdings
 from comms.messages import WIRES, ack_bound, decode
@@ -329,7 +329,7 @@ def test_the_replay_command_replays_the_schedule(field, tmp_path):
                         faults={"dropout": {"p": 0.5, "links": {}}, "crash": {"1": 5}, "restart": {"1": 8},
                                 "stall": {"2": [2]}}).validated()
     cmd = replay_command(cfg).removeprefix("replay: hotspot ").split()
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", *cmd, "--json"], capture_output=True, timeout=120)
+    p = subprocess.run([sys.executable, "-m", "agents.cli", *cmd, "--json"], capture_output=True, timeout=120)
     assert p.returncode == 0, p.stderr.decode()[-2000:]
     s = json.loads(p.stdout)
     assert s["config"]["faults"] == cfg.to_dict()["faults"] and s["config"]["grid_n"] == GRID

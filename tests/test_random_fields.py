@@ -210,7 +210,7 @@ def test_malformed_family_specs_raise_one_line(spec, what):
 
 
 def test_malformed_family_specs_exit_2_with_one_line_through_the_cli(tmp_path, capsys):
-    from agents.programs.cli import main
+    from agents.cli.main import main
 
     out = tmp_path / "x.png"
     for spec in ["gp:abc", "gp:1,lengthscale=-1", "bumps:1,k=2", "gp:1,colour=red"]:

@@ -55,7 +55,7 @@ def test_rounding_keeps_16_mantissa_bits_to_nearest():
 
 
 def _mission(out: Path, compression: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--in-process", "--robots", "2", "--budget", "20",
+    cmd = [sys.executable, "-m", "agents.cli", "run", "--in-process", "--robots", "2", "--budget", "20",
            "--epoch-steps", "5", "--iterations", "10", "--seed", "3", "--compression", compression,
            "--json", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -132,7 +132,7 @@ def test_log_times_are_mission_time_and_publish_times_the_wall_clock(missions):
                 if channel.topic in ("/robot/0/step", "/robot/0/sample", "/robot/0/surface"):
                     assert m.log_time == json.loads(m.data)["t"] * 10**9
     # replay still orders by mission time and reports what the run reported
-    from agents.programs.export import posterior_arrays
+    from agents.results.export import posterior_arrays
     from logs.mission_record import load_mission
 
     assert list(posterior_arrays(load_mission(missions / "zstd"))["time"]) == [0, 5, 10, 15, 20]

@@ -6,14 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from agents.programs.results_tables import load, markdown, results_md, show_text, text
+from agents.results.results_tables import load, markdown, results_md, show_text, text
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_docs_results_md_is_exactly_what_the_generator_makes():
     assert (ROOT / "docs" / "results.md").read_text(encoding="utf-8") == results_md(ROOT / "docs"), (
-        "docs/results.md is stale: python -m agents.programs.results_tables --write docs/results.md")
+        "docs/results.md is stale: python -m agents.results.results_tables --write docs/results.md")
 
 
 def test_every_committed_result_file_has_a_section():
@@ -59,7 +59,7 @@ def test_tables_are_generic_over_new_keys_and_mark_wins():
 
 def test_experiment_show_prints_any_result_file_and_refuses_what_is_not_one(tmp_path):
     f = ROOT / "docs" / "results-table4-syn.json"
-    p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "experiment", "show", str(f)],
+    p = subprocess.run([sys.executable, "-m", "agents.cli", "experiment", "show", str(f)],
                        capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     assert p.stdout == show_text(load(f)) + "\n"
@@ -69,6 +69,6 @@ def test_experiment_show_prints_any_result_file_and_refuses_what_is_not_one(tmp_
     other = tmp_path / "other.json"
     other.write_text(json.dumps({"config": {}}))
     for path in (bad, other, tmp_path / "missing.json"):
-        p = subprocess.run([sys.executable, "-m", "agents.programs.cli", "experiment", "show", str(path)],
+        p = subprocess.run([sys.executable, "-m", "agents.cli", "experiment", "show", str(path)],
                            capture_output=True, text=True, cwd=ROOT)
         assert p.returncode == 2 and p.stderr.startswith("hotspot: error: ") and len(p.stderr.splitlines()) == 1, p.stderr

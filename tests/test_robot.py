@@ -1,11 +1,11 @@
-"""The Robot state machine and in-process missions (agents/robot.py, agents/programs/inprocess.py)."""
+"""The Robot state machine and in-process missions (agents/robot.py, agents/mission/inprocess.py)."""
 
 import numpy as np
 import pytest
 
-from agents.programs.config import MissionConfig, is_surfacing
-from agents.programs.inprocess import InProcessFleet, simulate
-from agents.programs.setups import make_robots
+from agents.plan.config import MissionConfig, is_surfacing
+from agents.mission.inprocess import InProcessFleet, simulate
+from agents.plan.setups import make_robots
 from agents.robot import digest_of
 from field.spec import load_field
 

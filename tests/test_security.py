@@ -36,7 +36,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from agents.programs.config import MissionConfig
+from agents.plan.config import MissionConfig
 from comms import keys, messages, wire_binary
 from comms.keyfile import read_key_file
 from comms.link import MissionLink
@@ -798,7 +798,7 @@ def test_the_dial_rule_is_laid_on_every_config_unless_the_file_sets_one(tmp_path
 
 RX_THREADS = """
 import os, time
-from agents.programs.environment import size_zenoh_runtime
+from agents.system.environment import size_zenoh_runtime
 from comms.session import open_session, free_tcp_port
 size_zenoh_runtime(12)
 p = free_tcp_port()
@@ -820,8 +820,8 @@ def test_zenohs_rx_runtime_gets_a_worker_per_peer_unless_the_user_sized_it(monke
     """A dead peer's lingering TCP close holds one RX worker for 10 s (comms/session.py): every
     process asks for one per possible peer, at least RX_WORKERS_MIN, and leaves a user's own
     ZENOH_RUNTIME alone; ours, inherited by a child process, is replaced by the child's own
-    (agents/programs/environment.py)."""
-    from agents.programs import environment as session
+    (agents/system/environment.py)."""
+    from agents.system import environment as session
 
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
     monkeypatch.delenv("HOTSPOT_ZENOH_RUNTIME", raising=False)

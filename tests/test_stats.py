@@ -1,4 +1,4 @@
-"""Experiment statistics (agents/programs/stats.py): the signed-rank p against scipy's public
+"""Experiment statistics (agents/experiments/stats.py): the signed-rank p against scipy's public
 permutation test, Holm-Bonferroni by hand, the win rule, mission averages, curve bands."""
 
 import math
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from agents.programs import stats
-from agents.programs.stats import compare, holm, mean_interval, paired, trial_metrics, wilcoxon_p, win
+from agents.experiments import stats
+from agents.experiments.stats import compare, holm, mean_interval, paired, trial_metrics, wilcoxon_p, win
 
 
 def scipy_exact(d):

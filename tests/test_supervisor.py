@@ -1,5 +1,5 @@
 """The supervisor's rules, one test each, and its state machine fed events by hand (no process,
-no clock, no network: agents/programs/supervisor.py); then in-process missions whose faults file
+no clock, no network: agents/mission/supervisor.py); then in-process missions whose faults file
 schedules supervision events (hang, kill, freeze, interrupt), driven through the same supervisor on
 the logical clock."""
 
@@ -9,10 +9,10 @@ from types import SimpleNamespace
 
 import pytest
 
-from agents.programs import supervisor as sv
-from agents.programs.config import MissionConfig
-from agents.programs.inprocess import InProcessFleet
-from agents.programs.supervisor import (EPOCHS, FINAL_SURFACING, JOINING, RECONCILIATION, REPORTING, Fail, Finish,
+from agents.mission import supervisor as sv
+from agents.plan.config import MissionConfig
+from agents.mission.inprocess import InProcessFleet
+from agents.mission.supervisor import (EPOCHS, FINAL_SURFACING, JOINING, RECONCILIATION, REPORTING, Fail, Finish,
                                         Kill, LoseRecorder, Lost, Signal, Spawn, Stopping, Supervisor)
 from field.spec import load_field
 

@@ -2,7 +2,7 @@
 repair), and the bytes of a surfacing stay within docs/faults.md's formula N (67 m + 8 N + 420)
 (m new samples per robot per surfacing) plus what the repairs carry, at N = 4, 8 and 16.
 
-Measured in-process (agents/programs/inprocess.py over comms/memnet.py: the same envelopes, the
+Measured in-process (agents/mission/inprocess.py over comms/memnet.py: the same envelopes, the
 same bytes and the same protocol as over Zenoh), every publication seen by the network's tap.
 The formula's terms (docs/faults.md "Traffic"): a data message is ~160 bytes of envelope plus
 ~67 bytes per sample row, an ack ~140 bytes plus ~8 bytes per robot, a repair ~120 bytes plus
@@ -16,8 +16,8 @@ from collections import defaultdict
 
 import pytest
 
-from agents.programs.config import MissionConfig, is_surfacing
-from agents.programs.inprocess import InProcessFleet
+from agents.plan.config import MissionConfig, is_surfacing
+from agents.mission.inprocess import InProcessFleet
 from comms.messages import peek
 from field.spec import load_field
 

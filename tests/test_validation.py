@@ -35,7 +35,7 @@ def test_a_bad_constraint_is_refused():
 
 
 def test_configuration_faults_and_flags_speak_the_vocabulary():
-    from agents.programs.config import ConfigError, MissionConfig
+    from agents.plan.config import ConfigError, MissionConfig
     from comms.faults import FaultConfigError, faults_from_dict
 
     with pytest.raises(ConfigError, match=r"^robots must be an integer in \[1, 64\], got 0$"):
@@ -48,7 +48,7 @@ def test_configuration_faults_and_flags_speak_the_vocabulary():
         faults_from_dict({"dropout": 1.5})
     with pytest.raises(FaultConfigError, match=r"^bandwidth.preset: must be one of iridium-sbd, radio, got 'x'$"):
         faults_from_dict({"bandwidth": {"preset": "x"}})
-    from agents.programs.cli import _prob
+    from agents.cli.args import probability as _prob
 
     with pytest.raises(Exception, match=r"expected a probability in \[0, 1\], got '2'"):
         _prob("2")

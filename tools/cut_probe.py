@@ -41,7 +41,7 @@ ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
 def hotspot(*args) -> list[str]:
-    return [sys.executable, "-m", "agents.programs.cli", *args]
+    return [sys.executable, "-m", "agents.cli", *args]
 
 
 class Tail:

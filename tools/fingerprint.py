@@ -157,7 +157,7 @@ def run_one(name: str, workdir: Path) -> dict:
     """Run mission `name` into workdir/name; returns its fingerprint."""
     in_process, args, faults = MISSIONS[name]
     out = workdir / name
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", *args, "--mission", f"fp-{name}",
+    cmd = [sys.executable, "-m", "agents.cli", "run", *args, "--mission", f"fp-{name}",
            "--out", str(out), "--json"]
     if in_process:
         cmd.append("--in-process")

@@ -3,7 +3,7 @@
 Each DIR is an experiment's output (its trials.json). Trials are matched across the labels by
 (method, field, seed), so runs that differ only in one option (e.g. `--kernel`) pair trial by
 trial; every label is compared with the reference label on every metric the trials share, with
-agents/programs/stats.py's paired statistics (mean difference, 95% bootstrap interval, exact
+agents/experiments/stats.py's paired statistics (mean difference, 95% bootstrap interval, exact
 signed-rank p) and Holm-Bonferroni over one metric's comparisons. Prints JSON on stdout.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.programs.stats import compare, holm_families, trial_metrics  # noqa: E402
+from agents.experiments.stats import compare, holm_families, trial_metrics  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -108,7 +108,7 @@ class _Proc:
 
 
 def _cli(*args) -> list[str]:
-    return [sys.executable, "-m", "agents.programs.cli", *args]
+    return [sys.executable, "-m", "agents.cli", *args]
 
 
 def records(log: Path, rid: int, kind: str) -> list[dict]:
@@ -138,7 +138,7 @@ def run(s: CutSchedule, tmp: Path, mission: str = "cuts", extra=()) -> dict:
     """Run one schedule in a fresh two-host lab (`extra`: more `hotspot run` flags); returns its
     outcome."""
     sys.path.insert(0, str(ROOT))
-    from agents.programs.config import MissionConfig, n_surfacings
+    from agents.plan.config import MissionConfig, n_surfacings
     from tools.netns import Lab
 
     n_surf = n_surfacings(MissionConfig(robots=4, budget=BUDGET, epoch_steps=5).validated())

@@ -12,11 +12,11 @@ The list (docs/results-commands.txt) has one entry per result:
 
 Each entry's command runs with `--out WORK/NAME` (a `{out}` in the command is that directory,
 for commands that write a file, e.g. `hotspot field show gp:0 --out {out}/field.png`), as
-`python -m agents.programs.cli ...` so the checkout's own code runs. Experiments run with
+`python -m agents.cli ...` so the checkout's own code runs. Experiments run with
 `--resume`: a killed regeneration, started again, reruns only the trials missing from each
 experiment's trials.jsonl, and an entry whose outputs are installed with the same command is
 skipped (WORK/state.json; `--fresh` forgets it). `--jobs J` replaces each experiment's `--jobs`;
-`--scheduler ADDR` drops it and sends the trials to a Dask cluster (agents/programs/cluster.py).
+`--scheduler ADDR` drops it and sends the trials to a Dask cluster (agents/experiments/cluster.py).
 When an entry is done its JSON and figures are copied under `--dest` (the checkout by default).
 
 Progress: before each entry its estimated time (the wall time the committed JSON records, or 10 s)
@@ -82,7 +82,7 @@ class Entry:
                 args += ["--scheduler", scheduler]
             if "--resume" not in args:
                 args.append("--resume")
-        return [sys.executable, "-m", "agents.programs.cli"] + args
+        return [sys.executable, "-m", "agents.cli"] + args
 
 
 def _drop(args: list[str], flag: str) -> list[str]:

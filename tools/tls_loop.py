@@ -48,7 +48,7 @@ def free_port() -> int:
 
 def mission(out: Path, extra: list[str], timeout: float) -> tuple[dict | None, str, float]:
     """One `hotspot run --json` in its own process group; (summary or None, stderr, seconds)."""
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", *FLEET, *extra, "--out", str(out), "--json"]
+    cmd = [sys.executable, "-m", "agents.cli", "run", *FLEET, *extra, "--out", str(out), "--json"]
     t0 = time.monotonic()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                          cwd=ROOT, start_new_session=True)

@@ -1,4 +1,4 @@
-"""TrueGP hyperparameters of a field: the fit (its on-disk cache is agents/programs/kernel_cache.py).
+"""TrueGP hyperparameters of a field: the fit (its on-disk cache is agents/plan/kernel_cache.py).
 
 Paper section V: the SE kernel's (sigma_0, l1, l2, omega^2) were "estimated a priori using a
 30 x 30 grid on this field and minimizing the negative log marginal likelihood of the values at

@@ -1,4 +1,5 @@
-"""hotspot-swarm: agents/, one robot's brain (robot.py, gp/, planning/) and the programs around it (programs/)."""
+"""hotspot-swarm: agents/, one robot's brain (robot.py, gp/, planning/) and the programs around it, in rooms
+(plan/, system/, results/, mission/, experiments/, cli/; docs/DESIGN.md)."""
 
 #: The version: it moves when behaviour does (CHANGELOG.md); pyproject.toml reads it from here.
 __version__ = "0.2.0"

@@ -99,7 +99,12 @@ ACTIVITIES = (
     ("field", "field/", ""),
     ("robot and node (other)", "agents/robot.py", ""),
     ("robot and node (other)", "agents/mission/robot_node.py", ""),
-    ("runner and summary (other)", "agents/programs/", ""),
+    ("runner and summary (other)", "agents/mission/", ""),
+    ("runner and summary (other)", "agents/results/", ""),
+    ("runner and summary (other)", "agents/plan/", ""),
+    ("runner and summary (other)", "agents/system/", ""),
+    ("runner and summary (other)", "agents/experiments/", ""),
+    ("runner and summary (other)", "agents/cli/", ""),
     ("comms (other)", "comms/", ""),
 )
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.system.environment import one_blas_thread, size_zenoh_runtime
+from logs.mission_files import SUMMARY
 
 __all__ = ["MissionResult", "ExperimentResult", "Run", "run_mission", "run_experiment", "open_run"]
 
@@ -107,7 +108,7 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf), one_blas_thread():
         code = _run(cfg, opts)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / SUMMARY).read_text())
     return MissionResult(exit_code=int(code), out=out, summary=summary, text=buf.getvalue())
 
 
@@ -208,6 +209,6 @@ def open_run(path) -> Run:
         from logs.reader import RecordingError
 
         raise RecordingError(f"{path}: no such file or directory")
-    s = path / "summary.json" if path.is_dir() else None
+    s = path / SUMMARY if path.is_dir() else None
     summary = json.loads(s.read_text()) if s is not None and s.exists() else None
     return Run(path=path, summary=summary)

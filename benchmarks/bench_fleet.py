@@ -29,6 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from logs.mission_files import robot_log  # noqa: E402
 from logs.reader import open_recording  # noqa: E402
 
 
@@ -47,7 +48,7 @@ def exchange_ms(out: Path, n: int) -> list[float]:
     arrive: dict[int, list[int]] = {}
     done: dict[int, list[int]] = {}
     for rid in range(n):
-        for m in open_recording(out / f"robot-{rid}.mcap").messages(f"/robot/{rid}/surface"):
+        for m in open_recording(out / robot_log(rid)).messages(f"/robot/{rid}/surface"):
             rec = json.loads(m.data)
             ex = rec.get("exchange", {})
             if "arrive_ns" in ex:

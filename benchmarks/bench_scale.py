@@ -101,11 +101,12 @@ def final_work(out: Path, cfg: dict) -> float | None:
     from agents.plan.setups import build_setups
     from field import samples
     from field.spec import load_field
+    from logs.mission_files import robot_log
     from logs.reader import open_recording
 
     try:
         body = None
-        for m in open_recording(out / "robot-0.mcap").messages("/robot/0/final"):
+        for m in open_recording(out / robot_log(0)).messages("/robot/0/final"):
             body = json.loads(m.data)
         if body is None:
             return None

@@ -33,6 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from logs.mission_files import robot_log  # noqa: E402
 from tests.test_supervision import CLOCK, Mission, group_alive, mission_procs, wait_for  # noqa: E402
 
 
@@ -66,7 +67,7 @@ def case(name: str, tmp: Path, k: int) -> dict:
             return {"s": time.monotonic() - t_start, "exit": m.proc.returncode}
         if name == "hang-robot":
             assert m.wait_t(1, 10)
-            f = m.out / "robot-1.mcap"
+            f = m.out / robot_log(1)
             wait_for(lambda: m.last_t(1) >= 10, what="t = 10")
             t0 = f.stat().st_mtime  # its last write, on the wall clock
             t1 = _line_time(m, "lost robot 1 ")

@@ -27,6 +27,7 @@ HERE = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(HERE))
 
 from benchmarks.baseline import baseline_s  # noqa: E402
+from logs.mission_files import CONFIG, MISSION_PNG, MISSION_RECORDING, SUMMARY, robot_log  # noqa: E402
 
 
 def one(robots: int, budget: int, seed: int, extra: list[str]) -> dict:
@@ -42,13 +43,13 @@ def one(robots: int, budget: int, seed: int, extra: list[str]) -> dict:
     try:
         first, last = [], []
         for rid in range(robots):
-            with open(out / f"robot-{rid}.mcap", "rb") as f:
+            with open(out / robot_log(rid), "rb") as f:
                 st = make_reader(f).get_summary().statistics
             first.append(st.message_start_time / 1e9 - t0)
             last.append(st.message_end_time / 1e9 - t0)
         row.update(robot_logs_open_s=[min(first), max(first)], robots_done_s=max(last))
-        for key, name in (("config_s", "config.json"), ("recorder_done_s", "mission.mcap"),
-                          ("summary_s", "summary.json"), ("png_s", "mission.png")):
+        for key, name in (("config_s", CONFIG), ("recorder_done_s", MISSION_RECORDING),
+                          ("summary_s", SUMMARY), ("png_s", MISSION_PNG)):
             row[key] = (out / name).stat().st_mtime - t0
     finally:
         shutil.rmtree(out.parent, ignore_errors=True)

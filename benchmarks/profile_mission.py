@@ -47,10 +47,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads: as in every hotspot process)
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
+from logs.mission_files import MISSION_PNG  # noqa: E402
 
 #: phases, by the outermost frame that names one (function name, file fragment)
 PHASES = (
-    ("mission.png", "mission_png", "mission_plot.py"),
+    (MISSION_PNG, "mission_png", "mission_plot.py"),
     ("summary (final fit, curves)", "fleet_summary", "summary.py"),
     ("summary (final fit, curves)", "_curves_worker", "summary.py"),
     ("steps", "InProcessFleet.step", "inprocess.py"),
@@ -361,7 +362,7 @@ TIMED = (
     ("agents.results.summary", "fleet_summary", "summary (final fit here, curves on a thread)"),
     ("agents.results.outcome", "mission_science", "  final fit and estimate (mission_science)"),
     ("agents.results.outcome", "pooled_curve", "  per-step curves (pooled_curve, its own thread)"),
-    ("agents.results.mission_plot", "mission_png", "mission.png"),
+    ("agents.results.mission_plot", "mission_png", MISSION_PNG),
     ("agents.gp.posterior", "GridGP._update", "across all: the GP folding in new rows (GridGP._update)"),
     ("agents.gp.hyper", "fit_hyper", "across all: hyperparameter fits (fit_hyper)"),
     ("agents.planning.partition", "generators", "across all: Lloyd / Voronoi generators"),

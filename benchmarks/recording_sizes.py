@@ -25,6 +25,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's readers (logs/grid_pb.py), not an installed copy
+
+from logs.mission_files import robot_log  # noqa: E402
+
 MISSION = ["--in-process", "--seed", "3"]
 
 
@@ -83,8 +86,8 @@ def main(argv=None) -> int:
                 out = Path(tmp) / f"{label}-{c}"
                 res[f"{label}/{c}"] = {"files": run(root, c, out)}
                 if c == "zstd":
-                    res[f"{label}/{c}"]["robot-0 topics"] = topics(out / "robot-0.mcap")
-                    res[f"{label}/{c}"]["robot-0 grid bits"] = grid_bits(out / "robot-0.mcap")
+                    res[f"{label}/{c}"]["robot-0 topics"] = topics(out / robot_log(0))
+                    res[f"{label}/{c}"]["robot-0 grid bits"] = grid_bits(out / robot_log(0))
     for k, v in res.items():
         v["total"] = sum(v["files"].values())
     if a.json:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from logs import grid_pb
+from logs.mission_files import MISSION_RECORDING, ROBOT_LOGS, recordings
 from logs.reader import RecordingError, open_recording
 
 
@@ -78,9 +79,9 @@ class MissionRecord:
 
 def _files(path: Path) -> list[Path]:
     if path.is_dir():
-        files = sorted(path.glob("robot-*.mcap")) + sorted(path.glob("mission.mcap"))
+        files = recordings(path)
         if not files:
-            raise RecordingError(f"{path}: no robot-*.mcap or mission.mcap in this directory")
+            raise RecordingError(f"{path}: no {ROBOT_LOGS} or {MISSION_RECORDING} in this directory")
         return files
     if not path.exists():
         raise RecordingError(f"{path}: no such file or directory")

@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from logs.mission_files import MISSION_RECORDING
 from logs.reader import RecordingError
 
 
@@ -76,7 +77,7 @@ def info_main(file, as_json: bool = False) -> int:
 
     path = Path(file)
     if path.is_dir():  # a mission directory: each of its recordings, the recorder's first
-        files = sorted(path.glob("*.mcap"), key=lambda f: (f.name != "mission.mcap", f.name))
+        files = sorted(path.glob("*.mcap"), key=lambda f: (f.name != MISSION_RECORDING, f.name))
         if not files:
             raise RecordingError(f"{path}: no MCAP files in this directory")
         ds = {f.name: info(f) for f in files}

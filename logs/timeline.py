@@ -28,6 +28,7 @@ import numpy as np
 
 from comms import wire_binary
 from logs import grid_pb, schemas
+from logs.mission_files import MISSION_RECORDING, ROBOT_LOGS, recordings
 from logs.reader import RecordingError, open_recording
 from logs.view import FieldInfo, MissionView
 
@@ -61,9 +62,9 @@ def mission_files(paths) -> list[Path]:
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
-            found = sorted(p.glob("robot-*.mcap")) + sorted(p.glob("mission.mcap"))
+            found = recordings(p)
             if not found:
-                raise RecordingError(f"{p}: no robot-*.mcap or mission.mcap in this directory")
+                raise RecordingError(f"{p}: no {ROBOT_LOGS} or {MISSION_RECORDING} in this directory")
             out += found
         elif p.exists():
             out.append(p)

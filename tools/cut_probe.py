@@ -29,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from logs.mission_files import robot_log  # noqa: E402
 from tools.netns import Lab  # noqa: E402
 
 FLEET_JSON5 = '{ mode: "peer", scouting: { multicast: { enabled: false } }, listen: { endpoints: ["tcp/0.0.0.0:0"] }%s }\n'
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
                           cwd=tmp / "b", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
             procs[f"robot{i}"] = Tail(p, f"robot{i}")
         started = time.monotonic()
-        log = tmp / "b" / "runs" / "cut" / "robot-2.mcap"
+        log = tmp / "b" / "runs" / "cut" / robot_log(2)
         if a.cut_at_t is not None:
             while _last_t(log) < a.cut_at_t:
                 if time.monotonic() > started + a.deadline:

@@ -131,10 +131,11 @@ def _is_crash_event(p) -> bool:
 
 def recording_digests(path: Path) -> dict[str, str]:
     """{topic: digest} of one MCAP file's content (module docstring for what is left out)."""
+    from logs.mission_files import kept_incarnation
     from logs.reader import read_messages
 
     msgs = [(m.topic, _payload(m.schema_name, m.data)) for m in read_messages(path)]
-    if re.search(r"\.inc\d+\.mcap$", path.name):  # an incarnation that crashed: see the module docstring
+    if kept_incarnation(path.name) is not None:  # an incarnation that crashed: see the module docstring
         last = max((p[1].get("t", 0) for t, p in msgs if t.endswith("/step") and isinstance(p[1], dict)), default=0)
         msgs = [(t, p) for t, p in msgs if not ("/rx" in t and isinstance(p[1], dict) and p[1].get("t", 0) > last)]
     topics: dict[str, list] = {}

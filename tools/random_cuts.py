@@ -139,6 +139,7 @@ def run(s: CutSchedule, tmp: Path, mission: str = "cuts", extra=()) -> dict:
     outcome."""
     sys.path.insert(0, str(ROOT))
     from agents.plan.config import MissionConfig, n_surfacings
+    from logs.mission_files import robot_log
     from tools.netns import Lab
 
     n_surf = n_surfacings(MissionConfig(robots=4, budget=BUDGET, epoch_steps=5).validated())
@@ -158,7 +159,7 @@ def run(s: CutSchedule, tmp: Path, mission: str = "cuts", extra=()) -> dict:
                                        f"tcp/{lab.addr('a')}:{PORT}", "--zenoh-config", "fleet.json5"), tmp / "b")
                   for i in (2, 3)]
         launched = time.monotonic()
-        log = tmp / "b" / "runs" / mission / "robot-2.mcap"
+        log = tmp / "b" / "runs" / mission / robot_log(2)
         procs = [run_p, *robots]
         cut_at = None
         while cut_at is None:

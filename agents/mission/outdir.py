@@ -9,8 +9,9 @@
   mission and pid that hold it). A lock file left by a process that is gone (SIGKILL) is not
   held: it is taken over, and the runner says whose it was.
 - A directory holding anything but the lock is refused unless `--force`, which first removes the
-  files a mission writes (`MISSION_FILES`: summary, configuration, recordings of every robot id
-  and incarnation, the picture) and leaves anything else where it is.
+  files a mission writes (`MISSION_FILES`, logs/mission_files.py, where every file name of a
+  mission directory is spelled: summary, configuration, recordings of every robot id and
+  incarnation, the pictures) and leaves anything else where it is.
 """
 
 from __future__ import annotations
@@ -24,27 +25,24 @@ import time
 from pathlib import Path
 
 from field.errors import InputError
+from logs.mission_files import MISSION_FILES, kept_logs, robot_log
 
 LOCK_NAME = "hotspot.lock"
-#: what a mission writes in its directory (globs); --force removes these first
-MISSION_FILES = ("summary.json", "config.json", "faults.toml", "mission.mcap", "mission.png", "links.png",
-                 "robot-*.mcap")
 
 
 def log_file(out: Path, rid: int) -> Path:
     """Robot rid's log of its current incarnation: `robot-<id>.mcap`."""
-    return Path(out) / f"robot-{rid}.mcap"
+    return Path(out) / robot_log(rid)
 
 
 def kept_log_file(out: Path, rid: int, inc: int) -> Path:
     """The log of robot rid's incarnation inc once a later one has started: `robot-<id>.inc<k>.mcap`."""
-    return Path(out) / f"robot-{rid}.inc{inc}.mcap"
+    return Path(out) / robot_log(rid, inc)
 
 
 def log_paths(out: Path, rid: int) -> list[Path]:
     """Every log of robot rid: earlier incarnations (robot-<id>.inc<k>.mcap) first."""
-    return sorted(Path(out).glob(f"robot-{rid}.inc*.mcap"), key=lambda p: int(p.name.split(".inc")[1][:-5])) \
-        + [log_file(out, rid)]
+    return kept_logs(out, rid) + [log_file(out, rid)]
 
 
 def rotate_log(out: Path, rid: int, inc: int) -> Path:

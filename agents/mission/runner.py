@@ -67,6 +67,7 @@ from agents.mission.supervisor import (Fail, Finish, Kill, LoseRecorder, Lost, S
                                         mission_outcome)
 from comms.protocol import Schedule
 from field.spec import load_field
+from logs.mission_files import CONFIG, FAULTS, MISSION_PNG, MISSION_RECORDING, SUMMARY
 
 #: at the end, connected viewers get this long (counted from the final state's publication, the
 #: mission PNG being drawn meanwhile) to take what the server still queues for them; a viewer that
@@ -115,11 +116,11 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
         # in-process, the view limits the robots' poses; a fleet of processes limits them at each robot
         view = _live_view(cfg, field, opts.live, opts.live_wait, opts.live_rate if in_process else 0.0)
         try:
-            (out / "config.json").write_text(cfg.to_file_json() + "\n")
+            (out / CONFIG).write_text(cfg.to_file_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
                 from comms.faults import to_toml
 
-                (out / "faults.toml").write_text(to_toml(cfg.faults))
+                (out / FAULTS).write_text(to_toml(cfg.faults))
             t0 = time.perf_counter()
             if in_process:
                 from agents.mission.inprocess import InProcessFleet
@@ -139,7 +140,7 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
                 summary["live"] = {**view.stats(), "telemetry": getattr(fleet, "viz_stats", None)}
             code, line = mission_outcome(summary)
             summary["exit_code"] = code
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            (out / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
             final_at = None
             if view is not None and summary.get("hotspot") is not None:
                 view.final(cfg.n_steps, summary["hotspot"], summary["true_hotspot"], summary["metrics"])
@@ -156,7 +157,7 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
     elif summary.get("metrics") is not None:
         print_summary(summary, out)
     else:
-        print(f"mission {summary['mission']}: no science (nobody reported); wrote {out}/summary.json")
+        print(f"mission {summary['mission']}: no science (nobody reported); wrote {out / SUMMARY}")
     if line:
         log(f"hotspot: {line}")
     return code
@@ -237,9 +238,9 @@ def _plot(cfg, field, reports: dict, summary: dict, out: Path) -> None:
 
     alive = [r["id"] for r in summary["robots"] if r["alive"] and r["id"] in reports] or sorted(reports)
     try:
-        mission_png(out / "mission.png", cfg, field, reports[min(alive)], summary)
+        mission_png(out / MISSION_PNG, cfg, field, reports[min(alive)], summary)
     except (OSError, ValueError) as e:  # a picture never fails a mission that ran: say why it is missing
-        log(f"mission.png not written: {type(e).__name__}: {e}")
+        log(f"{MISSION_PNG} not written: {type(e).__name__}: {e}")
 
 
 def print_summary(s: dict, out: Path) -> None:
@@ -279,7 +280,7 @@ def print_summary(s: dict, out: Path) -> None:
           f"barrier timeouts {c['barrier_timeouts']}")
     if not s.get("complete", True):
         print(f"  INCOMPLETE: stopped by {s['stopped_by']['signal']} at t = {s['stopped_by'].get('t')}")
-    print(f"  wrote {out}/summary.json")
+    print(f"  wrote {out / SUMMARY}")
 
 
 class _Robot:
@@ -469,7 +470,7 @@ class FleetRun:
     def _spawn_robot(self, rid: int, inc: int = 0) -> Child:
         endpoint, zcfg = self._spawn_args
         args = ["robot", "--id", str(rid), "--mission", self.cfg.mission, "--connect", endpoint,
-                "--config", str(self.out / "config.json"), "--out", str(self.out),
+                "--config", str(self.out / CONFIG), "--out", str(self.out),
                 "--watch-fd", str(self.pipe.read_fd)]
         if inc:
             args += ["--inc", str(inc), "--recover"]
@@ -489,7 +490,7 @@ class FleetRun:
 
     def _start_recorder(self, endpoint, zcfg) -> None:
         args = ["record", "--connect", endpoint, "--mission", self.cfg.mission,
-                "--out", str(self.out / "mission.mcap"), "--watch-fd", str(self.pipe.read_fd),
+                "--out", str(self.out / MISSION_RECORDING), "--watch-fd", str(self.pipe.read_fd),
                 "--compression", self.cfg.compression]
         if zcfg:
             args += ["--zenoh-config", zcfg]
@@ -539,7 +540,7 @@ class FleetRun:
         """What mission.mcap holds, read with the tolerant reader (a recorder that was killed)."""
         from logs.reader import RecordingError, open_recording
 
-        f = self.out / "mission.mcap"
+        f = self.out / MISSION_RECORDING
         try:
             rec = open_recording(f)
             n = sum(c for _, c in rec.channels.values())

@@ -13,6 +13,7 @@ from agents.gp.hyper import Hyper
 from agents.gp.posterior import GridGP
 from field import samples
 from logs.cells import voronoi_polygons
+from logs.mission_files import LINKS_PNG
 
 
 _MPL_LOCK = threading.Lock()
@@ -94,7 +95,7 @@ def mission_png(out_png, cfg, field, report: dict, summary: dict) -> Path:
     b = field.box
     links = (summary.get("comms") or {}).get("links")
     if cfg.robots > 1 and cfg.faults and links:  # a fleet with faults: who heard whom
-        plot_links(Path(out_png).with_name("links.png"), links, cfg.robots, title=f"{cfg.mission}: per-link delivery")
+        plot_links(Path(out_png).with_name(LINKS_PNG), links, cfg.robots, title=f"{cfg.mission}: per-link delivery")
     return plot_mission(out_png, grid.lon, grid.lat, field.truth(cfg.grid_n), gp.mean, std=gp.std,
                         paths=summary.get("paths"), generators=cells.get("generators"), cell_ids=cells.get("ids"),
                         box=(b.lon_min, b.lon_max, b.lat_min, b.lat_max), hotspot=summary["hotspot"],

@@ -18,6 +18,7 @@ from agents.results.outcome import METRIC_KEYS, held_times, mission_science, poo
 from agents.results.summary import mission_averages
 from field import samples
 from logs.info import info
+from logs.mission_files import MISSION_PNG, REPORT
 from logs.mission_record import MissionRecord, RecordedField, load_mission
 from logs.reader import RecordingError
 
@@ -73,7 +74,7 @@ def report_main(path, out=None, as_json: bool = False) -> int:
     out = Path(out) if out else (path if path.is_dir() else path.parent) / "report"
     out.mkdir(parents=True, exist_ok=True)
     _plots(mr, res, out)
-    (out / "report.json").write_text(json.dumps(res, indent=2) + "\n")
+    (out / REPORT).write_text(json.dumps(res, indent=2) + "\n")
     if as_json:
         sys.stdout.write(json.dumps(res, indent=2) + "\n")
     else:
@@ -84,7 +85,7 @@ def report_main(path, out=None, as_json: bool = False) -> int:
         print(f"  detect times {res['detect_times']}")
         for w in mr.incomplete:
             print(f"  incomplete: {w}")
-        print(f"  wrote {out}/report.json, mission.png")
+        print(f"  wrote {out / REPORT}, {MISSION_PNG}")
     return 0
 
 
@@ -109,4 +110,4 @@ def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
         sel = rows[rows[:, samples.ORIGIN] == rid]
         sel = sel[np.argsort(sel[:, samples.SEQ])]
         paths.append([list(starts[rid])] + sel[:, samples.XY].tolist())
-    mission_png(out / "mission.png", cfg, fld, report, dict(res, paths=paths))
+    mission_png(out / MISSION_PNG, cfg, fld, report, dict(res, paths=paths))

@@ -1,5 +1,5 @@
 """CPU of importing matplotlib's figure and Agg canvas in fresh processes: through
-`mission_plot._figure_and_canvas` (without the artists' set() documentation) and as usual,
+`agents/system/warmup.py figure_and_canvas` (without the artists' set() documentation) and as usual,
 alternated round by round, with the one-thread baseline before and after.
 
     python benchmarks/bench_mpl_import.py [ROUNDS]     # run from the checkout's root
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline import baseline_s  # noqa: E402
 
-CODE = {"hooked": "from agents.results.mission_plot import _figure_and_canvas as f; f()",
+CODE = {"hooked": "from agents.system.warmup import figure_and_canvas as f; f()",
         "usual": "import matplotlib.backends.backend_agg, matplotlib.figure"}
 #: what a mission's process has loaded before it draws (numpy, the project), then the clock
 PRE = "import agents, numpy, time; import agents.results.mission_plot; c = time.process_time(); "

@@ -54,7 +54,7 @@ print("documented" if "linewidth" in (Line2D.set.__doc__ or "") else "bare")
 
 
 def test_matplotlib_imported_without_the_set_docs_draws_the_same_bytes(tmp_path):
-    """mission.png and links.png drawn after the hooked import (mission_plot._figure_and_canvas)
+    """mission.png and links.png drawn after the hooked import (agents/system/warmup.py figure_and_canvas)
     are the same bytes as after the usual import; matplotlib's own method is put back."""
     import sys
 

@@ -54,6 +54,7 @@ import threading
 import time
 from pathlib import Path
 
+from agents.system.warmup import preload_summary
 from agents.system.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
                                       StartRefused, StopSignals)
 from agents.plan.config import MissionConfig
@@ -360,7 +361,7 @@ class FleetRun:
         from comms.session import dialable, free_tcp_port, open_session
 
         cfg = self.cfg
-        # (numba's cache of the MCTS search is warm: launcher.start_for_mission saw to it)
+        # (numba's cache of the compiled kernels is warm: agents/system/warmup.py saw to it)
         zcfg = self.opts.zenoh_config
         router = self.opts.connect
         if router:  # router topology: every process of the mission connects to the router, we too
@@ -686,9 +687,7 @@ class FleetRun:
                                                 "done" if st.report is not None else "run")
                                           for rid, st in self.sup.robots.items()})
                 if before == "starting" and self.phase == "running":
-                    from agents.results.mission_plot import preload
-
-                    preload(("scipy.optimize",))  # the final fit's and mission.png's imports while the robots fly
+                    preload_summary()  # the final fit's and mission.png's imports while the robots fly
                 if self._execute(acts):
                     return
 

@@ -49,14 +49,12 @@ import threading
 from pathlib import Path
 
 from agents.system.children import LauncherGone, ProcessGroup, hotspot_command, signal_name
+from agents.system.warmup import launcher_args, warm_cache
 
 PR_SET_CHILD_SUBREAPER = 36
-#: what a forked child runs (`hotspot ARGS...`), what the launcher imports before its first fork
-#: (a robot's code), and what it calls then (load the compiled MCTS search from numba's cache)
+#: what a forked child runs (`hotspot ARGS...`); what the launcher imports and calls before its
+#: first fork is start-up warm-up's (agents/system/warmup.py)
 ENTRY = "agents.cli.main:main"
-PRELOAD = ("agents.cli.main", "agents.mission.robot_process", "setproctitle")
-WARM = "agents.planning.mcts:warm_kernel"
-WARM_LLOYD = "agents.planning.partition:warm_lloyd"
 #: how long the runner waits for a fork (the launcher's imports, or numba compiling the search on
 #: a fresh checkout, come before its first reply)
 REPLY_S = 60.0
@@ -157,11 +155,8 @@ class Launcher:
             return None
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         _, env = hotspot_command()
-        argv = [sys.executable, "-m", "agents.system.launcher", "--sock-fd", str(theirs.fileno())]
-        for mod in PRELOAD:
-            argv += ["--preload", mod]
-        if warm:
-            argv += ["--init", WARM, "--init", WARM_LLOYD]
+        argv = [sys.executable, "-m", "agents.system.launcher", "--sock-fd", str(theirs.fileno()),
+                *launcher_args(warm)]
         import subprocess
 
         try:
@@ -224,29 +219,13 @@ class Launcher:
 def start_for_mission(cfg, in_process: bool, external=(), fork: bool = True) -> tuple:
     """(process group, launcher or None) for a mission of robot processes; the launcher where
     robots are spawned here (not in process, not all external) and `fork` (False: every robot
-    exec'd, `hotspot run --exec-robots`). The MCTS search (and, for a
-    Lloyd fleet, the compiled Lloyd iteration) is compiled into numba's on-disk cache first if it
-    is not there (a fresh checkout), the one place a mission of processes does it, so that no
-    robot compiles it; a warm cache is read from its index files,
-    without importing numba here."""
+    exec'd, `hotspot run --exec-robots`). The mission's compiled kernels are put in numba's
+    on-disk cache first where it is cold (agents/system/warmup.py `warm_cache`), so that no
+    robot compiles them."""
     group = ProcessGroup()
     if in_process:
         return group, None
-    warm = cfg.planner == "mcts" and cfg.mcts_kernel != "numpy"
-    if warm:
-        from agents.system.numba_cache import cached
-
-        if not cached():
-            from agents.planning.mcts import warm_kernel
-
-            warm_kernel()
-    if warm and cfg.partition == "voronoi" and cfg.robots > 1 and cfg.generators == "lloyd":
-        from agents.system.numba_cache import LLOYD_FUNCTIONS, LLOYD_MODULE, cached
-
-        if not cached(LLOYD_MODULE, LLOYD_FUNCTIONS):  # likewise the compiled Lloyd iteration
-            from agents.planning.partition import warm_lloyd
-
-            warm_lloyd()
+    warm = warm_cache(cfg)
     if cfg.robots <= len(set(external)) or not fork:
         return group, None
     return group, Launcher.start(group, warm)

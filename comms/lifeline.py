@@ -18,6 +18,8 @@ import os
 import sys
 import threading
 
+from comms.errors import CommsInputError
+
 PR_SET_NAME = 15
 
 
@@ -38,8 +40,6 @@ def watch_parent(fd: int | None, on_gone) -> None:
     try:
         os.fstat(fd)
     except OSError:
-        from comms.errors import CommsInputError
-
         raise CommsInputError(f"--watch-fd {fd} is not an open file descriptor") from None
 
     def run():

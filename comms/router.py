@@ -20,8 +20,10 @@ import signal
 import sys
 import threading
 
+import zenoh
+
 from comms.errors import ZenohConfigError
-from comms.session import make_config
+from comms.session import _zenoh_message, make_config
 
 
 def router_config(listen: list[str], config_file: str | None = None):
@@ -33,8 +35,6 @@ def router_config(listen: list[str], config_file: str | None = None):
 
 def router_main(listen: list[str], zenoh_config: str | None = None) -> int:
     """`hotspot router --listen ENDPOINT... [--zenoh-config FILE]`: route until SIGINT or SIGTERM."""
-    import zenoh
-
     if not listen:
         raise ZenohConfigError("hotspot router needs at least one --listen ENDPOINT")
     cfg = router_config(listen, zenoh_config)
@@ -44,8 +44,6 @@ def router_main(listen: list[str], zenoh_config: str | None = None) -> int:
     try:
         session = zenoh.open(cfg)
     except Exception as e:  # zenoh.ZError: endpoint in use, certificate it cannot load, ...
-        from comms.session import _zenoh_message
-
         raise ZenohConfigError(f"cannot open the router on {', '.join(listen)}: {_zenoh_message(e)}") from None
     try:
         sys.stderr.write(f"router {session.info.zid()}: listening on {', '.join(listen)}\n")

@@ -65,9 +65,12 @@ Channels and their quality of service (why):
 
 from __future__ import annotations
 
+import array
+import fcntl
 import json
 import re
 import socket
+import struct
 from contextlib import closing
 
 import zenoh
@@ -121,10 +124,6 @@ def host_ipv4_addresses() -> list[str] | None:
     """This host's IPv4 addresses on interfaces that are up (administratively: a link without
     carrier counts), non-loopback first, loopback last; None where the interfaces cannot be read
     (not Linux). Read afresh at every call (SIOCGIFCONF and SIOCGIFFLAGS)."""
-    import array
-    import fcntl
-    import struct
-
     SIOCGIFCONF, SIOCGIFFLAGS, IFF_UP, IFREQ = 0x8912, 0x8913, 0x1, 40  # struct ifreq: 40 bytes (LP64)
     if struct.calcsize("P") != 8 or not hasattr(fcntl, "ioctl"):
         return None

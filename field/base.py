@@ -106,7 +106,7 @@ class Field(ABC):
 
         step = np.where(x0 + h / 2 <= hi, h / 2, -h / 2)  # start the simplex inside the bounds
         simplex = np.array([x0, x0 + [step[0], 0.0], x0 + [0.0, step[1]]])
-        from scipy import optimize  # imported where used: robot processes never refine a maximum
+        from scipy import optimize  # local: 0.6 s of CPU; robot processes never refine a maximum
 
         res = optimize.minimize(neg, x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
                                 options={"initial_simplex": simplex, "xatol": 1e-9,
@@ -224,7 +224,7 @@ class Field(ABC):
         holds a candidate of better rank (higher, or equal and earlier), which is equivalent to
         holding a higher cell because the maximum of every component is a candidate.
         """
-        from scipy import ndimage
+        from scipy import ndimage  # local: 0.18-0.34 s of CPU, for uncached extrema only
 
         flat = img.ravel()
         is_max = img >= ndimage.maximum_filter(img, size=3, mode="nearest")

@@ -191,7 +191,7 @@ def read_neo_geotiff(path, box: Box, margin: float) -> Raster:
     GDAL_NODATA "0.0"; index 0 never occurs in them and NEO's own convention is 255, so that
     tag is not used for palette files. Raises FieldSpecError (one line, naming the file).
     """
-    import tifffile  # the loader's dependency only; the science modules never import it
+    import tifffile  # local: 31 ms of CPU, the GeoTIFF loader's dependency only
 
     path = Path(path)
     with _captured_tifffile_log() as log:

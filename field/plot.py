@@ -23,6 +23,7 @@ def plot_field(field: Field, out_png, paths=None, mu_grid=None, hotspot=None, ti
     are hatched on the true field; a field's `units` label the colour bar and its `caption` is
     printed under the figure. Returns the path written.
     """
+    # local: matplotlib's figure costs 0.77 s of CPU, for a picture only
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure

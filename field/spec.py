@@ -23,6 +23,7 @@ import re
 from pathlib import Path
 
 from field.errors import FieldSpecError
+from field.synthetic import SyntheticField
 
 SPEC_FORMS = ("synthetic, chlorophyll:PATH (NASA NEO GeoTIFF or CSV), chlorophyll:builtin, "
               "grid:PATH.npz, gp:SEED[,lengthscale=L] or bumps:SEED[,k=K]")
@@ -52,6 +53,7 @@ def _family_args(spec: str, kind: str, arg: str) -> tuple[int, dict[str, str]]:
 
 
 def _gp(spec: str, arg: str):
+    # local: 0.57 s of CPU, for a gp: or bumps: field only
     from field.random_fields import DEFAULT_LENGTHSCALE, LENGTHSCALE_RANGE, GPField
 
     seed, opts = _family_args(spec, "gp", arg)
@@ -76,7 +78,7 @@ def _gp(spec: str, arg: str):
 
 
 def _bumps(spec: str, arg: str):
-    from field.random_fields import DEFAULT_K, K_RANGE, BumpsField
+    from field.random_fields import DEFAULT_K, K_RANGE, BumpsField  # local: as above
 
     seed, opts = _family_args(spec, "bumps", arg)
     unknown = sorted(set(opts) - {"k"})
@@ -106,7 +108,6 @@ def load_field(spec: str):
     if kind == "synthetic" and not sep:
         key = ("synthetic",)
         if key not in _CACHE:
-            from field.synthetic import SyntheticField
             _CACHE[key] = SyntheticField()
         return _CACHE[key]
     if kind == "gp" and sep:
@@ -119,7 +120,7 @@ def load_field(spec: str):
         raise FieldSpecError(f"field spec {spec!r} names no file; expected {kind}:PATH")
     name = None
     if kind == "chlorophyll" and arg == "builtin":
-        from field.chlorophyll import builtin_path
+        from field.chlorophyll import builtin_path  # local: 0.19 s of CPU, for a chlorophyll field only
         path, name = builtin_path(), "chlorophyll:builtin"
     else:
         path = Path(os.path.expanduser(arg))
@@ -132,9 +133,9 @@ def load_field(spec: str):
     key = (kind, str(path.resolve()), st.st_size, st.st_mtime_ns, name)
     if key not in _CACHE:
         if kind == "chlorophyll":
-            from field.chlorophyll import load_chlorophyll
+            from field.chlorophyll import load_chlorophyll  # local: as above
             _CACHE[key] = load_chlorophyll(path, name=name)
         else:
-            from field.interpolated import load_npz
+            from field.interpolated import load_npz  # local: 0.15 s of CPU, for a grid: field only
             _CACHE[key] = load_npz(path)
     return _CACHE[key]

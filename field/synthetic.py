@@ -8,8 +8,13 @@ all of them (tests/test_field.py checks each).
 """
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 
+import field.base as base
+from field import cache
 from field.base import Field
 from field.box import PAPER_BOX, Box
 
@@ -85,11 +90,6 @@ class SyntheticField(Field):
 def _raw_key(box: Box) -> str:
     """The cache entry of the raw sum's extrema over `box`: keyed by this module's and field/base.py's
     source (the bumps and the search that finds the extrema) and the box."""
-    import hashlib
-    from pathlib import Path
-
-    import field.base as base
-
     h = hashlib.sha256()
     for f in (Path(__file__), Path(base.__file__)):
         h.update(f.read_bytes())
@@ -101,8 +101,6 @@ def _raw_extrema_cached(box: Box):
     """(x_max, g_max, x_min, g_min) from field/cache.py, or None. The fine 520 x 520 evaluation and the
     two Nelder-Mead refinements (with scipy.optimize's import, about 0.3 s of CPU) are then skipped
     in every process but the first that builds the field; JSON floats read back bit for bit."""
-    from field import cache
-
     try:
         d = cache.read(_raw_key(box))
         if d is None:
@@ -117,8 +115,6 @@ def _raw_extrema_cached(box: Box):
 
 
 def _raw_extrema_store(box: Box, x_max, g_max, x_min, g_min) -> None:
-    from field import cache
-
     try:
         cache.write(_raw_key(box), {"x_max": [float(v) for v in x_max], "g_max": float(g_max),
                                     "x_min": [float(v) for v in x_min], "g_min": float(g_min)})

@@ -22,6 +22,7 @@ import json
 import struct
 
 import numpy as np
+from foxglove.messages import Grid
 
 SCHEMA_NAME = "foxglove.Grid"
 ENCODING = "protobuf"  # message encoding; the schema's encoding is also "protobuf" (a FileDescriptorSet)
@@ -49,14 +50,12 @@ def round_mantissa(values, bits: int | None = None) -> np.ndarray:
 
 def schema_data() -> bytes:
     """The FileDescriptorSet of foxglove.Grid (and what it imports), as the SDK ships it."""
-    from foxglove.messages import Grid
-
     return bytes(Grid.get_schema().data)
 
 
 def encode(g: dict) -> bytes:
     """Protobuf bytes of a grid in the JSON form of `logs.schemas.grid` (``data`` base64 or bytes)."""
-    from logs.live import to_sdk
+    from logs.live import to_sdk  # local: 10-16 ms of CPU the runner, which only reads grids, would pay
 
     data = g["data"]
     raw = base64.b64decode(data) if isinstance(data, str) else bytes(data)

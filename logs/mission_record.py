@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from field.box import Box
+from field.grid import Grid
 from logs import grid_pb
 from logs.mission_files import MISSION_RECORDING, ROBOT_LOGS, recordings
 from logs.reader import RecordingError, open_recording
@@ -27,9 +29,6 @@ class RecordedField:
     (x_hat is always a grid point; sample truths come from the robots' sample records)."""
 
     def __init__(self, rec: dict):
-        from field.box import Box
-        from field.grid import Grid
-
         b = rec["box"]
         self.name = rec["name"]
         self.box = Box(b["lon_min"], b["lon_max"], b["lat_min"], b["lat_max"])

@@ -43,6 +43,8 @@ from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
+import numpy as np  # loaded, so that `numerics` names its OpenBLAS
+
 _MEDIA = {".csv": "text/csv", ".npz": "application/x-npz", ".tif": "image/tiff", ".tiff": "image/tiff",
           ".txt": "text/plain", ".json": "application/json"}
 
@@ -100,10 +102,8 @@ def numerics() -> dict:
     the processor, the CPU numba compiles for, and the environment variables that override these.
     JSON-able. The BLAS libraries are those loaded at the call (scipy's own OpenBLAS appears once
     scipy.linalg is imported); threadpoolctl takes ~2 ms a call, the rest is looked up once."""
-    import numpy  # noqa: F401  (loaded, so that its OpenBLAS is named)
-
     try:
-        from threadpoolctl import threadpool_info
+        from threadpoolctl import threadpool_info  # local: 4-38 ms of CPU, for a provenance only
 
         blas = [{k: str(i.get(k)) for k in ("internal_api", "version", "architecture", "num_threads",
                                             "threading_layer", "prefix") if i.get(k) is not None}
@@ -126,8 +126,6 @@ def numerics() -> dict:
 
 @lru_cache(maxsize=1)
 def _numerics_static() -> dict:
-    import numpy as np
-
     try:
         cfg = np.show_config(mode="dicts")
         b = cfg["Build Dependencies"]["blas"]

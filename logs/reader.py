@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
 
+import lz4.frame
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -140,12 +142,8 @@ def _chunk_records(chunk: Chunk) -> list[tuple[int, object]]:
     if chunk.compression == "":
         data = chunk.data
     elif chunk.compression == "zstd":
-        import zstandard
-
         data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
     elif chunk.compression == "lz4":
-        import lz4.frame
-
         data = lz4.frame.decompress(chunk.data)
     else:
         raise _Broken(f"unsupported chunk compression {chunk.compression[:20]!r}")

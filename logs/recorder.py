@@ -34,6 +34,7 @@ import zenoh
 
 from comms import keys, wire_binary
 from comms.session import DEFAULT_LISTEN, open_session
+from field.spec import load_field
 from logs import provenance, schemas
 from logs.writer import McapLog
 
@@ -73,8 +74,6 @@ def _field_metadata(rec: "MissionRecording", session, mission: str) -> None:
             cfg = json.loads(reply.ok.payload.to_bytes())
             fld = None
             try:
-                from field.spec import load_field
-
                 fld = load_field(cfg.get("field", ""))
             except Exception:  # a field this machine cannot load: the spec is still recorded
                 pass
@@ -173,6 +172,7 @@ def record_main(mission: str, out, connect: list[str], zenoh_config: str | None 
     file `out`, those matching `topics` and not `exclude` (regular expressions) if given.
     Supervised by a runner (`watch_fd`, its pipe), it also stops when the runner's process goes
     (agents/system/children.py), finishing its file first."""
+    # local: 4-5 ms of CPU that an in-process mission, which records through MissionRecording, would pay
     from comms.lifeline import quiet_std_streams, watch_parent
 
     keys.validate_mission_name(mission)

@@ -37,9 +37,10 @@ def play_main(a: PlayOptions) -> int:
     mission directory) are merged and every message goes out once (logs/timeline.py). With
     ``--foxglove [HOST:]PORT`` the recordings are served to Foxglove instead (logs/playback.py)."""
     if a.foxglove:
-        from logs.playback import serve_main
+        from logs.playback import serve_main  # local: each replay verb imports its own code (0.21 s)
 
         return serve_main(a)
+    # local: each replay verb imports its own code (14 ms and 0.19 s of CPU)
     from comms.session import DEFAULT_LISTEN, open_session
     from logs.timeline import raw_timeline
 
@@ -73,7 +74,7 @@ def play_main(a: PlayOptions) -> int:
 # ---------------------------------------------------------------------- info, recover
 def info_main(file, as_json: bool = False) -> int:
     """`hotspot replay info FILE|DIR [--json]`."""
-    from logs.info import format_info, info
+    from logs.info import format_info, info  # local: each replay verb imports its own code (0.16 s)
 
     path = Path(file)
     if path.is_dir():  # a mission directory: each of its recordings, the recorder's first
@@ -91,7 +92,7 @@ def info_main(file, as_json: bool = False) -> int:
 
 def recover_main(file, out) -> int:
     """`hotspot replay recover FILE --out COPY`."""
-    from logs.salvage import recover
+    from logs.salvage import recover  # local: each replay verb imports its own code (0.23 s)
 
     r = recover(file, out)
     print(f"recovered {r.messages} messages to {out}" + ("" if r.complete else f"; lost: {r.error}, "

@@ -39,6 +39,7 @@ report for a surfacing older than the newest one shown is dropped.
 
 from __future__ import annotations
 
+import base64
 import math
 import time
 from dataclasses import dataclass
@@ -270,8 +271,6 @@ def path_scene(rid: int, path, t_ns: int) -> dict:
 
 def as_json(msg):
     """A view message with its ``bytes`` (grid data) as base64 text: Foxglove's JSON form."""
-    import base64
-
     if isinstance(msg, dict):
         return {k: as_json(v) for k, v in msg.items()}
     if isinstance(msg, list):

@@ -38,12 +38,16 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import threading
 import time
 
 import numpy as np
+import zenoh
 
 from comms import keys
+from comms.keys import validate_mission_name
+from logs.view import Throttle
 
 ROOT = keys.ROOT  # the key space's one root (comms/keys.py)
 VERSION = 1
@@ -54,8 +58,6 @@ MAX_TRAIL = 100_000
 
 def viz_key(mission: str, rid: int, root: str = ROOT) -> str:
     """``<root>/<mission>/viz/<rid>``."""
-    from comms.keys import validate_mission_name
-
     validate_mission_name(mission)
     if type(rid) is not int or rid < 0:
         raise ValueError(f"viz key needs a robot id >= 0, got {rid!r:.40}")
@@ -63,8 +65,6 @@ def viz_key(mission: str, rid: int, root: str = ROOT) -> str:
 
 
 def viz_wildcard(mission: str, root: str = ROOT) -> str:
-    from comms.keys import validate_mission_name
-
     validate_mission_name(mission)
     return f"{root}/{mission}/viz/**"
 
@@ -97,10 +97,6 @@ class VizPublisher:
     """
 
     def __init__(self, session, mission: str, rid: int, root: str = ROOT, pose_hz: float = 0.0, clock=None):
-        import zenoh
-
-        from logs.view import Throttle
-
         self.rid = int(rid)
         self._pose_rate = Throttle(pose_hz, clock)
         self._trail: list[list[float]] = []  # [lon, lat] of the steps not yet put
@@ -201,8 +197,6 @@ class VizSubscriber:
 
     def __init__(self, session, mission: str, n_robots: int, view, grid_shape, root: str = ROOT,
                  final_from_robots: bool = False, queue_size: int = 10_000):
-        import queue
-
         self.view, self.n = view, int(n_robots)
         self.shape = tuple(int(v) for v in grid_shape)
         self.final_from_robots = final_from_robots
@@ -216,8 +210,6 @@ class VizSubscriber:
         self.sub = session.declare_subscriber(viz_wildcard(mission, root), self._on_sample)
 
     def _on_sample(self, sample) -> None:
-        import queue
-
         try:
             att = sample.attachment
             self.queue.put_nowait((sample.payload.to_bytes(), None if att is None else att.to_bytes()))

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import time as _time
 from mcap.writer import CompressionType, Writer
 
 from comms.wire_binary import MAGIC as _BINARY_MAGIC
@@ -238,8 +239,6 @@ class McapLog:
                    log_time_ns: int | None = None, create_time_ns: int | None = None) -> None:
         """An Attachment record (a file carried inside the recording, e.g. the field's source)."""
         self._check_open()
-        import time as _time
-
         now = _time.time_ns()
         self._writer.add_attachment(create_time=int(now if create_time_ns is None else create_time_ns),
                                     log_time=int(now if log_time_ns is None else log_time_ns), name=str(name),
@@ -312,7 +311,7 @@ def copy_into(log: McapLog, src):
     their topic, encodings, schema and metadata; messages with their times and bytes, in `src`'s
     file order; metadata records and attachments. Returns `src`'s ReadReport (logs/reader.py).
     Here, not in logs/salvage.py, because a clean close re-chunks through it."""
-    from logs.reader import scan_records
+    from logs.reader import scan_records  # local: 9.5 ms of CPU in a robot's launcher, for a rewrite only
 
     ids: dict[int, int] = {}
     scan = scan_records(src)

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import blas, qr, solve_triangular
 
-from agents.gp.kernel import axis_factor
+from agents.gp.kernel import axis_factor, cov
 from agents.gp.linalg import solve_wide_inplace
 from field.grid import tensor_axes
 
@@ -344,8 +344,6 @@ class DenseCross:
         self._k = k
 
     def set(self, lo: int, P: np.ndarray, hyper) -> None:
-        from agents.gp.kernel import cov
-
         self._k[lo:lo + P.shape[0]] = cov(P, self.grid, hyper)
 
     def combine(self, C: np.ndarray) -> np.ndarray:

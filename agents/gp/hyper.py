@@ -187,7 +187,7 @@ def minimize_scaled(f, th0: np.ndarray, logb: np.ndarray, ftol: float = 2.220446
         v, g = memo.pop(th.tobytes(), None) or f(th)
         return v / c, g / c
 
-    from scipy.optimize import minimize  # here: a robot process never fits (0.2 s of import)
+    from scipy.optimize import minimize  # local: 0.4-0.67 s of CPU a robot process never needs (it never fits)
 
     res = minimize(scaled, th0, jac=True, method="L-BFGS-B", bounds=logb,
                    options={"ftol": ftol, "gtol": gtol})

@@ -69,8 +69,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
+
+from agents.planning.region import Region
+from agents.planning.ucb import UCBMap
 
 __all__ = ["MCTSParams", "MCTSPlanner", "KERNELS", "BOUNDARIES", "warm_kernel"]
 
@@ -100,11 +104,6 @@ def warm_kernel() -> bool:
     if _warm is None:
         _warm = False  # the tiny plan below builds a planner too
         if _load_kernel() is not None:
-            from types import SimpleNamespace
-
-            from agents.planning.region import Region
-            from agents.planning.ucb import UCBMap
-
             axis = np.linspace(0.0, 4.0, 5)
             reward = UCBMap(SimpleNamespace(lon=axis, lat=axis), np.zeros(25), np.ones(25), 1.0)
             box = SimpleNamespace(lon_min=0.0, lon_max=4.0, lat_min=0.0, lat_max=4.0)
@@ -123,7 +122,7 @@ def _load_kernel():
     global _compiled, _compiled_error
     if _compiled is None and _compiled_error is None:
         try:
-            from agents.planning import mcts_kernel
+            from agents.planning import mcts_kernel  # local: numba, 0.31-0.37 s of CPU, and it may be missing
         except Exception as e:  # numba missing, broken or without a writable cache: the reference plans
             _compiled_error = e
         else:

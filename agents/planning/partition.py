@@ -143,7 +143,7 @@ def _kernel():
         if "numba" not in sys.modules:
             return None
         try:
-            from agents.planning.lloyd_kernel import cell_sums
+            from agents.planning.lloyd_kernel import cell_sums  # local: numba (0.31-0.37 s of CPU), may be missing
         except Exception:  # numba missing or broken: the numpy path
             _LLOYD = False
         else:
@@ -157,7 +157,7 @@ def warm_lloyd() -> bool:
     global _LLOYD
     if _LLOYD is None:
         try:
-            import numba  # noqa: F401  (asked for it: load numba, then the kernel)
+            import numba  # noqa: F401  (local: asked for it, 0.31-0.37 s of CPU: load numba, then the kernel)
         except Exception:
             _LLOYD = False
     kern = _kernel()

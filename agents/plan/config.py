@@ -13,7 +13,11 @@ import math
 import secrets
 from dataclasses import dataclass
 
+from agents import __version__
 from comms.faults import FaultConfig, faults_from_dict
+from comms.keys import validate_mission_name
+from comms.messages import WIRES
+from comms.send_order import ORDERS
 from field.errors import InputError
 from field.validation import Interval, Options
 
@@ -131,15 +135,11 @@ class MissionConfig:
         if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt < 1:
             raise ConfigError(f"configuration format must be a positive integer, got {fmt!r:.40}")
         if fmt > CONFIG_FORMAT:
-            from agents import __version__
-
             raise ConfigError(f"configuration format {fmt} was written by a newer hotspot-swarm; this one "
                               f"({__version__}) reads format {CONFIG_FORMAT}: read it with the version that wrote it")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            from agents import __version__
-
             raise ConfigError(f"unknown configuration key(s): {', '.join(repr(k)[:40] for k in unknown[:5])} "
                               f"(hotspot-swarm {__version__} reads the keys of docs/configuration.md; a file written "
                               f"by a newer version is read by that version)")
@@ -156,8 +156,6 @@ class MissionConfig:
     # ------------------------------------------------------------------ validation
     def validated(self) -> "MissionConfig":
         """Check every value, fill defaults; raise ConfigError with a one-line message."""
-        from comms.keys import validate_mission_name
-
         if not self.mission:
             self.mission = fresh_mission_name()
         try:
@@ -178,9 +176,6 @@ class MissionConfig:
         _choice(self, "rollout_horizon", ROLLOUT_HORIZONS)
         _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
         _choice(self, "kernel", KERNELS)
-
-        from comms.messages import WIRES
-        from comms.send_order import ORDERS
 
         _choice(self, "wire", WIRES)
         _choice(self, "send_order", ORDERS)

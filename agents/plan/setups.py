@@ -13,7 +13,7 @@ import numpy as np
 from agents.planning.bst import fleet_strips
 from agents.plan.config import CHLOROPHYLL_FLEET_STARTS, SINGLE_STARTS, ConfigError, MissionConfig
 from agents.plan.kernel_cache import true_hyper
-from agents.robot import RobotSetup
+from agents.robot import Robot, RobotSetup
 
 # Purposes of the per-robot random streams (kept apart so that, e.g., planning more or less
 # never shifts the sensor noise).
@@ -123,8 +123,6 @@ class Sensor:
 def make_robots(cfg: MissionConfig, field):
     """Bare robots and their sensors, as a robot node builds them but without a protocol, a log
     or a network (benchmarks of one robot's step, unit tests of the brain)."""
-    from agents.robot import Robot
-
     setups = build_setups(cfg, field)
     return ([Robot(s, rng_for(cfg.seed, STREAM_PLANNER, s.rid)) for s in setups],
             [Sensor(field, s.noise_std, rng_for(cfg.seed, STREAM_SENSOR, s.rid)) for s in setups])

@@ -21,6 +21,8 @@ from __future__ import annotations
 import contextlib
 import os
 
+from field import cache
+
 #: the variables that set the BLAS and OpenMP thread counts (read when numpy loads)
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: the directory of the on-disk cache (field/cache.py), when set
@@ -39,7 +41,7 @@ def from_environment() -> None:
     user set a count, and the cache directory. Idempotent."""
     for var in BLAS_THREAD_VARS:
         os.environ.setdefault(var, "1")
-    from field import cache
+    # local: it imports numpy, which reads the BLAS variables as it loads: after they are set
     from logs import provenance
 
     env = os.environ.get(CACHE_VAR)
@@ -52,7 +54,7 @@ def one_blas_thread():
     """One BLAS thread within the block, whatever loaded numpy first (threadpoolctl): the Python
     API's and an experiment trial's guarantee, where the variables may have come too late."""
     from_environment()  # the variables, for a numpy loaded inside the block
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_limits  # local: 4-38 ms of CPU, which every process would pay
 
     with threadpool_limits(limits=1, user_api="blas"):
         yield

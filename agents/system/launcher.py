@@ -39,13 +39,17 @@ from __future__ import annotations
 import argparse
 import ctypes
 import ctypes.util
+import fcntl
+import importlib
 import json
 import os
 import select
 import signal
 import socket
+import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 from agents.system.children import LauncherGone, ProcessGroup, hotspot_command, signal_name
@@ -98,8 +102,6 @@ class Adopted:
 
     def wait(self, timeout: float | None = None) -> int:
         """Its exit code; raises subprocess.TimeoutExpired after `timeout` seconds."""
-        import subprocess
-
         if self.poll() is not None:
             return self.returncode
         try:
@@ -114,8 +116,6 @@ class Adopted:
             if not ready:
                 raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
         elif timeout is not None:  # no pidfd (an old kernel): poll it
-            import time
-
             end = time.monotonic() + timeout
             while self.poll() is None:
                 if time.monotonic() > end:
@@ -157,8 +157,6 @@ class Launcher:
         _, env = hotspot_command()
         argv = [sys.executable, "-m", "agents.system.launcher", "--sock-fd", str(theirs.fileno()),
                 *launcher_args(warm)]
-        import subprocess
-
         try:
             proc = group.popen(argv, stdin=subprocess.DEVNULL,
                                stdout=subprocess.DEVNULL, pass_fds=(theirs.fileno(),), env=env)
@@ -203,8 +201,6 @@ class Launcher:
 
     def close(self) -> None:
         """End the launcher (end of file on its socket) and reap it; again: nothing."""
-        import subprocess
-
         self.gone = True
         self.sock.close()
         if self.proc.returncode is not None:
@@ -234,8 +230,6 @@ def start_for_mission(cfg, in_process: bool, external=(), fork: bool = True) -> 
 # ---------------------------------------------------------------------------- launcher side
 def _call(spec: str):
     """Call "module:function" (a console script's form) and return what it returns."""
-    import importlib
-
     mod, _, fn = spec.partition(":")
     return getattr(importlib.import_module(mod), fn)()
 
@@ -247,8 +241,6 @@ def _become(entry: str, args: list[str], fds: list[int], targets: list[int], nam
     "module:function", with sys.argv set); never returns."""
     code = 1
     try:
-        import fcntl
-
         lo = max([*fds, *targets, named_fd, 2]) + 1  # above every number in play: no dup2 clobbers one
         high = [fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, lo) for fd in fds]
         named = fcntl.fcntl(named_fd, fcntl.F_DUPFD_CLOEXEC, lo)
@@ -265,7 +257,7 @@ def _become(entry: str, args: list[str], fds: list[int], targets: list[int], nam
         script = str(Path(sys.executable).with_name("hotspot"))
         sys.argv = [script, *args]
         try:
-            import setproctitle
+            import setproctitle  # local: optional; the launcher's preload has imported it (agents/system/warmup.py)
 
             setproctitle.setproctitle(" ".join([sys.executable, script, *args]))
         except ImportError:
@@ -329,8 +321,7 @@ def _fork(sock: socket.socket, req: dict, fds: list[int]) -> dict:
 
 
 def serve(sock_fd: int, preload=(), init=()) -> int:
-    import importlib
-
+    # local: 4-5 ms of CPU that the runner, which imports this module, would pay for the launcher's process
     from comms.lifeline import set_process_name
 
     set_process_name("hotspot-launch")

@@ -17,9 +17,12 @@ numba itself validates what it loads.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import io
+import json
 import os
 import pickle
+import re
 import sys
 from pathlib import Path
 
@@ -74,10 +77,6 @@ def cached(src: Path = KERNEL_MODULE, functions=FUNCTIONS) -> bool:
 
 def _numba_version() -> str:
     """numba.__version__ (versioneer's `_version.py` beside its `__init__`), without importing it."""
-    import importlib.util
-    import json
-    import re
-
     spec = importlib.util.find_spec("numba")
     text = (Path(spec.origin).parent / "_version.py").read_text()
     return json.loads(re.search(r"version_json = '\'\'(.*?)'\'\'", text, re.S).group(1))["version"]

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from agents.plan.config import ConfigError
+
 PROCESS_BASE_B = 250 * 2**20
 RECORDER_BASE_B = 120 * 2**20
 PER_SAMPLE_B = 600
@@ -77,8 +79,6 @@ def gib(b: float) -> str:
 
 def check_memory(cfg, local_robots: int | None = None, in_process: bool = False, available: int | None = None) -> MemoryNeed:
     """Raise ConfigError (exit 2) with the estimate if the mission will not fit in memory."""
-    from agents.plan.config import ConfigError
-
     need = MemoryNeed(cfg, local_robots, in_process)
     avail = available_bytes() if available is None else available
     if avail is not None and need.total_b > avail:
@@ -95,8 +95,6 @@ def check_memory(cfg, local_robots: int | None = None, in_process: bool = False,
 
 def check_robot_memory(cfg, available: int | None = None) -> None:
     """One robot process (`hotspot robot` started by hand): its own share only."""
-    from agents.plan.config import ConfigError
-
     need = MemoryNeed(cfg, local_robots=1)
     one = PROCESS_BASE_B + need.gp_b
     avail = available_bytes() if available is None else available

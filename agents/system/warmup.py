@@ -56,13 +56,13 @@ def warm_cache(cfg) -> bool:
     the compiled kernels (the launcher then loads them before its first fork)."""
     if not uses_kernels(cfg):
         return False
-    # local: the brain's kernels import numba (0.35 s of CPU) when they compile, a fresh checkout only
     if not cached():
+        # local: 10 ms of CPU the CLI would pay before it starts the launcher (agents/cli/run.py)
         from agents.planning.mcts import warm_kernel
 
         warm_kernel()
     if uses_lloyd_kernel(cfg) and not cached(LLOYD_MODULE, LLOYD_FUNCTIONS):
-        from agents.planning.partition import warm_lloyd
+        from agents.planning.partition import warm_lloyd  # local: likewise
 
         warm_lloyd()
     return True

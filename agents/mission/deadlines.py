@@ -60,6 +60,9 @@ from __future__ import annotations
 import math
 import os
 
+from agents.mission.robot_node import STALL_FACTOR
+from comms.protocol import JOIN_TIMEOUT_S
+
 START_FLOOR_S = 30.0
 START_CPU_S = 4.0  # one process: interpreter, numpy/scipy/numba imports, field, setups (~2.5 s measured)
 STEP_SAFETY = 10.0
@@ -103,9 +106,6 @@ class Deadlines:
     this machine's, now)."""
 
     def __init__(self, cfg, local: int | None = None, load: float | None = None):
-        from agents.mission.robot_node import STALL_FACTOR
-        from comms.protocol import JOIN_TIMEOUT_S
-
         self.cfg = cfg
         n_local = cfg.robots if local is None else local
         self.cores = cores()

@@ -45,7 +45,9 @@ from comms.memnet import MemoryNetwork
 from comms.messages import Rejected, decode
 from comms.protocol import Schedule
 from field.metrics import metrics
+from logs.recorder import MissionRecording
 from logs.robotlog import MemorySink, RobotLog
+from logs.viz import DirectViz
 
 #: after the budget, how many logical seconds the supervisor is given to account for every robot
 #: (a hung robot is found within progress_s of its last step)
@@ -90,8 +92,6 @@ class InProcessFleet:
         self.view = view  # a live view (logs/live.py) fed directly by the robots
         self.tap = tap  # sees every publication: the mission recording, or an observer's
         if self.out is not None and cfg.record and tap is None:
-            from logs.recorder import MissionRecording
-
             self.tap = MissionRecording(self.out / "mission.mcap", compression=cfg.compression)
         self.net = MemoryNetwork(cfg.mission, cfg.robots, field.box, cfg.n_steps, tap=self.tap)
         self.sinks: dict[int, list[MemorySink]] = {}  # rid -> one sink per incarnation (no `out`)
@@ -120,8 +120,6 @@ class InProcessFleet:
         node = RobotNode(self.cfg, rid, inc, self.field, self.setups, log, connect, lambda a: ep["e"].arm(a),
                          recovered=recovered)
         if self.view is not None:
-            from logs.viz import DirectViz
-
             node.viz = DirectViz(self.view, rid)
         node.start()
         return node

@@ -347,6 +347,7 @@ def file_log_states(out: Path, rid: int, on_error=None) -> list[dict]:
     """Per log file of robot rid in the output directory `out` (every incarnation, earliest
     first): its incarnation and `log_state`. An unreadable file counts as empty, and `on_error`
     (if given) is told why."""
+    # local: 9.5 ms of CPU in the launcher of every mission, for a restarted robot only
     from logs.reader import RecordingError
 
     states = []
@@ -364,6 +365,7 @@ def file_log_states(out: Path, rid: int, on_error=None) -> list[dict]:
 def last_logged_t(path: Path, rid: int) -> int | None:
     """The mission time of robot rid's last step in one log file (read tolerantly; None: no step,
     no file, or unreadable)."""
+    # local: 9.5 ms of CPU in the launcher of every mission, for a restarted robot only
     from logs.reader import RecordingError
 
     if not Path(path).exists():
@@ -378,6 +380,7 @@ def last_logged_t(path: Path, rid: int) -> int | None:
 def file_records(path, topics):
     """(topic, obj) of the JSON records on `topics` in an MCAP file (finished or not), and the
     reader's report (complete? bytes lost?). An unreadable file raises RecordingError."""
+    # local: 9.5 ms of CPU in the launcher of every mission, for a restarted robot only
     from logs.reader import open_recording
 
     rec = open_recording(path)

@@ -33,17 +33,22 @@ from pathlib import Path
 
 from agents.system.children import StartFailed
 from agents.plan.config import ConfigError, MissionConfig
-from agents.mission.deadlines import REPORT_CONFIRM_S
+from agents.mission.deadlines import Deadlines, REPORT_CONFIRM_S, fmt_s
 from agents.system.environment import size_zenoh_runtime
+from agents.system.resources import check_robot_memory
 from agents.plan.options import RobotOptions
 from agents.mission.outdir import log_file, rotate_log
 from agents.mission.robot_node import STALL_FACTOR, RobotNode, recover_from_file
 from agents.plan.setups import build_setups
+from comms.config_query import fetch_config
+from comms.keyfile import read_key_file
+from comms.lifeline import quiet_std_streams, watch_parent
 from comms.link import MissionLink
 from comms.session import DEFAULT_LISTEN
 from comms.zenoh_driver import WallClockDeadline, surface_over_zenoh
 from field.spec import load_field
 from logs.robotlog import RobotLog
+from logs.viz import VizPublisher
 
 #: a robot started by hand waits this long for the mission's configuration
 START_TIMEOUT_S = 120.0
@@ -61,16 +66,12 @@ def load_config(a: RobotOptions) -> MissionConfig:
         except OSError as e:
             raise ConfigError(f"cannot read config {a.config}: {e.strerror}") from None
         return MissionConfig.from_json(text)
-    from comms.config_query import fetch_config
-
     return MissionConfig.from_json(fetch_config(a.mission, a.connect, a.zenoh_config, timeout=START_TIMEOUT_S))
 
 
 def read_key(path: str | None) -> bytes | None:
     if not path:
         return None
-    from comms.keyfile import read_key_file
-
     return read_key_file(path)
 
 
@@ -103,8 +104,6 @@ class Stop:
 
 
 def robot_main(a: RobotOptions) -> int:
-    from comms.lifeline import quiet_std_streams, watch_parent
-
     stop = Stop()
     watch = a.watch_fd
     if watch is not None:
@@ -127,8 +126,6 @@ def robot_main(a: RobotOptions) -> int:
     if not 0 <= a.id < cfg.robots:
         raise ConfigError(f"--id {a.id} is not a robot of this {cfg.robots}-robot mission")
     if watch is None:  # a robot started by hand: does it fit here? (the runner checks its own fleet)
-        from agents.system.resources import check_robot_memory
-
         check_robot_memory(cfg)
     out = Path(a.out or Path("runs") / cfg.mission)
     out.mkdir(parents=True, exist_ok=True)
@@ -174,8 +171,6 @@ class RobotProcess:
 
     def __init__(self, cfg: MissionConfig, rid: int, inc: int, out: Path, connect, listen, zenoh_config, key,
                  recovered: dict | None = None, viz: float | None = None, stop: Stop | None = None):
-        from agents.mission.deadlines import Deadlines
-
         self.cfg, self.rid = cfg, rid
         self.stop = stop if stop is not None else Stop()
         self.deadlines = Deadlines(cfg)
@@ -199,8 +194,6 @@ class RobotProcess:
                                   recovered=recovered, final_wait_s=self.deadlines.final_wait_s,
                                   reconcile_wait_s=self.deadlines.reconcile_s)
             if viz is not None:  # telemetry for the runner's live view, on this robot's own session (logs/viz.py)
-                from logs.viz import VizPublisher
-
                 self.node.viz = VizPublisher(self.link.session, cfg.mission, rid, pose_hz=viz)
         except BaseException:
             if self.link is not None:
@@ -281,8 +274,6 @@ class RobotProcess:
 
     def _stopped(self) -> int:
         """The orderly end of a stopped robot (see the class docstring)."""
-        from agents.mission.deadlines import fmt_s
-
         node, why = self.node, self.stop.reason
         limit = self.deadlines.exit_s
         # never outlive a stop by more than the exit deadline, whatever blocks below
@@ -302,8 +293,6 @@ class RobotProcess:
         """Publish the final report, and publish it again until the runner confirms it holds it
         (its "no" means "not received": the report may have gone out while the link was cut), for
         at most `limit` seconds. False, said on stderr, if it never did."""
-        from agents.mission.deadlines import fmt_s
-
         body = self.node.report()
         tries = self.link.confirm_report(limit, republish=lambda: self.link.publish("report", body, body["final_t"]))
         if tries is None:
@@ -328,8 +317,6 @@ def report_limit(report_s: float, final) -> float:
 
 def never_joined(rid: int, limit: float, missing, recorder_missing: bool) -> str:
     """The one line of a robot whose fleet was not complete within the start deadline."""
-    from agents.mission.deadlines import fmt_s
-
     who = [f"robot {j}" for j in sorted(missing)] + (["the recorder"] if recorder_missing else [])
     names = " and ".join(who) if len(who) <= 2 else ", ".join(who[:-1]) + " and " + who[-1]
     verb = "never joined" if who else "was not complete"

@@ -54,21 +54,32 @@ import threading
 import time
 from pathlib import Path
 
-from agents.system.warmup import preload_summary
-from agents.system.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
-                                      StartRefused, StopSignals)
-from agents.plan.config import MissionConfig
+import zenoh
+
 from agents.mission.deadlines import CLOSE_S, Deadlines, fmt_s
-from agents.plan.options import RunOptions
-from agents.mission.outdir import log_file
+from agents.mission.outdir import OutputDir, log_file
 from agents.mission.robot_node import file_log_states, last_logged_t, surfacing_times
-from agents.plan.setups import build_setups
-from agents.results.summary import fleet_summary, stopped_summary
 from agents.mission.supervisor import (Fail, Finish, Kill, LoseRecorder, Lost, Signal, Spawn, Stopping, Supervisor,
                                         mission_outcome)
+from agents.plan.config import MissionConfig, is_surfacing, n_surfacings
+from agents.plan.options import RunOptions
+from agents.plan.setups import build_setups
+from agents.results.mission_plot import mission_png
+from agents.results.summary import fleet_summary, stopped_summary
+from agents.system.children import (Child, CutShort, NameInUse, ParentPipe, ProcessGroup, StartFailed,
+                                      StartRefused, StopSignals)
+from agents.system.launcher import start_for_mission
+from agents.system.resources import check_memory
+from agents.system.warmup import preload_summary
+from comms import keys
+from comms.faults import to_toml
+from comms.messages import Rejected, decode
 from comms.protocol import Schedule
+from comms.session import dialable, free_tcp_port, open_session
 from field.spec import load_field
 from logs.mission_files import CONFIG, FAULTS, MISSION_PNG, MISSION_RECORDING, SUMMARY
+from logs.reader import RecordingError, open_recording
+from logs.viz import VizSubscriber
 
 #: at the end, connected viewers get this long (counted from the final state's publication, the
 #: mission PNG being drawn meanwhile) to take what the server still queues for them; a viewer that
@@ -87,8 +98,6 @@ def run_mission(cfg: MissionConfig, opts: RunOptions, started=None) -> int:
     """`hotspot run`: returns the exit code (0 as configured, 1 degraded, 130/143 stopped).
     `started`: (process group, launcher or None) from `launcher.start_for_mission`, which the CLI
     calls before importing this module, so that the launcher's imports overlap ours."""
-    from agents.system.launcher import start_for_mission
-
     in_process = opts.in_process
     external = set(opts.external)
     group, launcher = started if started is not None else start_for_mission(cfg, in_process, external,
@@ -101,9 +110,6 @@ def run_mission(cfg: MissionConfig, opts: RunOptions, started=None) -> int:
 
 
 def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, external: set, group, launcher) -> int:
-    from agents.mission.outdir import OutputDir
-    from agents.system.resources import check_memory
-
     check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process)
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
@@ -119,11 +125,10 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
         try:
             (out / CONFIG).write_text(cfg.to_file_json() + "\n")
             if cfg.faults:  # the faults as a file of their own: `--faults out/faults.toml` replays them
-                from comms.faults import to_toml
-
                 (out / FAULTS).write_text(to_toml(cfg.faults))
             t0 = time.perf_counter()
             if in_process:
+                # local: 2.6 ms of CPU a fleet of processes never needs
                 from agents.mission.inprocess import InProcessFleet
 
                 fleet = InProcessFleet(cfg, field, out, view=view)
@@ -192,8 +197,6 @@ def _progress(cfg, opts: RunOptions):
     tty = sys.stderr.isatty()
     if not asked and (opts.json or not tty):
         return None
-    from agents.plan.config import n_surfacings
-
     total, t0 = n_surfacings(cfg), time.monotonic()
 
     def cb(t, n):
@@ -214,12 +217,10 @@ def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0
     S seconds), so it misses nothing."""
     if not where:
         return None
-    from logs.live import LiveView, parse_endpoint
+    from logs.live import LiveView, parse_endpoint  # local: 10.5 ms of CPU, with --live only
     from logs.view import FieldInfo
 
     host, port = parse_endpoint(where)
-    from agents.plan.config import is_surfacing
-
     view = LiveView(host, port, FieldInfo.from_field(field, cfg.grid_n), name=cfg.mission, pose_hz=pose_hz,
                     keep_pose=lambda t: is_surfacing(t, cfg))
     view.add_robots(range(cfg.robots))
@@ -235,8 +236,6 @@ def _live_view(cfg: MissionConfig, field, where: str | None, wait_s: float = 0.0
 
 def _plot(cfg, field, reports: dict, summary: dict, out: Path) -> None:
     """mission.png (agents/results/mission_plot.py), from the lowest-id survivor's report."""
-    from agents.results.mission_plot import mission_png
-
     alive = [r["id"] for r in summary["robots"] if r["alive"] and r["id"] in reports] or sorted(reports)
     try:
         mission_png(out / MISSION_PNG, cfg, field, reports[min(alive)], summary)
@@ -308,9 +307,9 @@ class FleetRun:
         self.outdir = outdir
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
-        from agents.mission.robot_process import read_key
+        from comms.keyfile import read_key_file  # local: 1.2 ms of CPU an in-process mission never needs
 
-        self.key = read_key(opts.key_file)
+        self.key = read_key_file(opts.key_file) if opts.key_file else None
         self.old_pids: dict[int, list[int]] = {}
         fc = cfg.fault_config
         self.crash = dict(fc.crash)
@@ -335,7 +334,7 @@ class FleetRun:
         self.cut_short = False
         self.in_summary = False
         self.t_started = time.monotonic()
-        from agents.mission.progress import FleetProgress
+        from agents.mission.progress import FleetProgress  # local: 1.7 ms of CPU an in-process mission never needs
 
         self.progress = FleetProgress.for_options(cfg, opts)  # on stderr (agents/mission/progress.py)
 
@@ -357,9 +356,6 @@ class FleetRun:
         return self.sup.phase
 
     def supervise(self) -> dict:
-        from comms import keys
-        from comms.session import dialable, free_tcp_port, open_session
-
         cfg = self.cfg
         # (numba's cache of the compiled kernels is warm: agents/system/warmup.py saw to it)
         zcfg = self.opts.zenoh_config
@@ -388,8 +384,6 @@ class FleetRun:
             # repair rounds: when a surfacing is over (restarts), and who is reconciling after the final one
             self._decls.append(session.declare_subscriber(keys.kind_wildcard(cfg.mission, "repair"), self._on_repair))
             if self.view is not None:
-                from logs.viz import VizSubscriber
-
                 viz = VizSubscriber(session, cfg.mission, cfg.robots, self.view, self.field.grid(cfg.grid_n).shape)
             token = session.liveliness().declare_token(keys.key(cfg.mission, "run/alive"))
             log(f"mission {cfg.mission}: {'joined the router at' if router else 'listening on'} {endpoint}; "
@@ -447,8 +441,6 @@ class FleetRun:
 
     def _refuse_live_name(self, session) -> None:
         """Two missions of one name on one Zenoh network would destroy each other's data."""
-        from comms import keys
-
         live = sorted({str(r.ok.key_expr) for r in session.liveliness().get(keys.mission_wildcard(self.cfg.mission),
                                                                              timeout=2.0) if r.ok is not None})
         if live:
@@ -539,8 +531,6 @@ class FleetRun:
 
     def _recording_info(self) -> dict:
         """What mission.mcap holds, read with the tolerant reader (a recorder that was killed)."""
-        from logs.reader import RecordingError, open_recording
-
         f = self.out / MISSION_RECORDING
         try:
             rec = open_recording(f)
@@ -580,10 +570,6 @@ class FleetRun:
 
     # ---------------------------------------------------------------- liveliness and envelopes
     def _on_token(self, sample) -> None:
-        import zenoh
-
-        from comms import keys
-
         parsed = keys.parse_key(str(sample.key_expr))
         if not parsed or parsed[2] is None or not 0 <= parsed[2] < self.cfg.robots:
             return
@@ -593,22 +579,16 @@ class FleetRun:
             self.cond.notify_all()
 
     def _on_rec_token(self, sample) -> None:
-        import zenoh
-
         with self.cond:
             self.sup.recorder_token_event(sample.kind == zenoh.SampleKind.PUT, time.monotonic())
             self.cond.notify_all()
 
     def _decode(self, sample):
         """Check an envelope as a robot would (schema, bounds, mission, signature with a key)."""
-        from comms.messages import decode
-
         return decode(sample.payload.to_bytes(), mission=self.cfg.mission, key_expr=str(sample.key_expr),
                       robots=self.cfg.robots, bounds=self.field.box, t_max=self.cfg.n_steps, key=self.key)
 
     def _on_report(self, sample) -> None:
-        from comms.messages import Rejected
-
         env = self._decode(sample)
         if isinstance(env, Rejected):
             log(f"rejected a report on {sample.key_expr}: {env.reason}")
@@ -620,8 +600,6 @@ class FleetRun:
 
     def _on_data(self, sample) -> None:
         """A robot surfaced (progress, for robots whose logs are elsewhere; the fleet's time)."""
-        from comms.messages import Rejected
-
         env = self._decode(sample)
         if isinstance(env, Rejected):
             return
@@ -631,8 +609,6 @@ class FleetRun:
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;
         checked envelopes only."""
-        from comms.messages import Rejected
-
         env = self._decode(sample)
         if isinstance(env, Rejected):
             return
@@ -641,8 +617,6 @@ class FleetRun:
             self.cond.notify_all()
 
     def _on_ack(self, query) -> None:
-        from comms import keys
-
         parsed = keys.parse_key(str(query.key_expr))
         with self.cond:
             ok = parsed is not None and parsed[2] in self.reports
@@ -749,8 +723,6 @@ class FleetRun:
         """Tell the robots: a `lost/<id>` liveliness token for as long as the session lives, so
         the survivors' reconciliation after the final surfacing stops waiting for it
         (comms/protocol.py `reconcile_peers`; a robot cut off that comes back sees it too)."""
-        from comms import keys
-
         session = getattr(self, "session", None)
         if session is None or rid in self.lost_tokens:
             return

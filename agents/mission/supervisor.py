@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 
 from agents.system.children import signal_name
 from agents.mission.deadlines import LIVELINESS_GRACE_S, fmt_s
-from agents.results.summary import LOSS_REASONS
+from agents.results.summary import LOSS_REASONS, disagreement_line
 #: exit codes of a mission stopped by a signal (128 + the signal, as a shell reports it)
 STOP_CODES = {"SIGINT": 130, "SIGTERM": 143}
 
@@ -244,8 +244,6 @@ def mission_outcome(summary: dict) -> tuple[int, str]:
     """(exit code, one line or '') of a mission from its summary: 130/143 stopped by a signal,
     1 degraded (something unplanned was lost, or the survivors' datasets differ: `agreement`),
     0 as configured (docs/errors.md)."""
-    from agents.results.summary import disagreement_line
-
     lost = summary.get("lost") or []
     what = "; lost " + ", ".join(_loss_text(x) for x in lost) if lost else ""
     stop = summary.get("stopped_by")

@@ -18,12 +18,15 @@ extra; NetCDF is written by xarray through scipy (NetCDF-3, no C library needed)
 from __future__ import annotations
 
 import base64
+import json
 from pathlib import Path
 
 import numpy as np
 
 from agents.plan.config import ConfigError
-from logs.mission_record import MissionRecord
+from logs.mission_record import MissionRecord, load_mission
+from logs.reader import RecordingError
+from logs.schemas import NUMERIC_TYPES
 
 INSTALL = "pip install 'hotspot-swarm[export]'  (or, in a clone: pip install -c constraints.txt -e '.[export]')"
 #: foxglove.Grid numeric types by index (logs/schemas.NUMERIC_TYPES): the two the robots write
@@ -56,8 +59,6 @@ def path_columns(mr: MissionRecord) -> dict[str, np.ndarray]:
 
 
 def event_columns(mr: MissionRecord) -> dict[str, np.ndarray]:
-    import json
-
     rows = sorted(((rid, e.get("t"), e.get("kind"), e.get("epoch"), e.get("peer"), e.get("detail") or {})
                    for rid, evs in mr.events.items() for e in evs), key=lambda r: (r[1] or 0, r[0]))
     return {"robot": np.array([r[0] for r in rows], dtype=np.int64),
@@ -70,8 +71,6 @@ def event_columns(mr: MissionRecord) -> dict[str, np.ndarray]:
 
 def decode_grid(g: dict) -> np.ndarray:
     """A recorded foxglove.Grid (logs/schemas.grid) as its H x W float64 values."""
-    from logs.schemas import NUMERIC_TYPES
-
     dtype = _GRID_DTYPES[NUMERIC_TYPES[g["fields"][0]["type"]]]
     v = np.frombuffer(base64.b64decode(g["data"]), dtype=dtype)
     return v.reshape(-1, int(g["column_count"])).astype(np.float64)
@@ -106,7 +105,7 @@ def field_units(mr: MissionRecord) -> str:
 
 
 def posterior_dataset(arrays: dict, mr: MissionRecord):
-    import xarray as xr
+    import xarray as xr  # local: xarray, an optional extra, costs 0.89 s of CPU
 
     units = field_units(mr)
     cfg = mr.config or {}
@@ -131,6 +130,7 @@ def posterior_dataset(arrays: dict, mr: MissionRecord):
 # ---------------------------------------------------------------------- the command
 def _require():
     try:
+        # local: the optional extra (pandas 0.63 s, pyarrow 45 ms, xarray 0.89 s of CPU)
         import pandas  # noqa: F401
         import pyarrow  # noqa: F401
         import xarray  # noqa: F401
@@ -141,9 +141,7 @@ def _require():
 def write_export(src, out) -> dict[str, Path]:
     """Write the four files into `out`; returns them by name."""
     _require()
-    import pandas as pd
-
-    from logs.mission_record import load_mission
+    import pandas as pd  # local: pandas, an optional extra, costs 0.63 s of CPU
 
     mr = load_mission(Path(src))
     out = Path(out)
@@ -159,8 +157,6 @@ def write_export(src, out) -> dict[str, Path]:
 
 def export_main(src, out) -> int:
     """`hotspot export DIR --out OUT`."""
-    from logs.reader import RecordingError
-
     src = Path(src)
     if not src.is_dir():
         raise RecordingError(f"{src}: not a mission directory")

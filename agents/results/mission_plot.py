@@ -9,6 +9,7 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.gp.posterior import GridGP
+from agents.results.metric_names import metric_label
 from agents.system.warmup import figure_and_canvas
 from field import samples
 from logs.cells import voronoi_polygons
@@ -60,8 +61,6 @@ def plot_mission(out_png, lon, lat, truth, mu, std=None, paths=None, generators=
     Returns the path written.
     """
     Figure, FigureCanvasAgg = figure_and_canvas()
-
-    from agents.results.metric_names import metric_label
 
     lon = np.asarray(lon, dtype=np.float64).ravel()
     lat = np.asarray(lat, dtype=np.float64).ravel()

@@ -14,6 +14,8 @@ import numpy as np
 
 from agents.gp.hyper import Hyper
 from agents.plan.config import MissionConfig
+from agents.plan.setups import default_starts
+from agents.results.mission_plot import mission_png
 from agents.results.outcome import METRIC_KEYS, held_times, mission_science, pooled_curve
 from agents.results.summary import mission_averages
 from field import samples
@@ -93,9 +95,6 @@ def _plots(mr: MissionRecord, res: dict, out: Path) -> None:
     """mission.png, exactly as `hotspot run` draws it (agents/results/mission_plot.py), from the
     same numbers rebuilt from the recordings: the reporting robot's final dataset and last cells,
     the final fit, the curves, the paths (its start, then its samples by sequence)."""
-    from agents.results.mission_plot import mission_png
-    from agents.plan.setups import default_starts
-
     cfg = MissionConfig.from_dict(mr.config)
     fld = RecordedField(mr.field)
     base_id = min(mr.finals)

@@ -21,6 +21,7 @@ was not lost; a robot that stopped early on its own is lost ("stopped") and not 
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -144,8 +145,6 @@ def _outcome_and_curves(cfg, field, rows, tv, last, used, noise_std, held=None) 
     GIL in them), so the results are the same bits, and at n = N x budget samples each costs
     seconds (docs/notes/fleet-speed-and-scale.md). The field's lazily filled caches (extrema,
     hotspots, truth, grid) are filled first, here, so that the threads only read them."""
-    from concurrent.futures import ThreadPoolExecutor
-
     field.argmax, field.f_max, field.f_min, field.hotspots(4)  # noqa: B018 - fills the caches
     field.truth(cfg.grid_n), field.grid(cfg.grid_n)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="curves") as pool:

@@ -5,6 +5,7 @@ which flags were typed (`run --config FILE`: the flags given beside it win)."""
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 from agents.plan.config import KERNELS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE, ROLLOUT_HORIZONS
@@ -72,8 +73,6 @@ def method_list(text: str) -> list[str]:
 
 
 def regex(text: str) -> str:
-    import re
-
     try:
         re.compile(text)
     except re.error as e:

@@ -38,12 +38,12 @@ def add_parser(sub, command) -> None:
 
 def main(a) -> int:
     if a.name == "show":
-        from agents.results.results_tables import show_main
+        from agents.results.results_tables import show_main  # local: a verb's code is imported when it runs (2-10 ms)
 
         return show_main(a.file)
     if a.file is not None:
         raise BadInput(f"experiment {a.name} takes no file argument (only `experiment show FILE.json` does)")
-    from agents.experiments.experiments import experiment_main
+    from agents.experiments.experiments import experiment_main  # local: a verb's code is imported when it runs (1.8 s)
 
     for flag, v in (("--budget", a.budget), ("--epoch-steps", a.epoch_steps), ("--trials", a.trials)):
         if v is not None and v < 1:  # 0 must not mean "the table's default"

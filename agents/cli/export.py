@@ -12,6 +12,6 @@ def add_parser(sub, command) -> None:
 
 
 def main(a) -> int:
-    from agents.results.export import export_main
+    from agents.results.export import export_main  # local: a verb's code is imported when it runs (53 ms)
 
     return export_main(a.dir, a.out)

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from agents.cli.args import BadInput
+import json
+
+from agents.cli.args import BadInput, Parser
 
 OUT = "file"
 
 
 def add_parser(sub, command) -> None:
-    from agents.cli.args import Parser
-
     fs = command(sub, "field", help="fields")
     fsub = fs.add_subparsers(dest="field_cmd", required=True, parser_class=Parser)
     show = command(fsub, "show", help="draw a field and its hotspots")
@@ -19,6 +19,7 @@ def add_parser(sub, command) -> None:
 
 
 def main(a) -> int:
+    # local: a verb's code is imported when it runs (4 ms and 5 ms of CPU)
     from field.plot import plot_field
     from field.spec import load_field
 
@@ -28,8 +29,6 @@ def main(a) -> int:
     if a.out is not None:
         plot_field(fld, a.out, title=a.spec)
     if a.json:
-        import json
-
         print(json.dumps(field_json(a.spec, fld)))
     else:
         print(f"wrote {a.out}: {fld.name}, max {fld.f_max:.4g} at ({fld.argmax[0]:.2f}, {fld.argmax[1]:.2f})")

@@ -11,7 +11,7 @@ def add_parser(sub, command) -> None:
 
 
 def main(a) -> int:
-    from logs.layout import write_layout
+    from logs.layout import write_layout  # local: a verb's code is imported when it runs (0.7 ms)
 
     print(f"wrote {write_layout(a.out)}")
     return 0

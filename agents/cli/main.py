@@ -4,7 +4,10 @@ One module per verb (run, robot, router, record, replay, experiment, field, expo
 with `add_parser(sub, command)` and `main(args)`, as ros2bag's verbs are. argparse lives in this
 package only: each verb turns its flags into typed options once (agents/plan/options.py; plain
 keyword arguments for the verbs of comms/ and logs/), so no module below the CLI reads an argparse
-namespace.
+namespace. A verb's module imports the verb's own code inside its `main`, when that verb runs:
+every `hotspot` process (`--help`, the runner, the recorder, an exec'd robot) imports all the
+verbs' modules, and pays only for its own verb (each such import says its cost;
+docs/notes/start-up-imports.md).
 
 Exit codes (BRIEF contract, docs/errors.md; the table is field/errors.py `EXIT_CODES`): every
 error the project raises on purpose is a `HotspotError` carrying its exit code (2 for bad input,
@@ -17,7 +20,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 
+from agents import __version__
 from agents.system.environment import from_environment
 
 from_environment()  # first, before numpy loads: one BLAS thread, inherited by every child process
@@ -37,8 +42,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the traceback of an error (not recorded anywhere)")
     p = Parser(prog="hotspot", description="Find the hotspot of a field with a fleet of robots over Zenoh.",
                parents=[common])
-    from agents import __version__
-
     p.add_argument("--version", action="version", version=f"hotspot-swarm {__version__}",
                    help="print the version and exit")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
@@ -68,7 +71,7 @@ def main(argv=None) -> int:
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd in ("robot", "record"):  # named at once, before the heavy imports (ps, top, pgrep)
-        from comms.lifeline import set_process_name
+        from comms.lifeline import set_process_name  # local: 5 ms of CPU, for these two verbs only
 
         set_process_name(f"hotspot-robot{args.id}" if args.cmd == "robot" else "hotspot-record")
     debug = getattr(args, "debug", False)
@@ -100,13 +103,11 @@ def check_outputs(a) -> None:
         kind = kind.get(a.replay_cmd)
     if out is None or kind is None:
         return
-    from agents.mission.outdir import OutputError, check_out_file
+    from agents.mission.outdir import OutputError, check_out_file  # local: 2-5 ms of CPU, for a verb with --out only
 
     if kind == "file":
         check_out_file(out)
         return
-    from pathlib import Path
-
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise OutputError(f"--out {p}: exists and is not a directory")

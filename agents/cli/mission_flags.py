@@ -5,9 +5,11 @@ their one conversion into a `MissionConfig` (agents/plan/config.py): from the fl
 from __future__ import annotations
 
 import argparse
+import json
 
 from agents.cli.args import BadInput, add_kernel_flag, add_rollout_flags, parse_starts
 from agents.plan.config import COMPRESSIONS, GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError, MissionConfig
+from comms.faults import FaultConfigError, faults_from_dict, load_faults_toml, with_cli
 from comms.messages import WIRES
 from comms.send_order import ORDERS
 
@@ -72,6 +74,7 @@ def _default_barrier(a) -> float:
     the more processes share a core (agents/mission/deadlines.py barrier_timeout_for); in process
     (logical time), and for any other command, the configuration's default."""
     if getattr(a, "cmd", None) == "run" and not getattr(a, "in_process", False):
+        # local: 0.35 s of CPU (the robot node), which `hotspot run` pays later, once its launcher has started
         from agents.mission.deadlines import barrier_timeout_for
 
         return barrier_timeout_for(a.robots)
@@ -110,8 +113,6 @@ def config_from_file(a) -> MissionConfig:
     if "no_record" in given and a.no_record:
         d["record"] = False
     if given & {"faults", "dropout", "crash", "restart", "faulty_final"}:
-        from comms.faults import FaultConfigError, faults_from_dict, load_faults_toml, with_cli
-
         try:
             base = load_faults_toml(a.faults) if a.faults else faults_from_dict(d.get("faults") or {})
         except FaultConfigError:
@@ -126,8 +127,6 @@ def config_from_file(a) -> MissionConfig:
 
 
 def _read_config_dict(a) -> dict:
-    import json
-
     try:
         raw = open(a.config, "rb").read()
     except OSError as e:
@@ -161,8 +160,6 @@ def refuse_network_flags(a) -> None:
 
 def faults_from_args(a):
     """Fault flags and --faults FILE merged into one comms.faults.FaultConfig (parsed once)."""
-    from comms.faults import load_faults_toml, with_cli
-
     base = load_faults_toml(a.faults) if a.faults else None
     cfg = with_cli(base, dropout=a.dropout, crash=[f"{i}@{t}" for i, t in a.crash or []],
                    restart=[f"{i}@{t}" for i, t in a.restart or []],

@@ -16,6 +16,7 @@ import json
 import sys
 import typing
 
+from agents.cli.main import build_parser
 from agents.plan.config import CONFIG_FORMAT, MissionConfig
 
 #: key: (units, meaning)
@@ -119,8 +120,6 @@ def _type_name(tp) -> str:
 
 def _flags() -> dict[str, str]:
     """configuration key -> the `hotspot run` flag that sets it."""
-    from agents.cli.main import build_parser
-
     run = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "run")[1]
     out = {}
     for act in run._actions:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agents.cli.args import positive
+from agents.cli.args import Parser, positive
 from agents.system.environment import size_zenoh_runtime
 
 #: what --out names, per replay verb
@@ -10,8 +10,6 @@ OUT = {"report": "dir", "recover": "file"}
 
 
 def add_parser(sub, command) -> None:
-    from agents.cli.args import Parser
-
     rp = command(sub, "replay", help="look into, re-publish and analyse recordings")
     rsub = rp.add_subparsers(dest="replay_cmd", required=True, parser_class=Parser)
     ri = command(rsub, "info", help="like ros2 bag info")
@@ -47,18 +45,18 @@ def add_parser(sub, command) -> None:
 def main(a) -> int:
     size_zenoh_runtime(None)
     if a.replay_cmd == "report":
-        from agents.results.report import report_main
+        from agents.results.report import report_main  # local: a verb's code is imported when it runs (0.38 s)
 
         return report_main(a.path, a.out, as_json=a.json)
     if a.replay_cmd == "info":
-        from logs.replay import info_main
+        from logs.replay import info_main  # local: a verb's code is imported when it runs (41 ms)
 
         return info_main(a.file, as_json=a.json)
     if a.replay_cmd == "recover":
-        from logs.replay import recover_main
+        from logs.replay import recover_main  # local: as above
 
         return recover_main(a.file, a.out)
-    from logs.replay import PlayOptions, play_main
+    from logs.replay import PlayOptions, play_main  # local: as above
 
     # --rate is a speed factor on the 1 step = 1 s time base
     return play_main(PlayOptions(files=tuple(a.files), rate=a.steps_per_second or a.rate or 1.0,

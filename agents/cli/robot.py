@@ -33,7 +33,7 @@ def add_parser(sub, command) -> None:
 
 def main(a) -> int:
     size_zenoh_runtime(None)  # sized again once the robot knows its fleet (robot_process.py)
-    from agents.mission.robot_process import robot_main
+    from agents.mission.robot_process import robot_main  # local: a verb's code is imported when it runs (0.44 s)
 
     return robot_main(RobotOptions(id=a.id, mission=a.mission, connect=list(a.connect), listen=a.listen,
                                    config=a.config, zenoh_config=a.zenoh_config, key_file=a.key_file,

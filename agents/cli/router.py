@@ -15,6 +15,6 @@ def add_parser(sub, command) -> None:
 
 def main(a) -> int:
     size_zenoh_runtime(None)
-    from comms.router import router_main
+    from comms.router import router_main  # local: a verb's code is imported when it runs (1.5 ms)
 
     return router_main(a.listen, a.zenoh_config)

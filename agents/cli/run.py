@@ -72,15 +72,16 @@ def main(a) -> int:
     cfg = config_from_args(a)
     opts = run_options(a, cfg)
     if a.key_file:  # refuse a missing, exposed or short key before any process starts
-        from comms.keyfile import read_key_file
+        from comms.keyfile import read_key_file  # local: 1.2 ms of CPU, with --key-file only
 
         read_key_file(a.key_file)
-    from agents.system.launcher import start_for_mission
+    from agents.system.launcher import start_for_mission  # local: a verb's code is imported when it runs (7 ms)
 
     # the robots' launcher first: its imports (0.7 s of CPU) overlap the runner's own
     group, launcher = started = start_for_mission(cfg, opts.in_process, opts.external,
                                                   fork=not opts.exec_robots)
     try:
+        # local: 0.45 s of CPU, imported once the launcher is started (its imports overlap these)
         from agents.mission.runner import run_mission
     except BaseException:
         if launcher is not None:

@@ -79,7 +79,7 @@ def format_bandwidth(agg: dict, nbytes: dict) -> str:
 def plot_bandwidth(agg: dict, path: Path, trials: int) -> None:
     """Time to detect the first and the last hotspot against the budget, a line per send order
     (the unlimited link as a band: mean ± std)."""
-    import matplotlib
+    import matplotlib  # local: matplotlib's pyplot costs 0.85 s of CPU, for the study's picture only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

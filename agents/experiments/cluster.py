@@ -17,7 +17,7 @@ from __future__ import annotations
 import multiprocessing as mp
 
 from agents.plan.config import ConfigError
-from agents.experiments.trials import run_trial
+from agents.experiments.trials import run_trial, trial_key
 
 #: how often the scheduler retries a task whose worker was lost
 RETRIES = 2
@@ -46,7 +46,7 @@ def connect(address: str):
     """A Dask client of the scheduler at `address`; ConfigError (exit 2) if the extra is missing
     or nothing answers there."""
     try:
-        from distributed import Client
+        from distributed import Client  # local: Dask, an optional extra, costs 0.49 s of CPU
     except ImportError:
         raise ConfigError("--scheduler needs Dask: pip install 'hotspot-swarm[cluster]' "
                           "(or: pip install 'dask[distributed]')") from None
@@ -60,9 +60,7 @@ def connect(address: str):
 
 
 def run_cluster(tasks: list[dict], client):
-    from distributed import as_completed
-
-    from agents.experiments.trials import trial_key
+    from distributed import as_completed  # local: Dask, an optional extra, costs 0.49 s of CPU
 
     futures = {client.submit(run_trial, t, key=f"trial-{trial_key(t)}", retries=RETRIES, pure=False): t
                for t in tasks}

@@ -28,13 +28,23 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg  # noqa: F401  (loaded, so that the provenance names scipy's own OpenBLAS too)
 
+from agents.experiments import bandwidth_study, cluster
 from agents.plan.config import ROLLOUT_BOUNDARIES, ROLLOUT_HORIZONS, ConfigError, MissionConfig
 from agents.plan.options import ExperimentOptions
+from agents.plan.setups import default_starts
+from agents.results.metric_names import metric_label
 from agents.results.outcome import METRIC_KEYS
 from agents.experiments.paper import PAPER, basis
 from agents.experiments.stats import FEW_TRIALS, aggregate, mean_std_cell, paired
 from agents.experiments.trials import TrialStore, carry_kernel, config_hash, make_task, trial_key
+from agents.results.results_tables import text as result_text
+from agents.results.summary import DETECT_RADII
+from field.floor import detection_floor
+from field.metrics import DEFAULT_DETECT_RADIUS
+from field.spec import load_field
+from logs import provenance as prov
 
 WINDOWS = ((1, 100), (101, 200), (201, 350))
 #: single-robot metrics also reported at these mission times (NAME@t)
@@ -100,8 +110,6 @@ def _methods(name: str, a: ExperimentOptions) -> tuple[dict[str, dict], int, boo
         conds["crash at half time"] = {"crash": {"1": base["budget"] // 2}}
         return {k: dict(base, faults=v) for k, v in conds.items()}, 10, True
     if name == "bandwidth":  # agents/experiments/bandwidth_study.py
-        from agents.experiments import bandwidth_study
-
         base = {"robots": 4, "field": fld or "synthetic", "budget": a.budget or 130, "partition": "voronoi"}
         if a.epoch_steps:
             base["epoch_steps"] = a.epoch_steps
@@ -219,12 +227,10 @@ def mean_interval(c: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[
 
 
 def plot_curves(trials: list[dict], path: Path, title: str) -> None:
-    import matplotlib
+    import matplotlib  # local: matplotlib's pyplot costs 0.85 s of CPU, for the pictures only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from agents.results.metric_names import metric_label
 
     fig, axes = plt.subplots(1, 4, figsize=(18, 4.4))
     for method in dict.fromkeys(t["method"] for t in trials):
@@ -260,7 +266,7 @@ def format_faults(agg: dict) -> str:
 
 def plot_faults(agg: dict, path: Path, trials: int) -> None:
     """Time to detect k hotspots and terminal regret per fault condition (mean ± std)."""
-    import matplotlib
+    import matplotlib  # local: matplotlib's pyplot costs 0.85 s of CPU, for the pictures only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -290,12 +296,6 @@ def fleet_floor(overrides: dict, fields: list[str]) -> dict:
     radius (field/floor.py), `floor_at` {radius: {k: steps}} at the radii of `detect_times_at`,
     and `floor_basis` (starts, radius, step, hotspots). Over a field family: the mean over the
     trials' fields (`floor_by_field` has each)."""
-    from agents.plan.setups import default_starts
-    from agents.results.summary import DETECT_RADII
-    from field.floor import detection_floor
-    from field.metrics import DEFAULT_DETECT_RADIUS
-    from field.spec import load_field
-
     cfg = MissionConfig(**dict(overrides, mission="floor")).validated()
     radius = cfg.detect_radius or DEFAULT_DETECT_RADIUS
     radii = sorted({radius, *DETECT_RADII})
@@ -390,8 +390,6 @@ def experiment_main(a: ExperimentOptions) -> int:
     t0 = time.perf_counter()
     failures = []
     if todo:
-        from agents.experiments import cluster
-
         unfit = carry_kernel(todo)
         failed_early = [(t, None, unfit[t["field"]]) for t in todo if t["field"] in unfit]
         todo = [t for t in todo if t["field"] not in unfit]
@@ -445,8 +443,6 @@ def experiment_main(a: ExperimentOptions) -> int:
                          "Wilcoxon signed-rank p (ties and zeros handled), p_holm Holm-Bonferroni over one metric's "
                          "pairs in this table; win = p_holm < 0.05 and an interval excluding zero")
     if name == "bandwidth":
-        from agents.experiments import bandwidth_study
-
         doc["bytes"] = bandwidth_study.byte_counts(results)
     (out / "results.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / "trials.json").write_text(json.dumps(results) + "\n")
@@ -454,8 +450,6 @@ def experiment_main(a: ExperimentOptions) -> int:
         if name == "faults":
             plot_faults(doc["results"], out / "faults.png", trials)
         elif name == "bandwidth":
-            from agents.experiments import bandwidth_study
-
             bandwidth_study.plot_bandwidth(doc["results"], out / "bandwidth.png", trials)
         elif any(r["curves"] for r in results):
             plot_curves(results, out / "curves.png", f"{name}: mean over {trials} trials, 95 % bootstrap interval of the mean")
@@ -463,16 +457,12 @@ def experiment_main(a: ExperimentOptions) -> int:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif results:
         if name == "bandwidth":
-            from agents.experiments import bandwidth_study
-
             print(bandwidth_study.format_bandwidth(doc["results"], doc["bytes"]))
         else:
             print(format_faults(doc["results"]) if name == "faults" else
                   format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"]),
                                floor=doc if "floor" in doc else None, n_steps=n_steps))
         if doc["paired"]:
-            from agents.results.results_tables import text as result_text
-
             print(result_text(doc, keys=_rows(name, doc["results"]), paired_only=True))
         print(f"wrote {out}/results.json")
     if failures:
@@ -485,14 +475,11 @@ def experiment_main(a: ExperimentOptions) -> int:
 def provenance(a) -> dict:
     """Where the numbers were made: versions and numerics (logs/provenance.py). With
     --scheduler the trials ran on the cluster's workers, whose kernels this process cannot see."""
-    import scipy.linalg  # noqa: F401  (loaded, so that scipy's own OpenBLAS is named too)
-
     try:  # and numba, which compiled the planner's kernels in the trials, for its CPU name
+        # local: numba costs 0.31-0.37 s of CPU, which the trials (other processes) may not have paid here
         import numba  # noqa: F401
     except ImportError:
         pass
-
-    from logs import provenance as prov
 
     return {"versions": prov.versions(), "numerics": prov.numerics(),
             "where": f"Dask workers of {a.scheduler} (numerics: this client's)" if a.scheduler else "this host"}
@@ -507,7 +494,7 @@ class Progress:
         self.t0 = time.perf_counter()
         self.bar = None
         if sys.stderr.isatty():
-            from tqdm import tqdm
+            from tqdm import tqdm  # local: 10 ms of CPU, on a terminal only
 
             self.bar = tqdm(total=total, file=sys.stderr, unit="trial", dynamic_ncols=True)
 

@@ -18,6 +18,7 @@ only what is missing; a trial that failed is tried again.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import os
@@ -27,7 +28,11 @@ import sys
 import time
 from pathlib import Path
 
+from agents.mission.inprocess import simulate
 from agents.plan.config import ConfigError, MissionConfig, fresh_mission_name
+from agents.plan.kernel_cache import fitted, prime
+from agents.system.environment import one_blas_thread
+from field.spec import load_field
 
 TRIALS_FILE = "trials.jsonl"
 
@@ -53,9 +58,6 @@ def carry_kernel(tasks: list[dict]) -> dict[str, str]:
     """Fit (or read from the cache) each field's TrueGP kernel once, here, and put it in every
     task of that field, so that workers never fit their own. Returns {field: error} for the
     fields where that fails (their trials fail with that error, without running)."""
-    from agents.plan.kernel_cache import fitted
-    from field.spec import load_field
-
     fits, errors = {}, {}
     for t in tasks:
         f, kernel = t["field"], t["overrides"].get("kernel", "se")
@@ -72,24 +74,17 @@ def carry_kernel(tasks: list[dict]) -> dict[str, str]:
 
 def run_trial(task: dict) -> dict:
     """Run one trial (see the module docstring); raises whatever the mission raised."""
-    from agents.system.environment import one_blas_thread
-
     with one_blas_thread():  # also this worker's cache directory (a cluster's worker is its own process)
         return _run(task)
 
 
 def _run(task: dict) -> dict:
-    from agents.plan.kernel_cache import prime
-    from field.spec import load_field
-
     cfg = MissionConfig(**dict(task["overrides"], mission=fresh_mission_name())).validated()
     fld = load_field(cfg.field)
     if task.get("true_hyper") is not None:
         prime(fld, task["true_hyper"], kernel=task["overrides"].get("kernel", "se"))
     t0 = time.perf_counter()
     if task["in_process"]:
-        from agents.mission.inprocess import simulate
-
         res = simulate(cfg, fld, curves=task["curves"])
     else:
         res = _fleet(cfg, Path(task["out"]) / "trials" / f"{task['method'].replace(' ', '_')}-{task['seed']}")
@@ -103,8 +98,6 @@ def _run(task: dict) -> dict:
 
 def _die_with_parent() -> None:
     """In the child, before exec: SIGKILL when the parent (the trial's worker) dies."""
-    import ctypes
-
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 

@@ -26,14 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.plan.config import MissionConfig
-from agents.plan.options import ExperimentOptions, RunOptions
-from agents.results.export import event_columns, path_columns, posterior_arrays, posterior_dataset, sample_columns
 from agents.system.environment import one_blas_thread, size_zenoh_runtime
-from comms.faults import faults_from_dict, load_faults_toml
 from logs.mission_files import SUMMARY
-from logs.mission_record import load_mission
-from logs.reader import RecordingError
 
 __all__ = ["MissionResult", "ExperimentResult", "Run", "run_mission", "run_experiment", "open_run"]
 
@@ -86,8 +80,7 @@ class ExperimentResult:
 
     def table(self) -> str:
         """The tables `hotspot experiment show` prints."""
-        # local: 7 ms of CPU at `import agents.api`, for the tables only
-        from agents.results.results_tables import show_text
+        from agents.results.results_tables import show_text  # local: 7 ms of CPU at `import agents.api`
 
         return show_text(self.doc)
 
@@ -98,10 +91,14 @@ def run_mission(*, in_process: bool = True, out=None, force: bool = False, fault
     """Run one mission; `config` holds MissionConfig keys (robots, field, planner, gp, partition,
     budget, epoch_steps, seed, starts, ...), `faults` a faults-file dict or a TOML path. Bad
     input raises the same errors the CLI turns into exit 2 (ConfigError, FieldSpecError, ...)."""
-    # local: 0.48 s of CPU at `import agents.api`, for a mission only
+    # local: what a mission needs: the runner alone is 0.48 s of CPU at `import agents.api`
+    from agents.plan.config import MissionConfig
+    from agents.plan.options import RunOptions
     from agents.mission.runner import run_mission as _run
 
     if faults is not None:
+        from comms.faults import faults_from_dict, load_faults_toml  # local: with the mission's imports above
+
         fc = load_faults_toml(str(faults)) if isinstance(faults, (str, Path)) else faults_from_dict(faults)
         config["faults"] = fc  # parsed once: MissionConfig takes the FaultConfig as it is
     cfg = MissionConfig(**config).validated()
@@ -121,8 +118,9 @@ def run_experiment(name: str, *, trials: int | None = None, seed: int = 0, in_pr
                    field: str | None = None, budget: int | None = None, epoch_steps: int | None = None,
                    resume: bool = False, scheduler: str | None = None) -> ExperimentResult:
     """Run `hotspot experiment NAME` and return its JSON as an ExperimentResult."""
-    # local: 1.8 s of CPU at `import agents.api`, for an experiment only
+    # local: what an experiment needs: 1.8 s of CPU at `import agents.api`
     from agents.experiments.experiments import experiment_main
+    from agents.plan.options import ExperimentOptions
 
     out = Path(out) if out is not None else Path("runs") / f"experiment-{name}"
     opts = ExperimentOptions(name=name, trials=trials, methods=methods, jobs=jobs, fields=fields, resume=resume,
@@ -161,6 +159,8 @@ class Run:
     def record(self):
         """The recordings read back (logs/mission_record.MissionRecord)."""
         if self._record is None:
+            from logs.mission_record import load_mission  # local: see `open_run`
+
             self._record = load_mission(self.path)
         return self._record
 
@@ -171,19 +171,27 @@ class Run:
     def samples(self, as_frame: bool | None = None):
         """Every sample the fleet took: robot (who measured it), origin, seq, t (mission step),
         lon, lat, value (the noisy measurement), true_value (the field there)."""
+        from agents.results.export import sample_columns  # local: see `open_run`
+
         return _frame(sample_columns(self.record), as_frame)
 
     def paths(self, as_frame: bool | None = None):
         """Each robot's position after each step: robot, t, lon, lat, heading."""
+        from agents.results.export import path_columns  # local: see `open_run`
+
         return _frame(path_columns(self.record), as_frame)
 
     def events(self, as_frame: bool | None = None):
         """Each robot's events (faults, rejections, surfacings' outcomes): robot, t, kind, epoch, peer, detail."""
+        from agents.results.export import event_columns  # local: see `open_run`
+
         return _frame(event_columns(self.record), as_frame)
 
     def posterior(self, as_dataset: bool | None = None):
         """The fleet's posterior mean and std at each surfacing (the lowest-id robot that recorded
         it): an xarray Dataset (time, lat, lon) or a dict of arrays."""
+        from agents.results.export import posterior_arrays, posterior_dataset  # local: see `open_run`
+
         arrays = posterior_arrays(self.record)
         if as_dataset is False:
             return arrays
@@ -200,6 +208,10 @@ def open_run(path) -> Run:
     """A mission directory (summary.json beside the MCAP files) or one MCAP file."""
     path = Path(path)
     if not path.exists():
+        # local: reading recordings costs 0.18 s of CPU at `import agents.api` (with the configuration and
+        # the exports' imports here); a caller that only runs missions never pays it
+        from logs.reader import RecordingError
+
         raise RecordingError(f"{path}: no such file or directory")
     s = path / SUMMARY if path.is_dir() else None
     summary = json.loads(s.read_text()) if s is not None and s.exists() else None

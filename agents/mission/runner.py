@@ -307,9 +307,11 @@ class FleetRun:
         self.outdir = outdir
         self.reports: dict[int, dict] = {}
         self.cond = threading.Condition()
-        from comms.keyfile import read_key_file  # local: 1.2 ms of CPU an in-process mission never needs
+        self.key = None
+        if opts.key_file:
+            from comms.keyfile import read_key_file  # local: 1.2 ms of CPU, with --key-file only
 
-        self.key = read_key_file(opts.key_file) if opts.key_file else None
+            self.key = read_key_file(opts.key_file)
         self.old_pids: dict[int, list[int]] = {}
         fc = cfg.fault_config
         self.crash = dict(fc.crash)

@@ -34,6 +34,7 @@ from agents.planning.partition import generators as compute_generators
 from agents.planning.region import Region
 from agents.planning.ucb import UCBMap, beta_t
 from field import samples
+from field.samples import prefix_end
 
 #: AdaptGP's initial signal std (Algorithm 1 input sigma_0 = 1).
 ADAPT_SIGMA0 = 1.0
@@ -218,16 +219,6 @@ class Robot:
         keys = sorted(self.samples if keys is None else keys)
         return [[o, s, *self.samples[(o, s)]] for o, s in keys]
 
-    def lacking(self, have: dict[int, int], origins=None) -> list[tuple[int, int]]:
-        """Identities this robot holds that a peer with contiguous-`have` vector lacks."""
-        out = []
-        for (o, s) in self.samples:
-            if origins is not None and o not in origins:
-                continue
-            if s > have.get(o, -1):
-                out.append((o, s))
-        return sorted(out)
-
     def merge(self, rows) -> int:
         """Merge samples from peers; duplicates are ignored. One block GP update. Returns # new."""
         new = {}
@@ -243,10 +234,7 @@ class Robot:
         y = np.array([new[k][3] for k in keys])
         self.gp.add(X, y)
         for o in {k[0] for k in keys}:
-            h = self.have.get(o, -1)
-            while (o, h + 1) in self.samples:
-                h += 1
-            self.have[o] = h
+            self.have[o] = prefix_end(self.samples, o, self.have.get(o, -1))
         return len(keys)
 
     def digest(self) -> str:

@@ -14,7 +14,8 @@ import argparse
 import json
 import math
 
-from comms import keys, messages
+from comms import codec, keys
+from comms.sizes import ack_bound
 
 MISSION = "m-1a2b3c4d"
 
@@ -26,7 +27,7 @@ def sizes(robots: int = 4) -> dict:
             key = b"k" * 32 if signed else None
 
             def enc(kind, body, ctr=4321, t=130):
-                return len(messages.encode(kind, body, mission=MISSION, sender=2, inc=0, ctr=ctr, t=t, wire=wire,
+                return len(codec.encode(kind, body, mission=MISSION, sender=2, inc=0, ctr=ctr, t=t, wire=wire,
                                            key=key, key_expr=keys.key(MISSION, kind, 2) if signed else None))
             pos = [-140.12345678901234, 20.987654321098765]
             rows = [[2, 30 + i, 31 + i, -150.0 + i * 0.123456789012345, 20.0 + math.sin(i) / 7,
@@ -35,12 +36,12 @@ def sizes(robots: int = 4) -> dict:
             d0, d100 = enc("data", dict(data, samples=[])), enc("data", dict(data, samples=rows))
             ack = enc("ack", {"epoch": 13, "pos": pos, "have": [[o, 129] for o in range(robots)]})
             rep = enc("repair", {"epoch": 13, "samples": [], "to": []})
-            env = messages.decode(messages.encode("data", dict(data, samples=rows[:1]), mission=MISSION, sender=2,
-                                                  inc=0, ctr=4321, t=130, wire=wire, key=key,
-                                                  key_expr=keys.key(MISSION, "data", 2) if signed else None),
-                                  mission=MISSION, robots=robots, bounds=(-155.5, -129.5, 9, 35), t_max=130,
-                                  key=key, key_expr=keys.key(MISSION, "data", 2) if signed else None)
-            bound = messages.ack_bound(env, robots)
+            env = codec.decode(codec.encode("data", dict(data, samples=rows[:1]), mission=MISSION, sender=2,
+                                            inc=0, ctr=4321, t=130, wire=wire, key=key,
+                                            key_expr=keys.key(MISSION, "data", 2) if signed else None),
+                               mission=MISSION, robots=robots, bounds=(-155.5, -129.5, 9, 35), t_max=130,
+                               key=key, key_expr=keys.key(MISSION, "data", 2) if signed else None)
+            bound = ack_bound(env, robots)
             per = (d100 - d0) / 100
             out[f"{wire}{'-signed' if signed else ''}"] = {
                 "data_fixed": d0, "per_sample": per, "ack": ack, "ack_bound": bound, "repair_empty": rep,

@@ -11,7 +11,7 @@ sample is held by someone.
 
 :class:`Holdings` is the exact description: per origin the contiguous prefix ``top[o]`` and the
 set ``above[o]`` of seqs held above ``top[o] + 1`` (never containing ``top[o] + 1``, which would
-extend the prefix). On the wire (the ``have`` of an ack or a sync, comms/messages.py) an origin is
+extend the prefix). On the wire (the ``have`` of an ack or a sync, comms/spec.py) an origin is
 ``[origin, top]`` when nothing is held above its prefix, as before, and ``[origin, top, a1, b1,
 a2, b2, ...]`` with the inclusive runs a1..b1, a2..b2 held above it otherwise (ascending, each
 starting at least two past the end of the one before: a gap of one seq at least). Gap-free

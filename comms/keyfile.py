@@ -1,4 +1,4 @@
-"""Mission keys for message authentication (HMAC-SHA256, comms/messages.py).
+"""Mission keys for message authentication (HMAC-SHA256, comms/codec.py).
 
 A key file holds at least 16 bytes of secret: 32 random bytes written as hex text is the
 recommended form (``head -c 32 /dev/urandom | xxd -p -c 64 > mission.key; chmod 600 mission.key``);

@@ -28,7 +28,8 @@ import time
 import zenoh
 
 from comms import keys
-from comms.messages import Envelope, Rejected, ReplayGuard, decode, encode
+from comms.codec import Envelope, Rejected, decode, encode
+from comms.replay_guard import ReplayGuard
 from comms.protocol import ROUND_KINDS as RECEIVED_KINDS
 from comms.session import DEFAULT_LISTEN, open_session, put_reliable
 from comms.traffic import Traffic
@@ -40,7 +41,7 @@ REPUBLISH_MAX_S = 8.0
 
 
 class MissionLink:
-    #: envelope format of what this link publishes (comms/messages.py WIRES); it reads both
+    #: envelope format of what this link publishes (comms/spec.py WIRES); it reads both
     wire = "json"
 
     def __init__(self, mission: str, rid: int, n_robots: int, inc: int, box, t_max: int,
@@ -222,7 +223,7 @@ class MissionLink:
             if isinstance(env, Rejected):
                 self.traffic.received(raw, rejected=env.reason)
             else:
-                self.traffic.received(raw, epoch=env.body.get("epoch") if env.type in RECEIVED_KINDS else None)
+                self.traffic.received(raw, epoch=env.body.epoch if env.type in RECEIVED_KINDS else None)
                 j = env.sender
                 self._top[(j, env.inc)] = max(self._top.get((j, env.inc), -1), env.ctr)
                 if env.type == "hello":

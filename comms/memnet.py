@@ -26,7 +26,8 @@ comms.protocol.SurfacingProtocol), `begin_actions()` and `execute(actions)`.
 from __future__ import annotations
 
 from comms import keys
-from comms.messages import Rejected, ReplayGuard, decode, encode
+from comms.codec import Rejected, decode, encode
+from comms.replay_guard import ReplayGuard
 from comms.protocol import ROUND_KINDS, ArmDeadline, Surfaced
 from comms.traffic import Traffic
 
@@ -34,7 +35,7 @@ from comms.traffic import Traffic
 class MemoryEndpoint:
     """One robot's connection to a MemoryNetwork (the interface of MissionLink the robot uses)."""
 
-    #: envelope format of what this endpoint publishes (comms/messages.py WIRES); it reads both
+    #: envelope format of what this endpoint publishes (comms/spec.py WIRES); it reads both
     wire = "json"
 
     def __init__(self, net: "MemoryNetwork", rid: int, inc: int, on_envelope=None, on_reject=None, on_sent=None):
@@ -89,7 +90,7 @@ class MemoryEndpoint:
                 if self.on_reject:
                     self.on_reject(key_expr, raw, env)
                 continue
-            self.traffic.received(raw, epoch=env.body.get("epoch"))
+            self.traffic.received(raw, epoch=env.body.epoch)  # only round kinds reach an endpoint (`carry`)
             if self.on_envelope:
                 self.on_envelope(key_expr, raw, env)
             out.append(env)

@@ -45,7 +45,7 @@ Byte budgets (comms/faults.py ``[bandwidth]``) are decided by the receiver too (
 link and surfacing it keeps, of the data, ack and repair messages in that order, the longest prefix
 of each that the link's budget still admits (an envelope's own bytes first, then its samples in the
 order the sender put them, `send_order`), leaving room in the data round for the ack that follows
-(`messages.ack_bound`). What is cut is counted as held back and waits: it lies above what the
+(`comms.sizes.ack_bound`). What is cut is counted as held back and waits: it lies above what the
 receiver acks, so the sender's floor keeps it in the next data message, until it arrives or the
 final surfacing carries it (after the mission, like the reconciliation that follows it,
 unbudgeted unless `[bandwidth] after = true`).
@@ -92,12 +92,15 @@ the robot; the robot's GP gets the same rows through `Merge`.
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from comms.holdings import Holdings, runs
-from comms.messages import ack_bound, envelope_of, sample_costs
+from field.samples import prefix_end
+from comms.codec import envelope_of
+from comms.spec import AckBody, Body, DataBody, RepairBody, SyncBody
+from comms.sizes import ack_bound, sample_costs
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
 ROUND_KINDS = ("data", "ack", "repair", "sync")
@@ -111,9 +114,10 @@ ROUNDS = ("join", "data", "ack", "repair", "sync")
 # ---------------------------------------------------------------------------- actions
 @dataclass(frozen=True)
 class Publish:
-    """Send one envelope of `kind` with `body` (the driver encodes, signs and counts it)."""
+    """Send one envelope of `kind` with `body`, its type's dataclass (comms/spec.py; the driver
+    encodes, signs and counts it)."""
     kind: str
-    body: dict
+    body: Body
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,7 @@ class LateExchange:
     epoch: int
     kind: str
     inc: int
-    body: dict
+    body: Body
 
 
 # ---------------------------------------------------------------------------- the rules
@@ -436,11 +440,9 @@ class SurfacingProtocol:
             touched.add(k[0])
             new += 1
         for o in touched:
-            h, above = self.have.get(o, -1), self.above[o]
-            while (o, h + 1) in self.rows:
-                h += 1
-            above.difference_update(range(self.have.get(o, -1) + 1, h + 1))
-            self.have[o] = h
+            old = self.have.get(o, -1)
+            h = self.have[o] = prefix_end(self.rows, o, old)
+            self.above[o].difference_update(range(old + 1, h + 1))
         return new
 
     def holdings(self) -> Holdings:
@@ -484,10 +486,10 @@ class SurfacingProtocol:
             if x.inc < self.peer_inc.get(x.src, x.inc):
                 continue  # an older incarnation's knowledge; its samples came again since
             if x.kind == "ack":
-                self._merge_have(x.src, Holdings.from_wire(x.body["have"]))
-            elif x.kind == "data" or self.me in x.body["to"]:
-                self.late_rows.extend(x.body["samples"])
-                late_n[x.src] += len(x.body["samples"])
+                self._merge_have(x.src, Holdings.from_wire(x.body.have))
+            elif x.kind == "data" or self.me in x.body.to:
+                self.late_rows.extend(x.body.samples)
+                late_n[x.src] += len(x.body.samples)
         for src, k in sorted(late_n.items()):
             out.append(Record("late_delivered", (src, self.me), epoch, {"samples": k}))
         if self.joining:
@@ -503,7 +505,7 @@ class SurfacingProtocol:
         (peers whose liveliness went away since the last call, even if it is back now), `gone`
         (the peers the mission's supervisor has declared lost, when it changed)."""
         for e in envelopes:
-            if e.type in ROUND_KINDS and e.body.get("epoch", -1) >= self.first_epoch:
+            if e.type in ROUND_KINDS and e.body.epoch >= self.first_epoch:
                 self.inbox.append(e)
         departed = {int(j) for j in departed}
         self.lapsed |= self.suspect & departed
@@ -534,7 +536,7 @@ class SurfacingProtocol:
         return expected_peers(self.me, self.alive, self.joining, self.schedule, self.t, self.suspect, self.final)
 
     def _seen(self, kind: str) -> set:
-        return {e.sender for e in self.inbox if e.type == kind and e.body.get("epoch", -1) >= self.epoch}
+        return {e.sender for e in self.inbox if e.type == kind and e.body.epoch >= self.epoch}
 
     def _missing(self) -> set:
         if self.round == "join":
@@ -571,10 +573,10 @@ class SurfacingProtocol:
         where never depends on arrival order. A sender heard is no longer suspect."""
         keep, took = [], []
         for e in self.inbox:
-            (took if e.type == kind and e.body.get("epoch", -1) <= self.epoch else keep).append(e)
+            (took if e.type == kind and e.body.epoch <= self.epoch else keep).append(e)
         self.inbox = keep
         by_sender: dict[int, list] = defaultdict(list)
-        for e in sorted(took, key=lambda e: (e.sender, e.inc, e.body["epoch"], e.ctr)):
+        for e in sorted(took, key=lambda e: (e.sender, e.inc, e.body.epoch, e.ctr)):
             incarnation_reset(self.peer_inc, self.peer_have, e.sender, e.inc)
             by_sender[e.sender].append(e)
             self.suspect.discard(e.sender)
@@ -604,7 +606,7 @@ class SurfacingProtocol:
         self.peer_have[src] = self.peer_have.get(src, Holdings()).merged(have)
 
     def _queue_late(self, src: int, e, d, kind: str, body=None) -> None:
-        self.late.append(LateExchange(e.body["epoch"] + d.delay, src, e.body["epoch"], kind, e.inc,
+        self.late.append(LateExchange(e.body.epoch + d.delay, src, e.body.epoch, kind, e.inc,
                                       e.body if body is None else body))
 
     def _admit(self, src: int, e, out: list, reserve_ack: bool = False, reconcile: bool = False):
@@ -613,7 +615,7 @@ class SurfacingProtocol:
         own, only with `after` too):
         returns e's body as far as it got through (samples cut to the prefix kept), or None if
         held back whole; counts bytes and held-back samples and records what was held back."""
-        ep = (e.body["epoch"], "sync") if reconcile else e.body["epoch"]
+        ep = (e.body.epoch, "sync") if reconcile else e.body.epoch
         budget = self.faults.budget(src, self.me, after=reconcile or self.final)
         if budget is None and reconcile:
             # not counted: how many syncs a reconciliation takes depends on timing over Zenoh, and
@@ -631,13 +633,13 @@ class SurfacingProtocol:
         held = len(costs) - max(k, 0)
         if k < 0 or held:
             self.stats.bump(src, self.me, "held_back", held)
-            out.append(Record("held_back", (src, self.me), e.body["epoch"],
+            out.append(Record("held_back", (src, self.me), e.body.epoch,
                               {"kind": e.type, "samples": held, "bytes": len(e.raw) - used, "budget": budget,
                                "whole": k < 0}))
         if k < 0:
             return None
         if held:
-            return dict(e.body, samples=e.body["samples"][:k])
+            return replace(e.body, samples=e.body.samples[:k])
         return e.body
 
     def _close_join(self) -> list:
@@ -663,8 +665,8 @@ class SurfacingProtocol:
                              + [s for s in self.sent_own if s in self.presumed])
         self.data_peers = sorted(self.expected())
         me, rows = self.me, self.rows
-        body = {"epoch": self.epoch, "final": self.final, "pos": list(self.pos), "heading": self.heading,
-                "samples": [[me, s, *rows[(me, s)]] for s in self.sent_own]}
+        body = DataBody(epoch=self.epoch, final=self.final, pos=list(self.pos), heading=self.heading,
+                        samples=[[me, s, *rows[(me, s)]] for s in self.sent_own])
         return [Publish("data", body)] + self._enter("data")
 
     def published(self, kind: str, raw: bytes) -> None:
@@ -695,7 +697,7 @@ class SurfacingProtocol:
         if rows:
             out.append(Merge(rows, "data"))
         # Round 2: what I hold now.
-        body = {"epoch": self.epoch, "have": self._ack_have(), "pos": list(self.pos)}
+        body = AckBody(epoch=self.epoch, pos=list(self.pos), have=self._ack_have())
         return out + [Publish("ack", body)] + self._enter("ack")
 
     def _budgeted(self) -> bool:
@@ -737,16 +739,16 @@ class SurfacingProtocol:
         rows: list = []
         for src, envs in self._take("data").items():
             for e in envs:
-                ep = e.body["epoch"]
+                ep = e.body.epoch
                 self.stats.bump(src, self.me, "sent")
-                d = self._decide(src, ep, e.body["pos"])
+                d = self._decide(src, ep, e.body.pos)
                 if d.outcome == "deliver":
                     self.stats.bump(src, self.me, "delivered")
                     body = self._admit(src, e, out, reserve_ack=True)
                     if body is not None:
-                        rows.extend(body["samples"])
+                        rows.extend(body.samples)
                         if ep == self.epoch:
-                            self.positions[src] = e.body["pos"]
+                            self.positions[src] = e.body.pos
                 elif d.outcome == "late":
                     self.stats.bump(src, self.me, "late")
                     body = self._admit(src, e, out, reserve_ack=True)
@@ -763,7 +765,7 @@ class SurfacingProtocol:
         # Round 3: what a heard peer still lacks.
         send, to = repairs(self.me, self.n, self.held, self.heard, self.holdings(), self.floor)
         self.sent_repair = len(send)
-        body = {"epoch": self.epoch, "samples": self.sample_rows(send), "to": sorted(to)}
+        body = RepairBody(epoch=self.epoch, to=sorted(to), samples=self.sample_rows(send))
         return out + [Publish("repair", body)] + self._enter("repair")
 
     def _receive_acks(self) -> list:
@@ -772,18 +774,18 @@ class SurfacingProtocol:
         out: list = []
         for src, envs in self._take("ack").items():
             for e in envs:
-                d = self._decide(src, e.body["epoch"], e.body["pos"])
+                d = self._decide(src, e.body.epoch, e.body.pos)
                 if d.outcome in ("deliver", "late") and self._admit(src, e, out) is None:
                     continue
                 if d.outcome == "late":
                     self._queue_late(src, e, d, "ack")
                 if d.outcome != "deliver":
                     continue
-                have = Holdings.from_wire(e.body["have"])
+                have = Holdings.from_wire(e.body.have)
                 self._merge_have(src, have)
-                if e.body["epoch"] == self.epoch:
+                if e.body.epoch == self.epoch:
                     self.heard[src] = have
-                    self.positions.setdefault(src, e.body["pos"])
+                    self.positions.setdefault(src, e.body.pos)
                     self.reconciling.discard(src)  # a full exchange with it: repaired both ways now
         return out
 
@@ -805,8 +807,8 @@ class SurfacingProtocol:
         seen = set(self.rows)
         for src, envs in self._take("repair").items():
             for e in envs:
-                d = self._decide(src, e.body["epoch"], None)
-                if self.me not in e.body["to"]:
+                d = self._decide(src, e.body.epoch, None)
+                if self.me not in e.body.to:
                     continue
                 body = e.body
                 if d.outcome in ("deliver", "late"):
@@ -817,8 +819,8 @@ class SurfacingProtocol:
                     self._queue_late(src, e, d, "repair", body)
                 if d.outcome != "deliver":
                     continue
-                rows.extend(body["samples"])
-                fresh = {(int(o), int(q)) for o, q, *_ in body["samples"]} - seen
+                rows.extend(body.samples)
+                fresh = {(int(o), int(q)) for o, q, *_ in body.samples} - seen
                 seen |= fresh
                 if fresh:
                     repaired_from[src] = repaired_from.get(src, 0) + len(fresh)
@@ -880,8 +882,8 @@ class SurfacingProtocol:
         sy["departed"] = set()
         sy["published"] += 1
         sy["sent"] += len(send)
-        body = {"epoch": self.epoch, "have": have, "synced": sorted(synced),
-                "samples": self.sample_rows(send), "to": sorted(to)}
+        body = SyncBody(epoch=self.epoch, have=have, synced=sorted(synced), to=sorted(to),
+                        samples=self.sample_rows(send))
         return [Publish("sync", body)]
 
     def _arm_sync(self) -> list:
@@ -911,13 +913,13 @@ class SurfacingProtocol:
             if not kept:
                 continue
             e = kept[-1][0]  # its newest (sorted by counter)
-            h = Holdings.from_wire(e.body["have"])
+            h = Holdings.from_wire(e.body.have)
             self._merge_have(src, h)
             sy["latest"][src] = fresh[src] = self.heard[src] = h
-            sy["synced_by"][src] = {int(j) for j in e.body["synced"]}
+            sy["synced_by"][src] = {int(j) for j in e.body.synced}
             for x, body in kept:
-                got.extend(body["samples"])
-                new = {(int(o), int(q)) for o, q, *_ in body["samples"]} - seen
+                got.extend(body.samples)
+                new = {(int(o), int(q)) for o, q, *_ in body.samples} - seen
                 seen |= new
                 if new:
                     self.stats.bump(src, self.me, "repaired", len(new))

@@ -1,7 +1,7 @@
 """The compact binary envelope (version 2) for the messages that carry samples.
 
 ``data``, ``ack``, ``repair``, ``report`` and ``sync`` may be spoken in this form; ``event`` and ``hello``
-are JSON only (comms/messages.py, version 1). A receiver tells the two apart by the first byte:
+are JSON only (comms/codec.py, version 1). A receiver tells the two apart by the first byte:
 JSON text starts with ``{`` (or whitespace), a binary envelope with :data:`MAGIC`, which is not
 ASCII. The bytes, all integers LEB128 varints (``u``: unsigned; ``z``: zigzag-signed), floats
 IEEE-754 float64 little-endian (bit-exact, so the datasets are the same under both formats)::
@@ -23,7 +23,7 @@ The integers of a sample are deltas from the sample before (origin from 0, seq f
 seq + 1, t from the previous t; all from 0 for the first), so a robot's own consecutive samples
 cost 3 bytes of integers plus 24 of floats. This module only frames bytes: :func:`parse` reads the
 header, :func:`read_body` rebuilds the same Python dict that the JSON decoder builds, and
-comms/messages.py runs the same checks on it in the same order, so both formats are held to the
+comms/codec.py runs the same checks (comms/validation.py) on it in the same order, so both formats are held to the
 same rules with the same rejection reasons: a framing error in the envelope header is
 ``bad_envelope``, in the body ``bad_body``, a bad JSON part of a report ``not_json``, a NaN or
 infinity ``non_finite`` (:class:`Malformed` carries the reason).
@@ -45,6 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comms import spec
+
 MAGIC = 0xB7
 VERSION = 2
 #: the types this format speaks, by their one-byte code
@@ -58,15 +60,12 @@ _F64x2 = struct.Struct("<dd")
 _F64x3 = struct.Struct("<ddd")
 _MAX_VARINT = 10  # bytes of a 64-bit varint
 INT64_MAX = 2**63 - 1
-#: the body fields of each type (comms/messages.py's schemas say the same)
-FIELDS = {"data": frozenset({"epoch", "final", "pos", "heading", "samples"}),
-          "ack": frozenset({"epoch", "pos", "have"}),
-          "repair": frozenset({"epoch", "samples", "to"}),
-          "sync": frozenset({"epoch", "have", "synced", "samples", "to"})}
+#: the body fields of each type this format speaks (the spec's)
+FIELDS = {t: frozenset(spec.NAMES[t]) for t in CODES}
 
 
 class Malformed(Exception):
-    """Bytes that cannot be a binary envelope: ``reason`` is one of comms/messages.py's REASONS."""
+    """Bytes that cannot be a binary envelope: ``reason`` is one of comms/spec.py's REASONS."""
 
     def __init__(self, reason: str, detail: str):
         super().__init__(reason, detail)
@@ -238,7 +237,7 @@ def _body(out: bytearray, type_: str, b: dict) -> None:
 
 def encode(type_: str, body: dict, *, mission: str, sender: int, inc: int, ctr: int, t: int,
            key: bytes | None, key_expr: str | None) -> bytes:
-    """The binary wire bytes of one envelope (arguments already checked by comms.messages.encode)."""
+    """The binary wire bytes of one envelope (arguments already checked by comms.codec.encode)."""
     if type_ not in CODES:
         raise ValueError(f"{type_!r} messages are JSON only (binary speaks {sorted(CODES)})")
     if sender < 0:

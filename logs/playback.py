@@ -33,7 +33,7 @@ import foxglove
 from foxglove import Schema
 from foxglove.websocket import Capability, PlaybackCommand, PlaybackState, PlaybackStatus, ServerListener
 
-from comms.messages import peek
+from comms.codec import peek
 from logs import schemas
 from logs.live import ServerSink, parse_endpoint, start_server, to_sdk
 from logs.reader import RecordingError
@@ -55,7 +55,7 @@ def as_foxglove(it: Item) -> Item:
     env = peek(it.data)
     if env is None:
         return it
-    schema = json.dumps(schemas.envelope_schema(), sort_keys=True, separators=(",", ":")).encode()
+    schema = json.dumps(schemas.ENVELOPE_SCHEMA, sort_keys=True, separators=(",", ":")).encode()
     return dataclasses.replace(it, schema_name=schemas.ENVELOPE_NAME, encoding=schemas.JSON,
                                schema_encoding=schemas.JSONSCHEMA, schema=schema,
                                data=json.dumps(env, separators=(",", ":")).encode())

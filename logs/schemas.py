@@ -7,9 +7,9 @@ Three families of channels (see docs/recording.md for the full list):
 
 * wire envelopes, recorded byte for byte as they crossed Zenoh: the recorder's channels are named
   by their key expression (``hotspot/<mission>/data/2``), a robot's own log has
-  ``/robot/<id>/tx/<kind>`` and ``/robot/<id>/rx/<kind>``. Their schema is the envelope schema of
-  ``comms/messages.py`` (``ENVELOPE_SCHEMA``), imported lazily; while that module cannot be
-  imported a permissive ``{"type": "object"}`` stands in.
+  ``/robot/<id>/tx/<kind>`` and ``/robot/<id>/rx/<kind>``. Their schema is the envelope schema
+  generated from the messages' one spec (comms/schemas.py ``ENVELOPE_SCHEMA``: each type's body
+  held to its schema); binary envelopes have a channel of their own (``BINARY_ENCODING``).
 * the project's own records (``hotspot.Step``, ``hotspot.Surface``, ``hotspot.Sample``,
   ``hotspot.Event``, ``hotspot.MissionConfig``, ``hotspot.MissionField``, ``hotspot.MissionFinal``,
   ``hotspot.RobotFinal``). Every one but the configuration carries the mission time ``t``; the
@@ -31,6 +31,8 @@ import re
 from typing import Any
 
 import numpy as np
+
+from comms.schemas import ENVELOPE_SCHEMA
 
 JSON = "json"  # MCAP message encoding
 JSONSCHEMA = "jsonschema"  # MCAP schema encoding
@@ -315,18 +317,6 @@ LOG = {
     },
 }
 
-PERMISSIVE = {"type": "object"}
-
-
-def envelope_schema() -> dict:
-    """The wire envelope's schema from comms/messages.py, or ``{"type": "object"}`` without it."""
-    try:
-        from comms.messages import ENVELOPE_SCHEMA
-    except ImportError:
-        return PERMISSIVE
-    return ENVELOPE_SCHEMA
-
-
 ENVELOPE_NAME = "hotspot.Envelope"
 #: the binary envelope (comms/wire_binary.py): its MCAP message encoding, schema name and schema
 #: encoding; the schema's data is the layout in words (no standard schema language describes it)
@@ -345,14 +335,14 @@ def binary_envelope_schema() -> bytes:
 
 _ID = r"(0|[1-9][0-9]*)"
 _KIND = r"[A-Za-z0-9_-]+"
-#: (topic pattern, schema name, schema or a callable giving it); the first match wins
+#: (topic pattern, schema name, schema); the first match wins
 TOPICS: list[tuple[re.Pattern, str, Any]] = [
     (re.compile(rf"/robot/{_ID}/step"), "hotspot.Step", STEP),
     (re.compile(rf"/robot/{_ID}/surface"), "hotspot.Surface", SURFACE),
     (re.compile(rf"/robot/{_ID}/sample"), "hotspot.Sample", SAMPLE),
     (re.compile(rf"/robot/{_ID}/event"), "hotspot.Event", EVENT),
     (re.compile(rf"/robot/{_ID}/final"), "hotspot.RobotFinal", ROBOT_FINAL),
-    (re.compile(rf"/robot/{_ID}/(tx|rx)/{_KIND}"), ENVELOPE_NAME, envelope_schema),
+    (re.compile(rf"/robot/{_ID}/(tx|rx)/{_KIND}"), ENVELOPE_NAME, ENVELOPE_SCHEMA),
     (re.compile(rf"/robot/{_ID}/location"), "foxglove.LocationFix", LOCATION_FIX),
     (re.compile(rf"/robot/{_ID}/(mean|std)"), "foxglove.Grid", GRID),
     (re.compile(rf"/robot/{_ID}/scene"), "foxglove.SceneUpdate", SCENE_UPDATE),
@@ -364,7 +354,7 @@ TOPICS: list[tuple[re.Pattern, str, Any]] = [
     (re.compile(r"/mission/log"), "foxglove.Log", LOG),
     # anything else not starting with "/" is a Zenoh key expression (the recorder's channels,
     # under any root; a rogue's odd key included): its payload is recorded as an envelope
-    (re.compile(r"[^/].*", re.S), ENVELOPE_NAME, envelope_schema),
+    (re.compile(r"[^/].*", re.S), ENVELOPE_NAME, ENVELOPE_SCHEMA),
 ]
 
 
@@ -372,7 +362,7 @@ def for_topic(topic: str) -> tuple[str, dict]:
     """``(schema name, schema)`` of a recorded topic; ValueError for a topic the project never writes."""
     for pattern, name, schema in TOPICS:
         if pattern.fullmatch(topic):
-            return name, (schema() if callable(schema) else schema)
+            return name, schema
     raise ValueError(f"no schema for topic {topic!r:.120}; pass schema_name and schema explicitly")
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from agents.programs.outdir import log_file, log_paths
-from comms.messages import peek
+from comms.codec import peek
 from logs.info import LINK_FIELDS, info
 from logs.reader import open_recording, read_messages
 from tests.conftest import hotspot_cmd, proc_argv

@@ -141,7 +141,7 @@ def test_schemas_validate_what_the_project_writes():
     assert schemas.for_topic("hotspot/m-1/data/2")[0] == schemas.ENVELOPE_NAME
     assert schemas.for_topic("replay/hotspot/m-1/event/-1")[0] == schemas.ENVELOPE_NAME
     assert schemas.for_topic("hotspot/m-1/rogue key.ü")[0] == schemas.ENVELOPE_NAME  # never refused
-    assert schemas.for_topic("/robot/1/tx/data")[1] == schemas.envelope_schema()
+    assert schemas.for_topic("/robot/1/tx/data")[1] == schemas.ENVELOPE_SCHEMA
 
 
 # ----------------------------------------------------------------------------- crash safety

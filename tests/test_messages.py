@@ -1,4 +1,5 @@
-"""The key space, the message model (encode/decode, schemas, signing) and the replay guard."""
+"""The key space, the message model (the spec, the codec's encode/decode and signing, the
+generated schemas, typed bodies) and the replay guard."""
 
 import json
 import math
@@ -10,9 +11,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from comms import keys, messages
-from comms.messages import (ENVELOPE_SCHEMA, REASONS, SCHEMAS, TYPES, Envelope, Rejected,
-                            ReplayGuard, decode, encode)
+from comms import keys, spec, validation, wire_binary
+from comms.codec import Envelope, Rejected, decode, encode
+from comms.replay_guard import ReplayGuard
+from comms.schemas import BODY_SCHEMAS, ENVELOPE_SCHEMA, SCHEMAS
+from comms.spec import BODIES, REASONS, TYPES
 
 # A bug in the decoder fails the test that finds it (strict), not hides as a counted rejection.
 decode = partial(decode, strict=True)
@@ -39,7 +42,7 @@ def _validator(schema):
 
 if jsonschema is not None:
     VALIDATORS = {t: _validator(SCHEMAS[t]) for t in TYPES}
-    BODY_VALIDATORS = {t: _validator(messages.BODY_SCHEMAS[t]) for t in TYPES}
+    BODY_VALIDATORS = {t: _validator(BODY_SCHEMAS[t]) for t in TYPES}
     ENVELOPE_VALIDATOR = _validator(ENVELOPE_SCHEMA)
 
 
@@ -164,11 +167,12 @@ def bodies(draw, type_, t, sender):
                 "samples": draw(samples(t)), "pid": draw(st.integers(0, 2**22)), "inc": draw(st.integers(0, 5)),
                 "fits_not_converged": draw(st.integers(0, 10)), "cells": {"generators": None, "ids": [0, 1]},
                 "hyper": {"signal_std": draw(_floats(1e-3, 10)), "lengthscales": [draw(_floats(1e-2, 50)), 5.0],
-                          "noise_std": draw(_floats(1e-3, 1))},
+                          "noise_std": draw(_floats(1e-3, 1)),
+                          **({"kernel": draw(st.sampled_from(spec.KERNELS))} if draw(st.booleans()) else {})},
                 "comms": {"messages_sent": draw(st.integers(0, 100))}, "timing": {"plan_s": draw(_floats(0, 10))}}
     if type_ == "event":
         link = draw(st.none() | st.tuples(st.integers(0, N - 1), st.integers(0, N - 1)).map(list))
-        return {"kind": draw(st.sampled_from(messages.EVENT_KINDS)), "link": link,
+        return {"kind": draw(st.sampled_from(spec.EVENT_KINDS)), "link": link,
                 "epoch": draw(st.none() | epoch),
                 "detail": draw(st.dictionaries(st.text(max_size=6), json_value, max_size=4))}
     if type_ == "sync":
@@ -186,7 +190,7 @@ def _enc(env, body, **kw):
 @st.composite
 def messages_(draw, signed=None):
     type_ = draw(st.sampled_from(TYPES))
-    sender = draw(st.integers(-1 if type_ in messages.RUNNER_TYPES else 0, N - 1))
+    sender = draw(st.integers(-1 if type_ in spec.RUNNER_TYPES else 0, N - 1))
     if type_ == "hello":
         sender = max(sender, 0)
     t = draw(st.integers(0, T_MAX))
@@ -207,9 +211,11 @@ def test_valid_messages_round_trip(m):
     assert isinstance(got, Envelope), got
     assert (got.type, got.v, got.mission, got.sender, got.inc, got.ctr, got.t) == (
         env["type"], 1, MISSION, env["sender"], env["inc"], env["ctr"], env["t"])
-    assert got.body == body
-    assert json.dumps(got.body, sort_keys=True) == json.dumps(body, sort_keys=True)
+    assert type(got.body) is BODIES[env["type"]] and got.body.as_dict() == body
+    assert json.dumps(got.body.as_dict(), sort_keys=True) == json.dumps(body, sort_keys=True)
     assert got.raw == raw
+    # the typed body encodes to the same bytes as its dict
+    assert _enc(env, got.body, key=KEY if signed else None, key_expr=kx if signed else None) == raw
     # a signed message still decodes where no key is in force
     assert isinstance(decode(raw, **CFG), Envelope)
 
@@ -392,7 +398,7 @@ def _without(d, k):
 
 
 CASES = [
-    ("oversized", b"{" + b" " * (messages.MAX_BYTES) + b"}", {}),
+    ("oversized", b"{" + b" " * (spec.MAX_BYTES) + b"}", {}),
     ("not_json", b"\xff\xfe{}", {}),
     ("not_json", b'{"a": 1', {}),
     ("not_json", _raw(_env())[:-1] + b',"t":20}', {}),  # duplicate key
@@ -465,14 +471,14 @@ def test_each_rejection_reason(reason, obj, kw):
 
 
 def test_a_validator_bug_is_a_counted_rejection_in_a_robot_and_an_error_when_strict(monkeypatch):
-    import comms.messages as m
+    from comms import codec
 
-    def broken(body, ctx):
+    def broken(kind, x, where, ctx):
         raise KeyError("a bug")
-    monkeypatch.setitem(m._BODY_CHECKS, "data", broken)
+    monkeypatch.setitem(validation.PLANS, "data", (("epoch", broken, None),))
     with pytest.raises(KeyError):  # strict: the decoder's tests
         decode(_raw(_env()), **CFG)
-    r = m.decode(_raw(_env()), **CFG)  # a robot's decoder
+    r = codec.decode(_raw(_env()), **CFG)  # a robot's decoder
     assert isinstance(r, Rejected) and r.reason == "validator_error" and "KeyError" in r.detail
 
 
@@ -528,7 +534,7 @@ def test_encode_accepts_numpy_values():
          "heading": np.float64(0.5), "samples": s}
     r = decode(encode("data", b, mission=MISSION, sender=np.int64(0), inc=0, ctr=0, t=6), **CFG)
     assert isinstance(r, Envelope)
-    assert r.body["samples"] == [[0, 3, 5, -140.0, 20.0, 0.1], [1, 4, 6, -141.0, 21.0, 0.2]]
+    assert r.body.samples == [[0, 3, 5, -140.0, 20.0, 0.1], [1, 4, 6, -141.0, 21.0, 0.2]]
 
 
 # --------------------------------------------------------------------------- replay guard
@@ -579,3 +585,87 @@ def test_replay_guard_properties(seq, window):
         if window == 0 and r is None:
             top = max((c for (s2, i2, c) in accepted if s2 == s and i2 == inc), default=-1)
             assert ctr == top  # strictly increasing
+
+
+# --------------------------------------------------------------------------- the one spec
+
+_S = [[0, 0, 1, -140.25, 20.5, 0.125], [0, 1, 2, -140.5, 20.75, -0.0], [1, 7, 2, -141.0, 21.0, 1e-300]]
+GOLDEN_BODIES = {
+    "data": {"epoch": 2, "final": False, "pos": [-140.123456789, 20.987654321], "heading": 0.785398, "samples": _S},
+    "ack": {"epoch": 2, "pos": [-140.1, 20.2], "have": [[0, 1], [1, -1, 3, 5, 9, 9]]},
+    "repair": {"epoch": 3, "to": [1, 0], "samples": _S[:2]},
+    "sync": {"epoch": 5, "have": [[0, 4]], "synced": [1], "to": [], "samples": _S[2:]},
+    "report": {"samples_taken": 3, "dataset_size": 5, "dataset_digest": "ab12", "hotspot": [-140.0, 20.0],
+               "final_t": 4, "alive": True, "samples": _S, "pid": 123, "inc": 1, "fits_not_converged": 0,
+               "cells": {"generators": [[-140.0, 20.0], [-141.0, 21.0]], "ids": [0, 1]},
+               "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 4.5], "noise_std": 0.01, "kernel": "matern52"},
+               "comms": {"messages_sent": 3, "links": {"0->1": {"sent": 1}}}, "timing": {"plan_s": 0.5}},
+    "event": {"kind": "drop", "link": [0, 1], "epoch": 2, "detail": {"reason": "dropout", "x": [1.5, None]}},
+    "hello": {"robot": 1, "listen": ["tcp/127.0.0.1:7447"]},
+}
+#: SHA-256 of the bytes of GOLDEN_BODIES, every type in both formats, unsigned and signed, as the
+#: wire has been written since the binary envelope's version 2: the format is fixed, and signatures,
+#: recordings and fingerprints depend on it
+GOLDEN_SHA256 = "18b3437d5b837c7a626a2d803080dc931008c0b14d2b3d6f70a1eea234f0b24b"
+
+
+def _golden(typed: bool) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for t, b in GOLDEN_BODIES.items():
+        body = BODIES[t](**b) if typed else b
+        for wire in ("json", "binary"):
+            for key in (None, b"k" * 16):
+                h.update(encode(t, body, mission="m-golden", sender=1, inc=2, ctr=17, t=5, wire=wire, key=key,
+                                key_expr=keys.key("m-golden", t, 1) if key else None))
+    return h.hexdigest()
+
+
+def test_the_wire_bytes_are_the_fixed_format_from_dicts_and_typed_bodies():
+    assert _golden(typed=False) == GOLDEN_SHA256
+    assert _golden(typed=True) == GOLDEN_SHA256
+
+
+def test_decoded_bodies_are_frozen_dataclasses_of_their_type():
+    import dataclasses
+
+    for t, b in GOLDEN_BODIES.items():
+        sender = 1
+        for wire in ("json", "binary"):
+            raw = encode(t, b, mission=MISSION, sender=sender, inc=0, ctr=0, t=5, wire=wire)
+            got = decode(raw, **CFG)
+            assert isinstance(got, Envelope) and type(got.body) is BODIES[t] and got.body.type == t
+            assert got.body.as_dict() == b
+            with pytest.raises(dataclasses.FrozenInstanceError):
+                setattr(got.body, spec.NAMES[t][0], None)
+    assert not hasattr(BODIES["data"](**GOLDEN_BODIES["data"]), "__dict__")  # slots: a body is small
+    with pytest.raises(ValueError):  # a body of another type
+        encode("ack", BODIES["data"](**GOLDEN_BODIES["data"]), mission=MISSION, sender=0, inc=0, ctr=0, t=5)
+
+
+def test_the_spec_is_the_one_statement_of_the_fields():
+    for t in TYPES:
+        names = spec.NAMES[t]
+        assert tuple(BODY_SCHEMAS[t]["properties"]) == names  # the schemas are generated from it
+        assert SCHEMAS[t]["properties"]["body"] == BODY_SCHEMAS[t]
+        assert tuple(f for f, _, _ in validation.PLANS[t]) == names  # so are the checks
+        if t in wire_binary.CODES:
+            assert wire_binary.FIELDS[t] == frozenset(names)  # and the binary format's fields
+    assert set(validation.CHECKERS) == {type(k) for fs in spec.FIELDS.values() for _, k in fs}
+
+
+@needs_jsonschema
+def test_the_envelope_schema_holds_each_body_to_its_type():
+    v = ENVELOPE_VALIDATOR
+    data = json.loads(encode("data", GOLDEN_BODIES["data"], mission=MISSION, sender=1, inc=0, ctr=0, t=5))
+    assert v.is_valid(data)
+    assert not v.is_valid(dict(data, body=GOLDEN_BODIES["ack"]))  # another type's body
+    assert not v.is_valid(dict(data, sender=-1))  # only the runner's events come from -1
+    ev = json.loads(encode("event", GOLDEN_BODIES["event"], mission=MISSION, sender=-1, inc=0, ctr=0, t=5))
+    assert v.is_valid(ev) and not v.is_valid(dict(ev, body=dict(ev["body"], kind="steer")))
+    # the kernel a report may name is in its schema, as in its checks
+    rep = json.loads(encode("report", GOLDEN_BODIES["report"], mission=MISSION, sender=1, inc=0, ctr=0, t=5))
+    assert v.is_valid(rep) and VALIDATORS["report"].is_valid(rep)
+    bad = dict(rep, body=dict(rep["body"], hyper=dict(rep["body"]["hyper"], kernel="rbf")))
+    assert not v.is_valid(bad) and decode(json.dumps(bad).encode(), **CFG).reason == "bad_body"

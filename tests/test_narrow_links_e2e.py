@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from comms.messages import peek
+from comms.codec import peek
 from logs.info import info
 from logs.reader import read_messages
 from tests.conftest import hotspot_cmd

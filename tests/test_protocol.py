@@ -226,9 +226,9 @@ def test_a_fault_free_surfacing_moves_each_epochs_samples_once_and_everyone_agre
         for p in peers:
             data = [a for a in p.log if isinstance(a, Publish) and a.kind == "data"][-1]
             # exactly this epoch's own samples (the peers' acks said they hold the earlier ones)
-            assert [r[1] for r in data.body["samples"]] == list(range(3 * epoch, 3 * epoch + 3))
+            assert [r[1] for r in data.body.samples] == list(range(3 * epoch, 3 * epoch + 3))
             rep = [a for a in p.log if isinstance(a, Publish) and a.kind == "repair"][-1]
-            assert rep.body["samples"] == [] and rep.body["to"] == []
+            assert rep.body.samples == [] and rep.body.to == []
     assert len({tuple(sorted(p.protocol.rows.items())) for p in peers}) == 1
     assert all(p.protocol.have == {0: 5, 1: 5, 2: 5} for p in peers)
     assert all(p.protocol.barrier_timeouts == 0 for p in peers)
@@ -249,8 +249,8 @@ def test_a_dropped_exchange_is_repaired_by_the_elected_relay_in_the_same_surfaci
     net.run_surfacing(peers)
     p0, p1, p2 = peers
     rep0 = [a for a in p0.log if isinstance(a, Publish) and a.kind == "repair"][-1]
-    assert rep0.body["to"] == [2] and [r[:2] for r in rep0.body["samples"]] == [[1, 0], [1, 1]]
-    assert [a for a in p1.log if isinstance(a, Publish) and a.kind == "repair"][-1].body["samples"] == []
+    assert rep0.body.to == [2] and [r[:2] for r in rep0.body.samples] == [[1, 0], [1, 1]]
+    assert [a for a in p1.log if isinstance(a, Publish) and a.kind == "repair"][-1].body.samples == []
     assert p2.protocol.stats.as_dict()["1->2"] == {"sent": 1, "delivered": 0, "dropped": 1, "late": 0,
                                                    "repaired": 0, "bytes_offered": 0, "bytes_delivered": 0,
                                                    "held_back": 0}
@@ -426,10 +426,10 @@ def test_a_fault_free_final_surfacing_reconciles_with_one_sync_each_and_no_wait(
     assert set(done) == {0, 1, 2} and net.clock == 0.0  # no deadline fired
     for p in peers:
         syncs = [a for a in p.log if isinstance(a, Publish) and a.kind == "sync"]
-        assert len(syncs) == 1 and syncs[0].body["synced"] == sorted({0, 1, 2} - {p.rid})
+        assert len(syncs) == 1 and syncs[0].body.synced == sorted({0, 1, 2} - {p.rid})
         assert done[p.rid].info["sync"] == {"published": 1, "sent": 0, "repaired": 0, "waited_s": 0.0,
                                             "complete": True, "missing": [], "peers": sorted({0, 1, 2} - {p.rid})}
-        assert not [a for a in p.log if isinstance(a, Publish) and a.kind == "repair" and a.body["samples"]]
+        assert not [a for a in p.log if isinstance(a, Publish) and a.kind == "repair" and a.body.samples]
 
 
 def test_a_cut_that_outlasts_the_mission_is_reconciled_after_the_final_surfacing():
@@ -539,5 +539,5 @@ def test_a_byte_budget_keeps_a_prefix_counts_the_rest_and_the_rest_comes_later()
     before = p1.protocol.have[0]
     net.run_surfacing(peers)
     data = [a for a in p0.log if isinstance(a, Publish) and a.kind == "data"][-1]
-    assert data.body["samples"][0][1] == before + 1  # the floor: what robot 1 acknowledged
+    assert data.body.samples[0][1] == before + 1  # the floor: what robot 1 acknowledged
     assert p1.protocol.have[0] > before

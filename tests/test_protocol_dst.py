@@ -52,7 +52,9 @@ from agents.programs.inprocess import InProcessFleet
 from agents.programs.summary import undelivered
 from comms.faults import faults_from_dict, to_toml
 from comms.holdings import Holdings
-from comms.messages import WIRES, ack_bound, decode
+from comms.codec import decode
+from comms.sizes import ack_bound
+from comms.spec import WIRES
 from comms.send_order import ORDERS
 from field.spec import load_field
 
@@ -159,19 +161,19 @@ class Observer:
         env = decode(raw, mission=self.cfg.mission, robots=self.cfg.robots, bounds=self.box, t_max=self.cfg.n_steps)
         assert not hasattr(env, "reason"), f"a robot published an invalid envelope: {env}"
         if env.type == "data":
-            self.data[(env.sender, env.inc, env.body["epoch"])] = env
+            self.data[(env.sender, env.inc, env.body.epoch)] = env
         bw = self.cfg.fault_config.bandwidth
         if env.type == "ack" and bw is not None:
             # under a budget an ack keeps to the room its data message left for it (runs trimmed)
-            data = self.data.get((env.sender, env.inc, env.body["epoch"]))
-            if (data is not None and (bw.after or not data.body["final"])
+            data = self.data.get((env.sender, env.inc, env.body.epoch))
+            if (data is not None and (bw.after or not data.body.final)
                     and len(raw) > ack_bound(data, self.cfg.robots)):
-                self.problems.append(f"robot {env.sender}'s ack at surfacing {env.body['epoch']} is {len(raw)} "
+                self.problems.append(f"robot {env.sender}'s ack at surfacing {env.body.epoch} is {len(raw)} "
                                      f"bytes, more than the {ack_bound(data, self.cfg.robots)} reserved for it")
         if env.type not in ("data", "repair", "sync"):
             return
         p = self.fleet.nodes[env.sender].protocol
-        ids = [(s[0], s[1]) for s in env.body["samples"]]
+        ids = [(s[0], s[1]) for s in env.body.samples]
         if env.type == "data":
             held_by_all = {s for s in p.held.get(p.me, ()) if p.data_known and all(
                 h.holds(p.me, s) for h in p.data_known.values())}
@@ -181,11 +183,11 @@ class Observer:
                                      f"samples above its floor {p.floor} that a peer lacks ({want})")
         else:  # a repair, or a sync's repairs: only what an addressee's last ack (or sync) lacked
             for o, s in ids:
-                if not any(o != j and not p.heard[j].holds(o, s) for j in env.body["to"]):
+                if not any(o != j and not p.heard[j].holds(o, s) for j in env.body.to):
                     self.problems.append(f"robot {p.me}'s {env.type} at surfacing {p.epoch} sends ({o}, {s}), which "
-                                         f"no addressee {env.body['to']} lacked by its last ack")
-        if env.type == "sync" and Holdings.from_wire(env.body["have"]).merged(mine := p.holdings()) != mine:
-            self.problems.append(f"robot {p.me}'s sync says it holds {env.body['have']}, more than it holds")
+                                         f"no addressee {env.body.to} lacked by its last ack")
+        if env.type == "sync" and Holdings.from_wire(env.body.have).merged(mine := p.holdings()) != mine:
+            self.problems.append(f"robot {p.me}'s sync says it holds {env.body.have}, more than it holds")
 
     def close(self):
         return {}

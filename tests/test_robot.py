@@ -35,7 +35,6 @@ def test_merge_is_idempotent_and_tracks_contiguous_have(field):
     c = make_robots(small(), field)[0][1]
     c.merge([rows[0], rows[2]])
     assert c.have[a.rid] == 0
-    assert c.lacking({a.rid: -1}) == [(a.rid, 0), (a.rid, 2)]
 
 
 def test_block_merge_equals_sequential_posterior(field):

@@ -37,17 +37,18 @@ import pytest
 import zenoh
 
 from agents.programs.config import MissionConfig
-from comms import keys, messages, wire_binary
+from comms import codec, keys, wire_binary
 from comms.keyfile import read_key_file
 from comms.link import MissionLink
-from comms.messages import MAX_BYTES, Rejected, encode
+from comms.codec import Rejected, encode
+from comms.spec import MAX_BYTES
 from comms.session import DEFAULT_LISTEN, free_tcp_port, make_config, open_session, put_reliable
 from field.box import PAPER_BOX
 from tests.conftest import hotspot_cmd, proc_argv
 from tools.certs import make_pki, tls_config as _tls_config, write_users
 
 # a bug in the decoder fails the test that finds it, not hides as a counted rejection
-decode = partial(messages.decode, strict=True)
+decode = partial(codec.decode, strict=True)
 
 N = 3
 BUDGET = 20
@@ -144,7 +145,7 @@ def _raw(d: dict, **kw) -> bytes:
 
 
 def _sign(raw: bytes, key: bytes, key_expr: str) -> bytes:
-    """Sign canonical bytes as comms/messages.py does, with a key of the rogue's choosing."""
+    """Sign canonical bytes as comms/codec.py does, with a key of the rogue's choosing."""
     mac = hmac.new(key, b"hotspot-swarm/sig/v1\x00" + key_expr.encode() + b"\x00" + raw, hashlib.sha256).hexdigest()
     return raw[:-1] + b',"sig":"' + mac.encode() + b'"}'
 
@@ -292,26 +293,26 @@ class Rogue:
         if isinstance(env, Rejected):
             return
         with self.cond:
-            self.captured.append((kx, raw, {"type": env.type, "sender": env.sender, "body": env.body}))
+            self.captured.append((kx, raw, {"type": env.type, "sender": env.sender, "body": env.body.as_dict()}))
         # Robot `kill` is SIGKILLed once every other robot's surfacing-2 ack says it holds the
         # samples of kill's surfacing-2 data: it always dies having shared exactly those, and
         # every survivor merged them in surfacing 2, whatever the machine's load. (Stopping it
         # as that data went out was racy: its Zenoh could be stopped before the data had left
         # for every peer, which then merged it a surfacing late.) It cannot have shared more:
         # its surfacing 2 ends only with the survivors' repairs, and surfacing 3 is 5 steps on.
-        if env.type == "data" and env.sender == self.kill and env.body["epoch"] == 2:
-            self.kill_top = max(int(r[1]) for r in env.body["samples"])
-        if env.type == "ack" and env.body["epoch"] == 2 and env.sender != self.kill:
-            self.kill_holds[env.sender] = dict((int(o), int(q)) for o, q in env.body["have"]).get(self.kill, -1)
+        if env.type == "data" and env.sender == self.kill and env.body.epoch == 2:
+            self.kill_top = max(int(r[1]) for r in env.body.samples)
+        if env.type == "ack" and env.body.epoch == 2 and env.sender != self.kill:
+            self.kill_holds[env.sender] = dict((int(o), int(q)) for o, q in env.body.have).get(self.kill, -1)
         if (self.kill is not None and not self.killed and self.kill_top is not None
                 and all(self.kill_holds.get(j, -1) >= self.kill_top for j in range(N) if j != self.kill)):
             os.kill(self.kill_pid, signal.SIGKILL)
             self.killed = True
-        if env.type == "data" and not env.body["final"]:
-            self.q.put(("batch", env.body["epoch"]))
+        if env.type == "data" and not env.body.final:
+            self.q.put(("batch", env.body.epoch))
         if env.type == "ack":
             with self.cond:
-                self.acks.setdefault(env.body["epoch"], set()).add(env.sender)
+                self.acks.setdefault(env.body.epoch, set()).add(env.sender)
             self.q.put(("check", None))
         if env.type == "hello" and self.forged_token is not None:
             self.q.put(("replay_hello", (kx, raw, env.sender)))  # a fresh hello, heard by every member

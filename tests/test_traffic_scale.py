@@ -18,7 +18,7 @@ import pytest
 
 from agents.programs.config import MissionConfig, is_surfacing
 from agents.programs.inprocess import InProcessFleet
-from comms.messages import peek
+from comms.codec import peek
 from field.spec import load_field
 
 ROUND_KINDS = ("data", "ack", "repair")

@@ -10,15 +10,16 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from comms import keys, messages, send_order, wire_binary
+from comms import codec, keys, send_order, spec, wire_binary
 from comms.faults import FaultConfigError, FaultModel, faults_from_dict
-from comms.messages import REASONS, Envelope, Rejected, encode, sample_costs
+from comms.codec import Envelope, Rejected, encode
+from comms.sizes import ack_bound, sample_costs
 from comms.protocol import admit
 from test_messages import (BOX, CFG, FAST, KEY, MISSION, N, T_MAX, _check_result, _paths, _replace,
                            assert_signature_covers, bodies, json_value, messages_, mutate)
 
 # a bug in the decoder fails the test that finds it, not hides as a counted rejection
-decode = partial(messages.decode, strict=True)
+decode = partial(codec.decode, strict=True)
 
 BINARY_TYPES = tuple(wire_binary.CODES)
 
@@ -42,13 +43,13 @@ def _bits(x):
 @FAST
 def test_binary_round_trip_is_bit_exact_and_agrees_with_json(m):
     env, body, raw, kx, signed = m
-    assert wire_binary.is_binary(raw) and messages.wire_format(raw) == "binary"
+    assert wire_binary.is_binary(raw) and codec.wire_format(raw) == "binary"
     got = decode(raw, **CFG, key_expr=kx, key=KEY if signed else None)
     assert isinstance(got, Envelope), got
     assert (got.type, got.v, got.sender, got.inc, got.ctr, got.t) == (
         env["type"], wire_binary.VERSION, env["sender"], env["inc"], env["ctr"], env["t"])
-    assert got.body == body and got.raw == raw
-    for a, b in zip(got.body.get("samples", []), body.get("samples", [])):
+    assert got.body.as_dict() == body and got.raw == raw
+    for a, b in zip(getattr(got.body, "samples", []), body.get("samples", [])):
         assert [_bits(x) for x in a] == [_bits(x) for x in b]  # -0.0 and every last bit kept
     as_json = decode(encode(env["type"], body, **{k: v for k, v in env.items() if k != "type"}), **CFG)
     assert isinstance(as_json, Envelope) and as_json.body == got.body
@@ -126,7 +127,7 @@ def _at(raw, i, b):
 
 
 BINARY_CASES = [
-    ("oversized", _one() + b"\0" * messages.MAX_BYTES, {}),
+    ("oversized", _one() + b"\0" * spec.MAX_BYTES, {}),
     ("bad_envelope", _one()[:3], {}),
     ("bad_envelope", _one()[:8], {}),  # cut inside the mission name
     ("bad_envelope", _at(_one(), 2, 0x80), {}),  # unknown flag
@@ -172,7 +173,7 @@ def test_a_report_keeps_its_json_fields_strict_and_its_samples_binary():
             "hyper": {"signal_std": 0.2, "lengthscales": [5.0, 5.0], "noise_std": 0.01}}
     raw = encode("report", body, mission=MISSION, sender=1, inc=0, ctr=9, t=20, wire="binary")
     got = decode(raw, **CFG)
-    assert isinstance(got, Envelope) and got.body == body
+    assert isinstance(got, Envelope) and got.body.as_dict() == body
     h = wire_binary.parse(raw)
     j0 = raw.index(b"{")
     dup = raw[:j0] + raw[j0:].replace(b'"alive":true', b'"alive":true,"alive":true', 1)
@@ -222,7 +223,7 @@ def test_sample_costs_add_up_to_the_message(m):
     _, body, raw, kx, signed = m
     env = decode(raw, **CFG, key=KEY if signed else None, key_expr=kx if signed else None)
     fixed, costs = sample_costs(env)
-    assert fixed + sum(costs) == len(raw) and len(costs) == len(env.body.get("samples", []))
+    assert fixed + sum(costs) == len(raw) and len(costs) == len(getattr(env.body, "samples", []))
     assert all(c >= 27 for c in costs)  # three varints and three float64s
 
 
@@ -298,7 +299,7 @@ def test_ack_bound_is_at_least_any_ack_that_follows():
             ack = encode("ack", {"epoch": 3, "pos": [-140.00000000000003, 20.000000000000004],
                                  "have": [[o, T_MAX - 1] for o in range(N)]}, ctr=11, **dict(
                 kw, key_expr=keys.key(MISSION, "ack", 1) if key else None))
-            assert len(ack) <= messages.ack_bound(data, N) <= len(ack) + 80
+            assert len(ack) <= ack_bound(data, N) <= len(ack) + 80
 
 
 def test_a_have_with_runs_round_trips_and_a_gap_free_one_costs_what_a_have_vector_did():
@@ -310,7 +311,7 @@ def test_a_have_with_runs_round_trips_and_a_gap_free_one_costs_what_a_have_vecto
     for wire in ("binary", "json"):
         for body in (plain, ranged):
             got = decode(encode("ack", body, **env, wire=wire), **CFG)
-            assert not isinstance(got, Rejected) and got.body["have"] == body["have"], (wire, got)
+            assert not isinstance(got, Rejected) and got.body.have == body["have"], (wire, got)
     b = encode("ack", plain, **env, wire="binary")
     assert b.endswith(bytes([2, 0, 4, 2, 0]))  # 2 origins; origin 0 (no runs), seq 3 + 1; origin 1, seq -1 + 1
     assert encode("ack", plain, **env, wire="json").count(b"[0,3]") == 1

@@ -110,7 +110,7 @@ def _clean(o):
 
 
 def _payload(schema: str, data: bytes):
-    from comms.messages import peek
+    from comms.codec import peek
     from comms.wire_binary import is_binary
 
     if is_binary(data):  # a binary envelope: its fields, cleaned like a JSON one's (a report's pid, timing)

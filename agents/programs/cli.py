@@ -24,7 +24,7 @@ from agents.programs.config import (COMPRESSIONS, GENERATOR_RULES, GP_MODES, KER
                                     PLANNERS, ROLLOUT_BOUNDARIES, ROLLOUT_DEFAULT_FLEET, ROLLOUT_DEFAULT_SINGLE,
                                     ROLLOUT_HORIZONS, ConfigError, MissionConfig)
 from agents.programs.options import LIVE_RATE_HZ, ExperimentOptions, RobotOptions, RunOptions, check_external
-from comms.messages import WIRES
+from comms.spec import WIRES
 from comms.send_order import ORDERS
 from comms.session import DEFAULT_LISTEN
 from field.errors import HotspotError, InputError, exit_code

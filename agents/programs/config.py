@@ -179,7 +179,7 @@ class MissionConfig:
         _choice(self, "rollout_boundary", ROLLOUT_BOUNDARIES)
         _choice(self, "kernel", KERNELS)
 
-        from comms.messages import WIRES
+        from comms.spec import WIRES
         from comms.send_order import ORDERS
 
         _choice(self, "wire", WIRES)

@@ -42,7 +42,7 @@ from agents.programs.setups import build_setups
 from agents.programs.summary import fleet_summary
 from agents.programs.supervisor import Finish, Kill, Lost, Signal, Spawn, Stopping, Supervisor
 from comms.memnet import MemoryNetwork
-from comms.messages import Rejected, decode
+from comms.codec import Rejected, decode
 from comms.protocol import Schedule
 from field.metrics import metrics
 from logs.robotlog import MemorySink, RobotLog
@@ -273,8 +273,8 @@ class InProcessFleet:
                          t_max=self.cfg.n_steps)
             if isinstance(env, Rejected):  # our own robots' reports: a failure here is a bug
                 raise RuntimeError(f"robot {rid}'s report does not decode: {env.reason}: {env.detail}")
-            reports[rid] = env.body
-            self.sup.report(rid, env.body, self.clock)
+            reports[rid] = env.body.as_dict()  # the results read reports as records
+            self.sup.report(rid, reports[rid], self.clock)
             self.sup.exited(rid, 0, self.clock)
         for _ in range(SETTLE_S):  # the stuck ones: the supervisor's deadlines find them
             if self._tick():

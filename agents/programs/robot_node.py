@@ -40,7 +40,7 @@ from agents.programs.setups import STREAM_PLANNER, STREAM_SENSOR, Sensor, rng_fo
 from agents.robot import Robot
 from comms.faults import FaultModel
 from comms import send_order
-from comms.messages import EVENT_KINDS
+from comms.spec import EVENT_KINDS
 from comms.protocol import ArmDeadline, Merge, Publish, Record, Schedule, Surfaced, SurfacingProtocol
 from logs.viz import NoViz
 

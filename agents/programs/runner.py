@@ -599,26 +599,26 @@ class FleetRun:
 
     def _decode(self, sample):
         """Check an envelope as a robot would (schema, bounds, mission, signature with a key)."""
-        from comms.messages import decode
+        from comms.codec import decode
 
         return decode(sample.payload.to_bytes(), mission=self.cfg.mission, key_expr=str(sample.key_expr),
                       robots=self.cfg.robots, bounds=self.field.box, t_max=self.cfg.n_steps, key=self.key)
 
     def _on_report(self, sample) -> None:
-        from comms.messages import Rejected
+        from comms.codec import Rejected
 
         env = self._decode(sample)
         if isinstance(env, Rejected):
             log(f"rejected a report on {sample.key_expr}: {env.reason}")
             return
         with self.cond:
-            self.reports[env.sender] = env.body
-            self.sup.report(env.sender, env.body, time.monotonic())
+            self.reports[env.sender] = env.body.as_dict()  # the results read reports as records
+            self.sup.report(env.sender, self.reports[env.sender], time.monotonic())
             self.cond.notify_all()
 
     def _on_data(self, sample) -> None:
         """A robot surfaced (progress, for robots whose logs are elsewhere; the fleet's time)."""
-        from comms.messages import Rejected
+        from comms.codec import Rejected
 
         env = self._decode(sample)
         if isinstance(env, Rejected):
@@ -629,7 +629,7 @@ class FleetRun:
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;
         checked envelopes only."""
-        from comms.messages import Rejected
+        from comms.codec import Rejected
 
         env = self._decode(sample)
         if isinstance(env, Rejected):

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from comms import wire_binary
 from comms.schemas import ENVELOPE_SCHEMA
 
 JSON = "json"  # MCAP message encoding
@@ -327,10 +328,6 @@ BINARY_SCHEMA_ENCODING = "hotspot-wire"
 
 def binary_envelope_schema() -> bytes:
     """The binary envelope's layout (comms/wire_binary.py's docstring), as the schema's data."""
-    try:
-        from comms import wire_binary
-    except ImportError:
-        return b"hotspot-swarm binary envelope v2 (comms/wire_binary.py)"
     return (wire_binary.__doc__ or "").encode("utf-8")
 
 _ID = r"(0|[1-9][0-9]*)"

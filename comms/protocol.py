@@ -96,11 +96,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from comms.holdings import Holdings, runs
-from field.samples import prefix_end
 from comms.codec import envelope_of
-from comms.spec import AckBody, Body, DataBody, RepairBody, SyncBody
+from comms.holdings import Holdings, runs
 from comms.sizes import ack_bound, sample_costs
+from comms.spec import AckBody, Body, DataBody, RepairBody, SyncBody
+from field.samples import prefix_end
 
 #: the kinds of envelope the protocol exchanges (every robot subscribes to these)
 ROUND_KINDS = ("data", "ack", "repair", "sync")

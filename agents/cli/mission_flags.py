@@ -10,7 +10,7 @@ import json
 from agents.cli.args import BadInput, add_kernel_flag, add_rollout_flags, parse_starts
 from agents.plan.config import COMPRESSIONS, GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError, MissionConfig
 from comms.faults import FaultConfigError, faults_from_dict, load_faults_toml, with_cli
-from comms.messages import WIRES
+from comms.spec import WIRES
 from comms.send_order import ORDERS
 
 

@@ -72,8 +72,8 @@ from agents.system.launcher import start_for_mission
 from agents.system.resources import check_memory
 from agents.system.warmup import preload_summary
 from comms import keys
+from comms.codec import Rejected, decode
 from comms.faults import to_toml
-from comms.messages import Rejected, decode
 from comms.protocol import Schedule
 from comms.session import dialable, free_tcp_port, open_session
 from field.spec import load_field
@@ -596,8 +596,8 @@ class FleetRun:
             log(f"rejected a report on {sample.key_expr}: {env.reason}")
             return
         with self.cond:
-            self.reports[env.sender] = env.body
-            self.sup.report(env.sender, env.body, time.monotonic())
+            self.reports[env.sender] = env.body.as_dict()  # the results read reports as records
+            self.sup.report(env.sender, self.reports[env.sender], time.monotonic())
             self.cond.notify_all()
 
     def _on_data(self, sample) -> None:

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from agents import __version__
 from comms.faults import FaultConfig, faults_from_dict
 from comms.keys import validate_mission_name
-from comms.messages import WIRES
 from comms.send_order import ORDERS
+from comms.spec import WIRES
 from field.errors import InputError
 from field.validation import Interval, Options
 

@@ -16,8 +16,9 @@ Here, for any of NEO's downloads (float GeoTIFF, palette GeoTIFF, CSV; `load_chl
    the no-data cells from their neighbours. TrueGP then fits its kernel on 30 x 30 noise-free
    samples of this field (agents/gp/truegp.py), as for any field.
 
-`chlorophyll:builtin` is a crop of a real 8-day file shipped with the package
-(field/data/README.md: provenance, licence, sha256).
+`chlorophyll:builtin` is a crop of a real 8-day file shipped with the package, and
+`chlorophyll:builtin-2015-08`, `-2015-11`, `-2016-02`, `-2016-03` crops of four real monthly
+files (field/data/README.md: provenance, licence, sha256).
 """
 from __future__ import annotations
 
@@ -41,11 +42,19 @@ MAX_NODATA_FRACTION = 0.5
 NEO_SHAPES = {(360, 720): 0.5, (1800, 3600): 0.1}
 #: the shipped crop of MY1DMW_CHLORA 2015-01-01 (8-day, float), named by `chlorophyll:builtin`
 BUILTIN_FILE = "MY1DMW_CHLORA_2015-01-01.paper-box.FLOAT.TIFF"
+#: every shipped crop by its spec argument: the 8-day file and four monthly (palette) files
+BUILTIN_FILES = {
+    "builtin": BUILTIN_FILE,
+    "builtin-2015-08": "MY1DMM_CHLORA_2015-08.paper-box.TIFF",
+    "builtin-2015-11": "MY1DMM_CHLORA_2015-11.paper-box.TIFF",
+    "builtin-2016-02": "MY1DMM_CHLORA_2016-02.paper-box.TIFF",
+    "builtin-2016-03": "MY1DMM_CHLORA_2016-03.paper-box.TIFF",
+}
 
 
-def builtin_path() -> Path:
-    """The shipped crop (package data beside this module)."""
-    return Path(__file__).resolve().parent / "data" / BUILTIN_FILE
+def builtin_path(name: str = "builtin") -> Path:
+    """The shipped crop `chlorophyll:NAME` names (package data beside this module)."""
+    return Path(__file__).resolve().parent / "data" / BUILTIN_FILES[name]
 
 
 def _fail(path, what: str) -> NoReturn:

@@ -5,6 +5,7 @@
 | `synthetic` | the paper's 4-maxima field, reconstructed (field/synthetic.py) |
 | `chlorophyll:PATH` | a NASA NEO chlorophyll file: float GeoTIFF, palette GeoTIFF or CSV (field/chlorophyll.py) |
 | `chlorophyll:builtin` | the shipped crop of a real 8-day file (field/data/README.md) |
+| `chlorophyll:builtin-YYYY-MM` | the shipped crops of four real monthly files: 2015-08, 2015-11, 2016-02, 2016-03 |
 | `grid:PATH.npz` | a user's grid: arrays lon (W), lat (H), values (H x W) (field/interpolated.py) |
 | `gp:SEED[,lengthscale=L]` | a seeded draw of a zero-mean SE-kernel GP (field/random_fields.py) |
 | `bumps:SEED[,k=K]` | K >= 4 seeded random Gaussian bumps (field/random_fields.py) |
@@ -13,7 +14,8 @@
 canonical parameters, so `gp:3` and `gp:3,lengthscale=5` are one object; files per resolved path,
 size and modification time, so an edited file is reloaded). Every bad spec or unreadable or
 malformed file raises `FieldSpecError` (field/errors.py), a ValueError with a one-line message
-naming the spec or the file. A file literally named `builtin` is `chlorophyll:./builtin`.
+naming the spec or the file. A file literally named `builtin` (or `builtin-2015-08`, ...) is
+`chlorophyll:./builtin`.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from pathlib import Path
 
 from field.errors import FieldSpecError
 
-SPEC_FORMS = ("synthetic, chlorophyll:PATH (NASA NEO GeoTIFF or CSV), chlorophyll:builtin, "
+SPEC_FORMS = ("synthetic, chlorophyll:PATH (NASA NEO GeoTIFF or CSV), chlorophyll:builtin[-YYYY-MM], "
               "grid:PATH.npz, gp:SEED[,lengthscale=L] or bumps:SEED[,k=K]")
 
 _CACHE: dict = {}
@@ -118,9 +120,10 @@ def load_field(spec: str):
     if not arg:
         raise FieldSpecError(f"field spec {spec!r} names no file; expected {kind}:PATH")
     name = None
-    if kind == "chlorophyll" and arg == "builtin":
-        from field.chlorophyll import builtin_path
-        path, name = builtin_path(), "chlorophyll:builtin"
+    if kind == "chlorophyll":
+        from field.chlorophyll import BUILTIN_FILES, builtin_path
+    if kind == "chlorophyll" and arg in BUILTIN_FILES:
+        path, name = builtin_path(arg), f"chlorophyll:{arg}"
     else:
         path = Path(os.path.expanduser(arg))
     try:

@@ -36,6 +36,13 @@ FLOAT_8DAY = "MY1DMW_CHLORA_2015-01-01.FLOAT.TIFF"
 MONTHLY = ["MY1DMM_CHLORA_2015-08.TIFF", "MY1DMM_CHLORA_2015-11.TIFF",
            "MY1DMM_CHLORA_2016-02.TIFF", "MY1DMM_CHLORA_2016-03.TIFF"]
 CROP_SHA256 = "c9efdc61405908b47d57869d8b207720807220544449b5b0543da372b134dfe0"
+#: the shipped monthly crops (field/data/README.md), by their spec argument
+MONTHLY_CROPS = {
+    "builtin-2015-08": "93085a403a2c03e4f50fc56602ed0be8396b3e9404001b2453a91a82d7fcfcbc",
+    "builtin-2015-11": "82d2c0969f7e581803dc5f6016ff84edd4345c9326311b004136cb519086ed8f",
+    "builtin-2016-02": "c7a52d5669fd92d4908356c86def851c7a28e59bb50c64788609dd2123e90db0",
+    "builtin-2016-03": "2f8aa646abbd08cbeff7ff2cf6e73bb5802d48d5bd8c0b8c999e1de188198bd6",
+}
 GEOKEYS_4326 = (1, 1, 2, 3, 1024, 0, 1, 2, 1025, 0, 1, 1, 2048, 0, 1, 4326)
 
 
@@ -246,6 +253,30 @@ def test_monthly_palette_files_against_independent_facts(neo, name):
     nodata, lo, hi, _ = box_stats(means)
     assert nodata < 0.01 and 0.13 <= hi <= 0.61 and f.nodata_fraction == pytest.approx(nodata)
     assert f.truth(130).max() == pytest.approx(hi, rel=0.05)
+
+
+@pytest.mark.parametrize("arg", sorted(MONTHLY_CROPS))
+def test_the_shipped_monthly_crops_are_the_documented_palette_files(arg):
+    p = builtin_path(arg)
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == MONTHLY_CROPS[arg]
+    assert MONTHLY_CROPS[arg] in (p.parent / "README.md").read_text()
+    bo, tags = tiff_tags(p)
+    assert bo == ">" and tags[256] == (270,) and tags[257] == (270,) and tags[259] == (5,)
+    assert tags[262] == (3,) and tags[258] == (8,) and len(tags[320]) == 3 * 256  # palette, colour map
+    assert tags[34264][:8] == (0.1, 0.0, 0.0, -156.0, 0.0, -0.1, 0.0, 35.5)
+    f = load_field(f"chlorophyll:{arg}")
+    assert f.name == f"chlorophyll:{arg}" and f.encoding == "palette" and f.box == PAPER_BOX
+    _, means = check_against_independent_facts(f, p)
+    nodata, _, hi, _ = box_stats(means)
+    assert nodata < 0.01 and 0.13 <= hi <= 0.61
+
+
+@pytest.mark.parametrize("arg", sorted(MONTHLY_CROPS))
+def test_a_monthly_crop_gives_the_original_files_field(neo, arg):
+    f = load_chlorophyll(neo / f"MY1DMM_CHLORA_{arg.removeprefix('builtin-')}.TIFF")
+    b = load_field(f"chlorophyll:{arg}")
+    assert np.array_equal(f.cells, b.cells, equal_nan=True)
+    assert np.array_equal(f.truth(130), b.truth(130))
 
 
 # ----- bad files: exit 2, one line, through the real CLI ---------------------------------------

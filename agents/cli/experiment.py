@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agents.cli.args import BadInput, add_kernel_flag, add_rollout_flags, method_list, parse_starts
+from agents.cli.args import BadInput, add_rollout_flags, method_list, parse_starts
 from agents.plan.config import ConfigError
 from agents.plan.options import ExperimentOptions
 
@@ -29,7 +29,10 @@ def add_parser(sub, command) -> None:
     ex.add_argument("--epoch-steps", type=int, default=None, help="steps between surfacings (default: the table's)")
     ex.add_argument("--in-process", action="store_true", help="fleet tables: robots in one process (no Zenoh)")
     add_rollout_flags(ex, None, None)
-    add_kernel_flag(ex, None)
+    ex.add_argument("--kernel", default=None, metavar="K[,K...]",
+                    help="the GP's kernel for TrueGP, AdaptGP and OptGP: se (the paper's), matern32 or matern52 "
+                         "(product Matern; docs/science.md); a comma-separated list runs every method under each "
+                         "kernel, paired, as METHOD (KERNEL) (default: the configuration's)")
     ex.add_argument("--starts", type=parse_starts, default=None,
                     help="fleet tables: start positions 'lon,lat;lon,lat;...' (default: the table's)")
     ex.add_argument("--json", action="store_true", help="print the result as one JSON document and nothing else")

@@ -110,6 +110,8 @@ def _methods(name: str, a: ExperimentOptions) -> tuple[dict[str, dict], int, boo
                       f"partitions, faults, bandwidth")
 
 
+#: the fault study's reference condition (its Holm family: every other condition against it)
+NO_FAULT = "dropout 0"
 #: the four readings of "the remaining time budget minus the node's depth" (horizon, boundary)
 ROLLOUT_READINGS = tuple((h, b) for h in ROLLOUT_HORIZONS for b in ROLLOUT_BOUNDARIES)
 
@@ -135,10 +137,65 @@ def _fleet_options(base: dict, a: ExperimentOptions, rollout: bool = True) -> di
     return base
 
 
+def kernel_list(text: str | None) -> list[str]:
+    """`--kernel K` or `--kernel K1,K2,...` (the kernel study); [] for the configuration's."""
+    from agents.plan.config import KERNELS
+
+    ks = [k.strip() for k in (text or "").split(",") if k.strip()]
+    bad = [k for k in ks if k not in KERNELS]
+    if bad or len(set(ks)) != len(ks):
+        raise ConfigError(f"--kernel expects one of {', '.join(KERNELS)} or a comma-separated list of distinct ones, "
+                          f"got {text!r}")
+    return ks
+
+
+def kernel_pairs(methods) -> list[tuple[str, str]] | None:
+    """The kernel study's family (methods named "METHOD (KERNEL)"): per method, each other
+    kernel against the first one given (the paper's SE when listed first). None: not a kernel
+    study."""
+    from agents.plan.config import KERNELS
+
+    split = [m.rpartition(" (") for m in methods]
+    if not split or not all(sep and k.endswith(")") and k[:-1] in KERNELS for _, sep, k in split):
+        return None
+    first: dict[str, str] = {}
+    out = []
+    for m, (base, _, k) in zip(methods, split):
+        if base not in first:
+            first[base] = m
+        else:
+            out.append((m, first[base]))
+    return out
+
+
+def paper_for(name: str, methods) -> dict:
+    """The paper's numbers for the table's methods; in the kernel study beside the SE rows only
+    (the paper's GP is SE)."""
+    table = PAPER.get(name, {})
+    if kernel_pairs(list(methods)) is None:
+        return table
+    out = {}
+    for m in methods:
+        base, _, k = m.rpartition(" (")
+        if k == "se)" and base in table:
+            out[m] = table[base]
+    return out
+
+
 def pairs_of(name: str, methods) -> list[tuple[str, str]] | None:
     """The method pairs an experiment compares (None: every pair). The rollout study compares,
     per reading, Voronoi with No Partition, and per partition each reading with the current
-    default (mission, redraw): the family a Holm correction runs over."""
+    default (mission, redraw); the fault study each condition with the fault-free fleet
+    (`NO_FAULT`: 9 pairs, so that 10 trials can show a win: 9 x 2/1024 < 0.05, where all 45
+    pairs could not); the kernel study (`--kernel se,matern32,...`) each method under
+    each other kernel with the same method under the first: the family a Holm correction runs
+    over."""
+    kp = kernel_pairs(list(methods))
+    if kp is not None:
+        return kp
+    if name == "faults":  # each fault condition against the fault-free fleet: the study's question
+        ms = list(methods)
+        return [(m, NO_FAULT) for m in ms if m != NO_FAULT] if NO_FAULT in ms else None
     if name != "rollouts":
         return None
     ms = list(methods)
@@ -346,6 +403,11 @@ def trial_fields(a: ExperimentOptions, n_trials: int, default_field) -> list[str
 def experiment_main(a: ExperimentOptions) -> int:
     name = a.name
     methods, default_trials, needs_processes = _methods(name, a)
+    kernels = kernel_list(a.kernel)
+    if len(kernels) == 1:  # the GP's kernel of every method (BST's curves and final fit too)
+        methods = {m: dict(o, kernel=kernels[0]) for m, o in methods.items()}
+    elif kernels:  # the kernel study: every method under each kernel, "METHOD (KERNEL)", paired
+        methods = {f"{m} ({k})": dict(o, kernel=k) for m, o in methods.items() for k in kernels}
     if a.methods:
         unknown = [m for m in a.methods if m not in methods]
         if unknown:
@@ -353,8 +415,6 @@ def experiment_main(a: ExperimentOptions) -> int:
         methods = {m: methods[m] for m in a.methods}
     if a.starts:  # the same starts for every method (checked with the configuration)
         methods = {m: dict(o, starts=[list(p) for p in a.starts]) for m, o in methods.items()}
-    if a.kernel:  # the GP's kernel of every method (BST's curves and final fit too)
-        methods = {m: dict(o, kernel=a.kernel) for m, o in methods.items()}
     fields = trial_fields(a, a.trials, None)
     trials = len(fields) if fields else (default_trials if a.trials is None else a.trials)
     if trials < 1:
@@ -428,7 +488,7 @@ def experiment_main(a: ExperimentOptions) -> int:
            "results": aggregate(results, windows, points) if results else {},
            "paired": paired(results, seed=a.seed, windows=windows, points=points,
                             pairs=pairs_of(name, methods)) if results else {},
-           "paper": PAPER.get(name, {}), "failures": failures,
+           "paper": paper_for(name, methods), "failures": failures,
            "provenance": provenance(a),
            "wall_s": time.perf_counter() - t0}
     if needs_processes:  # fleet tables: the geometric floor of the detect times (field/floor.py)
@@ -468,7 +528,7 @@ def experiment_main(a: ExperimentOptions) -> int:
             print(bandwidth_study.format_bandwidth(doc["results"], doc["bytes"]))
         else:
             print(format_faults(doc["results"]) if name == "faults" else
-                  format_table(name, doc["results"], PAPER.get(name, {}), rows=_rows(name, doc["results"]),
+                  format_table(name, doc["results"], doc["paper"], rows=_rows(name, doc["results"]),
                                floor=doc if "floor" in doc else None, n_steps=n_steps))
         if doc["paired"]:
             from agents.results.results_tables import text as result_text

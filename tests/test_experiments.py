@@ -94,6 +94,18 @@ def test_the_kernel_study_pairs_each_kernel_with_se_on_a_shipped_monthly_crop(tm
     assert one_trials[0]["metrics"] == a["metrics"] and one_trials[0]["detect_times"] == a["detect_times"]
     s = next(t for t in trials if t["method"] == "TrueGP-MCTS (se)" and t["seed"] == 0)
     assert s["metrics"] != a["metrics"]
+    # pooled over files by tools/pair_trials.py --kernel-study: the same pairs, per method
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "pair_trials.py"
+    p = subprocess.run([sys.executable, str(tool), "--kernel-study", "--ref", "se", str(tmp_path / "k")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    pooled = json.loads(p.stdout)["paired"]
+    assert set(pooled) == set(doc["paired"])
+    for pair, res in pooled.items():
+        assert res["distance_pct@1-15"]["mean_diff"] == pytest.approx(doc["paired"][pair]["distance_pct@1-15"]["mean_diff"])
 
 
 def test_a_bad_kernel_list_gives_one_line(tmp_path):

@@ -22,7 +22,7 @@ from agents.plan.config import CONFIG_FORMAT, MissionConfig
 MISSION = {
     "mission": ("", "mission name: the key space hotspot/<mission>/; empty: a fresh unique name"),
     "robots": ("", "number of robots, ids 0..N-1 (1: Table I's single robot)"),
-    "field": ("", "field spec: synthetic, chlorophyll:PATH, chlorophyll:builtin, grid:PATH.npz, gp:SEED, bumps:SEED"),
+    "field": ("", "field spec: synthetic, chlorophyll:PATH, chlorophyll:builtin[-YYYY-MM], grid:PATH.npz, gp:SEED, bumps:SEED"),
     "planner": ("", "mcts (GP-UCB Monte Carlo tree search) or bst (boustrophedon)"),
     "gp": ("", "hyperparameters: true (known), adapt (scheduled), opt (optimised every step)"),
     "partition": ("", "voronoi (each robot plans in its own cell) or none"),

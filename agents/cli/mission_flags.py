@@ -8,7 +8,7 @@ import argparse
 
 from agents.cli.args import BadInput, add_kernel_flag, add_rollout_flags, parse_starts
 from agents.plan.config import COMPRESSIONS, GENERATOR_RULES, GP_MODES, MCTS_KERNELS, PARTITIONS, PLANNERS, ConfigError, MissionConfig
-from comms.messages import WIRES
+from comms.spec import WIRES
 from comms.send_order import ORDERS
 
 

@@ -23,6 +23,12 @@ __all__ = ["Hyper", "HyperBounds", "log_marginal_likelihood", "fit_hyper", "adap
 _LOG_2PI = math.log(2.0 * math.pi)
 #: fit_hyper's default L-BFGS-B tolerances (see fit_hyper).
 FIT_FTOL, FIT_GTOL = 1e-6, 1e-3
+#: fit_hyper fits at most this many samples: beyond it, an even subsample of them (``fit_subset``).
+#: Each evaluation of the marginal likelihood factors an n x n matrix (O(n^3), ~7 of them held:
+#: 3.9 GB at n = 8,320); 2,048 samples pin down three hyperparameters (sigma and the two
+#: lengthscales; the noise is known) to well within the run-to-run spread of the fits, in ~0.2 s
+#: per evaluation. Every mission of the tables fits at most 520 samples: unchanged.
+FIT_MAX_N = 2048
 
 @dataclass(frozen=True)
 class Hyper:
@@ -204,6 +210,15 @@ def _check_data(X, y) -> tuple[np.ndarray, np.ndarray]:
     return X, y
 
 
+def fit_subset(n: int, max_n: int = FIT_MAX_N) -> np.ndarray | None:
+    """Indices of the samples a fit of n samples uses: None (all of them) up to max_n, else
+    floor(i n / max_n) for i < max_n, an even stride through the rows in their given order (the
+    final fit's rows are sorted by robot and sequence, so every robot's path is thinned alike)."""
+    if n <= max_n:
+        return None
+    return (np.arange(max_n, dtype=np.int64) * n) // max_n
+
+
 def log_marginal_likelihood(X, y, hyper: Hyper, eval_gradient: bool = False):
     """log p(y | X, hyper) (GPML eq. 2.30); with eval_gradient also its gradient with respect to
     (log signal_std, log l0, log l1, log noise_std) (GPML eq. 5.9)."""
@@ -218,7 +233,8 @@ def log_marginal_likelihood(X, y, hyper: Hyper, eval_gradient: bool = False):
 def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBounds | None = None,
               restarts: int = 0, rng: np.random.Generator | None = None,
               diagonal: float | None = None, return_lml: bool = False,
-              ftol: float = FIT_FTOL, gtol: float = FIT_GTOL, return_status: bool = False):
+              ftol: float = FIT_FTOL, gtol: float = FIT_GTOL, return_status: bool = False,
+              max_n: int = FIT_MAX_N):
     """Maximise the log marginal likelihood over (log sigma, log l0, log l1[, log omega]) with
     L-BFGS-B and the analytic gradient, warm-started from ``init`` (clipped into the bounds).
 
@@ -234,6 +250,9 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
     scipy's own (2.2e-9, 1e-5) give a tighter fit.
     (BLAS threads: agents/__init__.py asks for one per process; on a loaded 2-core machine
     OpenBLAS's spinning threads made a warm-started fit at n = 350 8x slower.)
+    More than max_n (FIT_MAX_N) samples: the fit uses the even subsample ``fit_subset`` (a documented
+    choice: the O(n^3) likelihood on 2,048 samples instead of, say, 8,320; the bounds' default
+    diagonal still comes from every sample), and the LML returned is the subsample's.
     Returns the fitted Hyper (and its LML if return_lml; and, if return_status, whether the
     winning start's L-BFGS-B run converged and its message). With no data, returns ``init``.
     """
@@ -261,6 +280,9 @@ def fit_hyper(X, y, init: Hyper, noise_std: float | None = None, bounds: HyperBo
         b.append(bounds.noise_std)
         x0.append(init.noise_std)
     logb = np.log(np.asarray(b))
+    sub = fit_subset(X.shape[0], max_n)
+    if sub is not None:
+        X, y = X[sub], y[sub]
     starts = [np.clip(np.log(x0), logb[:, 0], logb[:, 1])]
     if restarts:
         rng = np.random.default_rng(0) if rng is None else rng

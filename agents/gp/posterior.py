@@ -12,7 +12,10 @@ grid D (G points), the posterior (GPML eqs. 2.25-2.26, Alg. 2.1) is
 
 ``GridGP`` keeps L, w, mean and var and grows them by rows, so one new sample costs O(n G)
 instead of a refit (block Cholesky append, see ``GridGP.add``); ``set_hyper`` refits from
-scratch. Updates are deferred to the next read. V itself is never stored: every product with
+scratch. Updates are deferred to the next read. Once it holds WEIGHT_MIN_N samples (2,048) on a
+tensor grid with the SE kernel, the posterior moves to weight space (agents/gp/weightspace.py:
+the same posterior through the kernel's r ~ 441 features, O(r^2) state, no n x n matrix), and L
+is freed; below that threshold nothing changes, bit for bit. V itself is never stored: every product with
 K(X, D) goes through agents/gp/crosscov.py, which on a row-major tensor grid (field.grid.Grid) keeps
 K(X, D) as per-axis factors (the SE kernel is separable), so a sample needs H + W exps, not H W.
 The hyperparameters and their fits are in agents/gp/hyper.py, the kernel in agents/gp/kernel.py.
@@ -26,6 +29,7 @@ import math
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from agents.gp import weightspace
 from agents.gp.crosscov import TensorCross, make_cross
 from agents.gp.hyper import Hyper
 from agents.gp.kernel import cov
@@ -50,9 +54,19 @@ class GridGP:
     samples are folded in as one rank-1 or block update, or, after set_hyper (or into an empty
     GP), everything is refit. So ``add`` then ``set_hyper`` (an OptGP or AdaptGP step) costs one
     refit, and several ``add`` calls cost one block update.
+
+    Large GPs (``weightspace.WEIGHT_MIN_N`` samples or more, tensor grid, SE kernel with
+    r = k_lat k_lon <= ``weightspace.MAX_RANK``): the posterior is held by a ``WeightSpace``
+    (``self._ws``) and L, w and the cross-covariance factors are dropped, so the state is O(n)
+    (the samples) + O(r^2) instead of 8 n^2 bytes. Should a later hyperparameter (rank too high)
+    or a sample (off the grid's span) not suit it, the GP goes back to the exact path, refit on
+    every sample. The factor buffers are preallocated for min(capacity, WEIGHT_MIN_N) samples on
+    a tensor grid (they grow by doubling if the exact path needs more).
     """
 
-    def __init__(self, hyper: Hyper, grid_points, capacity: int = 256):
+    def __init__(self, hyper: Hyper, grid_points, capacity: int = 256, weight_min_n: float | None = None):
+        """weight_min_n: samples from which the weight space is used (default
+        ``weightspace.WEIGHT_MIN_N``; math.inf keeps the exact path, as benchmarks and tests do)."""
         if not isinstance(hyper, Hyper):
             raise ValueError(f"GridGP: hyper must be a Hyper, got {type(hyper).__name__}")
         grid = as_points(grid_points, "grid_points")
@@ -65,12 +79,20 @@ class GridGP:
         self._hyper = hyper
         self._cap = int(capacity)
         self._n = 0  # samples stored
-        self._nf = 0  # samples folded into L, w, the cross-covariances, mean, var
+        self._nf = 0  # samples folded into L, w, the cross-covariances, mean, var (or the weight space)
         self._X = np.empty((self._cap, 2))
         self._y = np.empty(self._cap)
-        self._L = np.zeros((self._cap, self._cap))
-        self._w = np.empty(self._cap)
         self._cross = make_cross(self._grid, self._cap)
+        self._axes = (self._cross.lon, self._cross.lat) if isinstance(self._cross, TensorCross) else None
+        # the factor's buffers: on a tensor grid only up to the weight space's threshold
+        self._wmin = weightspace.WEIGHT_MIN_N if weight_min_n is None else weight_min_n
+        self._lcap = self._cap if self._axes is None or self._cap <= self._wmin else int(self._wmin)
+        if self._lcap != self._cap:
+            self._cross = make_cross(self._grid, self._lcap)
+        self._L = np.zeros((self._lcap, self._lcap))
+        self._w = np.empty(self._lcap)
+        self._ws = None  # the WeightSpace, once the GP holds its posterior there
+        self._ws_refused = None  # the hyperparameters the weight space did not suit
         self._stale = False
         self._reset_posterior()
 
@@ -131,13 +153,26 @@ class GridGP:
             cap *= 2
         if cap == self._cap:
             return
-        n, nf = self._n, self._nf
-        X, y, L, w = np.empty((cap, 2)), np.empty(cap), np.zeros((cap, cap)), np.empty(cap)
+        n = self._n
+        X, y = np.empty((cap, 2)), np.empty(cap)
         X[:n], y[:n] = self._X[:n], self._y[:n]
+        self._X, self._y, self._cap = X, y, cap
+        if self._axes is None or (self._ws is None and cap <= self._wmin):
+            self._grow_factor(cap)  # as the samples' (beyond the threshold: when the exact path needs it)
+
+    def _grow_factor(self, need: int) -> None:
+        """Room for ``need`` rows in L, w and the cross-covariance factors (the exact path)."""
+        cap = self._lcap
+        while cap < need:
+            cap *= 2
+        if cap == self._lcap:
+            return
+        nf = 0 if self._ws is not None else self._nf
+        L, w = np.zeros((cap, cap)), np.empty(cap)
         if not self._stale:
             L[:nf, :nf], w[:nf] = self._L[:nf, :nf], self._w[:nf]
         self._cross.grow(cap, nf)
-        self._X, self._y, self._L, self._w, self._cap = X, y, L, w, cap
+        self._L, self._w, self._lcap = L, w, cap
 
     def add(self, X, y) -> None:
         """Append samples (X (m, 2), y (m,)); the factors are updated at the next read.
@@ -167,7 +202,12 @@ class GridGP:
         self._n = n + m
 
     def _update(self) -> None:
-        """Fold the pending rows _nf.._n into L, w, the cross-covariances, mean, var."""
+        """Fold the pending rows _nf.._n into L, w, the cross-covariances, mean, var (or into the
+        weight space, ``_fold_weight``)."""
+        if self._n > self._nf and self._fold_weight():
+            self._nf = self._n
+            return
+        self._grow_factor(self._n)
         nf, m = self._nf, self._n - self._nf
         if nf == 0 and m:
             self._fit_all()
@@ -176,6 +216,57 @@ class GridGP:
         elif m > 1:
             self._add_block(self._X[nf:nf + m], self._y[nf:nf + m])
         self._nf = self._n
+
+    def _fold_weight(self) -> bool:
+        """Fold the pending rows into the weight space if this GP belongs there (n >= WEIGHT_MIN_N,
+        a tensor grid, a kernel of rank <= MAX_RANK, every sample on the grid's span); False: the
+        exact path does it (if the GP was in the weight space, it leaves it: _nf = 0, a full refit)."""
+        nf, n = self._nf, self._n
+        if self._ws is not None:
+            if self._ws.add(self._X[nf:n], self._y[nf:n]):
+                self._mean, self._var = self._ws.mean, self._ws.var
+                return True
+            self._leave_weight(off_span=True)
+            return False
+        if self._axes is None or n < self._wmin or self._ws_refused == self._hyper:
+            return False
+        feats = weightspace.usable(*self._axes, self._hyper)
+        ws = None if feats is None else weightspace.WeightSpace(*self._axes, self._hyper, feats)
+        if ws is None or not ws.add(self._X[:n], self._y[:n]):
+            self._ws_refused = self._hyper  # (off the span: any hyperparameters, see _leave_weight)
+            return False
+        self._ws = ws
+        self._mean, self._var = ws.mean, ws.var
+        # the exact path's buffers are not needed any more (they come back if it is)
+        self._L, self._w, self._lcap = np.zeros((1, 1)), np.empty(1), 1
+        self._cross = make_cross(self._grid, 1)
+        return True
+
+    def _leave_weight(self, off_span: bool) -> None:
+        """Back to the exact path: everything is refit there at the next fold."""
+        self._ws = None
+        self._nf = 0
+        self._reset_posterior()
+        if off_span:  # the sample stays: no hyperparameters can bring the GP back
+            self._axes = None
+
+    @property
+    def weight_space(self) -> bool:
+        """True while the posterior is held in weight space (agents/gp/weightspace.py)."""
+        self._ensure()
+        return self._ws is not None
+
+    @property
+    def state_bytes(self) -> int:
+        """Bytes this GP holds: the samples, and L, w and the cross-covariance factors (exact
+        path, as allocated) or the weight space's state."""
+        b = self._X.nbytes + self._y.nbytes + self._mean.nbytes + self._var.nbytes
+        if self._ws is not None:
+            return b + self._ws.nbytes
+        c = self._cross
+        cross = sum(getattr(c, a).nbytes for a in ("_ex", "_ey", "_k", "_ax", "_ay", "_wz")
+                    if getattr(c, a, None) is not None)
+        return b + self._L.nbytes + self._w.nbytes + cross
 
     def _fit_all(self) -> None:
         """Posterior from scratch on all n samples (GPML Alg. 2.1 on the grid):
@@ -248,7 +339,9 @@ class GridGP:
         self._stale = True
 
     def refit(self) -> None:
-        """Rebuild L, w, the cross-covariances, mean and var from the stored data (what set_hyper defers)."""
+        """Rebuild L, w, the cross-covariances, mean and var from the stored data (what set_hyper
+        defers); or the weight space, for a large GP."""
+        self._ws = None
         self._nf = 0
         self._stale = False
         self._reset_posterior()
@@ -263,23 +356,30 @@ class GridGP:
     # ------------------------------------------------------------------ queries
     def predict(self, pts) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and std (of the latent f) at arbitrary points (P, 2), via L:
-        a = L^{-1} K(X, P), mu = a^T w, var = sigma^2 - sum(a^2)."""
+        a = L^{-1} K(X, P), mu = a^T w, var = sigma^2 - sum(a^2) (in weight space: z^T c and
+        omega^2 z^T A^{-1} z, agents/gp/weightspace.py)."""
         P = as_points(pts, "pts")
         self._ensure()
         h, n = self._hyper, self._n
         if n == 0:
             return np.zeros(P.shape[0]), np.full(P.shape[0], h.signal_std)
+        if self._ws is not None:
+            mu, var = self._ws.predict(P)
+            return mu, np.sqrt(np.maximum(var, 0.0))
         A = solve_triangular(self._L[:n, :n], cov(self._X[:n], P, h), lower=True, check_finite=False)
         mu = A.T @ self._w[:n]
         var = h.signal_std ** 2 - np.einsum("ij,ij->j", A, A)
         return mu, np.sqrt(np.maximum(var, 0.0))
 
     def log_marginal_likelihood(self) -> float:
-        """log p(y | X) = -1/2 w.w - sum log diag L - n/2 log 2 pi  (GPML eq. 2.30, Alg. 2.1)."""
+        """log p(y | X) = -1/2 w.w - sum log diag L - n/2 log 2 pi  (GPML eq. 2.30, Alg. 2.1);
+        in weight space through Woodbury and Sylvester's identity (agents/gp/weightspace.py)."""
         self._ensure()
         n = self._n
         if n == 0:
             return 0.0
+        if self._ws is not None:
+            return self._ws.log_marginal_likelihood()
         w = self._w[:n]
         return float(-0.5 * w @ w - np.sum(np.log(np.diag(self._L[:n, :n]))) - 0.5 * n * _LOG_2PI)
 

@@ -104,7 +104,9 @@ def test_the_memory_estimate_refuses_what_will_not_fit():
     from agents.programs.config import ConfigError, MissionConfig
     from agents.programs.resources import check_memory
 
-    big = MissionConfig(robots=1, budget=100_000).validated()
+    # (a product Matern kernel: its GP stays on the exact path, 8 n^2 bytes; an SE GP of this size
+    # is held in weight space and fits, tests/test_fleet_memory.py)
+    big = MissionConfig(robots=1, budget=100_000, kernel="matern52").validated()
     with pytest.raises(ConfigError, match=r"needs about \d+ GiB of memory \(1 robot\(s\) in this process x "
                                           r"74\.\d GiB of GP buffers"):
         check_memory(big, in_process=True, available=16 * 2**30)

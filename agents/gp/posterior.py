@@ -86,7 +86,7 @@ class GridGP:
         self._axes = (self._cross.lon, self._cross.lat) if isinstance(self._cross, TensorCross) else None
         # the factor's buffers: on a tensor grid only up to the weight space's threshold
         self._wmin = weightspace.WEIGHT_MIN_N if weight_min_n is None else weight_min_n
-        self._lcap = self._cap if self._axes is None or self._cap <= self._wmin else int(self._wmin)
+        self._lcap = self._cap if self._axes is None or self._cap <= self._wmin else max(1, int(self._wmin))
         if self._lcap != self._cap:
             self._cross = make_cross(self._grid, self._lcap)
         self._L = np.zeros((self._lcap, self._lcap))

@@ -88,6 +88,8 @@ _RANK_RTOL = 1e-15
 _SPAN_ATOL = 1e-11
 #: Rank-1 updates between two solves from A (their rounding drifts by ~1e-16 cond(A) each).
 _RESOLVE_EVERY = 32
+#: Grid rows per block of the variance's contraction (``WeightSpace.quad``).
+_QUAD_ROWS = 32
 #: Sample rows per chunk when forming Z^T Z (bounds the n x r temporary: 4 MB at r = 1024).
 _CHUNK = 512
 
@@ -147,7 +149,7 @@ class WeightSpace:
     @property
     def nbytes(self) -> int:
         """Bytes of the state (A, T, the factor, the grid vectors, the features' bases)."""
-        return int(3 * self.A.nbytes + 3 * self.b.nbytes + 2 * 8 * self.G
+        return int(3 * self.A.nbytes + 2 * self.b.nbytes + 2 * 8 * self.G
                    + self.fx.P.nbytes * 2 + self.fy.P.nbytes * 2)
 
     # ------------------------------------------------------------------ features
@@ -167,11 +169,16 @@ class WeightSpace:
         return out.reshape(m, self.G)
 
     def quad(self, T: np.ndarray) -> np.ndarray:
-        """sigma^2 sum T[(c, a), (d, b)] Gy[k, c] Gx[j, a] Gy[k, d] Gx[j, b] on the grid, (G,)."""
+        """sigma^2 sum T[(c, a), (d, b)] Gy[k, c] Gx[j, a] Gy[k, d] Gx[j, b] on the grid, (G,),
+        _QUAD_ROWS lat rows k at a time (the temporary [k, a, d, b] stays ~2 MB)."""
         ky, kx, gy, gx = self.ky, self.kx, self.fy.G, self.fx.G
-        M = np.tensordot(gy, T.reshape(ky, kx, ky, kx), axes=([1], [0]))  # [k, a, d, b]
-        S = np.einsum("kadb,kd->kab", M, gy)
-        q = np.einsum("kaj,ja->kj", S @ gx.T, gx)
+        T4 = np.ascontiguousarray(T).reshape(ky, kx, ky, kx)
+        q = np.empty((gy.shape[0], gx.shape[0]))
+        for k0 in range(0, gy.shape[0], _QUAD_ROWS):
+            g = gy[k0:k0 + _QUAD_ROWS]
+            M = np.tensordot(g, T4, axes=([1], [0]))  # [k, a, d, b]
+            S = np.einsum("kadb,kd->kab", M, g)
+            q[k0:k0 + _QUAD_ROWS] = np.einsum("kaj,ja->kj", S @ gx.T, gx)
         q *= self.s * self.s
         return q.reshape(self.G)
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -249,6 +250,10 @@ class RobotNode:
         # mission's estimate (after the final hyperparameter fit) is the runner's, from the
         # survivors' identical datasets, so the fleet does not repeat that fit N times.
         x_hat = r.x_hat()
+        # memory (numbers in timing: what it holds is left out of the recordings' digests): the GP's
+        # state and this process's peak RSS (in process: the whole fleet's process)
+        self.timing["gp_state_bytes"] = float(r.gp.state_bytes)
+        self.timing["max_rss_bytes"] = float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
         comms = self.endpoint.comms_counters()
         p = self.protocol
         body = {

@@ -100,9 +100,10 @@ def run_mission(cfg: MissionConfig, opts: RunOptions, started=None) -> int:
 
 def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, external: set, group, launcher) -> int:
     from agents.programs.outdir import OutputDir
-    from agents.programs.resources import check_memory
+    from agents.programs.resources import check_memory, memory_report
 
-    check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process)
+    need = check_memory(cfg, local_robots=cfg.robots - len(external), in_process=in_process,
+                        forked=launcher is not None)
     field = load_field(cfg.field)  # bad field specs fail here, before any process starts
     build_setups(cfg, field)  # bad starts fail here; fits (and caches) the TrueGP kernel once for all robots
     lock = OutputDir(Path(opts.out) if opts.out else Path("runs") / cfg.mission, cfg.mission,
@@ -135,6 +136,7 @@ def _run_mission(cfg: MissionConfig, opts: RunOptions, in_process: bool, externa
                 fleet = FleetRun(cfg, opts, out, field, view=view, outdir=lock, group=group, launcher=launcher)
                 summary = fleet.supervise()
             summary["wall_s"] = time.perf_counter() - t0
+            summary["memory"] = memory_report(need, summary)
             if view is not None:  # the live view's own account (the final state goes out after this)
                 summary["live"] = {**view.stats(), "telemetry": getattr(fleet, "viz_stats", None)}
             code, line = mission_outcome(summary)

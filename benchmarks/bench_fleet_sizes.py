@@ -4,7 +4,7 @@
         [--in-process] [--tree NAME=DIR ...] [--json OUT.json]
     python benchmarks/bench_fleet_sizes.py --plot OUT.json [OUT2.json ...] --png docs/img/fleet-sizes.png
 
-Each mission is `python -m agents.programs.cli run --robots N --budget B --seed i --json` as a user
+Each mission is `python -m agents.cli run --robots N --budget B --seed i --json` as a user
 runs it (robot processes forked by the launcher, the recorder, MCAP logs; or `--in-process`), with
 cwd and PYTHONPATH set to the tree measured (this checkout, or each `--tree NAME=DIR`, an export of
 another commit, interleaved run by run). Beside every mission, right before and right after it,
@@ -17,7 +17,8 @@ copy-on-write with the launcher, or between robots, divided among the sharers, s
 what the fleet really occupies), and the peak over time of the PSS summed over every process.
 Robots are the processes whose command line holds `robot --id`.
 
-Per mission (medians over robots where per robot): wall (process start to exit), exit, barrier
+Per mission (medians over robots where per robot): wall (process start to exit), the CPU of every
+process of the mission (user + sys, the runner's rusage of its waited children), exit, barrier
 timeouts, datasets equal (one digest), samples per dataset, per robot CPU s from summary.json
 `robots[].timing` (start-up, planning, GP, surfacing = merge + partition + protocol), the GP's
 state at the end (`gp_state_bytes`), the robots' peak RSS and PSS, the fleet's peak PSS in all,
@@ -130,10 +131,18 @@ class MemorySampler(threading.Thread):
                 "runner_rss_peak_b": runner["rss"], "runner_pss_peak_b": runner["pss"], "robots_seen": len(robots)}
 
 
+def cli_module(tree: Path) -> str:
+    """The tree's `hotspot` entry point (the programs' rooms moved it from agents/programs/cli.py)."""
+    return "agents.programs.cli" if (tree / "agents" / "programs" / "cli.py").exists() else "agents.cli"
+
+
 def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, in_process: bool, extra: list[str]) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "agents.programs.cli", "run", "--robots", str(n), "--budget", str(budget),
+    cmd = [sys.executable, "-m", cli_module(tree), "run", "--robots", str(n), "--budget", str(budget),
            "--seed", str(seed), "--out", str(out), "--json", *(["--in-process"] if in_process else []), *extra]
+    import resource
+
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, cwd=tree, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sampler = MemorySampler(p.pid)
@@ -142,7 +151,10 @@ def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, in_proces
     wall = time.perf_counter() - t0
     sampler.stop.set()
     sampler.join()
-    row = {"wall_s": wall, "exit": p.returncode, "memory_sampled": sampler.result()}
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # every process of the mission is waited for by the runner (the robots are reparented to it)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    row = {"wall_s": wall, "exit": p.returncode, "cpu_total_s": cpu, "memory_sampled": sampler.result()}
     try:
         row["summary"] = json.loads(stdout)
     except ValueError:
@@ -151,7 +163,7 @@ def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, in_proces
 
 
 def digest(res: dict) -> dict:
-    row = {"wall_s": res["wall_s"], "exit": res["exit"], **res["memory_sampled"]}
+    row = {"wall_s": res["wall_s"], "exit": res["exit"], "cpu_total_s": res["cpu_total_s"], **res["memory_sampled"]}
     s = res.get("summary")
     if s is None:
         row["error"] = res.get("error")
@@ -215,14 +227,14 @@ def _mb(b) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| N | mode | wall s | exit | equal | samples | robot PSS peak | robot RSS peak | all PSS peak "
+    head = ("| N | mode | wall s | CPU s (all) | exit | equal | samples | robot PSS peak | robot RSS peak | all PSS peak "
             "| GP state/robot | surface CPU/robot s (max) | merge | partition | protocol | baseline before/after |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         f = (lambda k, d=2: "-" if r.get(k) is None else f"{r[k]:.{d}f}")
         lines.append(
             f"| {r['robots']} | {'in process' if r['in_process'] else 'processes'}{'' if r['tree'] == 'this' else ' ' + r['tree']} "
-            f"| {r['wall_s']:.1f} | {r['exit']} | {r.get('datasets_equal')} | {r.get('dataset_size')} "
+            f"| {r['wall_s']:.1f} | {f('cpu_total_s', 1)} | {r['exit']} | {r.get('datasets_equal')} | {r.get('dataset_size')} "
             f"| {_mb(r.get('robot_pss_peak_b_median'))} | {_mb(r.get('robot_rss_peak_b_median'))} "
             f"| {_mb(r.get('total_pss_peak_b'))} | {_mb(r.get('gp_state_b'))} "
             f"| {f('surface_cpu_s')} ({f('surface_cpu_s_max')}) | {f('merge_cpu_s')} | {f('partition_cpu_s')} "

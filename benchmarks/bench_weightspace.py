@@ -1,6 +1,6 @@
 """The GP's exact path against its weight space (agents/gp/weightspace.py), by the samples it holds.
 
-    python benchmarks/bench_weightspace.py [--n 520 1040 2048 3000 4160 8320] [--repeats 3] [--json]
+    python benchmarks/bench_weightspace.py [--n 520 1040 2048 4160] [--repeats 3] [--json]
 
 For a GP on the paper's 130 x 130 grid with the synthetic field's TrueGP hyperparameters, holding
 n samples along 16 random walks (tests/test_weightspace.py's `fleet_samples`), CPU ms (process_time,
@@ -78,7 +78,7 @@ def measure(n: int, repeats: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--n", type=int, nargs="+", default=[520, 1040, 2048, 3000, 4160])
+    ap.add_argument("--n", type=int, nargs="+", default=[520, 1040, 2048, 4160])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()

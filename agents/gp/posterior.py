@@ -12,7 +12,7 @@ grid D (G points), the posterior (GPML eqs. 2.25-2.26, Alg. 2.1) is
 
 ``GridGP`` keeps L, w, mean and var and grows them by rows, so one new sample costs O(n G)
 instead of a refit (block Cholesky append, see ``GridGP.add``); ``set_hyper`` refits from
-scratch. Updates are deferred to the next read. Once it holds WEIGHT_MIN_N samples (2,048) on a
+scratch. Updates are deferred to the next read. Once it holds WEIGHT_MIN_N samples (1,024) on a
 tensor grid with the SE kernel, the posterior moves to weight space (agents/gp/weightspace.py:
 the same posterior through the kernel's r ~ 441 features, O(r^2) state, no n x n matrix), and L
 is freed; below that threshold nothing changes, bit for bit. V itself is never stored: every product with

@@ -31,7 +31,8 @@ feature rows of the samples,
 By the Woodbury identity (GPML eq. A.9), (Z Z^T + omega^2 I_n)^{-1} = omega^-2 (I - Z A^{-1} Z^T),
 these are the function-space posterior (GPML eqs. 2.25-2.26, the exact path's) of the kernel
 Z Z^T, which equals K(X, X) to ~1e-14: the two paths agree to the rounding of their own
-arithmetic (tests/test_weightspace.py: mean and std on the grid within 1e-9 of sigma at n = 2,500).
+arithmetic (measured: mean and std on the grid within 3e-13 sigma, std within 7e-12 relative,
+at n = 520 to 4,160, benchmarks/bench_weightspace.py; tests/test_weightspace.py asserts 1e-10).
 The log marginal likelihood (GPML eq. 2.30) follows from Woodbury and Sylvester's determinant
 identity |Z Z^T + omega^2 I_n| = omega^{2 (n - r)} |A|:
 
@@ -70,11 +71,12 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 #: ``GridGP`` moves to the weight space once it holds this many samples (and the grid, kernel and
 #: ranks allow it). Below it the exact path runs as it always did, bit for bit: every mission of
-#: the tables and studies holds at most 520 samples per GP (4 robots x 130 steps; one robot x 350).
-#: At n = 2,048 the exact path's factor is 32 MB (with its refit's temporaries ~130 MB) and its
-#: merge of a surfacing's 150-310 rows already costs 10-30x the weight space's
-#: (docs/performance.md, "Fleets of 4 to 64").
-WEIGHT_MIN_N = 2048
+#: the tables and studies holds at most 520 samples per GP (4 robots x 130 steps; one robot x 350),
+#: and this is twice that. The weight space is cheaper from there on (benchmarks/bench_weightspace.py,
+#: one thread, 130 x 130 grid, n = 1,040: a 150-row merge 26 against 55 ms, a 630-row merge 31
+#: against 316 ms, a refit 59 against 128 ms; n = 2,048: 15 / 138, 21 / 812, 46 / 792 ms) and its
+#: state stays ~5 MB where the exact path's grows as 8 n^2 (8 MB at n = 1,024, 0.55 GB at 8,320).
+WEIGHT_MIN_N = 1024
 #: The weight space is used only while r = k_lat k_lon stays at or below this (8 MB per r x r
 #: matrix): the paper's field at l = 5 has r = 441, AdaptGP's schedule stays below it; lengthscales
 #: under ~D / 9 on a 130-point axis (or a Matern kernel, whose spectrum decays slowly) exceed it,

@@ -2,8 +2,8 @@
 import pytest
 
 from agents.gp.weightspace import WEIGHT_MIN_N
-from agents.programs.config import ConfigError, MissionConfig
-from agents.programs.resources import MemoryNeed, check_memory, memory_report
+from agents.plan.config import ConfigError, MissionConfig
+from agents.system.resources import MemoryNeed, check_memory, memory_report
 
 GIB = 2**30
 

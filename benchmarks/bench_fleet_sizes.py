@@ -154,7 +154,8 @@ def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, in_proces
     ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     # every process of the mission is waited for by the runner (the robots are reparented to it)
     cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-    row = {"wall_s": wall, "exit": p.returncode, "cpu_total_s": cpu, "memory_sampled": sampler.result()}
+    row = {"wall_s": wall, "exit": p.returncode, "cpu_total_s": cpu, "memory_sampled": sampler.result(),
+           "stderr_tail": stderr.decode(errors="replace")[-3000:]}
     try:
         row["summary"] = json.loads(stdout)
     except ValueError:
@@ -163,7 +164,8 @@ def run_mission(tree: Path, n: int, budget: int, seed: int, out: Path, in_proces
 
 
 def digest(res: dict) -> dict:
-    row = {"wall_s": res["wall_s"], "exit": res["exit"], "cpu_total_s": res["cpu_total_s"], **res["memory_sampled"]}
+    row = {"wall_s": res["wall_s"], "exit": res["exit"], "cpu_total_s": res["cpu_total_s"], **res["memory_sampled"],
+           "stderr_tail": res.get("stderr_tail")}
     s = res.get("summary")
     if s is None:
         row["error"] = res.get("error")
@@ -175,7 +177,7 @@ def digest(res: dict) -> dict:
         return f([t.get(key) for t in tim if t.get(key) is not None]) if tim else None
 
     row.update({
-        "summary_wall_s": s.get("wall_s"), "alive": len(alive),
+        "summary_wall_s": s.get("wall_s"), "alive": len(alive), "lost": s.get("lost"),
         "barrier_timeouts": (s.get("comms") or {}).get("barrier_timeouts"),
         "datasets_equal": len({r["dataset_digest"] for r in alive}) == 1 and len(alive) == len(s["robots"]),
         "dataset_size": alive[0]["dataset_size"] if alive else None,

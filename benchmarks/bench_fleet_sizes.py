@@ -259,11 +259,16 @@ def plot(rows: list[dict], png: Path) -> None:
             continue
         label = "in process" if mode else "processes"
         N = np.array([r["robots"] for r in g], float)
-        axes[0].plot(N, [r["wall_s"] for r in g], mk, label=label)
-        s = np.array([r.get("surface_cpu_s") or np.nan for r in g])
-        axes[1].plot(N, s, mk, label=f"surfacing ({label})")
-        for key, name in (("merge_cpu_s", "merge"), ("partition_cpu_s", "partition"), ("protocol_cpu_s", "protocol")):
-            axes[1].plot(N, [r.get(key) or np.nan for r in g], mk, alpha=0.45, lw=1, ms=3, label=f"  {name} ({label})")
+        axes[0].plot(N, [r["wall_s"] for r in g], mk, label=f"wall ({label})")
+        axes[0].plot(N, [r["cpu_total_s"] for r in g], mk, alpha=0.5, label=f"CPU, all processes ({label})")
+        # in process a robot's surfacing timer spans every robot's work of that surfacing (one
+        # process_time): not a per-robot figure, so only fleets of processes are drawn
+        s = np.array([np.nan if mode else (r.get("surface_cpu_s") or np.nan) for r in g])
+        if not mode:
+            axes[1].plot(N, s, mk, label=f"surfacing ({label})")
+            for key, name in (("merge_cpu_s", "merge"), ("partition_cpu_s", "partition"),
+                              ("protocol_cpu_s", "protocol")):
+                axes[1].plot(N, [r.get(key) or np.nan for r in g], mk, alpha=0.45, lw=1, ms=3, label=f"  {name}")
         ok = np.isfinite(s) & (s > 0)
         if ok.sum() >= 2:
             k, c = np.polyfit(np.log(N[ok]), np.log(s[ok]), 1)
@@ -274,7 +279,7 @@ def plot(rows: list[dict], png: Path) -> None:
             axes[2].plot(N, [r["total_pss_peak_b"] / 2**30 for r in g], mk, label="all processes, PSS (processes)")
             axes[2].plot(N, [r["robot_pss_peak_b_median"] / 2**30 for r in g], "o:", label="per robot, PSS")
             axes[2].plot(N, [r["robot_rss_peak_b_median"] / 2**30 for r in g], "o-.", label="per robot, RSS")
-    for ax, t, yl in ((axes[0], "wall time", "s"), (axes[1], "surfacing CPU per robot (whole mission)", "CPU s"),
+    for ax, t, yl in ((axes[0], "wall time and CPU (nice 10, shared 2 cores)", "s"), (axes[1], "surfacing CPU per robot (whole mission)", "CPU s"),
                       (axes[2], "peak memory", "GiB")):
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")

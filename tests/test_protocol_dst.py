@@ -10,7 +10,7 @@ reconciliation after it (the `sync` round) must make good; a stall may fall on t
 surfacing in any schedule. Byte budgets too, in half the schedules (`[bandwidth]`: 20 bytes to
 8 KiB a link and surfacing, below one sample's 27 bytes included, per-link overrides, and `after`
 in half of those), with a random send order and wire format. And supervision events (the faults
-file's `[[supervision]]`, in half the schedules without a restart): one or two robots without a
+file's `[[supervision]]`, in half the schedules, beside crashes and restarts): one or two robots without a
 crash killed, hung or frozen after a random step, found by the same supervisor as robot processes are (on the
 logical clock). Each runs in process: the real robot
 nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
@@ -110,8 +110,7 @@ def schedules(draw):
     # hung or frozen after a step, so that the supervisor, not the schedule, finds it gone
     others = [r for r in range(n) if str(r) not in crash]
     sup = []
-    # (not beside a restart: test_a_restart_held_back_by_a_frozen_peer_past_the_mission_reconciles)
-    if others and not restart and draw(st.booleans()):
+    if others and draw(st.booleans()):
         for r in sorted(draw(st.sets(st.sampled_from(others), min_size=1, max_size=2))):
             sup.append({"event": draw(st.sampled_from(("kill", "hang", "freeze"))), "robot": r,
                         "t": draw(st.integers(1, steps))})
@@ -305,9 +304,6 @@ def test_gaps_that_an_oldest_order_leaves_under_a_budget_are_reconciled(field):
                              "restart": {"0": 2, "3": 6}, "bandwidth": {"after": False, "bytes": 471}}}, field)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: a restart waits until every live robot has ended the "
-                   "surfacing before it, so a frozen peer not yet declared lost holds it past the mission's "
-                   "end and the restarted robot's recovered samples reach nobody")
 def test_a_restart_held_back_by_a_frozen_peer_past_the_mission_reconciles(field):
     """Found by the simulation: 8 robots, 9 steps; robot 1 crashes at 1 and is due back at 8,
     robot 6 is frozen after step 7. The supervisor restarts robot 1 only once robot 6 is declared

@@ -93,6 +93,46 @@ def test_surfacing_over_and_planned_crash():
     assert not sv.planned_crash(1, 0, 1, 7, {1: 7})
 
 
+def test_who_takes_part_in_a_surfacing_and_holds_it():
+    assert sv.takes_part(True, True, False)
+    assert not sv.takes_part(False, True, False)  # never heard there: hung before it, or too late
+    assert not sv.takes_part(True, False, False)  # heard, but its liveliness is gone (frozen, cut off)
+    assert sv.takes_part(False, False, True)  # coming back before it
+    # robot 2 was not heard by the time robots 0 and 1 sent their repair rounds: it holds nothing
+    assert sv.surfacing_over(10, {0, 1, 2}, {0, 1}, part={0, 1})
+    assert not sv.surfacing_over(10, {0, 1, 2}, {0}, part={0, 1})
+    assert not sv.surfacing_over(10, {0, 1, 2}, set(), part=set())  # nobody has ended it yet
+
+
+def test_a_restart_is_not_held_back_by_a_peer_frozen_or_hung_before_the_surfacing():
+    """Robot 1 crashed, due back after the surfacing at t = 10; robot 2 froze (its liveliness
+    gone) after being heard there, robot 3 hung before it (never heard). Once robot 0 has sent its
+    repair round the restart is due, long before either is declared lost."""
+    sup, last = machine(n=4, crash={1: 7}, restart={1: 12})
+    join_all(sup)
+    last[1] = 7
+    sup.exited(1, -9, 8.0)
+    for rid in (0, 2):
+        sup.surfaced(rid, 10)
+    sup.token(2, False, 9.0)
+    assert sup.tick(9.0) == []  # nobody has ended the surfacing yet
+    sup.repair_seen(0, 10)
+    assert sup.tick(9.5) == [Spawn(1, 1)] and not sup.lost
+
+
+def test_a_peer_heard_at_the_surfacing_holds_a_restart_until_its_repair_round():
+    sup, last = machine(n=3, crash={1: 7}, restart={1: 12})
+    join_all(sup)
+    last[1] = 7
+    sup.exited(1, -9, 8.0)
+    for rid in (0, 2):
+        sup.surfaced(rid, 10)
+    sup.repair_seen(0, 10)
+    assert sup.tick(9.0) == []
+    sup.repair_seen(2, 10)
+    assert sup.tick(9.5) == [Spawn(1, 1)]
+
+
 def test_stop_over_and_interrupt_due():
     assert sv.stop_over(set(), set()) and sv.stop_over({1}, {1}) and not sv.stop_over({0, 1}, {1})
     assert sv.interrupt_due(12, 12) and not sv.interrupt_due(12, 11) and not sv.interrupt_due(None, 99)
@@ -155,6 +195,8 @@ def test_a_planned_crash_then_its_restart_after_the_fleets_surfacing():
     last[1] = 7
     assert sup.exited(1, -9, 8.0) == [] and sup.robots[1].crashed
     assert sup.tick(9.0) == []  # the surfacing at t = 10 is not over
+    sup.surfaced(0, 10)
+    sup.surfaced(2, 10)
     sup.repair_seen(0, 10)
     assert sup.tick(9.5) == []
     sup.repair_seen(2, 10)

@@ -251,6 +251,8 @@ class InProcessFleet:
         if is_surfacing(t, self.cfg):
             parts = [self.nodes[r] for r in sorted(self.nodes) if r not in self.stuck]
             stall = STALL_FACTOR * self.cfg.barrier_timeout
+            for n in parts:
+                self.sup.surfaced(n.rid, t)
             self.net.run_surfacing(parts, {n.rid: stall for n in parts if n.stalls_now()})
             self.clock += 1.0
             for n in parts:

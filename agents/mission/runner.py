@@ -625,6 +625,7 @@ class FleetRun:
             return
         with self.cond:
             self.sup.data_seen(env.sender, env.t, time.monotonic())
+            self.sup.surfaced(env.sender, env.t)  # data rounds are published at surfacings only
 
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;

@@ -23,8 +23,8 @@ requested: every robot reports what it holds, `stop_over` says when it is done),
 
 Events (methods of `Supervisor`): `spawned`, `exited`, `token` (a robot's liveliness came or
 went), `recorder_token`, `report`, `progressed` (its log changed), `data_seen` (a data envelope
-from it, with its mission time), `repair_seen` (its repair round at a surfacing), `stop`, and
-`tick(now)` (the clock). Each returns the actions the driver must carry out:
+from it, with its mission time), `surfaced` (its data round at a surfacing was heard),
+`repair_seen` (its repair round at a surfacing), `stop`, and `tick(now)` (the clock). Each returns the actions the driver must carry out:
 
     Spawn(rid, inc)                start the robot's incarnation inc (a restart: inc 1, recovering)
     Signal(rid, name)              send it a signal (SIGTERM: stop in order)
@@ -172,14 +172,32 @@ def unreachable(now: float, gone_at: float | None, remote_progress_s: float) -> 
     return overdue(now, gone_at, remote_progress_s)
 
 
-def surfacing_over(t: int, live: set, repaired: set, reached: bool = True) -> bool:
+def takes_part(heard: bool, present: bool, coming: bool) -> bool:
+    """A live robot takes part in a surfacing, and so holds back a restart planned after it, when
+    it is coming back before it, or when its data round there was heard (`heard`) and its
+    liveliness is still present (`present`). One never heard there by the time the surfacing's
+    first repair round was (hung or frozen before it, or too late for peers who stopped waiting at
+    their barrier), or whose liveliness is gone (frozen, cut off: whatever it still has to send
+    reaches nobody), does not: a newcomer ignores an earlier surfacing's rounds (comms/protocol.py
+    `first_epoch`), so nothing is gained by waiting for it, and waiting until the supervisor
+    declares it lost could hold the restart past the mission's end."""
+    return coming or heard and present
+
+
+def surfacing_over(t: int, live: set, repaired: set, reached: bool = True, part=None) -> bool:
     """The fleet's mission has reached t and every robot taking part in the surfacing at t has
     published its repair round (nothing of it is left for a newcomer to hear); t = 0 (no surfacing)
     is over. `live` counts a robot still to come back before t (it will take part), so that a fleet
     with nobody running does not count a later surfacing as over before an earlier restart has held
     it; `reached` is the driver's clock (in process, a robot back before its fleet reaches t would
-    wait there)."""
-    return t == 0 or reached and live <= repaired
+    wait there). `part` (default: `live`) are the live robots that take part in it (`takes_part`):
+    once some robot has published its repair round there, only they hold it."""
+    if t == 0:
+        return True
+    if not reached:
+        return False
+    part = live if part is None else part
+    return live <= repaired or bool(repaired) and part <= repaired
 
 
 def interrupt_due(interrupt_at: int | None, fleet_t: int) -> bool:
@@ -309,6 +327,7 @@ class Supervisor:
         self.recorder_gone_at: float | None = None
         self.recorder_lost: dict | None = None
         self.repaired_at: dict[int, set[int]] = {}
+        self.heard_at: dict[int, set[int]] = {}  # surfacing time -> robots whose data round there was heard
         self.phase = "starting"  # -> running -> (stopping) -> done
         self.started_at = 0.0
         self.stop_began: float | None = None
@@ -364,6 +383,10 @@ class Supervisor:
         r.seen_t = max(r.seen_t, t)
         if r.external:
             r.progress_at = now
+
+    def surfaced(self, rid: int, t: int) -> None:
+        """Its data round of the surfacing at t was heard: it takes part in that surfacing."""
+        self.heard_at.setdefault(t, set()).add(rid)
 
     def repair_seen(self, rid: int, t: int) -> None:
         """Its last round of the surfacing at t was heard (at the final one: it is reconciling)."""
@@ -534,7 +557,9 @@ class Supervisor:
         live = {rid for rid, r in self.robots.items()
                 if rid not in self.lost and (r.external or r.running or rid in coming)
                 and not self.schedule_dead(rid, t)}
-        return surfacing_over(t, live, self.repaired_at.get(t, set()), self.reached(t))
+        heard = self.heard_at.get(t, set())
+        part = {rid for rid in live if takes_part(rid in heard, rid in self.tokens, rid in coming)}
+        return surfacing_over(t, live, self.repaired_at.get(t, set()), self.reached(t), part)
 
     def _maybe_restart(self, now: float) -> list:
         acts = []

@@ -12,7 +12,8 @@ surfacing in any schedule. Byte budgets too, in half the schedules (`[bandwidth]
 in half of those), with a random send order and wire format. And supervision events (the faults
 file's `[[supervision]]`, in half the schedules, beside crashes and restarts): one or two robots without a
 crash killed, hung or frozen after a random step, found by the same supervisor as robot processes are (on the
-logical clock). Each runs in process: the real robot
+logical clock), and, in a quarter of the schedules, an `interrupt` (a stop requested at a random
+step). Each runs in process: the real robot
 nodes, protocol, decoder and fault decisions over the in-memory network, with logical deadlines.
 Checked, for every schedule:
 
@@ -26,6 +27,9 @@ Checked, for every schedule:
   completed (nobody gave up at its deadline: in memory no peer is away for good, unless a
   supervision event lost one, which the supervisor may declare lost only after the survivors
   stopped waiting for it);
+- with an interrupt, the stop instead (`check_stop`, docs/errors.md): stopped by SIGINT at or
+  after its time (exit 130), every survivor's report holding its own samples and never past the
+  stop, and the union of the reports losing nothing any survivor took or merged;
 - with a budget kept after the mission (`after = true`) the last two give way to: no sample is
   lost to everyone (the survivors' union is still all of the above), and each survivor's
   `undelivered` (summary.json's rule) names exactly what it lacks of it;
@@ -49,6 +53,7 @@ from hypothesis import strategies as st
 
 from agents.plan.config import MissionConfig, n_surfacings
 from agents.mission.inprocess import InProcessFleet
+from agents.mission.supervisor import mission_outcome
 from agents.results.summary import undelivered
 from comms.faults import faults_from_dict, to_toml
 from comms.holdings import Holdings
@@ -122,6 +127,8 @@ def schedules(draw):
             del crash[dead_for_good[0]]
     if crash:
         f["crash"], f["restart"] = crash, restart
+    if draw(st.integers(0, 3)) == 0:  # a stop requested mid-mission (or at its last step)
+        sup.append({"event": "interrupt", "t": draw(st.integers(1, steps))})
     if sup:
         f["supervision"] = sup
     if draw(st.booleans()):  # a byte budget, down to less than one sample
@@ -201,6 +208,8 @@ def run_schedule(cfg_kw: dict, field) -> None:
     problems = obs.problems
     fleet.start()
     for t in range(1, cfg.n_steps + 1):
+        if fleet.interrupted:  # as InProcessFleet.run: a stop ends the loop at the step reached
+            break
         fleet.t_reached = t  # as InProcessFleet.run: the step reached (report() asks)
         for node, rec in fleet.step(t):
             taken[(node.rid, rec["seq"])] = (rec["t"], *rec["pos"], rec["measurement"])
@@ -225,7 +234,10 @@ def run_schedule(cfg_kw: dict, field) -> None:
     expected_ids = set().union(*(merged[(r, incs[r])] for r in survivors))
     expected_ids |= {k for k in taken if k[0] in survivors}
     kept_after = cfg.fault_config.bandwidth is not None and cfg.fault_config.bandwidth.after
-    if kept_after:  # the reconciliation was budgeted: nothing lost to all, and what each lacks named
+    stop_at = cfg.fault_config.interrupt_at
+    if stop_at is not None or fleet.interrupted:
+        check_stop(cfg, fleet, reports, finals, expected_ids, taken, problems)
+    elif kept_after:  # the reconciliation was budgeted: nothing lost to all, and what each lacks named
         union = set().union(*(set(finals[r]) for r in survivors))
         if union != expected_ids:
             problems.append(f"samples lost to every survivor: {sorted(expected_ids - union)[:8]}")
@@ -234,7 +246,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
                      for a, b in runs for s in range(a, b + 1)}
             if named != expected_ids - set(finals[rid]):
                 problems.append(f"robot {rid}'s undelivered does not name what it lacks")
-    for rid in survivors:
+    for rid in survivors if stop_at is None else ():
         got = finals[rid]
         if kept_after:
             if not set(got) <= expected_ids:
@@ -245,7 +257,7 @@ def run_schedule(cfg_kw: dict, field) -> None:
         wrong = [k for k, v in got.items() if taken.get(k) != v]
         if wrong:
             problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
-    if not kept_after and len({reports[r]["dataset_digest"] for r in survivors}) != 1:
+    if stop_at is None and not kept_after and len({reports[r]["dataset_digest"] for r in survivors}) != 1:
         problems.append("the survivors' dataset digests differ")
     # reconciled, not given up on: nobody is away for good (unless supervision lost one: a hung
     # robot may be declared lost only after the survivors gave up waiting for it)
@@ -255,6 +267,36 @@ def run_schedule(cfg_kw: dict, field) -> None:
             problems.append(f"robot {rid}'s reconciliation did not complete: {info}")
     if problems:
         raise AssertionError("\n".join(problems[:10]) + "\n" + replay_command(cfg))
+
+
+def check_stop(cfg, fleet, reports, finals, expected_ids, taken, problems) -> None:
+    """A stop requested mid-mission (docs/errors.md, 130): the mission stops once the fleet has
+    reached the interrupt's time, after that step (in process), summary.json says
+    `stopped_by` SIGINT at the step reached and the exit is 130; every survivor reported what it
+    held there, its own samples all included, so the union of the reports (the summary's
+    science) loses nothing any survivor took or merged; the survivors may differ (stopped between
+    surfacings)."""
+    stop_at = cfg.fault_config.interrupt_at
+    stopped = fleet.stopped_by()
+    if stopped is None or stop_at is None:
+        problems.append(f"an interrupt at t = {stop_at}, but the mission stopped by {stopped}")
+        return
+    code, _ = mission_outcome({"stopped_by": stopped, "lost": []})
+    if code != 130 or stopped["t"] < stop_at:
+        problems.append(f"the interrupt at t = {stop_at} stopped the mission at t = {stopped['t']}, exit {code}")
+    union = set().union(*(set(f) for f in finals.values()))
+    if union != expected_ids:
+        problems.append(f"samples lost to the stop's union: {sorted(expected_ids - union)[:8]}, "
+                        f"extra {sorted(union - expected_ids)[:8]}")
+    for rid, got in finals.items():
+        own = {k for k in taken if k[0] == rid}
+        if not own <= set(got):
+            problems.append(f"robot {rid} stopped without its own samples {sorted(own - set(got))[:8]}")
+        if reports[rid]["final_t"] > max(stopped["t"], fleet.restarted.get(rid, 0)):
+            problems.append(f"robot {rid} reported t = {reports[rid]['final_t']}, past the stop at {stopped['t']}")
+        wrong = [k for k, v in got.items() if taken.get(k) != v]
+        if wrong:
+            problems.append(f"robot {rid} holds samples that differ from what was measured: {wrong[:5]}")
 
 
 def replay_command(cfg: MissionConfig) -> str:
@@ -314,6 +356,18 @@ def test_a_restart_held_back_by_a_frozen_peer_past_the_mission_reconciles(field)
                   "faults": {"faulty_final": False, "crash": {"0": 1, "1": 1, "2": 1, "3": 9, "4": 1, "5": 1},
                              "restart": {"0": 2, "1": 8}, "supervision": [{"event": "freeze", "t": 7, "robot": 6}]}},
                  field)
+
+
+@pytest.mark.parametrize("stop_at", [1, 4, 9, 12])
+def test_an_interrupt_beside_a_restart_and_a_hang_loses_nothing_reported(field, stop_at):
+    """A stop requested before, between and after robot 1's crash (t = 2) and restart (t = 5),
+    with robot 2 hung after t = 3 and every other exchange at risk: exit 130 at the step reached,
+    and the reports' union holds every sample a survivor took or merged (`check_stop`)."""
+    run_schedule({"robots": 3, "epoch_steps": 3, "budget": 12, "seed": 1, "planner": "bst", "partition": "none",
+                  "grid_n": GRID, "mission": "m-dst", "send_order": "oldest", "wire": "binary",
+                  "faults": {"dropout": {"p": 0.3, "links": {}}, "crash": {"1": 2}, "restart": {"1": 5},
+                             "supervision": [{"event": "interrupt", "t": stop_at},
+                                             {"event": "hang", "robot": 2, "t": 3}]}}, field)
 
 
 def test_the_replay_command_replays_the_schedule(field, tmp_path):

@@ -164,14 +164,17 @@ class InProcessFleet:
         finally:
             rec_info = self.close()
         pid = os.getpid()
-        stopped = {"signal": "SIGINT", "t": self.t_reached, "cut_short": False} if self.interrupted else None
-        supervision = {"lost": dict(self.sup.lost), "stopped_by": stopped}
+        supervision = {"lost": dict(self.sup.lost), "stopped_by": self.stopped_by()}
         crash = {rid: t for rid, t in self.crash.items() if rid not in self.sup.lost}
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
                                 crash, self.restarted, {}, self.log_states, rec_info, curves=curves,
                                 supervision=supervision,
                                 own_curves=self.own_curve.curves(cfg.n_steps) if self.own_curve else None)
         return summary
+
+    def stopped_by(self) -> dict | None:
+        """summary.json's `stopped_by`: an interrupt stops the fleet after the step reached."""
+        return {"signal": "SIGINT", "t": self.t_reached, "cut_short": False} if self.interrupted else None
 
     @property
     def restarted(self) -> dict[int, int]:

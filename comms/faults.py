@@ -411,7 +411,8 @@ def _supervision(es: Any) -> tuple[SupervisionEvent, ...]:
         ev = _check(e.get("event"), f"{w}.event", Options(tuple(SUPERVISION_EVENTS)))
         if "t" not in e:
             _err(w, "needs t (the mission time)")
-        t = _nonneg_int(e["t"], f"{w}.t", 1)
+        # a robot's event at t = 0 happens before it joins its fleet; an interrupt needs a step
+        t = _nonneg_int(e["t"], f"{w}.t", 1 if ev == "interrupt" else 0)
         if ev == "interrupt":
             if "robot" in e:
                 _err(f"{w}.robot", "an interrupt stops the whole mission: no robot")

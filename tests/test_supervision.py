@@ -451,6 +451,30 @@ def test_an_external_robot_that_never_joins_fails_the_start(tmp_path):
         m.kill()
 
 
+@pytest.mark.parametrize("event,why", [("freeze", "its process is stopped (SIGSTOP)"),
+                                       ("hang", "still starting")])
+def test_a_local_robot_kept_from_joining_fails_the_start_naming_it(tmp_path, event, why):
+    """Only a robot on this host misses its fleet's start (the faults file's freeze or hang at
+    t = 0: before it declares its liveliness): one line naming it, exit 1, never an internal error,
+    and nothing of the mission left (the frozen one included)."""
+    ff = tmp_path / "f.toml"
+    ff.write_text(f'[[supervision]]\nevent = "{event}"\nrobot = 1\nt = 0\n')
+    m = Mission(tmp_path, f"nj-{event}", "--faults", str(ff), "--start-timeout", "8",
+                fleet=["--robots", "2", *FLEET[2:]])
+    try:
+        assert m.finish(1, limit=90) is None
+        err = m.stderr()
+        last = [l for l in err.splitlines() if l.strip()][-1]
+        assert "internal error" not in err and "Traceback" not in err
+        # the runner's start deadline, or (if robot 0's own wait, counted from its later start,
+        # ends first under load) robot 0's one line: both name robot 1
+        assert (last.startswith("hotspot: the fleet was not complete within 8 s (see --start-timeout): ")
+                and f"robot 1 did not come up ({why}" in last
+                or last.endswith("(see --start-timeout): robot 1 never joined")), last
+    finally:
+        m.kill()
+
+
 def test_a_recorder_that_cannot_start_fails_the_mission_at_once(tmp_path):
     """Issue: a recorder dying at once on a bad --zenoh-config listen port cost a silent 61 s."""
     with socket.socket() as busy:

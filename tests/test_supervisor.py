@@ -384,3 +384,16 @@ def test_restarts_with_the_fleet_all_down_in_process(budget, crash, restart, bac
     assert {r["id"]: r["restarted_at"] for r in s["robots"] if r.get("restarted_at") is not None} == back
     survivors = [r for r in s["robots"] if r["alive"]]
     assert [r["id"] for r in survivors] == sorted(back) and len({r["dataset_digest"] for r in survivors}) == 1
+
+
+def test_an_event_before_joining_is_refused_in_process_and_an_interrupt_needs_a_step():
+    """A robot's entry at t = 0 keeps a robot process from joining (tests/test_supervision.py);
+    in memory every robot joins at once, so it is refused there, never ignored."""
+    from agents.plan.config import ConfigError
+    from comms.faults import FaultConfigError, faults_from_dict
+
+    cfg = MissionConfig(**FLEET, faults={"supervision": [{"event": "freeze", "robot": 1, "t": 0}]}).validated()
+    with pytest.raises(ConfigError, match="robot 1's freeze at t = 0 .* needs robot processes"):
+        InProcessFleet(cfg, load_field(cfg.field))
+    with pytest.raises(FaultConfigError, match="t"):
+        faults_from_dict({"supervision": [{"event": "interrupt", "t": 0}]})

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.plan.config import MissionConfig, is_surfacing
+from agents.plan.config import ConfigError, MissionConfig, is_surfacing
 from agents.results.outcome import METRIC_KEYS, truth_at
 from agents.mission.outdir import log_file, rotate_log
 from agents.mission.robot_node import (STALL_FACTOR, RobotNode, file_log_states, log_state, recover_from_file,
@@ -76,6 +76,10 @@ class InProcessFleet:
         fc = cfg.fault_config
         self.crash = dict(fc.crash)
         self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
+        early = sorted(r for r, e in self.fates.items() if e.t == 0)
+        if early:  # in memory every robot joins at once: nothing to be kept from
+            raise ConfigError(f"supervision: robot {early[0]}'s {self.fates[early[0]].event} at t = 0 (before it "
+                              f"joins) needs robot processes; drop --in-process or give it t >= 1")
         self.clock = 0.0  # logical seconds (LogicalDeadlines)
         self.last_step: dict[int, int] = {}
         self.mission_t = 0  # the step the loop has reached: the fleet's mission clock

@@ -138,6 +138,9 @@ def robot_main(a: RobotOptions) -> int:
     if stop:
         log(f"robot {a.id}: stopped ({stop.reason}) before it started")
         return 128 + stop.signum if stop.signum else 1
+    fate = cfg.fault_config.supervision_of(a.id)
+    if fate is not None and fate.t == 0 and a.inc == 0:
+        meet_fate(fate.event)  # before it joins: its liveliness is never declared
     stop.armed = True  # from here a signal is an orderly stop
     return RobotProcess(cfg, a.id, a.inc, out, a.connect, [a.listen or DEFAULT_LISTEN], a.zenoh_config, read_key(a.key_file),
                         recovered=recovered, viz=a.viz_rate if a.viz else None, stop=stop).run()
@@ -236,11 +239,7 @@ class RobotProcess:
         (SIGKILL, unplanned: the runner loses it as "died"), freeze (SIGSTOP: everything stops,
         so its liveliness lapses while its process remains)."""
         self.log.flush()
-        if self.fate.event == "kill":
-            os.kill(os.getpid(), signal.SIGKILL)
-        elif self.fate.event == "freeze":
-            os.kill(os.getpid(), signal.SIGSTOP)
-        threading.Event().wait()  # a hang never returns (nor does a frozen process, once it is killed)
+        meet_fate(self.fate.event)
 
     def run(self) -> int:
         node = self.node
@@ -312,6 +311,16 @@ class RobotProcess:
         if tries > 1:
             log(f"robot {self.rid}: the mission runner confirmed the report (published {tries} times)")
         return True
+
+
+def meet_fate(event: str) -> None:
+    """A supervision event of the faults file, now: kill (SIGKILL), freeze (SIGSTOP), hang (this
+    thread blocks for good). Never returns (a frozen process is killed by the runner)."""
+    if event == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    elif event == "freeze":
+        os.kill(os.getpid(), signal.SIGSTOP)
+    threading.Event().wait()
 
 
 def report_limit(report_s: float, final) -> float:

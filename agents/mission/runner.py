@@ -170,6 +170,8 @@ def _starting(child: Child | None) -> str:
     if child is None:
         return "not started"
     if child.running():
+        if _stopped(child.pid):
+            return "its process is stopped (SIGSTOP)"
         return "still starting: a loaded machine may need a longer --start-timeout"
     return f"{child.status()}: {child.last_error()}"
 

@@ -224,6 +224,12 @@ def run_schedule(cfg_kw: dict, field) -> None:
             if node.protocol.have != node.robot.have:
                 problems.append(f"robot {rid}'s protocol index and its dataset disagree at t = {t}")
     survivors = sorted(r for r in fleet.nodes if r not in fleet.stuck)  # hung or frozen ones never report
+    if not survivors and fleet.interrupted:  # a stop ends the restarts: it may leave nobody
+        fleet.report()
+        fleet.close()
+        if fleet.sup.phase != "done" or mission_outcome({"stopped_by": fleet.stopped_by(), "lost": []})[0] != 130:
+            raise AssertionError(f"a stop that left nobody did not end the mission with 130\n{replay_command(cfg)}")
+        return
     assert survivors, "the schedule left nobody to report"
     incs = {r: fleet.nodes[r].inc for r in survivors}
     reports = fleet.report()
@@ -368,6 +374,17 @@ def test_an_interrupt_beside_a_restart_and_a_hang_loses_nothing_reported(field, 
                   "faults": {"dropout": {"p": 0.3, "links": {}}, "crash": {"1": 2}, "restart": {"1": 5},
                              "supervision": [{"event": "interrupt", "t": stop_at},
                                              {"event": "hang", "robot": 2, "t": 3}]}}, field)
+
+
+def test_a_stop_before_the_only_restart_leaves_nobody_and_ends_with_130(field):
+    """Found by the simulation: 2 robots, robot 0 crashes at 1 (back at 2), robot 1 is killed
+    after step 1, and an interrupt at 1 stops the mission: no restart after a stop
+    (docs/errors.md), so nobody reports; the mission still ends, stopped, exit 130."""
+    run_schedule({"robots": 2, "epoch_steps": 2, "budget": 3, "seed": 0, "planner": "bst", "partition": "none",
+                  "grid_n": GRID, "mission": "m-dst", "send_order": "oldest", "wire": "binary",
+                  "faults": {"faulty_final": False, "crash": {"0": 1}, "restart": {"0": 2},
+                             "supervision": [{"event": "kill", "t": 1, "robot": 1}, {"event": "interrupt", "t": 1}]}},
+                 field)
 
 
 def test_the_replay_command_replays_the_schedule(field, tmp_path):

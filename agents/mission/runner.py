@@ -172,6 +172,8 @@ def _starting(child: Child | None) -> str:
     if child is None:
         return "not started"
     if child.running():
+        if _stopped(child.pid):
+            return "its process is stopped (SIGSTOP)"
         return "still starting: a loaded machine may need a longer --start-timeout"
     return f"{child.status()}: {child.last_error()}"
 
@@ -627,6 +629,7 @@ class FleetRun:
             return
         with self.cond:
             self.sup.data_seen(env.sender, env.t, time.monotonic())
+            self.sup.surfaced(env.sender, env.t)  # data rounds are published at surfacings only
 
     def _on_repair(self, sample) -> None:
         """Follow the fleet's surfacings (for restarts): who has sent its last round, and when;

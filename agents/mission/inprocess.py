@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.plan.config import MissionConfig, is_surfacing
+from agents.plan.config import ConfigError, MissionConfig, is_surfacing
 from agents.results.outcome import METRIC_KEYS, truth_at
 from agents.mission.outdir import log_file, rotate_log
 from agents.mission.robot_node import (STALL_FACTOR, RobotNode, file_log_states, log_state, recover_from_file,
@@ -78,6 +78,10 @@ class InProcessFleet:
         fc = cfg.fault_config
         self.crash = dict(fc.crash)
         self.fates = {e.robot: e for e in fc.supervision if e.robot is not None}
+        early = sorted(r for r, e in self.fates.items() if e.t == 0)
+        if early:  # in memory every robot joins at once: nothing to be kept from
+            raise ConfigError(f"supervision: robot {early[0]}'s {self.fates[early[0]].event} at t = 0 (before it "
+                              f"joins) needs robot processes; drop --in-process or give it t >= 1")
         self.clock = 0.0  # logical seconds (LogicalDeadlines)
         self.last_step: dict[int, int] = {}
         self.mission_t = 0  # the step the loop has reached: the fleet's mission clock
@@ -162,14 +166,17 @@ class InProcessFleet:
         finally:
             rec_info = self.close()
         pid = os.getpid()
-        stopped = {"signal": "SIGINT", "t": self.t_reached, "cut_short": False} if self.interrupted else None
-        supervision = {"lost": dict(self.sup.lost), "stopped_by": stopped}
+        supervision = {"lost": dict(self.sup.lost), "stopped_by": self.stopped_by()}
         crash = {rid: t for rid, t in self.crash.items() if rid not in self.sup.lost}
         summary = fleet_summary(cfg, self.field, self.setups, reports, {r: pid for r in range(cfg.robots)},
                                 crash, self.restarted, {}, self.log_states, rec_info, curves=curves,
                                 supervision=supervision,
                                 own_curves=self.own_curve.curves(cfg.n_steps) if self.own_curve else None)
         return summary
+
+    def stopped_by(self) -> dict | None:
+        """summary.json's `stopped_by`: an interrupt stops the fleet after the step reached."""
+        return {"signal": "SIGINT", "t": self.t_reached, "cut_short": False} if self.interrupted else None
 
     @property
     def restarted(self) -> dict[int, int]:
@@ -249,6 +256,8 @@ class InProcessFleet:
         if is_surfacing(t, self.cfg):
             parts = [self.nodes[r] for r in sorted(self.nodes) if r not in self.stuck]
             stall = STALL_FACTOR * self.cfg.barrier_timeout
+            for n in parts:
+                self.sup.surfaced(n.rid, t)
             self.net.run_surfacing(parts, {n.rid: stall for n in parts if n.stalls_now()})
             self.clock += 1.0
             for n in parts:

@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: modules whose code may still spell a name: none but the one place
 SPELLED_AT = {"logs/mission_files.py"}
 #: code that spells a name of its own for now, each with why
-PENDING = {"agents/mission/inprocess.py": "the in-process driver's recording tap (mission.mcap)"}
+PENDING: dict[str, str] = {}  # files allowed to spell a name for now, each with why (none)
 
 
 def test_the_names_are_the_briefs():

@@ -45,6 +45,7 @@ from comms.memnet import MemoryNetwork
 from comms.codec import Rejected, decode
 from comms.protocol import Schedule
 from field.metrics import metrics
+from logs.mission_files import MISSION_RECORDING
 from logs.recorder import MissionRecording
 from logs.robotlog import MemorySink, RobotLog
 from logs.viz import DirectViz
@@ -96,7 +97,7 @@ class InProcessFleet:
         self.view = view  # a live view (logs/live.py) fed directly by the robots
         self.tap = tap  # sees every publication: the mission recording, or an observer's
         if self.out is not None and cfg.record and tap is None:
-            self.tap = MissionRecording(self.out / "mission.mcap", compression=cfg.compression)
+            self.tap = MissionRecording(self.out / MISSION_RECORDING, compression=cfg.compression)
         self.net = MemoryNetwork(cfg.mission, cfg.robots, field.box, cfg.n_steps, tap=self.tap)
         self.sinks: dict[int, list[MemorySink]] = {}  # rid -> one sink per incarnation (no `out`)
         self.reports: dict[int, dict] = {}  # the survivors' final reports, once they are in

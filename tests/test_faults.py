@@ -188,7 +188,8 @@ def test_supervision_entries_parse_round_trip_and_refuse_what_is_wrong(tmp_path)
                         ([{"event": "hang", "t": 1}], "needs robot"),
                         ([{"event": "interrupt", "t": 1, "robot": 0}], "no robot"),
                         ([{"event": "hang", "robot": 1}], "needs t"),
-                        ([{"event": "hang", "robot": 1, "t": 0}], "supervision[0].t"),
+                        ([{"event": "hang", "robot": 1, "t": -1}], "supervision[0].t"),
+                        ([{"event": "interrupt", "t": 0}], "supervision[0].t"),  # a robot's may be at 0
                         ([{"event": "hang", "robot": 1, "t": 2}, {"event": "kill", "robot": 1, "t": 3}], "one"),
                         ({"event": "hang"}, "array of tables")]:
         with pytest.raises(FaultConfigError) as e:

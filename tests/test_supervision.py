@@ -612,7 +612,7 @@ def test_recover_refuses_another_name_of_its_input(tmp_path):
     (["run", "--budget", "30", "--crash", "1@500"], "crash.'1' at t = 500 is beyond the budget's 30 steps"),
     (["run", "--budget", "30", "--crash", "1@10", "--restart", "1@500"], "restart.'1' at t = 500"),
     (["run", "--robots", "4", "--external", "9"], "--external 9 is not a robot of this 4-robot mission"),
-    (["run", "--budget", "100000"], "needs about"),
+    (["run", "--budget", "100000", "--kernel", "matern52"], "needs about"),  # a Matern GP stays exact: 8 n^2 bytes
     (["run", "--out", "{file}"], "exists and is not a directory"),
     (["run", "--out", "{file}/sub"], "is not a directory"),
     (["replay", "recover", "{file}", "--out", "{tmp}/no/such/dir/b.mcap"], "does not exist"),

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -44,18 +43,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 HERE = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(HERE))
 
-from benchmarks.baseline import baseline_s  # noqa: E402
-
-
-def med(xs):
-    xs = [x for x in xs if x is not None]
-    return statistics.median(xs) if xs else None
-
-
-def baseline() -> dict:
-    t = time.perf_counter()
-    cpu = baseline_s()
-    return {"cpu_s": cpu, "wall_s": time.perf_counter() - t, "load1": os.getloadavg()[0]}
+from benchmarks.bench_scale import baseline, med  # noqa: E402  (the same baseline and median)
 
 
 def _children(pid: int) -> list[int]:

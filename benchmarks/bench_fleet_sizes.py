@@ -69,6 +69,27 @@ def _rollup(pid: int) -> tuple[int, int] | None:
         return None
 
 
+_TICK = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu(pid: int) -> float | None:
+    """The process's own CPU so far (user + system, /proc/PID/stat), s; None if gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            rest = f.read().rsplit(")", 1)[1].split()
+        return (int(rest[11]) + int(rest[12])) / _TICK  # fields 14 and 15: utime, stime
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _role(cmd: str) -> str:
+    """Which part of a mission a process is, from its command line."""
+    for word, role in (("robot --id", "robots"), (" record", "recorder"), ("launcher", "launcher"), (" run ", "runner")):
+        if word in cmd:
+            return role
+    return "other"
+
+
 def _cmdline(pid: int) -> str:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
@@ -100,17 +121,22 @@ class MemorySampler(threading.Thread):
                 if r is None:
                     continue
                 total += r[1]
-                e = self.peak.setdefault(p, {"rss": 0, "pss": 0, "cmd": ""})
+                e = self.peak.setdefault(p, {"rss": 0, "pss": 0, "cmd": "", "cpu": 0.0})
                 if not e["cmd"] or "robot --id" not in e["cmd"]:
                     e["cmd"] = _cmdline(p)  # (a forked robot renames itself after its fork)
                 e["rss"], e["pss"] = max(e["rss"], r[0]), max(e["pss"], r[1])
+                e["cpu"] = max(e["cpu"], _cpu(p) or 0.0)
             self.total_pss_peak = max(self.total_pss_peak, total)
             self.stop.wait(self.period)
 
     def result(self) -> dict:
         robots = [e for e in self.peak.values() if "robot --id" in e["cmd"]]
         runner = self.peak.get(self.root, {"rss": None, "pss": None})
+        cpu: dict[str, float] = {}
+        for e in self.peak.values():  # (sampled: up to one period's CPU of each process is missed)
+            cpu[_role(e["cmd"])] = cpu.get(_role(e["cmd"]), 0.0) + e["cpu"]
         return {"total_pss_peak_b": self.total_pss_peak, "processes": len(self.peak),
+                "cpu_sampled_s": {k: round(v, 2) for k, v in sorted(cpu.items())},
                 "robot_rss_peak_b_median": med([e["rss"] for e in robots]),
                 "robot_rss_peak_b_max": max([e["rss"] for e in robots], default=None),
                 "robot_pss_peak_b_median": med([e["pss"] for e in robots]),

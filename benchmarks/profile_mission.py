@@ -44,7 +44,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import agents  # noqa: E402,F401  (one BLAS thread, before numpy loads: as in every hotspot process)
+from agents.system.environment import from_environment  # noqa: E402
+
+# One BLAS thread before numpy loads, as every hotspot process has (agents/cli/main.py): the
+# in-process modes run the mission in this process, where OpenBLAS's default (a thread per core)
+# would add its second thread's spinning to the process's CPU
+from_environment()
 
 from baseline import baseline_s  # noqa: E402  (benchmarks/baseline.py)
 from logs.mission_files import MISSION_PNG  # noqa: E402
@@ -260,7 +265,7 @@ def profile_main(a) -> dict:
 
 #: cProfile: inclusive time of these (file fragment, function name), the main thread only
 INCLUSIVE = (
-    ("the whole command (cli._main)", "cli.py", "_main"),
+    ("the whole command (agents.cli.main._main)", "cli/main.py", "_main"),
     ("a trial (inprocess.simulate)", "inprocess.py", "simulate"),
     ("  the runner (everything after the CLI's own imports)", "runner.py", "_run_mission"),
     ("the mission loop (steps, surfacings, reports)", "inprocess.py", "run"),
@@ -293,7 +298,9 @@ def cprofile_main(a) -> dict:
     """The command in this process under cProfile (wall-clock timer: on a loaded machine a
     thread's preemption falls evenly on its code, so the shares hold; cProfile's own cost per
     call inflates call-heavy Python code). Only the main thread is profiled: the curves thread
-    of the summary is not in it."""
+    of the summary is not in it. `--timer cpu`: the main thread's CPU time (time.thread_time)
+    instead, so that a preemption on a loaded machine is charged to nobody (a short call hit by
+    one otherwise shows tens of milliseconds it never ran)."""
     import cProfile
     import pstats
     import time
@@ -302,7 +309,7 @@ def cprofile_main(a) -> dict:
 
     tmp = tempfile.mkdtemp(prefix="hotspot-profile-")
     argv = _command(a.robots, a.budget, a.processes, str(Path(tmp) / "out"))[3:]
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.thread_time) if a.timer == "cpu" else cProfile.Profile()
     if a.trial:  # an experiment's trial in a warm worker: simulate() again, no output directory
         from agents.plan.config import MissionConfig
         from agents.mission.inprocess import simulate
@@ -327,7 +334,7 @@ def cprofile_main(a) -> dict:
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     b1 = baseline_s()
     st = pstats.Stats(prof)
-    top = ("inprocess.py", "simulate") if a.trial else ("cli.py", "_main")
+    top = ("inprocess.py", "simulate") if a.trial else ("cli/main.py", "_main")
     total = sum(v[3] for k, v in st.stats.items() if k[2] == top[1] and k[0].endswith(top[0])) or 1.0
     rows = []
     for label, frag, fn in INCLUSIVE:
@@ -477,6 +484,8 @@ def main() -> None:
                            help="an experiment's trial instead: simulate() in a warm process, no output directory")
         else:
             p.add_argument("--raw", help="keep cProfile's stats file here")
+            p.add_argument("--timer", choices=("wall", "cpu"), default="wall",
+                           help="cProfile's clock: wall time (default) or the main thread's CPU time")
             p.add_argument("--trial", action="store_true",
                            help="an experiment's trial instead: simulate() in a warm process, no output directory")
     p = sub.add_parser("classify")

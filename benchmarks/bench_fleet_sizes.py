@@ -192,6 +192,9 @@ def digest(res: dict) -> dict:
 
     row.update({
         "summary_wall_s": s.get("wall_s"), "alive": len(alive), "lost": s.get("lost"),
+        # the science, to compare trees on the same seed: the estimate, the metrics, the dataset
+        "science": {"hotspot": s.get("hotspot"), "metrics": s.get("metrics"), "detect_times": s.get("detect_times"),
+                    "digests": sorted({r["dataset_digest"] for r in alive})},
         "barrier_timeouts": (s.get("comms") or {}).get("barrier_timeouts"),
         "datasets_equal": len({r["dataset_digest"] for r in alive}) == 1 and len(alive) == len(s["robots"]),
         "dataset_size": alive[0]["dataset_size"] if alive else None,

@@ -13,7 +13,7 @@ def test_readme_is_short_and_its_commands_are_what_ci_runs():
     first, second = re.search(r"```bash\n(.*?)\n(.*?)\n```", text, re.S).groups()
     assert "npm" not in first and "hotspot run" in first and "[export]" in first.replace("'", "").replace(".", "")
     ci = (ROOT / ".ci" / "run").read_text()
-    test_cmd = "python -m pytest tests --durations=15"
+    test_cmd = "python -m pytest tests -n 2 --dist loadfile --durations=15"
     assert second.endswith(test_cmd) and f"\n{test_cmd}\n" in ci
     assert "npm ci" in second and "npm ci" in ci
     extras = re.search(r"-e '\.\[([a-z,]+)\]'", ci).group(1).split(",")

@@ -849,8 +849,8 @@ def test_zenohs_rx_runtime_gets_a_worker_per_peer_unless_the_user_sized_it(monke
 # ---------------------------------------------------------------------------- files and flags
 
 @pytest.mark.parametrize("mode,content,words", [
-    (0o644, os.urandom(32).hex(), "group/others"),
-    (0o604, os.urandom(32).hex(), "group/others"),
+    (0o644, "9f" * 32, "group/others"),  # a well-formed key: only the mode is wrong
+    (0o604, "9f" * 32, "group/others"),
     (0o600, "abcdef", "at least 16"),
     (None, "", "cannot read key file"),
 ])

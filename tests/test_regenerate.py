@@ -18,6 +18,10 @@ TINY = """# a one-trial, three-step experiment and its figure
 == tiny: hotspot experiment table1 --trials 1 --budget 3 --seed 0 --methods BST
    figure: curves.png -> img/tiny-curves.png
 """
+# and a pairing of its trials (with themselves: every difference is 0)
+PAIRED = TINY + """== tiny-pairs: pair_trials --ref a a=@tiny b=@tiny
+   json: docs/paired-tiny.json
+"""
 
 
 def _run(*args):
@@ -29,6 +33,7 @@ def test_committed_list_names_every_committed_result():
     entries = regenerate.parse_list((ROOT / "docs" / "results-commands.txt").read_text())
     made = {e.json for e in entries if e.json}
     committed = {f"docs/{p.name}" for p in (ROOT / "docs").glob("results-*.json")}
+    committed |= {f"docs/{p.name}" for p in (ROOT / "docs").glob("paired-*.json")}
     assert committed == made
     figures = {v for e in entries for v in e.figures.values()}
     assert {"docs/img/table1-curves.png", "docs/img/faults.png", "docs/img/mission.png"} <= figures
@@ -46,7 +51,9 @@ def test_argv_swaps_jobs_for_a_scheduler_and_resumes(tmp_path):
 
 
 @pytest.mark.parametrize("text", ["figure: a -> b\n", "== x hotspot run\n", "== x: python run\n",
-                                  "== x: hotspot run\n   colour: red\n"])
+                                  "== x: hotspot run\n   colour: red\n",
+                                  "== p: pair_trials --ref a a=@later\n   json: p.json\n== later: hotspot run\n",
+                                  "== x: hotspot run\n== p: pair_trials --ref a a=@x\n"])
 def test_bad_list_is_one_line_exit_2(tmp_path, text):
     lst = tmp_path / "list.txt"
     lst.write_text(text)
@@ -66,7 +73,7 @@ def test_check_ignores_wall_times_only():
 
 def test_tiny_list_regenerates_resumes_and_checks(tmp_path):
     lst, work, dest = tmp_path / "list.txt", tmp_path / "work", tmp_path / "dest"
-    lst.write_text(TINY)
+    lst.write_text(PAIRED)
     common = ("--list", str(lst), "--work", str(work), "--dest", str(dest))
     p = _run(*common, "--dry-run")
     assert p.returncode == 0 and "tiny: hotspot experiment table1" in p.stdout and not dest.exists()
@@ -76,11 +83,17 @@ def test_tiny_list_regenerates_resumes_and_checks(tmp_path):
     doc = json.loads((dest / "docs" / "results-tiny.json").read_text())
     assert doc["experiment"] == "table1" and doc["trials"] == 1 and list(doc["results"]) == ["BST"]
     assert (dest / "img" / "tiny-curves.png").stat().st_size > 0
-    assert "baseline" in p.stdout and "1 of 1 entries regenerated" in p.stdout
-    assert "[1/1] tiny" in p.stderr
+    assert "baseline" in p.stdout and "2 of 2 entries regenerated" in p.stdout
+    assert "[1/2] tiny" in p.stderr and "[2/2] tiny-pairs" in p.stderr
+    pairs = json.loads((dest / "docs" / "paired-tiny.json").read_text())
+    assert pairs["n_by_label"] == {"a": 1, "b": 1}
+    assert pairs["paired"]["b vs a"]["terminal_regret_pct"]["mean_diff"] == 0.0
 
     p = _run(*common)  # done, with the same command: nothing runs again
-    assert p.returncode == 0 and "0 to run (1 done)" in p.stderr
+    assert p.returncode == 0 and "0 to run (2 done)" in p.stderr
+
+    p = _run(*common, "--only", "tiny-pairs", "--work", str(tmp_path / "empty"))  # its source not run there
+    assert p.returncode == 1 and "regenerate it first" in p.stderr and "Traceback" not in p.stderr
 
     # the installed JSON altered, the entry forgotten: it runs again, resuming from its stored
     # trial (none reruns), and --check finds the difference and keeps the committed file
@@ -89,5 +102,6 @@ def test_tiny_list_regenerates_resumes_and_checks(tmp_path):
     (work / "state.json").unlink()
     p = _run(*common, "--check")
     assert p.returncode == 1 and "DIFFERS" in p.stderr and "terminal_regret_pct" in p.stderr
+    assert "tiny-pairs: identical" in p.stderr  # the pairing reran after its source, to the same JSON
     assert "resuming: 1 done, 0 to run" in p.stderr
     assert json.loads((dest / "docs" / "results-tiny.json").read_text()) == doc

@@ -39,7 +39,13 @@ def main(argv=None) -> int:
     by = {}
     for spec in a.runs:
         label, _, d = spec.partition("=") if not a.kernel_study else ("", "", spec)
-        for t in json.loads((Path(d) / "trials.json").read_text()):
+        if not a.kernel_study and not d:
+            sys.exit(f"pair_trials: error: {spec!r}: expected LABEL=DIR")
+        try:
+            trials = json.loads((Path(d) / "trials.json").read_text())
+        except (OSError, ValueError) as e:
+            sys.exit(f"pair_trials: error: {Path(d) / 'trials.json'}: {getattr(e, 'strerror', None) or e}")
+        for t in trials:
             method = t["method"]
             if a.kernel_study:
                 method, _, k = method.rpartition(" (")

@@ -10,6 +10,15 @@ The list (docs/results-commands.txt) has one entry per result:
        json: docs/results-NAME.json           (an experiment's default; "json: none" for none)
        figure: curves.png -> docs/img/table1-curves.png
 
+A pairing across earlier entries' trials (tools/pair_trials.py) is an entry too; `@NAME` is the
+output directory of the list's earlier entry NAME, the JSON is what the tool prints, and its
+`json:` line is required:
+
+    == paired-kernels-table2-pooled: pair_trials --kernel-study --ref se @kernels-table2-builtin ...
+       json: docs/paired-kernels-table2-pooled.json
+
+It runs again whenever an entry it reads runs.
+
 Each entry's command runs with `--out WORK/NAME` (a `{out}` in the command is that directory,
 for commands that write a file, e.g. `hotspot field show gp:0 --out {out}/field.png`), as
 `python -m agents.cli ...` so the checkout's own code runs. Experiments run with
@@ -66,8 +75,24 @@ class Entry:
     def experiment(self) -> bool:
         return self.command[:2] == ["hotspot", "experiment"]
 
+    @property
+    def pairing(self) -> bool:
+        return self.command[0] == "pair_trials"
+
+    @property
+    def sources(self) -> list[str]:
+        """The entries a pairing reads (its ``@NAME`` arguments, ``LABEL=@NAME`` included)."""
+        return [a.partition("=")[2][1:] if "=@" in a else a[1:] for a in self.command[1:]
+                if a.startswith("@") or "=@" in a] if self.pairing else []
+
     def argv(self, out: Path, jobs: int | None, scheduler: str | None) -> list[str]:
-        """The command to run: the checkout's CLI, --out, --resume, --jobs/--scheduler as asked."""
+        """The command to run: the checkout's CLI, --out, --resume, --jobs/--scheduler as asked;
+        for a pairing, tools/pair_trials.py with each ``@NAME`` the directory of that entry."""
+        if self.pairing:
+            work = out.parent
+            return [sys.executable, str(ROOT / "tools" / "pair_trials.py")] + [
+                a.replace("=@", f"={work}/", 1) if "=@" in a else str(work / a[1:]) if a.startswith("@") else a
+                for a in self.command[1:]]
         args = [a.replace("{out}", str(out)) for a in self.command[1:]]
         if "{out}" not in " ".join(self.command):
             if "--out" in args:
@@ -109,11 +134,15 @@ def parse_list(text: str, where: str = "list") -> list[Entry]:
             if not sep or not name or not cmd.strip():
                 raise ListError(f"{where} line {n}: expected '== NAME: COMMAND', got {raw!r}")
             argv = shlex.split(cmd)
-            if argv[0] != "hotspot":
-                raise ListError(f"{where} line {n}: {name}: a command starts with 'hotspot', got {argv[0]!r}")
+            if argv[0] not in ("hotspot", "pair_trials"):
+                raise ListError(f"{where} line {n}: {name}: a command starts with 'hotspot' or 'pair_trials', "
+                                f"got {argv[0]!r}")
             if any(e.name == name for e in entries):
                 raise ListError(f"{where} line {n}: {name} is listed twice")
             e = Entry(name, argv, None)
+            unknown = [s for s in e.sources if s not in {x.name for x in entries}]
+            if unknown:
+                raise ListError(f"{where} line {n}: {name}: @{unknown[0]} is not an entry listed above it")
             e.json = f"docs/results-{name}.json" if e.experiment else None
             entries.append(e)
             continue
@@ -128,6 +157,9 @@ def parse_list(text: str, where: str = "list") -> list[Entry]:
             entries[-1].figures[src] = dst
         else:
             raise ListError(f"{where} line {n}: expected 'json: PATH' or 'figure: FILE -> PATH', got {raw!r}")
+    for e in entries:
+        if e.pairing and not e.json:
+            raise ListError(f"{where}: {e.name}: a pair_trials entry needs a 'json: PATH' line")
     return entries
 
 
@@ -216,10 +248,13 @@ def run(a) -> int:
     if a.fresh and work.exists() and not a.dry_run:
         shutil.rmtree(work)
     state = json.loads(state_file.read_text()) if state_file.exists() else {}
-    plans = []
+    plans, to_run = [], set()
     for e in entries:
         argv = e.argv(work / e.name, a.jobs, a.scheduler)
-        done = state.get(e.name) == argv[3:] and all((dest / p).exists() for p in _outputs(e))
+        done = (state.get(e.name) == _words(e, argv)[1:] and all((dest / p).exists() for p in _outputs(e))
+                and not to_run & set(e.sources))  # a pairing reruns after any entry it reads
+        if not done:
+            to_run.add(e.name)
         plans.append((e, argv, done, estimate_s(e, dest)))
     todo = [p for p in plans if not p[2]]
     total_est = sum(p[3] for p in todo)
@@ -228,7 +263,7 @@ def run(a) -> int:
     if a.dry_run:
         for e, argv, done, est in plans:
             outs = ", ".join(_outputs(e)) or "-"
-            print(f"{'done' if done else f'~{fmt_s(est)}':>9s}  {e.name}: {shlex.join(['hotspot'] + argv[3:])}  -> {outs}")
+            print(f"{'done' if done else f'~{fmt_s(est)}':>9s}  {e.name}: {shlex.join(_words(e, argv))}  -> {outs}")
         return 0
     if not todo:
         return 0
@@ -240,18 +275,27 @@ def run(a) -> int:
     for k, (e, argv, done, est) in enumerate(todo, 1):
         left = sum(p[3] for p in todo[k - 1:]) * (spent / spent_est if spent_est else 1.0)
         log(f"[{k}/{len(todo)}] {e.name} (~{fmt_s(est)}; ~{fmt_s(left)} left in all): "
-            f"{shlex.join(['hotspot'] + argv[3:])}")
+            f"{shlex.join(_words(e, argv))}")
         (work / e.name).mkdir(parents=True, exist_ok=True)
         b0 = baseline_s()
         w0 = time.perf_counter()
-        p = subprocess.run(argv, cwd=ROOT, stdout=subprocess.DEVNULL, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        missing = [n for n in e.sources if not (work / n / "trials.json").exists()]
+        if missing:
+            p = subprocess.CompletedProcess(argv, 1)
+            log(f"    {e.name}: no trials of {missing[0]} in {work / missing[0]}: regenerate it first "
+                f"(--only {missing[0]},{e.name})")
+        elif e.pairing:  # the tool prints the JSON
+            with open(work / e.name / "results.json", "w") as f:
+                p = subprocess.run(argv, cwd=ROOT, stdout=f, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        else:
+            p = subprocess.run(argv, cwd=ROOT, stdout=subprocess.DEVNULL, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         wall = time.perf_counter() - w0
         b1 = baseline_s()
         baselines += [b0, b1]
         spent, spent_est = spent + wall, spent_est + est
         status = _install(e, work / e.name, dest, a.check) if p.returncode == 0 else f"exited {p.returncode}"
         if status == "installed" or status.startswith("identical"):
-            state[e.name] = argv[3:]
+            state[e.name] = _words(e, argv)[1:]
             state_file.write_text(json.dumps(state, indent=1) + "\n")
         elif status.startswith("DIFFERS"):
             differ.append(e.name)
@@ -266,6 +310,11 @@ def run(a) -> int:
           f"end (median {statistics.median(baselines):.3f} s, {min(baselines):.3f}-{max(baselines):.3f} s)"
           + (f"; FAILED: {', '.join(failed)}" if failed else "") + (f"; DIFFER: {', '.join(differ)}" if differ else ""))
     return 1 if failed or differ else 0
+
+
+def _words(e: Entry, argv: list[str]) -> list[str]:
+    """The command as the list spells it (its program's name first), for the log and the state."""
+    return ["pair_trials"] + argv[2:] if e.pairing else ["hotspot"] + argv[3:]
 
 
 def _outputs(e: Entry) -> list[str]:

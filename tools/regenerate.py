@@ -33,8 +33,8 @@ and the time left for the whole list (the estimates, scaled by how the entries d
 compared with theirs); the experiments' own per-trial lines go to stderr as they run. The one-
 thread machine baseline (benchmarks/baseline.py) is measured before and after every entry; at
 the end, the total wall time and the baselines. `--check` compares each new JSON with the file
-it replaces, ignoring the wall times it records (`wall_s` at any depth), and exits 1 on a
-difference. `--dry-run` prints the plan and runs nothing. Exit 2 on a bad list or option, 1 when
+it replaces, ignoring the wall times it records (`wall_s` at any depth) and its provenance, and
+exits 1 on a difference. `--dry-run` prints the plan and runs nothing. Exit 2 on a bad list or option, 1 when
 an entry fails or differs.
 """
 
@@ -164,9 +164,11 @@ def parse_list(text: str, where: str = "list") -> list[Entry]:
 
 
 def strip_walls(o):
-    """The document without the wall times it records (any key 'wall_s', at any depth)."""
+    """The document without the wall times it records (any key 'wall_s', at any depth) and its
+    provenance (where and with which library versions it ran: a result, run elsewhere, differs
+    there and nowhere else)."""
     if isinstance(o, dict):
-        return {k: strip_walls(v) for k, v in o.items() if k != "wall_s"}
+        return {k: strip_walls(v) for k, v in o.items() if k not in ("wall_s", "provenance")}
     if isinstance(o, list):
         return [strip_walls(v) for v in o]
     return o

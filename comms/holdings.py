@@ -86,6 +86,8 @@ class Holdings:
     def lacking(self, o: int, seqs) -> list[int]:
         """Of `seqs` (of origin `o`), those not held, in the order given."""
         h, ab = self.top.get(o, -1), self.above.get(o, ())
+        if not ab and type(seqs) is list and (not seqs or max(seqs) <= h):
+            return []  # the common answer, found at C speed: everything is within the prefix
         return [s for s in seqs if s > h and s not in ab]
 
     def prefix(self, o: int) -> int:
@@ -94,8 +96,12 @@ class Holdings:
 
     def merged(self, other: "Holdings") -> "Holdings":
         """The union (what a peer is known to hold only grows within an incarnation)."""
+        origins = set(self.top) | set(self.above) | set(other.top) | set(other.above)
+        if not self.above and not other.above:  # gap-free on both sides: the union is the larger prefix
+            st, ot = self.top, other.top
+            return Holdings({o: max(st.get(o, -1), ot.get(o, -1)) for o in origins}, {})
         held = {}
-        for o in set(self.top) | set(self.above) | set(other.top) | set(other.above):
+        for o in origins:
             hi = max(self.top.get(o, -1), other.top.get(o, -1))
             extra = {s for s in self.above.get(o, frozenset()) | other.above.get(o, frozenset()) if s > hi}
             held[o] = (hi, extra)

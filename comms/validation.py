@@ -182,7 +182,15 @@ def check_have(have: Any, name: str, ctx: Ctx) -> None:
     if type(have) is not list:
         fail("bad_body", f"{name} must be a list, got {short(have)}")
     seen = set()
+    nr = ctx.robots
     for i, h in enumerate(have):
+        # fast path for a well-formed entry without runs; anything odd is re-examined below
+        if type(h) is list and len(h) == 2:
+            o, q = h
+            if (type(o) is int and type(q) is int and 0 <= o <= INT64_MAX and -1 <= q <= INT64_MAX
+                    and (nr is None or o < nr) and o not in seen):
+                seen.add(o)
+                continue
         if type(h) is not list or len(h) < 2 or len(h) % 2:
             fail("bad_body", f"{name}[{i}] must be [origin, seq, first, last, ...], got {short(h)}")
         check_int(h[0], f"{name}[{i}].origin", 0)

@@ -326,7 +326,21 @@ def _read_have(r: _Reader) -> list:
     if n > r.end - r.i:
         _fail("bad_body", f"truncated: {n} have entries")
     out = []
+    b, stop = r.b, r.end
     for _ in range(n):
+        # the common entry, read inline: an origin without runs in one byte, its seq + 1 in one or
+        # two (anything else, a malformed varint included, takes the general reader below)
+        i = r.i
+        if i + 1 < stop and b[i] < 0x80 and not b[i] & 1:
+            c = b[i + 1]
+            if c < 0x80:
+                out.append([b[i] >> 1, c - 1])
+                r.i = i + 2
+                continue
+            if i + 2 < stop and 0 < b[i + 2] < 0x80:
+                out.append([b[i] >> 1, ((c & 0x7F) | (b[i + 2] << 7)) - 1])
+                r.i = i + 3
+                continue
         o2 = r.u("have origin")
         end = r.u("have seq") - 1
         entry = [o2 >> 1, end]

@@ -78,8 +78,9 @@ def test_tiny_list_regenerates_resumes_and_checks(tmp_path):
     p = _run(*common, "--dry-run")
     assert p.returncode == 0 and "tiny: hotspot experiment table1" in p.stdout and not dest.exists()
 
-    p = _run(*common)
+    p = _run(*common, "--entries", "2")  # two at once: the pairing still waits for what it reads
     assert p.returncode == 0, p.stderr
+    assert p.stderr.index("tiny: installed") < p.stderr.index("[2/2] tiny-pairs")
     doc = json.loads((dest / "docs" / "results-tiny.json").read_text())
     assert doc["experiment"] == "table1" and doc["trials"] == 1 and list(doc["results"]) == ["BST"]
     assert (dest / "img" / "tiny-curves.png").stat().st_size > 0

@@ -1,6 +1,6 @@
 """Regenerate every committed result (docs/results-*.json and the figures) from the committed list.
 
-    python tools/regenerate.py [--only NAME,...] [--jobs J | --scheduler tcp://HOST:PORT]
+    python tools/regenerate.py [--only NAME,...] [--jobs J | --scheduler tcp://HOST:PORT] [--entries K]
                                [--dry-run] [--check] [--list docs/results-commands.txt]
                                [--work runs/regenerate] [--dest .] [--fresh]
 
@@ -27,6 +27,8 @@ experiment's trials.jsonl, and an entry whose outputs are installed with the sam
 skipped (WORK/state.json; `--fresh` forgets it). `--jobs J` replaces each experiment's `--jobs`;
 `--scheduler ADDR` drops it and sends the trials to a Dask cluster (agents/experiments/cluster.py).
 When an entry is done its JSON and figures are copied under `--dest` (the checkout by default).
+`--entries K` runs up to K entries at once, in the list's order (a pairing waits for the entries
+it reads), so that one entry's start-up and last trials overlap another's trials.
 
 Progress: before each entry its estimated time (the wall time the committed JSON records, or 10 s)
 and the time left for the whole list (the estimates, scaled by how the entries done so far
@@ -216,6 +218,9 @@ def main(argv=None) -> int:
     ap.add_argument("--list", default=str(ROOT / "docs" / "results-commands.txt"))
     ap.add_argument("--only", default=None, help="NAME,... of the list (default: every entry)")
     ap.add_argument("--jobs", type=int, default=None, help="replace each experiment's --jobs")
+    ap.add_argument("--entries", type=int, default=1, metavar="K",
+                    help="run up to K entries at once (a pairing waits for what it reads); with K > 1 the "
+                         "baseline is measured at the start and the end only")
     ap.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
     ap.add_argument("--work", default=str(ROOT / "runs" / "regenerate"), help="the experiments' directories")
     ap.add_argument("--dest", default=str(ROOT), help="where the list's json and figure paths point from")
@@ -233,6 +238,8 @@ def main(argv=None) -> int:
 def run(a) -> int:
     if a.jobs is not None and a.jobs < 1:
         raise ListError(f"--jobs must be >= 1, got {a.jobs}")
+    if a.entries < 1:
+        raise ListError(f"--entries must be >= 1, got {a.entries}")
     if a.jobs is not None and a.scheduler:
         raise ListError("--jobs and --scheduler together: the cluster decides how many trials run at once")
     try:
@@ -274,28 +281,43 @@ def run(a) -> int:
     b_start = baseline_s()
     baselines, failed, differ = [b_start], [], []
     spent_est = spent = 0.0
-    for k, (e, argv, done, est) in enumerate(todo, 1):
-        left = sum(p[3] for p in todo[k - 1:]) * (spent / spent_est if spent_est else 1.0)
-        log(f"[{k}/{len(todo)}] {e.name} (~{fmt_s(est)}; ~{fmt_s(left)} left in all): "
-            f"{shlex.join(_words(e, argv))}")
-        (work / e.name).mkdir(parents=True, exist_ok=True)
-        b0 = baseline_s()
-        w0 = time.perf_counter()
-        missing = [n for n in e.sources if not (work / n / "trials.json").exists()]
-        if missing:
-            p = subprocess.CompletedProcess(argv, 1)
-            log(f"    {e.name}: no trials of {missing[0]} in {work / missing[0]}: regenerate it first "
-                f"(--only {missing[0]},{e.name})")
-        elif e.pairing:  # the tool prints the JSON
-            with open(work / e.name / "results.json", "w") as f:
-                p = subprocess.run(argv, cwd=ROOT, stdout=f, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-        else:
-            p = subprocess.run(argv, cwd=ROOT, stdout=subprocess.DEVNULL, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    pending = list(todo)
+    running: dict[int, tuple] = {}  # pid -> (entry, argv, estimate, start, baseline, process, stdout file)
+    started = 0
+    while pending or running:
+        active = {p[0].name for p in pending} | {r[0].name for r in running.values()}
+        for plan in [p for p in pending if not active & set(p[0].sources)][:a.entries - len(running)]:
+            e, argv, _, est = plan
+            pending.remove(plan)
+            started += 1
+            left = (sum(p[3] for p in pending) + est) * (spent / spent_est if spent_est else 1.0)
+            log(f"[{started}/{len(todo)}] {e.name} (~{fmt_s(est)}; ~{fmt_s(left)} left in all): "
+                f"{shlex.join(_words(e, argv))}")
+            (work / e.name).mkdir(parents=True, exist_ok=True)
+            b0 = baseline_s() if a.entries == 1 else None
+            missing = [n for n in e.sources if not (work / n / "trials.json").exists()]
+            if missing:
+                log(f"    {e.name}: no trials of {missing[0]} in {work / missing[0]}: regenerate it first "
+                    f"(--only {missing[0]},{e.name})")
+                failed.append(e.name)
+                continue
+            out = open(work / e.name / "results.json", "w") if e.pairing else subprocess.DEVNULL  # a pairing prints it
+            proc = subprocess.Popen(argv, cwd=ROOT, stdout=out, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+            running[proc.pid] = (e, argv, est, time.perf_counter(), b0, proc, out)
+        if not running:
+            continue
+        pid, status = os.wait()  # the next entry to finish
+        if pid not in running:
+            continue
+        e, argv, est, w0, b0, proc, out = running.pop(pid)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if out is not subprocess.DEVNULL:
+            out.close()
         wall = time.perf_counter() - w0
-        b1 = baseline_s()
-        baselines += [b0, b1]
-        spent, spent_est = spent + wall, spent_est + est
-        status = _install(e, work / e.name, dest, a.check) if p.returncode == 0 else f"exited {p.returncode}"
+        b1 = baseline_s() if a.entries == 1 else None
+        baselines += [b for b in (b0, b1) if b is not None]
+        spent, spent_est = spent + wall / a.entries, spent_est + est
+        status = _install(e, work / e.name, dest, a.check) if proc.returncode == 0 else f"exited {proc.returncode}"
         if status == "installed" or status.startswith("identical"):
             state[e.name] = _words(e, argv)[1:]
             state_file.write_text(json.dumps(state, indent=1) + "\n")
@@ -303,7 +325,8 @@ def run(a) -> int:
             differ.append(e.name)
         else:
             failed.append(e.name)
-        log(f"    {e.name}: {status}; {wall:.1f} s wall, baseline {b0:.3f} s before, {b1:.3f} s after")
+        log(f"    {e.name}: {status}; {wall:.1f} s wall" + (f", baseline {b0:.3f} s before, {b1:.3f} s after"
+                                                            if b0 is not None else ""))
     total = time.perf_counter() - t0
     b_end = baseline_s()
     baselines.append(b_end)

@@ -33,8 +33,9 @@ it reads), so that one entry's start-up and last trials overlap another's trials
 Progress: before each entry its estimated time (the wall time the committed JSON records, or 10 s)
 and the time left for the whole list (the estimates, scaled by how the entries done so far
 compared with theirs); the experiments' own per-trial lines go to stderr as they run. The one-
-thread machine baseline (benchmarks/baseline.py) is measured before and after every entry; at
-the end, the total wall time and the baselines. `--check` compares each new JSON with the file
+thread machine baseline (benchmarks/baseline.py) is measured before and after every entry (with
+`--entries K > 1` at the start and the end only: an entry's would measure the others); at the
+end, the total wall time and the baselines. `--check` compares each new JSON with the file
 it replaces, ignoring the wall times it records (`wall_s` at any depth) and its provenance, and
 exits 1 on a difference. `--dry-run` prints the plan and runs nothing. Exit 2 on a bad list or option, 1 when
 an entry fails or differs.
@@ -84,8 +85,7 @@ class Entry:
     @property
     def sources(self) -> list[str]:
         """The entries a pairing reads (its ``@NAME`` arguments, ``LABEL=@NAME`` included)."""
-        return [a.partition("=")[2][1:] if "=@" in a else a[1:] for a in self.command[1:]
-                if a.startswith("@") or "=@" in a] if self.pairing else []
+        return [r[1] for a in self.command[1:] if (r := _ref(a))] if self.pairing else []
 
     def argv(self, out: Path, jobs: int | None, scheduler: str | None) -> list[str]:
         """The command to run: the checkout's CLI, --out, --resume, --jobs/--scheduler as asked;
@@ -93,8 +93,7 @@ class Entry:
         if self.pairing:
             work = out.parent
             return [sys.executable, str(ROOT / "tools" / "pair_trials.py")] + [
-                a.replace("=@", f"={work}/", 1) if "=@" in a else str(work / a[1:]) if a.startswith("@") else a
-                for a in self.command[1:]]
+                f"{r[0]}{work / r[1]}" if (r := _ref(a)) else a for a in self.command[1:]]
         args = [a.replace("{out}", str(out)) for a in self.command[1:]]
         if "{out}" not in " ".join(self.command):
             if "--out" in args:
@@ -110,6 +109,12 @@ class Entry:
             if "--resume" not in args:
                 args.append("--resume")
         return [sys.executable, "-m", "agents.cli"] + args
+
+
+def _ref(arg: str) -> tuple[str, str] | None:
+    """A pairing's ``@NAME`` or ``LABEL=@NAME`` as (what precedes NAME, NAME); None for any other argument."""
+    head, sep, name = arg.partition("@")
+    return (head, name) if sep and (not head or head.endswith("=")) else None
 
 
 def _drop(args: list[str], flag: str) -> list[str]:
@@ -282,7 +287,7 @@ def run(a) -> int:
     baselines, failed, differ = [b_start], [], []
     spent_est = spent = 0.0
     pending = list(todo)
-    running: dict[int, tuple] = {}  # pid -> (entry, argv, estimate, start, baseline, process, stdout file)
+    running: dict[int, tuple] = {}  # pid -> (entry, argv, estimate, start, baseline, stdout file)
     started = 0
     while pending or running:
         active = {p[0].name for p in pending} | {r[0].name for r in running.values()}
@@ -293,31 +298,31 @@ def run(a) -> int:
             left = (sum(p[3] for p in pending) + est) * (spent / spent_est if spent_est else 1.0)
             log(f"[{started}/{len(todo)}] {e.name} (~{fmt_s(est)}; ~{fmt_s(left)} left in all): "
                 f"{shlex.join(_words(e, argv))}")
-            (work / e.name).mkdir(parents=True, exist_ok=True)
-            b0 = baseline_s() if a.entries == 1 else None
             missing = [n for n in e.sources if not (work / n / "trials.json").exists()]
             if missing:
                 log(f"    {e.name}: no trials of {missing[0]} in {work / missing[0]}: regenerate it first "
                     f"(--only {missing[0]},{e.name})")
                 failed.append(e.name)
                 continue
+            (work / e.name).mkdir(parents=True, exist_ok=True)
+            b0 = baseline_s() if a.entries == 1 else None
             out = open(work / e.name / "results.json", "w") if e.pairing else subprocess.DEVNULL  # a pairing prints it
             proc = subprocess.Popen(argv, cwd=ROOT, stdout=out, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-            running[proc.pid] = (e, argv, est, time.perf_counter(), b0, proc, out)
+            running[proc.pid] = (e, argv, est, time.perf_counter(), b0, out)
         if not running:
             continue
         pid, status = os.wait()  # the next entry to finish
         if pid not in running:
             continue
-        e, argv, est, w0, b0, proc, out = running.pop(pid)
-        proc.returncode = os.waitstatus_to_exitcode(status)
+        e, argv, est, w0, b0, out = running.pop(pid)
+        code = os.waitstatus_to_exitcode(status)
         if out is not subprocess.DEVNULL:
             out.close()
         wall = time.perf_counter() - w0
         b1 = baseline_s() if a.entries == 1 else None
         baselines += [b for b in (b0, b1) if b is not None]
         spent, spent_est = spent + wall / a.entries, spent_est + est
-        status = _install(e, work / e.name, dest, a.check) if proc.returncode == 0 else f"exited {proc.returncode}"
+        status = _install(e, work / e.name, dest, a.check) if code == 0 else f"exited {code}"
         if status == "installed" or status.startswith("identical"):
             state[e.name] = _words(e, argv)[1:]
             state_file.write_text(json.dumps(state, indent=1) + "\n")

@@ -108,10 +108,7 @@ def test_a_restart_is_not_held_back_by_a_peer_frozen_or_hung_before_the_surfacin
     """Robot 1 crashed, due back after the surfacing at t = 10; robot 2 froze (its liveliness
     gone) after being heard there, robot 3 hung before it (never heard). Once robot 0 has sent its
     repair round the restart is due, long before either is declared lost."""
-    sup, last = machine(n=4, crash={1: 7}, restart={1: 12})
-    join_all(sup)
-    last[1] = 7
-    sup.exited(1, -9, 8.0)
+    sup, _ = robot_1_crashed(4)
     for rid in (0, 2):
         sup.surfaced(rid, 10)
     sup.token(2, False, 9.0)
@@ -121,10 +118,7 @@ def test_a_restart_is_not_held_back_by_a_peer_frozen_or_hung_before_the_surfacin
 
 
 def test_a_peer_heard_at_the_surfacing_holds_a_restart_until_its_repair_round():
-    sup, last = machine(n=3, crash={1: 7}, restart={1: 12})
-    join_all(sup)
-    last[1] = 7
-    sup.exited(1, -9, 8.0)
+    sup, _ = robot_1_crashed(3)
     for rid in (0, 2):
         sup.surfaced(rid, 10)
     sup.repair_seen(0, 10)
@@ -162,6 +156,15 @@ def join_all(sup, now=1.0):
     assert sup.tick(now) == [] and sup.phase == "running"
 
 
+def robot_1_crashed(n: int):
+    """n robots joined; robot 1 took its planned crash at t = 7 (due back at t = 12) and its
+    process exited at 8.0 s: the supervisor and what it did about the exit."""
+    sup, last = machine(n=n, crash={1: 7}, restart={1: 12})
+    join_all(sup)
+    last[1] = 7
+    return sup, sup.exited(1, -9, 8.0)
+
+
 def test_a_robot_waiting_for_its_fleet_is_governed_by_the_start_deadline():
     """Joined (its token is up) but no step logged: 30 s of silence is within the start deadline
     (45 s), not past the progress deadline (15 s); past 45 s from its spawn it is hung."""
@@ -190,10 +193,8 @@ def test_an_exit_before_the_first_step_fails_the_start():
 
 
 def test_a_planned_crash_then_its_restart_after_the_fleets_surfacing():
-    sup, last = machine(n=3, crash={1: 7}, restart={1: 12})
-    join_all(sup)
-    last[1] = 7
-    assert sup.exited(1, -9, 8.0) == [] and sup.robots[1].crashed
+    sup, acted = robot_1_crashed(3)
+    assert acted == [] and sup.robots[1].crashed
     assert sup.tick(9.0) == []  # the surfacing at t = 10 is not over
     sup.surfaced(0, 10)
     sup.surfaced(2, 10)
